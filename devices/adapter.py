@@ -1,0 +1,71 @@
+"""The interface every device adapter implements, in the sans-I/O style of h11.
+
+A session runner owns the I/O. It calls ``start`` once, then repeatedly
+writes ``data_to_send()`` to the port, feeds what it reads with
+``receive_data(data, now)``, calls ``tick(now)`` when time passes without
+data, and drains ``next_events()``. ``now`` is host time in seconds; the
+adapter never reads a clock itself, so replay with recorded times gives the
+same events as the live run did.
+
+An adapter in ``passive`` mode (replay of a device->host stream) sends
+nothing and decodes whatever replies arrive; decoding is reply-driven in
+both modes, which is what makes live and replay agree.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from ranger_driver.devices.events import Event
+
+
+class Adapter(ABC):
+    """Base class: an outgoing byte buffer and an event queue; subclasses fill both."""
+
+    #: short name used on the CLI (``--adapter NAME``)
+    name: str = ""
+
+    def __init__(self, *, passive: bool = False) -> None:
+        self.passive = passive
+        self._out = bytearray()
+        self._events: list[Event] = []
+
+    # --- driven by the session runner -------------------------------------
+    @abstractmethod
+    def start(self, now: float) -> None:
+        """Begin the open sequence (queue the first commands)."""
+
+    @abstractmethod
+    def receive_data(self, data: bytes, now: float) -> None:
+        """Feed bytes read from the device; ``now`` is their arrival time."""
+
+    def tick(self, now: float) -> None:  # noqa: B027 - optional hook
+        """Time passed with no data: handle timeouts and retries."""
+
+    @abstractmethod
+    def stop(self, now: float) -> None:
+        """Queue the command that stops the device (e.g. Hokuyo ``QT``)."""
+
+    @property
+    @abstractmethod
+    def state(self) -> str:
+        """One of ``opening``, ``streaming``, ``stopping``, ``stopped``, ``failed``."""
+
+    def data_to_send(self) -> bytes:
+        """Bytes the adapter wants written to the device (empty when passive)."""
+        data = bytes(self._out)
+        self._out.clear()
+        return b"" if self.passive else data
+
+    def next_events(self) -> list[Event]:
+        """All events produced since the last call, oldest first."""
+        events, self._events = self._events, []
+        return events
+
+    # --- for subclasses ------------------------------------------------------
+    def _send(self, data: bytes) -> None:
+        if not self.passive:
+            self._out += data
+
+    def _emit(self, event: Event) -> None:
+        self._events.append(event)

@@ -1,0 +1,103 @@
+"""Events that device adapters emit, the one vocabulary the layers above understand.
+
+An adapter turns bytes into these. ``DeviceFrame`` carries one measurement in
+raw device units; ``SensorSpec`` tells the scan assembler how to turn raw
+units and step indices into metres and angles. Both are plain data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class SensorSpec:
+    """What the assembler needs to know about a sensor to make scans and a RangerConfig.
+
+    ``unit`` is metres per raw value. ``min_value``/``max_value`` are the
+    valid raw range (Hokuyo DMIN/DMAX); raw values below ``min_value`` are
+    device error codes and go through the invalid-value policy.
+    ``steps_per_rev`` (Hokuyo ARES) is None for a single-beam sensor (all
+    angles 0). ``front_step`` is the step pointing straight ahead (AFRT).
+    ``scan_rate`` is revolutions (or frames) per second before any skip.
+    ``first_step``/``last_step`` are the usable step range (AMIN/AMAX).
+    ``step0_angle_sign`` is +1 when step indices grow counter-clockwise.
+    """
+
+    model: str
+    unit: float = 0.001
+    min_value: int = 0
+    max_value: int = 65535
+    range_res: float = 0.001
+    steps_per_rev: int | None = None
+    front_step: int = 0
+    first_step: int = 0
+    last_step: int = 0
+    scan_rate: float = 0.0
+    extra: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class DeviceFrame:
+    """One measurement as the device sent it.
+
+    ``values``: raw integer ranges (int64), one per returned step group.
+    ``intensities``: raw integers or None. ``first_step``: the step of
+    ``values[0]``; with ``cluster`` c, value i starts at step first_step + i*c.
+    ``skip``: revolutions skipped between transmitted scans.
+    ``device_time``: the device's raw clock (wrapped counter) or None.
+    ``arrival``: host time (seconds) of the chunk that completed the frame.
+    """
+
+    values: np.ndarray
+    intensities: np.ndarray | None
+    arrival: float
+    device_time: int | None = None
+    first_step: int = 0
+    cluster: int = 1
+    skip: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceInfo:
+    """Identification and status text from the device (Hokuyo VV/II, SICK type string...)."""
+
+    fields: dict[str, str]
+    kind: str = "version"
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceWarning:
+    """Something worth telling the user that does not stop the run (soft status codes...)."""
+
+    message: str
+
+
+@dataclass(frozen=True, slots=True)
+class Rejected:
+    """A reply or frame that was dropped: bad checksum, bad length, bad status...
+
+    ``reason`` is a short stable key for counters (e.g. ``checksum``);
+    ``offset`` is the byte offset in the stream fed so far, when known.
+    """
+
+    reason: str
+    detail: str = ""
+    offset: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceFailure:
+    """The adapter cannot go on (open sequence failed, device refuses to stream)."""
+
+    message: str
+
+
+@dataclass(frozen=True, slots=True)
+class Stopped:
+    """The device acknowledged the stop command (or the adapter gave up waiting for it)."""
+
+
+Event = SensorSpec | DeviceFrame | DeviceInfo | DeviceWarning | Rejected | DeviceFailure | Stopped

@@ -1,0 +1,1 @@
+"""Sensor presets for the generic rangefinder adapter, as TOML data files."""

@@ -1,0 +1,1 @@
+"""One module per CLI subcommand; ``ranger_driver.cli`` parses and dispatches."""

@@ -1,0 +1,17 @@
+"""`ranger-driver info`: placeholder until implemented."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+HELP = "info (not implemented yet)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    print("ranger-driver info: not implemented yet", file=sys.stderr)
+    return 2
