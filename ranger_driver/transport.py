@@ -1,13 +1,124 @@
-"""Byte transports under the session runner: a pyserial port (any URL) or a recorded capture.
+"""Byte transports under the session runner: a pyserial port opened from any URL.
 
-TODO(lead): implementation in progress. Contract:
+A transport reads and writes bytes and stamps each read with its arrival
+time. Arrival times are wall-clock seconds derived from the monotonic clock
+(the epoch is read once, at open), so intervals never jump when the host
+clock is stepped; ``last_read_ns`` keeps the exact integer nanoseconds that
+a capture records, so a replay reproduces the very same float.
 
-    class Transport:
-        url: str
-        def read(self, timeout: float) -> tuple[bytes, float]   # data ('' on timeout), arrival time (s, epoch)
-        def write(self, data: bytes) -> float                    # returns the write time (s, epoch)
-        def close(self) -> None
-
-Reads raise ``EOFError`` at the end of a recorded capture and ``TransportError``
-when the port vanishes.
+Contract shared with ``ranger_driver.replay_source.ReplayTransport``:
+``read(timeout) -> (bytes, seconds)`` (empty bytes on timeout; EOFError at
+the end of a recording; TransportError when the port vanishes),
+``write(data) -> seconds``, ``close()``.
 """
+
+from __future__ import annotations
+
+import errno
+import os
+import time
+
+import serial
+
+
+class TransportError(Exception):
+    """The port cannot be opened, or vanished while in use."""
+
+    def __init__(self, url: str, message: str, *, usage: bool = False) -> None:
+        super().__init__(f"{url}: {message}")
+        self.url = url
+        #: True when retrying cannot help (no such port, permission denied): exit 2
+        self.usage = usage
+
+
+class HostClock:
+    """Wall time from the monotonic clock: epoch taken once, intervals monotonic."""
+
+    def __init__(self) -> None:
+        self._wall0 = time.time_ns()
+        self._mono0 = time.monotonic_ns()
+
+    def now_ns(self) -> int:
+        return self._wall0 + (time.monotonic_ns() - self._mono0)
+
+
+def _describe_open_error(url: str, exc: Exception) -> TransportError:
+    err = getattr(exc, "errno", None)
+    text = str(exc)
+    if (
+        err == errno.ENOENT
+        or "No such file" in text
+        or "could not open port" in text
+        and ("Errno 2]" in text)
+    ):
+        return TransportError(url, "no such port (is the device plugged in?)", usage=True)
+    if err == errno.EACCES or "Permission denied" in text or "Errno 13]" in text:
+        return TransportError(
+            url, "permission denied (add yourself to the 'dialout' group?)", usage=True
+        )
+    if "exclusively lock" in text or err == errno.EBUSY or "Errno 11]" in text:
+        return TransportError(url, "port already in use by another program", usage=True)
+    return TransportError(url, f"cannot open: {text}")
+
+
+class SerialTransport:
+    """A pyserial port: device paths, ``socket://``, ``rfc2217://``, ``loop://``..."""
+
+    def __init__(self, url: str, baud: int = 115200, *, clock: HostClock | None = None) -> None:
+        self.url = url
+        self.clock = clock or HostClock()
+        self.last_read_ns = 0
+        self.last_write_ns = 0
+        try:
+            port = serial.serial_for_url(url, baudrate=baud, timeout=0.05, do_not_open=True)
+            if hasattr(port, "exclusive") and "://" not in url:
+                port.exclusive = True
+            port.open()
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise _describe_open_error(url, exc) from exc
+        self.port = port
+
+    @property
+    def baud(self) -> int:
+        return self.port.baudrate
+
+    def set_baud(self, baud: int) -> None:
+        try:
+            self.port.baudrate = baud
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise TransportError(self.url, f"cannot set {baud} bit/s: {exc}") from exc
+
+    def read(self, timeout: float) -> tuple[bytes, float]:
+        try:
+            if self.port.timeout != timeout:
+                self.port.timeout = timeout
+            data = self.port.read(self.port.in_waiting or 1)
+            if data:
+                more = self.port.in_waiting
+                if more:
+                    data += self.port.read(more)
+        except (serial.SerialException, OSError, TypeError) as exc:
+            # TypeError: pyserial's posix read on a port closed under it
+            raise TransportError(self.url, f"read failed: {exc}") from exc
+        self.last_read_ns = self.clock.now_ns()
+        return data, self.last_read_ns / 1e9
+
+    def write(self, data: bytes) -> float:
+        try:
+            self.port.write(data)
+            self.port.flush()
+        except (serial.SerialException, OSError) as exc:
+            raise TransportError(self.url, f"write failed: {exc}") from exc
+        self.last_write_ns = self.clock.now_ns()
+        return self.last_write_ns / 1e9
+
+    def close(self) -> None:
+        try:
+            self.port.close()
+        except (serial.SerialException, OSError):
+            pass
+
+
+def port_exists(url: str) -> bool:
+    """Whether a local device path is present again (URLs with a scheme: assume yes)."""
+    return "://" in url or os.path.exists(url)

@@ -1,17 +1,148 @@
-"""`ranger-driver replay`: placeholder until implemented."""
+"""`ranger-driver replay CAPTURE -o OUT`: a recorded serial stream through the live decoding path.
+
+Reads our capture format, flexiport ``.logr`` (+ ``.logw``) logs or raw
+device->host bytes, feeds the device->host chunks with their recorded times
+to the same adapter (in passive mode: it sends nothing), assembler and log
+writer that live logging uses. The same capture gives the same log, byte for
+byte; a capture made by ``log --capture`` replays to the log that run wrote.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 
-HELP = "replay (not implemented yet)"
+from ranger_driver.assembler import ScanAssembler
+from ranger_driver.config import ConfigError, parse_config
+from ranger_driver.runsetup import add_run_arguments, make_adapter_factory, resolve_config, warn
+from ranger_driver.session import ScanPipeline, run_replay
+
+HELP = "replay a captured serial stream into a Player ranger log"
+FORMATS = ("auto", "capture", "flexiport", "raw")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("capture", help="capture file (ours, flexiport .logr, or raw bytes)")
+    parser.add_argument("--format", choices=FORMATS, default="auto", help="input format")
+    parser.add_argument(
+        "--start-time",
+        type=float,
+        default=0.0,
+        metavar="T",
+        help="epoch seconds added to relative times (flexiport, raw); default 0",
+    )
+    parser.add_argument("--scans", type=int, metavar="N", help="stop after N scans")
+    add_run_arguments(parser)
+
+
+def _config_from_capture(metadata: dict, args: argparse.Namespace):
+    """The recorded run's configuration, with this command's flags on top."""
+    table: dict = {}
+    for dotted, value in (metadata.get("config") or {}).items():
+        section, key = dotted.split(".", 1)
+        table.setdefault(section, {})[key] = value
+    recorded = parse_config(table, f"{args.capture} (recorded configuration)")
+    flagged = resolve_config(args)
+    explicit = {k: v for k, v in flagged.values.items() if k != "device.adapter"}
+    if getattr(args, "adapter", None):
+        explicit["device.adapter"] = args.adapter
+    recorded.values.update(explicit)
+    recorded.values.setdefault("device.adapter", flagged.get("device.adapter"))
+    if flagged.rangefinder is not None:
+        recorded.rangefinder = flagged.rangefinder
+    return recorded
+
+
+class _Progress:
+    """A tqdm bar on stderr for long replays; nothing when stderr is not a terminal."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.bar = None
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="B", unit_scale=True, delay=1.0, file=sys.stderr)
+
+    def wrap(self, chunks, pipeline: ScanPipeline):
+        for chunk in chunks:
+            yield chunk
+            if self.bar is not None:
+                self.bar.update(len(chunk.data))
+                self.bar.set_postfix(scans=pipeline.report.scans, refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def run(args: argparse.Namespace) -> int:
-    print("ranger-driver replay: not implemented yet", file=sys.stderr)
-    return 2
+    from ranger_driver.logwriter import LogWriteError, LogWriter
+    from ranger_driver.replay_source import open_replay
+
+    try:
+        source = open_replay(args.capture, args.format, start_time=args.start_time)
+    except FileNotFoundError:
+        warn(f"{args.capture}: no such file")
+        return 2
+    except (OSError, ValueError) as exc:
+        warn(f"{args.capture}: {exc}")
+        return 2
+    try:
+        metadata = source.metadata or {}
+        config = _config_from_capture(metadata, args) if metadata else resolve_config(args)
+        out = config.get("log.path") if args.output is None else args.output
+        if not out:
+            raise ConfigError("no output: give -o OUT")
+        make_adapter = make_adapter_factory(config, passive=True)
+    except ConfigError as exc:
+        warn(str(exc))
+        return 2
+    max_scans = args.scans if args.scans is not None else metadata.get("scans")
+    deadline = None
+    if metadata.get("duration") and metadata.get("start_ns"):
+        deadline = metadata["start_ns"] / 1e9 + metadata["duration"]
+    try:
+        writer = LogWriter(
+            sys.stdout.buffer if out == "-" else out,
+            host=config.get("log.host", 16777343),
+            robot=config.get("log.robot", 6665),
+            index=config.get("log.index", 0),
+            flush_lines=False,
+        )
+    except (OSError, LogWriteError) as exc:
+        warn(f"{out}: cannot write the log: {exc}")
+        return 2
+    pipeline = ScanPipeline(
+        ScanAssembler(config.assembly_settings()),
+        writer,
+        records=config.get("log.records", "plain"),
+        max_scans=max_scans,
+        deadline=deadline,
+    )
+    pipeline.stop_time = metadata.get("stop_ns", 0) / 1e9 or None
+    progress = _Progress(getattr(source, "total_bytes", 0) or 0, not args.quiet)
+    t0 = time.monotonic()
+    status = 0
+    try:
+        report = run_replay(progress.wrap(iter(source), pipeline), make_adapter(), pipeline)
+    except LogWriteError as exc:
+        warn(f"cannot write the log: {exc}")
+        report, status = pipeline.report, 1
+    except (OSError, ValueError) as exc:
+        warn(f"{args.capture}: {exc}")
+        report, status = pipeline.report, 1
+    finally:
+        progress.close()
+    for message in getattr(source, "warnings", []):
+        warn(f"warning: {message}")
+    try:
+        writer.close()
+    except (OSError, LogWriteError) as exc:
+        warn(f"cannot finish the log: {exc}")
+        status = 1
+    if not args.quiet:
+        elapsed = time.monotonic() - t0
+        rate = report.scans / elapsed if elapsed > 0 else 0.0
+        warn(f"{report.summary()} ({elapsed:.2f} s, {rate:.0f} scans/s)")
+    return status

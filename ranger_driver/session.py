@@ -1,0 +1,321 @@
+"""The session runner: connects a transport to an adapter and the adapter's scans to a log.
+
+It is thin on purpose. Live, it writes what the adapter wants sent, feeds
+what it reads (with arrival times), ticks the adapter when nothing comes,
+and reconnects when the port vanishes. Replay feeds recorded device->host
+chunks with their recorded times and sends nothing. Everything after the
+bytes (decoding, assembling, writing) is the same object graph in both, so
+the same bytes at the same times give the same log.
+
+Which frames are logged is decided per frame, from the frame alone:
+a frame is written while fewer than ``max_scans`` were written, its arrival
+is before ``deadline`` and no stop was requested before it arrived. That
+rule is what makes a replay of a capture stop exactly where the live run did.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from ranger_driver.assembler import ScanAssembler
+from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.events import (
+    DeviceFailure,
+    DeviceFrame,
+    DeviceInfo,
+    DeviceWarning,
+    Rejected,
+    SensorSpec,
+    Stopped,
+)
+from ranger_driver.model import Scan
+from ranger_driver.transport import TransportError
+
+
+class SessionError(Exception):
+    """The run cannot go on: the device failed, or the log cannot be written."""
+
+
+class Transport(Protocol):
+    url: str
+
+    def read(self, timeout: float) -> tuple[bytes, float]: ...
+
+    def write(self, data: bytes) -> float: ...
+
+    def close(self) -> None: ...
+
+
+class CaptureSink(Protocol):
+    def write_chunk(self, direction: str, time_ns: int, data: bytes) -> None: ...
+
+
+@dataclass
+class RunReport:
+    """What happened in a run, for the end-of-run summary and the log's closing comment."""
+
+    scans: int = 0
+    lines: int = 0
+    frames: int = 0
+    rejected: Counter = field(default_factory=Counter)
+    warnings: list[str] = field(default_factory=list)
+    reconnects: int = 0
+    bytes_in: int = 0
+    first_time: float | None = None
+    last_time: float | None = None
+    longest_gap: float = 0.0
+    info: dict[str, str] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        span = (self.last_time - self.first_time) if self.scans > 1 else 0.0
+        bad = sum(self.rejected.values())
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(self.rejected.items()))
+        text = (
+            f"scans {self.scans}, lines {self.lines}, bad replies {bad}"
+            + (f" ({reasons})" if reasons else "")
+            + f", reconnects {self.reconnects}, span {span:.3f} s,"
+            f" longest gap {self.longest_gap:.3f} s"
+        )
+        return text
+
+
+def _stderr(message: str) -> None:
+    print(f"ranger-driver: {message}", file=sys.stderr, flush=True)
+
+
+class ScanPipeline:
+    """Adapter events -> assembler -> writer, with the per-frame logging rule."""
+
+    def __init__(
+        self,
+        assembler: ScanAssembler,
+        writer,
+        *,
+        records: str = "plain",
+        max_scans: int | None = None,
+        deadline: float | None = None,
+        on_scan: Callable[[Scan], None] | None = None,
+        warn: Callable[[str], None] = _stderr,
+    ) -> None:
+        self.assembler = assembler
+        self.writer = writer
+        self.records = records
+        self.max_scans = max_scans
+        self.deadline = deadline
+        self.stop_time: float | None = None
+        self.on_scan = on_scan
+        self.warn = warn
+        self.report = RunReport()
+        self.failure: str | None = None
+        self.stopped = False
+        self._config_written = 0
+
+    @property
+    def done(self) -> bool:
+        """True once the logging rule will accept no more frames."""
+        return self.max_scans is not None and self.report.scans >= self.max_scans
+
+    def accepts(self, frame: DeviceFrame) -> bool:
+        if self.done:
+            return False
+        if self.deadline is not None and frame.arrival >= self.deadline:
+            return False
+        return self.stop_time is None or frame.arrival < self.stop_time
+
+    def handle(self, events: Iterable) -> None:
+        for event in events:
+            if isinstance(event, DeviceFrame):
+                self.report.frames += 1
+                if self.accepts(event):
+                    self._write(event)
+            elif isinstance(event, SensorSpec):
+                self.assembler.set_spec(event)
+            elif isinstance(event, Rejected):
+                self.report.rejected[event.reason] += 1
+            elif isinstance(event, DeviceWarning):
+                if event.message not in self.report.warnings:
+                    self.warn(f"warning: {event.message}")
+                self.report.warnings.append(event.message)
+            elif isinstance(event, DeviceInfo):
+                self.report.info.update(event.fields)
+            elif isinstance(event, DeviceFailure):
+                self.failure = event.message
+            elif isinstance(event, Stopped):
+                self.stopped = True
+
+    def _write(self, frame: DeviceFrame) -> None:
+        scan = self.assembler.assemble(frame)
+        geometry, config = self.assembler.geometry, self.assembler.config
+        writer = self.writer
+        if self._config_written != self.assembler.config_version:
+            if self._config_written == 0:
+                writer.write_geometry(scan.timestamp, geometry)
+            writer.write_config(scan.timestamp, config)
+            self._config_written = self.assembler.config_version
+        self.report.lines += writer.write_scan(scan, self.records, geometry, config)
+        rep = self.report
+        if rep.last_time is not None:
+            rep.longest_gap = max(rep.longest_gap, scan.timestamp - rep.last_time)
+        else:
+            rep.first_time = scan.timestamp
+        rep.last_time = scan.timestamp
+        rep.scans += 1
+        if self.on_scan is not None:
+            self.on_scan(scan)
+
+
+class LiveSession:
+    """Runs an adapter against a live transport until done, stopped, or failed.
+
+    ``open_transport`` is called to (re)open the port; ``make_adapter`` to get
+    a fresh adapter for each connection (the open sequence re-runs with the
+    same settings, so capabilities such as intensities are kept).
+    """
+
+    def __init__(
+        self,
+        open_transport: Callable[[], Transport],
+        make_adapter: Callable[[], Adapter],
+        pipeline: ScanPipeline,
+        *,
+        capture: CaptureSink | None = None,
+        reconnect: bool = True,
+        backoff: tuple[float, float] = (0.1, 2.0),
+        stop_timeout: float = 2.0,
+        read_timeout: float = 0.02,
+        warn: Callable[[str], None] = _stderr,
+    ) -> None:
+        self.open_transport = open_transport
+        self.make_adapter = make_adapter
+        self.pipeline = pipeline
+        self.capture = capture
+        self.reconnect = reconnect
+        self.backoff = backoff
+        self.stop_timeout = stop_timeout
+        self.read_timeout = read_timeout
+        self.warn = warn
+        self.stop_requested = False
+        self.transport: Transport | None = None
+        self.adapter: Adapter | None = None
+
+    def request_stop(self) -> None:
+        """Ask for a clean stop (signal handlers call this)."""
+        self.stop_requested = True
+
+    def _now(self) -> float:
+        clock = getattr(self.transport, "clock", None)
+        return clock.now_ns() / 1e9 if clock is not None else time.time()
+
+    def _send_pending(self) -> None:
+        data = self.adapter.data_to_send()
+        if data:
+            self.transport.write(data)
+            if self.capture is not None:
+                self.capture.write_chunk("w", getattr(self.transport, "last_write_ns", 0), data)
+        baud = getattr(self.adapter, "wanted_baud", None)
+        if baud and hasattr(self.transport, "set_baud") and self.transport.baud != baud:
+            self.transport.set_baud(baud)
+
+    def _connect(self) -> None:
+        self.transport = self.open_transport()
+        self.adapter = self.make_adapter()
+        self.adapter.start(self._now())
+
+    def _reconnect(self, exc: TransportError) -> bool:
+        """Back off and reopen until it works or the run's deadline passes."""
+        self.warn(f"{exc}; reconnecting")
+        if self.transport is not None:
+            self.transport.close()
+        self.transport = None
+        delay = self.backoff[0]
+        deadline = self.pipeline.deadline
+        while not self.stop_requested:
+            if deadline is not None and time.time() >= deadline:
+                return False
+            time.sleep(delay)  # back-off between attempts, not a wait for a condition
+            try:
+                self._connect()
+            except TransportError:
+                delay = min(delay * 2, self.backoff[1])
+                continue
+            self.pipeline.report.reconnects += 1
+            self.warn(f"reconnected to {self.transport.url}")
+            return True
+        return False
+
+    def run(self) -> RunReport:
+        pipeline = self.pipeline
+        self._connect()
+        stopping_since: float | None = None
+        try:
+            while True:
+                try:
+                    if stopping_since is None and (
+                        self.stop_requested or pipeline.done or pipeline.failure
+                    ):
+                        now = self._now()
+                        if pipeline.stop_time is None:
+                            pipeline.stop_time = now
+                        self.adapter.stop(now)
+                        stopping_since = now
+                    self._send_pending()
+                    data, t = self.transport.read(self.read_timeout)
+                    if data:
+                        pipeline.report.bytes_in += len(data)
+                        if self.capture is not None:
+                            self.capture.write_chunk("r", self.transport.last_read_ns, data)
+                        self.adapter.receive_data(data, t)
+                    else:
+                        self.adapter.tick(t)
+                    pipeline.handle(self.adapter.next_events())
+                except TransportError as exc:
+                    if stopping_since is not None or not self.reconnect:
+                        if stopping_since is not None:
+                            break
+                        raise SessionError(str(exc)) from exc
+                    if not self._reconnect(exc):
+                        break
+                    continue
+                if self.adapter.state in ("stopped", "failed") or pipeline.stopped:
+                    break
+                if stopping_since is not None and t - stopping_since > self.stop_timeout:
+                    self.warn("device did not acknowledge the stop command")
+                    break
+                if pipeline.deadline is not None and t >= pipeline.deadline:
+                    self.stop_requested = True
+        finally:
+            if self.transport is not None:
+                self.transport.close()
+        if pipeline.failure:
+            raise SessionError(pipeline.failure)
+        return pipeline.report
+
+    def emergency_stop(self) -> None:
+        """Best effort: send the stop command now (used when the log cannot be written)."""
+        try:
+            if self.adapter is not None and self.transport is not None:
+                self.adapter.stop(self._now())
+                self._send_pending()
+        except Exception:  # noqa: BLE001 - already failing; the original error is reported
+            pass
+
+
+def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> RunReport:
+    """Feed recorded device->host chunks (objects with .direction, .time_ns, .data)."""
+    started = False
+    for chunk in chunks:
+        if chunk.direction != "r":
+            continue
+        t = chunk.time_ns / 1e9
+        if not started:
+            adapter.start(t)
+            started = True
+        pipeline.report.bytes_in += len(chunk.data)
+        adapter.receive_data(chunk.data, t)
+        pipeline.handle(adapter.next_events())
+    return pipeline.report
