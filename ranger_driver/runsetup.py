@@ -114,8 +114,8 @@ def make_adapter_factory(config: RunConfig, *, passive: bool = False) -> Callabl
     name = config.get("device.adapter")
     settings = config.adapter_settings()
 
-    def make() -> Any:
-        return create_adapter(name, dict(settings), passive=passive)
+    def make(**extra: Any) -> Any:
+        return create_adapter(name, {**settings, **extra}, passive=passive)
 
     try:
         make()

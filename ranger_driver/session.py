@@ -65,6 +65,7 @@ class RunReport:
     rejected: Counter = field(default_factory=Counter)
     warnings: list[str] = field(default_factory=list)
     reconnects: int = 0
+    watchdog_restarts: int = 0
     bytes_in: int = 0
     first_time: float | None = None
     last_time: float | None = None
@@ -188,6 +189,7 @@ class LiveSession:
         backoff: tuple[float, float] = (0.1, 2.0),
         stop_timeout: float = 2.0,
         read_timeout: float = 0.02,
+        watchdog_periods: float = 3.0,
         warn: Callable[[str], None] = _stderr,
     ) -> None:
         self.open_transport = open_transport
@@ -198,7 +200,10 @@ class LiveSession:
         self.backoff = backoff
         self.stop_timeout = stop_timeout
         self.read_timeout = read_timeout
+        self.watchdog_periods = watchdog_periods
         self.warn = warn
+        self._last_frame = 0.0
+        self._watchdog_level = 0
         self.stop_requested = False
         self.transport: Transport | None = None
         self.adapter: Adapter | None = None
@@ -223,8 +228,46 @@ class LiveSession:
 
     def _connect(self) -> None:
         self.transport = self.open_transport()
-        self.adapter = self.make_adapter()
-        self.adapter.start(self._now())
+        self._restart_adapter()
+
+    def _restart_adapter(self, **extra) -> None:
+        self.adapter = self.make_adapter(**extra)
+        now = self._now()
+        self.adapter.start(now)
+        self._last_frame = now
+
+    def _watchdog(self, t: float, frames_before: int) -> None:
+        """No scan for ``watchdog_periods`` scan periods while streaming: restart, escalating.
+
+        Level 1 re-runs the open sequence on the same port (drain, QT, ...,
+        stream again); level 2 also asks the device to reset (Hokuyo RS);
+        level 3 reopens the port.
+        """
+        if self.pipeline.report.frames != frames_before:
+            self._last_frame = t
+            self._watchdog_level = 0
+            return
+        spec = self.pipeline.assembler.spec
+        if self.adapter.state != "streaming" or spec is None or spec.scan_rate <= 0:
+            return
+        limit = self.watchdog_periods / spec.scan_rate * (self._watchdog_level + 1)
+        if t - self._last_frame <= max(limit, 0.05):
+            return
+        self._watchdog_level += 1
+        self.pipeline.report.watchdog_restarts += 1
+        if self._watchdog_level >= 3:
+            self._watchdog_level = 0
+            raise TransportError(self.transport.url, f"no scan for {t - self._last_frame:.2f} s")
+        self.warn(
+            f"no scan for {t - self._last_frame:.2f} s: restarting the stream"
+            + (" with a device reset" if self._watchdog_level == 2 else "")
+        )
+        self.adapter.stop(t)
+        self._send_pending()
+        if self._watchdog_level == 2:
+            self._restart_adapter(reset=True)
+        else:
+            self._restart_adapter()
 
     def _reconnect(self, exc: TransportError) -> bool:
         """Back off and reopen until it works or the run's deadline passes."""
@@ -272,7 +315,10 @@ class LiveSession:
                         self.adapter.receive_data(data, t)
                     else:
                         self.adapter.tick(t)
+                    frames_before = pipeline.report.frames
                     pipeline.handle(self.adapter.next_events())
+                    if stopping_since is None:
+                        self._watchdog(t, frames_before)
                 except TransportError as exc:
                     if stopping_since is not None or not self.reconnect:
                         if stopping_since is not None:

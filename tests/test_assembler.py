@@ -19,12 +19,26 @@ from ranger_driver.assembler import (
 from ranger_driver.devices.events import DeviceFrame, SensorSpec
 
 URG = SensorSpec(
-    model="URG-04LX", unit=0.001, min_value=20, max_value=5600, steps_per_rev=1024,
-    front_step=384, first_step=44, last_step=725, scan_rate=10.0,
+    model="URG-04LX",
+    unit=0.001,
+    min_value=20,
+    max_value=5600,
+    steps_per_rev=1024,
+    front_step=384,
+    first_step=44,
+    last_step=725,
+    scan_rate=10.0,
 )
 UTM = SensorSpec(
-    model="UTM-30LX", unit=0.001, min_value=23, max_value=60000, steps_per_rev=1440,
-    front_step=540, first_step=0, last_step=1080, scan_rate=40.0,
+    model="UTM-30LX",
+    unit=0.001,
+    min_value=23,
+    max_value=60000,
+    steps_per_rev=1440,
+    front_step=540,
+    first_step=0,
+    last_step=1080,
+    scan_rate=40.0,
 )
 
 

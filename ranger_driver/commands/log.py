@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     limits.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     parser.add_argument("--baud", type=int, help="serial bit rate (ignored over USB/TCP)")
     parser.add_argument("--capture", metavar="FILE", help="record every byte to this capture")
+    parser.add_argument(
+        "--view", action="store_true", help="live view on stderr (when it is a terminal)"
+    )
     parser.add_argument("--no-reconnect", action="store_true", help="fail when the port vanishes")
     parser.add_argument(
         "--fsync", type=float, metavar="S", help="fsync the log every S seconds (default: never)"
@@ -133,6 +136,11 @@ def run(args: argparse.Namespace) -> int:
         max_scans=args.scans,
         deadline=deadline,
     )
+    if args.view:
+        from ranger_driver.liveview import LiveView
+
+        view = LiveView()
+        pipeline.on_scan = lambda scan: view.update(scan, pipeline.report)
     first = [transport]
 
     def reopen() -> SerialTransport:
