@@ -45,7 +45,9 @@ class AssemblySettings:
     min_range: float | None = None
     max_range: float | None = None
     frequency: float | None = None
-    latency: float = 0.0
+    #: seconds from the device timestamp's event to the earliest possible arrival; None = the
+    #: time the device needs to finish the revolution (it sends a scan only once step D is done)
+    latency: float | None = None
 
     def __post_init__(self) -> None:
         if self.invalid not in INVALID_POLICIES:
@@ -152,10 +154,14 @@ class ScanAssembler:
         if self.settings.timestamps == "host" or frame.device_time is None:
             return frame.arrival
         spec = self.spec
-        t = self.clock.update(frame.device_time, frame.arrival) - self.settings.latency
+        t = self.clock.update(frame.device_time, frame.arrival)
+        latency = self.settings.latency
         if spec.steps_per_rev and spec.scan_rate > 0:
+            if latency is None:
+                step_d = int(spec.extra.get("step_d", spec.last_step))
+                latency = step_time_offset(step_d + 1, spec.steps_per_rev, spec.scan_rate)
             t += step_time_offset(frame.first_step, spec.steps_per_rev, spec.scan_rate)
-        return t
+        return t - (latency or 0.0)
 
     def assemble(self, frame: DeviceFrame) -> Scan:
         """One frame -> one Scan (ranges in metres, policy applied, inverted if mounted so)."""

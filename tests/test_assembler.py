@@ -180,9 +180,11 @@ def test_host_mode_stamps_with_arrival_and_device_mode_with_the_clock():
         dev.assemble(frame([1], arrival=1000.0 + 0.025 * k + 0.004, dt=5000 + 25 * k)).timestamp
         for k in range(200)
     ]
-    # device clock is perfect here: the stamps are evenly spaced, and before the arrivals
+    # device clock is perfect here: the stamps are evenly spaced, and they are the arrival
+    # less the time the device needed to finish the revolution (steps 0..1080 of 1440 at 40 Hz)
     assert np.allclose(np.diff(stamps), 0.025, atol=1e-3)
-    assert abs(stamps[-1] - (1000.0 + 0.025 * 199 + 0.004)) < 1e-3
+    finish = 1081 / (1440 * 40.0)
+    assert abs(stamps[-1] - (1000.0 + 0.025 * 199 + 0.004 - finish)) < 1e-3
 
 
 def test_bad_settings_are_named():

@@ -64,11 +64,11 @@ class _Progress:
 
             self.bar = tqdm(total=total, unit="B", unit_scale=True, delay=1.0, file=sys.stderr)
 
-    def wrap(self, chunks, pipeline: ScanPipeline):
-        for chunk in chunks:
+    def wrap(self, source, pipeline: ScanPipeline):
+        for chunk in source:
             yield chunk
             if self.bar is not None:
-                self.bar.update(len(chunk.data))
+                self.bar.update(source.bytes_done - self.bar.n)
                 self.bar.set_postfix(scans=pipeline.report.scans, refresh=False)
 
     def close(self) -> None:
@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     status = 0
     try:
-        report = run_replay(progress.wrap(iter(source), pipeline), make_adapter(), pipeline)
+        report = run_replay(progress.wrap(source, pipeline), make_adapter(), pipeline)
     except LogWriteError as exc:
         warn(f"cannot write the log: {exc}")
         report, status = pipeline.report, 1

@@ -1,0 +1,163 @@
+"""Accuracy and cost of the device-clock filter (ranger_driver.clock) on synthetic scans.
+
+Simulates a scanner whose ms counter runs ``ppm`` fast, with uniform arrival latency, and compares
+two ways of stamping each scan against the truth (host time of step 0 + minimum latency):
+
+* device: ``DeviceClock.update(device_ts, arrival)`` (the ``--timestamps device`` mode);
+* host:   the arrival time itself (``--timestamps host``).
+
+Scenarios: the issue-7 acceptance run (100 ppm, 0-8 ms, 2 min at 40 Hz, 10 s warm-up), a
+URG-04LX-like 1500 ppm at 10 Hz, a 24-bit wrap 5 s in, a +70 ms and a -70 ms host clock step at
+half-way, a device reset (RS) half-way, and a mirror locked to the clock crystal (every revolution
+exactly 25 device ms, so the sub-ms phase never changes). Step scenarios also print how long
+after the event the error was last above 1.5 ms, and the figures from 3 s after it. Then times
+``update``: mean and p99 microseconds per call (target < 20 us).
+
+    /work/venv/bin/python bench/bench_clock.py [--seeds N] [--seconds S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ranger_driver.clock import DeviceClock
+
+WRAP = 1 << 24
+T0 = 1_765_000_000.0
+WARM_UP = 10.0
+LIMIT_MS = 1.5
+
+
+@dataclass
+class Scenario:
+    name: str
+    hz: float = 40.0
+    ppm: float = 100.0
+    start_ms: float = 500_000.25
+    step: float = 0.0
+    reset: bool = False
+    event: bool = False  # the step or reset happens half-way through the run
+    locked: bool = False  # mirror on the clock's crystal: whole-ms revolutions, fixed sub-ms phase
+
+
+SCENARIOS = [
+    Scenario("acceptance 100 ppm 40 Hz"),
+    Scenario("URG-04LX 1500 ppm 10 Hz", hz=10.0, ppm=1500.0),
+    Scenario("24-bit wrap 5 s in", start_ms=WRAP - 5000.0),
+    Scenario("host step +70 ms mid-run", step=0.07, event=True),
+    Scenario("host step -70 ms mid-run", step=-0.07, event=True),
+    Scenario("host step +70 ms, 10 Hz", hz=10.0, ppm=1500.0, step=0.07, event=True),
+    Scenario("device reset mid-run", reset=True, event=True),
+    Scenario("crystal-locked mirror", locked=True),
+]
+
+
+def simulate(sc: Scenario, seconds: float, seed: int) -> tuple[np.ndarray, ...]:
+    """(true seconds, raw device ts, arrival, truth) for one run."""
+    event_at = seconds / 2
+    rng = np.random.default_rng(seed)
+    n = int(seconds * sc.hz)
+    if sc.locked:
+        rel = np.arange(n) / sc.hz / (1 + sc.ppm * 1e-6)
+    else:
+        rel = np.arange(n) / sc.hz + rng.normal(0.0, 50e-6, n)
+    dev_ms = sc.start_ms + rel * 1000.0 * (1 + sc.ppm * 1e-6)
+    if sc.reset and sc.event:
+        after = rel >= event_at
+        dev_ms[after] = 30.0 + (rel[after] - event_at) * 1000.0 * (1 + sc.ppm * 1e-6)
+    raw = np.floor(dev_ms).astype(np.int64) % WRAP
+    wall = T0 + rel
+    if sc.step and sc.event:
+        wall = wall + np.where(rel >= event_at, sc.step, 0.0)
+    arrival = wall + rng.uniform(0.0, 0.008, n)
+    return rel, raw, arrival, wall
+
+
+def run_filter(raw: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+    clock = DeviceClock()
+    update = clock.update
+    return np.array([update(r, a) for r, a in zip(raw.tolist(), arrival.tolist(), strict=True)])
+
+
+def figures(err_ms: np.ndarray) -> tuple[float, float, float]:
+    a = np.abs(err_ms)
+    return float(a.mean()), float(np.percentile(a, 99)), float(a.max())
+
+
+def accuracy(seconds: float, seeds: int) -> None:
+    print(f"accuracy: |stamp - truth| in ms after {WARM_UP:.0f} s warm-up, {seeds} seed(s) pooled")
+    print(f"{'scenario':<28} {'mode':<7} {'mean':>7} {'p99':>7} {'max':>8}  notes")
+    for sc in SCENARIOS:
+        dev_err, host_err, tail_err, recoveries = [], [], [], []
+        for seed in range(seeds):
+            rel, raw, arrival, truth = simulate(sc, seconds, seed)
+            keep = rel >= WARM_UP
+            err = (run_filter(raw, arrival) - truth) * 1e3
+            dev_err.append(err[keep])
+            host_err.append(((arrival - truth) * 1e3)[keep])
+            if sc.event:
+                event_at = seconds / 2
+                bad = np.nonzero((np.abs(err) > LIMIT_MS) & (rel >= event_at))[0]
+                recoveries.append(rel[bad[-1]] - event_at if len(bad) else 0.0)
+                tail_err.append(err[rel >= event_at + 3.0])
+        dev = figures(np.concatenate(dev_err))
+        host = figures(np.concatenate(host_err))
+        note = ""
+        if recoveries:
+            tail = figures(np.concatenate(tail_err))
+            note = (
+                f"last >{LIMIT_MS} ms at +{max(recoveries):.2f} s; from +3 s: "
+                f"mean {tail[0]:.3f} p99 {tail[1]:.3f} max {tail[2]:.3f}"
+            )
+        print(f"{sc.name:<28} {'device':<7} {dev[0]:7.3f} {dev[1]:7.3f} {dev[2]:8.3f}  {note}")
+        print(f"{'':<28} {'host':<7} {host[0]:7.3f} {host[1]:7.3f} {host[2]:8.3f}")
+
+
+def speed(seconds: float, repeats: int = 5) -> None:
+    """Per-call cost of update(): best of ``repeats`` runs, since other load only adds time."""
+    _, raw, arrival, _ = simulate(SCENARIOS[0], seconds, 0)
+    pairs = list(zip(raw.tolist(), arrival.tolist(), strict=True))
+    clock_ns = time.perf_counter_ns
+    best: np.ndarray | None = None
+    loop_us = []
+    for _ in range(repeats):
+        update = DeviceClock().update
+        per_call = np.empty(len(pairs))
+        for i, (r, a) in enumerate(pairs):
+            t = clock_ns()
+            update(r, a)
+            per_call[i] = clock_ns() - t
+        per_call /= 1e3
+        if best is None or per_call.mean() < best.mean():
+            best = per_call
+        update = DeviceClock().update
+        start = time.perf_counter()
+        for r, a in pairs:
+            update(r, a)
+        loop_us.append((time.perf_counter() - start) / len(pairs) * 1e6)
+    assert best is not None
+    print(
+        f"\nupdate() cost, {len(pairs)} calls, best of {repeats}: mean {best.mean():.1f} us, "
+        f"median {np.median(best):.1f} us, p99 {np.percentile(best, 99):.1f} us (the once-a-second"
+        f" drift refit), max {best.max():.1f} us; plain loop {min(loop_us):.1f} us/update "
+        "(target < 20)"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=5, help="runs per scenario (default 5)")
+    parser.add_argument("--seconds", type=float, default=120.0, help="run length (default 120)")
+    args = parser.parse_args()
+    if args.seconds < 30.0 or args.seeds < 1:
+        parser.error("need --seconds >= 30 (warm-up, then events half-way) and --seeds >= 1")
+    accuracy(args.seconds, args.seeds)
+    speed(args.seconds)
+
+
+if __name__ == "__main__":
+    main()

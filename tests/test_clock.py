@@ -1,0 +1,479 @@
+"""Tests for ranger_driver.clock: counter unwrapping and the passive device-to-host clock filter.
+
+Scenarios are synthetic and seeded: a device whose millisecond counter runs ``ppm`` fast, scans
+whose step 0 happens at known host times, arrivals delayed by a random latency, and optionally a
+step of the host wall clock, a device clock reset or late outliers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ranger_driver.clock import DeviceClock, step_time_offset
+
+WRAP = 1 << 24
+T0 = 1_765_000_000.0  # an epoch in December 2025
+
+
+@dataclass
+class Run:
+    rel: np.ndarray  # true seconds since the start
+    raw: np.ndarray  # 24-bit device timestamps
+    arrival: np.ndarray  # host wall time of arrival
+    truth: np.ndarray  # host wall time of the event + minimum latency
+
+
+def simulate(
+    *,
+    seconds: float = 120.0,
+    hz: float = 40.0,
+    ppm: float = 100.0,
+    latency: tuple[float, float] = (0.0, 0.008),
+    start_ms: float = 500_000.25,
+    step_at: float | None = None,
+    step: float = 0.0,
+    reset_at: float | None = None,
+    seed: int = 0,
+    motor_jitter: float = 50e-6,
+    locked: bool = False,
+) -> Run:
+    rng = np.random.default_rng(seed)
+    n = int(seconds * hz)
+    if locked:
+        # Mirror on the clock's crystal: every revolution is exactly 1000/hz device ms.
+        rel = np.arange(n) / hz / (1 + ppm * 1e-6)
+    else:
+        rel = np.arange(n) / hz + rng.normal(0.0, motor_jitter, n)
+    dev_ms = start_ms + rel * 1000.0 * (1 + ppm * 1e-6)
+    if reset_at is not None:
+        after = rel >= reset_at
+        dev_ms[after] = 30.0 + (rel[after] - reset_at) * 1000.0 * (1 + ppm * 1e-6)
+    raw = np.floor(dev_ms).astype(np.int64) % WRAP
+    wall = T0 + rel
+    if step_at is not None:
+        wall = wall + np.where(rel >= step_at, step, 0.0)
+    lo, hi = latency
+    arrival = wall + rng.uniform(lo, hi, n)
+    return Run(rel=rel, raw=raw, arrival=arrival, truth=wall + lo)
+
+
+def feed(clock: DeviceClock, run: Run) -> np.ndarray:
+    return np.array(
+        [clock.update(r, a) for r, a in zip(run.raw.tolist(), run.arrival.tolist(), strict=True)]
+    )
+
+
+def abs_ms(err: np.ndarray) -> np.ndarray:
+    return np.abs(err) * 1e3
+
+
+# ------------------------------------------------------------------------- accuracy
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_acceptance_100ppm_40hz(seed: int) -> None:
+    run = simulate(seed=seed)
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)[run.rel >= 10.0]
+    host_err = abs_ms(run.arrival - run.truth)[run.rel >= 10.0]
+    assert np.percentile(err, 99) <= 1.5
+    assert err.mean() <= 0.6
+    # The filter is the point: arrival stamps are several times worse.
+    assert np.percentile(host_err, 99) > 4 * np.percentile(err, 99)
+    assert clock.reanchors == 0 and clock.resets == 0
+    assert clock.rate == pytest.approx(1 / (1 + 100e-6), abs=30e-6)
+
+
+@pytest.mark.parametrize("ppm", [1500.0, -1500.0])
+def test_urg04lx_drift_at_10hz(ppm: float) -> None:
+    run = simulate(hz=10.0, ppm=ppm, seed=3)
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)[run.rel >= 10.0]
+    assert np.percentile(err, 99) <= 1.5
+    assert err.mean() <= 0.6
+    assert clock.rate == pytest.approx(1 / (1 + ppm * 1e-6), abs=50e-6)
+
+
+def test_constant_minimum_latency_is_in_the_stamp_until_subtracted() -> None:
+    run = simulate(latency=(0.004, 0.012), seed=4)
+    raw_stamps = feed(DeviceClock(), run)
+    # truth includes the 4 ms floor; the event itself was 4 ms earlier
+    assert np.median(raw_stamps - (run.truth - 0.004)) == pytest.approx(0.004, abs=0.0006)
+    corrected = feed(DeviceClock(latency=0.004), run)
+    err = abs_ms(corrected - (run.truth - 0.004))[run.rel >= 10.0]
+    assert np.percentile(err, 99) <= 1.5
+
+
+def test_late_outliers_do_not_pull_the_estimate() -> None:
+    run = simulate(seed=5)
+    rng = np.random.default_rng(55)
+    late = rng.random(len(run.arrival)) < 0.05
+    run.arrival[late] += rng.uniform(0.05, 0.5, late.sum())
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)[run.rel >= 10.0]
+    assert np.percentile(err, 99) <= 1.5
+    assert err.mean() <= 0.6
+
+
+def test_stall_then_burst_leaves_no_lasting_error() -> None:
+    run = simulate(seed=6)
+    # 1.5 s of scans held up in the host, then delivered back to back
+    held = (run.rel >= 50.0) & (run.rel < 51.5)
+    run.arrival[held] = T0 + 51.5 + np.arange(held.sum()) * 1e-4
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)
+    assert clock.reanchors == 0  # a backlog is not a step, however late
+    assert err[run.rel >= 10.0].max() <= 1.5
+
+
+def test_replay_reproduces_live_stamps() -> None:
+    run = simulate(seed=7, step_at=40.0, step=0.07)
+    assert np.array_equal(feed(DeviceClock(), run), feed(DeviceClock(), run))
+
+
+def test_fallback_before_the_drift_is_known() -> None:
+    clock = DeviceClock(tick_phase=0.0)
+    assert clock.offset is None
+    first = clock.update(1000, T0 + 0.005)
+    assert first == pytest.approx(T0 + 0.005)
+    # the earliest arrival relative to the device clock wins; rate stays 1 until fitted
+    clock.update(1025, T0 + 0.025 + 0.001)
+    clock.update(1050, T0 + 0.050 + 0.006)
+    assert not clock.rate_known and clock.rate == 1.0
+    assert clock.to_host(1100) == pytest.approx(T0 + 0.1 + 0.001)
+    assert clock.samples == 3
+
+
+# ------------------------------------------------------------------------- wrap, steps, resets
+
+
+def test_wrap_is_seamless() -> None:
+    run = simulate(start_ms=WRAP - 5000.0, seed=8)
+    assert (np.diff(run.raw) < 0).sum() == 1  # the counter really wraps once, 5 s in
+    clock = DeviceClock()
+    stamps = feed(clock, run)
+    assert clock.resets == 0 and clock.reanchors == 0
+    # no jump: consecutive stamps are as far apart as the events (within the latency spread)
+    assert np.abs(np.diff(stamps) - np.diff(run.truth)).max() < 0.002
+    err = abs_ms(stamps - run.truth)[run.rel >= 10.0]
+    assert np.percentile(err, 99) <= 1.5
+    assert err.mean() <= 0.6
+
+
+def test_wrap_during_warm_up_then_accuracy_holds() -> None:
+    run = simulate(start_ms=WRAP - 3000.0, hz=10.0, ppm=1500.0, seed=9)
+    err = abs_ms(feed(DeviceClock(), run) - run.truth)[run.rel >= 10.0]
+    assert np.percentile(err, 99) <= 1.5
+
+
+@pytest.mark.parametrize(
+    ("hz", "step", "within"),
+    [
+        (40.0, 0.07, 1.0),
+        (40.0, -0.07, 1.0),
+        (10.0, 0.07, 2.0),
+        (40.0, 0.01, 3.0),  # within the latency spread's reach: the slow rule
+        (40.0, 5.0, 1.0),
+    ],
+)
+def test_host_clock_step_is_absorbed_within_seconds(hz: float, step: float, within: float) -> None:
+    run = simulate(hz=hz, step_at=60.0, step=step, seed=10)
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)
+    assert clock.reanchors >= 1
+    assert clock.last_discontinuity == ("host clock forward" if step > 0 else "host clock back")
+    assert err[run.rel >= 60.0 + within].max() <= 1.5  # back under 1.5 ms, and stays
+    assert err[(run.rel >= 10.0) & (run.rel < 60.0)].max() <= 1.5
+    # the drift estimate survives the re-anchoring
+    assert clock.rate == pytest.approx(1 / (1 + 100e-6), abs=30e-6)
+
+
+def test_late_arrivals_just_before_a_step_do_not_anchor_it() -> None:
+    run = simulate(step_at=60.0, step=0.01, seed=10)
+    before = np.nonzero(run.rel < 60.0)[0][-3:]
+    run.arrival[before] = run.truth[before] + 0.0079  # the run of late points starts early
+    err = abs_ms(feed(DeviceClock(), run) - run.truth)
+    assert err[run.rel >= 63.0].max() <= 1.5
+
+
+def test_latency_plateau_shorter_than_detection_is_not_a_step() -> None:
+    run = simulate(seed=20)
+    plateau = (run.rel >= 40.0) & (run.rel < 41.5)
+    run.arrival[plateau] += 0.010
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)
+    assert clock.reanchors == 0
+    assert err[run.rel >= 10.0].max() <= 1.5
+
+
+def test_small_backward_step_is_absorbed() -> None:
+    run = simulate(step_at=60.0, step=-0.003, seed=11)
+    err = abs_ms(feed(DeviceClock(), run) - run.truth)
+    assert err[run.rel >= 63.0].max() <= 1.5
+
+
+def test_device_reset_re_anchors_without_a_jump() -> None:
+    run = simulate(reset_at=60.0, seed=12)
+    clock = DeviceClock()
+    stamps = feed(clock, run)
+    assert clock.resets == 1 and clock.last_discontinuity == "device reset"
+    err = abs_ms(stamps - run.truth)
+    assert err[run.rel >= 10.0].max() <= 10.0  # never a wild stamp, even at the reset
+    assert err[run.rel >= 63.0].max() <= 1.5
+
+
+def test_announced_reset() -> None:
+    run = simulate(seconds=60.0, seed=13)
+    clock = DeviceClock()
+    feed(clock, run)
+    clock.reset()
+    assert clock.resets == 1
+    # the device counts again from 0 after RS; the drift estimate is kept
+    rate = clock.rate
+    later = simulate(seconds=20.0, start_ms=40.0, seed=14)
+    later.arrival += 70.0
+    later.truth += 70.0
+    err = abs_ms(feed(clock, later) - later.truth)
+    assert clock.resets == 1
+    assert clock.rate == pytest.approx(rate, abs=30e-6)
+    assert err[later.rel >= 3.0].max() <= 1.5
+
+
+def test_phase_locked_stamps_are_recognised() -> None:
+    run = simulate(locked=True, seed=15)
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)[run.rel >= 10.0]
+    assert clock.tick_phase == 0.0
+    assert err.mean() <= 0.2
+    # 100 ppm at 25 ms per scan moves the phase by 1/400 tick per scan: a wrap of the phase
+    # (a 24 or 26 ms step) shows within 10 s
+    unlocked = DeviceClock()
+    feed(unlocked, simulate(seconds=20.0, seed=15))
+    assert unlocked.tick_phase == 0.5
+
+
+# ------------------------------------------------------------------------- unwrap
+
+
+def test_unwrap_rules() -> None:
+    clock = DeviceClock()
+    assert clock.unwrap(WRAP - 2) == WRAP - 2
+    assert clock.unwrap(3) == WRAP + 3  # forward across the wrap
+    assert clock.unwrap(WRAP - 1) == WRAP - 1  # 4 ticks back, across the wrap: jitter
+    assert clock.unwrap(10) == WRAP + 10
+    assert clock.resets == 0
+    assert clock.unwrap(5_000_000) == WRAP + 5_000_000  # forward gap without a wrap is kept
+    assert clock.unwrap(4_000_000) == 4_000_000  # far back: a reset
+    assert clock.resets == 1
+    assert clock.unwrap(12_000_000) == 12_000_000
+    # a "wrap" after 79 minutes is a counter restarting from 0
+    assert clock.unwrap(50) == 50
+    assert clock.resets == 2
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    start=st.integers(0, WRAP - 1),
+    steps=st.lists(st.integers(-1000, 60_000), min_size=1, max_size=300),
+)
+def test_unwrap_recovers_the_true_count(start: int, steps: list[int]) -> None:
+    clock = DeviceClock()
+    base = clock.unwrap(start)
+    true = start
+    for step in steps:
+        true += step
+        if true < 0:  # a counter never goes below zero
+            true -= step
+            continue
+        assert clock.unwrap(true % WRAP) - base == true - start
+    assert clock.resets == 0
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    start=st.integers(0, 255),
+    steps=st.lists(st.integers(-9, 100), min_size=1, max_size=200),
+)
+def test_unwrap_small_counter_many_wraps(start: int, steps: list[int]) -> None:
+    clock = DeviceClock(tick=1.0, wrap_bits=8, max_gap=100.0, max_backward=9.0)
+    base = clock.unwrap(start)
+    true = start
+    for step in steps:
+        if true + step < 0:
+            continue
+        true += step
+        assert clock.unwrap(true % 256) - base == true - start
+
+
+def test_bad_counter_values() -> None:
+    clock = DeviceClock()
+    for bad in (-1, WRAP, 2.5, "12", None):
+        with pytest.raises(ValueError):
+            clock.update(bad, T0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError):
+        clock.unwrap(WRAP)
+
+
+# ------------------------------------------------------------------------- garbage
+
+
+def _valid(raw: int, arrival: float) -> bool:
+    return 0 <= raw < WRAP and math.isfinite(arrival) and abs(arrival) <= 1e12
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.one_of(st.integers(0, WRAP - 1), st.integers(-(2**70), 2**70)),
+            st.one_of(
+                st.floats(T0 - 10.0, T0 + 10.0),
+                st.floats(allow_nan=True, allow_infinity=True),
+            ),
+        ),
+        max_size=80,
+    )
+)
+def test_garbage_never_crashes(pairs: list[tuple[int, float]]) -> None:
+    clock = DeviceClock()
+    for raw, arrival in pairs:
+        if _valid(raw, arrival):
+            assert math.isfinite(clock.update(raw, arrival))
+            assert math.isfinite(clock.to_host(raw))
+        else:
+            with pytest.raises(ValueError):
+                clock.update(raw, arrival)
+    assert clock.samples == sum(_valid(r, a) for r, a in pairs)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, WRAP - 1),
+            st.floats(T0 - 1e4, T0 + 1e4),
+            st.floats(0.0, 0.5),
+            st.booleans(),
+        ),
+        max_size=60,
+    )
+)
+def test_garbage_with_calibration_and_resets(pairs: list[tuple[int, float, float, bool]]) -> None:
+    clock = DeviceClock()
+    for raw, arrival, rtt, calibrate in pairs:
+        if calibrate:
+            clock.add_calibration(raw, arrival, arrival + rtt)
+        else:
+            assert math.isfinite(clock.update(raw, arrival))
+        latency = clock.calibrated_latency
+        assert latency is None or math.isfinite(latency)
+        assert clock.offset is None or math.isfinite(clock.offset)
+
+
+def test_non_finite_arrival_is_a_value_error() -> None:
+    clock = DeviceClock()
+    for bad in (math.nan, math.inf, -math.inf, 1e300, "soon"):
+        with pytest.raises(ValueError):
+            clock.update(1, bad)  # type: ignore[arg-type]
+    assert clock.samples == 0
+
+
+# ------------------------------------------------------------------------- to_host, calibration
+
+
+def test_to_host_does_not_update() -> None:
+    clock = DeviceClock()
+    with pytest.raises(ValueError):
+        clock.to_host(5)
+    run = simulate(seconds=20.0, seed=16)
+    stamps = feed(clock, run)
+    state = (clock.samples, clock.offset, clock.rate, clock.resets)
+    assert clock.to_host(int(run.raw[-1])) == stamps[-1]
+    ahead = clock.to_host(int(run.raw[-1]) + 1000)
+    assert ahead - stamps[-1] == pytest.approx(1.0 * clock.rate)
+    assert (clock.samples, clock.offset, clock.rate, clock.resets) == state
+    with pytest.raises(ValueError):
+        clock.to_host(0)  # would be a reset
+
+
+def test_offset_and_rate_describe_the_mapping() -> None:
+    clock = DeviceClock()
+    run = simulate(seconds=30.0, seed=17)
+    stamps = feed(clock, run)
+    assert clock.offset is not None
+    t = clock.unwrap(int(run.raw[-1])) * clock.tick
+    assert clock.offset + clock.rate * t == pytest.approx(stamps[-1], abs=1e-6)
+
+
+def test_tm_calibration_measures_the_minimum_latency() -> None:
+    rng = np.random.default_rng(18)
+    clock = DeviceClock()
+    assert clock.calibrated_latency is None
+    start_ms, ppm = 500_000.25, 100.0
+    # TM1 burst before scanning: each answer read somewhere inside a 1-2 ms round trip
+    for i in range(10):
+        t_sent = T0 - 1.0 + 0.01 * i
+        rtt = rng.uniform(0.001, 0.002)
+        t_read = t_sent + rng.uniform(0.3, 0.7) * rtt
+        dev = math.floor(start_ms + (t_read - T0) * 1000 * (1 + ppm * 1e-6))
+        clock.add_calibration(dev, t_sent, t_sent + rtt)
+    assert clock.calibrated_latency is None  # no scans yet
+    # before any scan, mapping comes from the calibration: the true time
+    dev0 = math.floor(start_ms)
+    assert clock.to_host(dev0) == pytest.approx(T0, abs=0.0015)
+    run = simulate(seconds=30.0, latency=(0.005, 0.013), start_ms=start_ms, ppm=ppm, seed=19)
+    feed(clock, run)
+    latency = clock.calibrated_latency
+    assert latency == pytest.approx(0.005, abs=0.001)
+    clock.latency = latency
+    err = abs_ms(clock.to_host(int(run.raw[-1])) - (run.truth[-1] - 0.005))
+    assert err <= 1.5
+    clock.reset()
+    assert clock.calibrated_latency is None  # calibration belonged to the old epoch
+
+
+def test_calibration_input_checks() -> None:
+    clock = DeviceClock()
+    with pytest.raises(ValueError):
+        clock.add_calibration(5, T0 + 1.0, T0)
+    with pytest.raises(ValueError):
+        clock.add_calibration(5, math.nan, T0)
+    with pytest.raises(ValueError):
+        clock.add_calibration(WRAP, T0, T0)
+
+
+# ------------------------------------------------------------------------- helpers, config
+
+
+def test_step_time_offset() -> None:
+    # URG-04LX: ARES 1024, 600 rpm; first returned step 44 (AMIN)
+    assert step_time_offset(44, 1024, 10.0) == pytest.approx(44 / 10240)
+    # UTM-30LX: ARES 1440, 2400 rpm
+    assert step_time_offset(540, 1440, 40.0) == pytest.approx(0.009375)
+    assert step_time_offset(0, 1440, 40.0) == 0.0
+    for args in ((-1, 1024, 10.0), (44, 0, 10.0), (44, 1024, 0.0), (44, 1024, math.nan)):
+        with pytest.raises(ValueError):
+            step_time_offset(*args)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"tick": 0.0},
+        {"wrap_bits": 1},
+        {"window": -1.0},
+        {"tick_phase": 2.0},
+        {"latency": math.nan},
+        {"detect_samples": 0},
+        {"max_gap": 1e9},
+    ],
+)
+def test_bad_configuration(kwargs: dict) -> None:
+    with pytest.raises(ValueError):
+        DeviceClock(**kwargs)
