@@ -1,0 +1,225 @@
+"""Generic single-beam serial rangefinder adapter (sans-I/O), driven by a frame description.
+
+One adapter serves every sensor whose frames ``devices/frame_spec.py`` can
+describe: the built-in presets (``devices/presets/*.toml``) or a user's
+``[rangefinder]`` TOML table. The frame engine lives in ``devices/frames.py``.
+
+Events: ``SensorSpec`` once at ``start``, then one ``DeviceFrame`` per frame
+(``values`` = [raw distance], ``intensities`` = [strength] when the sensor
+sends one) and ``Rejected`` per bad candidate (``checksum``, ``sequence``,
+``format``, ``length``).
+
+Invalid markers: a reading the sensor flags as "no reading" (weak or
+saturated strength, 0xFFFF too far, <= 300 too near, a negative ASCII
+number...) is reported as raw value 0. ``SensorSpec.min_value`` is always at
+least 1, so the assembler's invalid-value policy sees every marker as below
+range. ``RangefinderAdapter.invalid_counts`` says which marker it was.
+Readings above ``max_value`` that are not markers are passed on unchanged.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.events import DeviceFrame, SensorSpec, Stopped
+from ranger_driver.devices.frame_spec import FrameSpec, FrameSpecError, load_frame_spec, with_range
+from ranger_driver.devices.frames import (
+    Batch,
+    clean_value,
+    encode_frame,
+    invalid_reason,
+    make_decoder,
+)
+
+__all__ = [
+    "FrameSpec",
+    "FrameSpecError",
+    "RangefinderAdapter",
+    "create",
+    "encode_frame",
+    "invalid_reason",
+    "clean_value",
+    "list_presets",
+    "load_frame_spec",
+    "load_preset",
+    "load_preset_table",
+    "spec_from_settings",
+]
+
+PRESET_PACKAGE = "ranger_driver.devices.presets"
+
+
+def list_presets() -> list[str]:
+    """Names of the built-in presets, sorted."""
+    files = resources.files(PRESET_PACKAGE).iterdir()
+    return sorted(f.name[: -len(".toml")] for f in files if f.name.endswith(".toml"))
+
+
+def load_preset_table(name: str) -> dict[str, Any]:
+    """The raw ``[rangefinder]`` table of preset ``name``; KeyError lists the known presets."""
+    known = list_presets()
+    if name not in known:
+        raise KeyError(f"unknown rangefinder preset {name!r} (known: {', '.join(known)})")
+    text = resources.files(PRESET_PACKAGE).joinpath(f"{name}.toml").read_text(encoding="utf-8")
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise FrameSpecError(f"presets/{name}.toml", "toml", str(exc)) from None
+    table = doc.get("rangefinder")
+    if not isinstance(table, dict):
+        raise FrameSpecError(f"presets/{name}.toml", "rangefinder", "missing table")
+    return table
+
+
+def load_preset(name: str) -> FrameSpec:
+    """The FrameSpec of a built-in preset (``model`` = the preset name)."""
+    return load_frame_spec(load_preset_table(name), f"presets/{name}.toml", model=name)
+
+
+def spec_from_settings(settings: dict[str, Any]) -> FrameSpec:
+    """Build the FrameSpec an adapter settings dict asks for (see ``create``)."""
+    preset = settings.get("preset")
+    custom = settings.get("rangefinder")
+    source = str(settings.get("source", "settings"))
+    if preset is None and custom is None:
+        raise ValueError("rangefinder settings need 'preset' or a 'rangefinder' table")
+    if custom is not None and not isinstance(custom, dict):
+        raise FrameSpecError(source, "rangefinder", "expected a table")
+    if preset is not None:
+        table = dict(load_preset_table(str(preset)))
+        table.update(custom or {})  # a custom table may override single preset keys
+        spec = load_frame_spec(
+            table, source if custom else f"presets/{preset}.toml", model=str(preset)
+        )
+    else:
+        spec = load_frame_spec(custom, source)  # type: ignore[arg-type]
+    if settings.get("min_range") is not None or settings.get("max_range") is not None:
+        spec = with_range(spec, settings.get("min_range"), settings.get("max_range"))
+    return spec
+
+
+class RangefinderAdapter(Adapter):
+    """Streams one DeviceFrame per rangefinder frame; polls sensors that need it."""
+
+    name = "rangefinder"
+
+    def __init__(
+        self,
+        spec: FrameSpec,
+        *,
+        passive: bool = False,
+        poll_interval: float | None = None,
+        vector_threshold: int = 2048,
+    ) -> None:
+        super().__init__(passive=passive)
+        self.spec = spec
+        self.decoder = make_decoder(spec, vector_threshold=vector_threshold)
+        interval = poll_interval or spec.poll_interval
+        if interval is None and spec.frequency:
+            interval = 1.0 / spec.frequency
+        self.poll_interval = interval or 0.1
+        self._next_poll: float | None = None
+        self._state = "opening"
+        self._has_strength = spec.has_strength
+        #: frames decoded, and counts of invalid markers by reason / rejects by reason
+        self.frames = 0
+        self.invalid_counts: dict[str, int] = {}
+        self.reject_counts: dict[str, int] = {}
+
+    @property
+    def state(self) -> str:
+        return self._state
+
+    def sensor_spec(self) -> SensorSpec:
+        s = self.spec
+        extra = {"frame": s.frame, "source": s.source}
+        if s.name:
+            extra["sensor"] = s.name
+        if s.baud:
+            extra["baud"] = str(s.baud)
+        return SensorSpec(
+            model=s.model,
+            unit=s.resolution,
+            min_value=s.min_value,
+            max_value=s.max_value,
+            range_res=s.resolution,
+            steps_per_rev=None,
+            scan_rate=s.frequency or 0.0,
+            extra=extra,
+        )
+
+    def start(self, now: float) -> None:
+        for command in self.spec.init:
+            self._send(command)
+        self._emit(self.sensor_spec())
+        self._state = "streaming"
+        if self.spec.poll is not None:
+            self._poll(now)
+
+    def _poll(self, now: float) -> None:
+        if self.spec.poll is None or self._state != "streaming":
+            return
+        if self._next_poll is None or now >= self._next_poll:
+            self._send(self.spec.poll)
+            # Stay on the grid unless we fell behind by more than one interval.
+            base = self._next_poll if self._next_poll is not None else now
+            self._next_poll = base + self.poll_interval
+            if self._next_poll <= now:
+                self._next_poll = now + self.poll_interval
+
+    def receive_data(self, data: bytes, now: float) -> None:
+        if self._state in ("stopped", "failed") or not data:
+            return
+        self._deliver(self.decoder.feed_lists(data), now)
+        self._poll(now)
+
+    def tick(self, now: float) -> None:
+        self._poll(now)
+
+    def stop(self, now: float) -> None:
+        self._state = "stopped"
+        self._emit(Stopped())
+
+    def _deliver(self, batch: Batch, now: float) -> None:
+        values, strengths, offsets, rejects = batch
+        for r in rejects:
+            self.reject_counts[r.reason] = self.reject_counts.get(r.reason, 0) + 1
+        spec, emit, has_strength = self.spec, self._events.append, self._has_strength
+        ri = 0
+        for i, raw in enumerate(values):
+            # Keep stream order between frames and rejections.
+            while ri < len(rejects) and (rejects[ri].offset or 0) < offsets[i]:
+                emit(rejects[ri])
+                ri += 1
+            strength = strengths[i] if strengths is not None else None
+            value, reason = clean_value(spec, raw, strength)
+            if reason is not None:
+                self.invalid_counts[reason] = self.invalid_counts.get(reason, 0) + 1
+            emit(
+                DeviceFrame(
+                    values=np.array([value], dtype=np.int64),
+                    intensities=np.array([strength], dtype=np.int64) if has_strength else None,
+                    arrival=now,
+                )
+            )
+        self.frames += len(values)
+        for r in rejects[ri:]:
+            emit(r)
+
+
+def create(settings: dict[str, Any], *, passive: bool = False) -> RangefinderAdapter:
+    """Build the adapter from settings.
+
+    Keys: ``preset`` (name) and/or ``rangefinder`` (a ``[rangefinder]``
+    table; with a preset its keys override the preset's), ``min_range`` /
+    ``max_range`` (metres, override the valid range), ``poll_interval`` (s,
+    for polled sensors), ``source`` (file name for error messages). Other
+    keys are ignored.
+    """
+    spec = spec_from_settings(settings)
+    return RangefinderAdapter(spec, passive=passive, poll_interval=settings.get("poll_interval"))

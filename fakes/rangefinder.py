@@ -1,0 +1,404 @@
+"""Fake single-beam rangefinder: streams (or answers polls with) frames a preset describes.
+
+The frames are built with ``encode_frame`` from the same FrameSpec the
+adapter decodes with. Readings follow a deterministic profile
+(``profile(preset, index, seed)``): a slow sweep across the valid range,
+values whose low byte equals the header byte every 7th frame (the Benewake
+0x59 resync case), and the sensor's own invalid markers at fixed indices
+(``index % SPECIAL_EVERY == SPECIAL_PHASE``). Fault knobs damage the byte
+stream: bit flips, dropped and inserted bytes (per byte probabilities), and
+header bytes written into the frame's unused bytes (``header_in_payload``).
+
+Sans-I/O like the adapters: a host (``fakes.pty``) calls ``receive``,
+``output`` and ``next_deadline`` with its clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import random
+import tomllib
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from ranger_driver.devices.frame_spec import FrameSpec, load_frame_spec
+from ranger_driver.devices.frames import clean_value, encode_frame, make_decoder
+from ranger_driver.devices.rangefinder import list_presets, load_preset
+
+SPECIAL_EVERY = 25
+SPECIAL_PHASE = 12
+HEADER_EVERY = 7
+HEADER_PHASE = 3
+SWEEP_FRAMES = 400  # one full sweep of the valid range takes this many frames
+
+
+@lru_cache(maxsize=64)
+def _preset(name: str) -> FrameSpec:
+    return load_preset(name)
+
+
+def _spec(preset: str | FrameSpec) -> FrameSpec:
+    return preset if isinstance(preset, FrameSpec) else _preset(preset)
+
+
+def _wire_max(spec: FrameSpec) -> int:
+    """Largest raw value the frame can carry."""
+    if spec.binary is not None:
+        return (1 << (8 * spec.binary.value.width)) - 1
+    if spec.frame == "split7":
+        return (1 << 14) - 1
+    return max(spec.max_value, spec.invalid_at_or_above or 0)
+
+
+@lru_cache(maxsize=64)
+def _accepts_negative(spec: FrameSpec) -> bool:
+    if spec.ascii is None or spec.ascii.format is None:
+        return False
+    try:
+        out = make_decoder(spec).feed(encode_frame(spec, -100))
+    except ValueError:
+        return False
+    return out.values.tolist() == [-100]
+
+
+@lru_cache(maxsize=64)
+def _valid_span(spec: FrameSpec) -> tuple[int, int]:
+    lo = max(spec.min_value, (spec.invalid_at_or_below or 0) + 1)
+    hi = min(spec.max_value, _wire_max(spec))
+    if spec.invalid_at_or_above is not None:
+        hi = min(hi, spec.invalid_at_or_above - 1)
+    return lo, max(lo, hi)
+
+
+@lru_cache(maxsize=64)
+def _strength_span(spec: FrameSpec) -> tuple[int, int] | None:
+    if spec.binary is None or spec.binary.strength is None:
+        return None
+    top = (1 << (8 * spec.binary.strength.width)) - 1
+    lo = (spec.strength_min or 0) + 1
+    hi = min(spec.strength_max if spec.strength_max is not None else 30000, 30000, top - 1)
+    return lo, max(lo, hi)
+
+
+@lru_cache(maxsize=64)
+def special_values(spec: FrameSpec) -> tuple[tuple[str, int | None, int | None], ...]:
+    """The markers the fake cycles through: (reason, wire value or None, strength or None).
+
+    None keeps the profile's normal value / strength. ``reason`` is what
+    ``invalid_reason`` says, or ``edge_low``/``edge_high`` (valid extremes)
+    for sensors with no markers of their own.
+    """
+    out: list[tuple[str, int | None, int | None]] = []
+    for v in sorted(spec.invalid_values):
+        if v <= _wire_max(spec):
+            out.append(("marker", v, None))
+    if spec.invalid_at_or_above is not None and spec.invalid_at_or_above <= _wire_max(spec):
+        far = _wire_max(spec)
+        while far in spec.invalid_values and far > spec.invalid_at_or_above:
+            far -= 1
+        out.append(("too_far", far, None))
+    if spec.invalid_at_or_below is not None:
+        out.append(("too_near", spec.invalid_at_or_below, None))
+    if _strength_span(spec) is not None:
+        for s in sorted(spec.strength_invalid_values):
+            out.append(("saturated", None, s))
+        if spec.strength_min:
+            out.append(("weak", None, spec.strength_min - 1))
+        if spec.strength_max is not None:
+            out.append(("saturated", None, spec.strength_max + 1))
+    if _accepts_negative(spec):
+        out.append(("negative", -round(spec.unit / spec.resolution), None))
+    if not out:
+        lo, hi = _valid_span(spec)
+        out = [("edge_low", lo, None), ("edge_high", hi, None)]
+    return tuple(out)
+
+
+def profile(preset: str | FrameSpec, index: int, seed: int = 0) -> tuple[int, int | None]:
+    """The (raw wire value, strength) the fake sends as frame ``index``; strength None if unsent.
+
+    Deterministic in (preset, index, seed). Frames at ``index % SPECIAL_EVERY ==
+    SPECIAL_PHASE`` carry one of ``special_values(spec)`` in turn.
+    """
+    spec = _spec(preset)
+    lo, hi = _valid_span(spec)
+    rng = random.Random(seed * 1_000_003 + index)
+    phase = (seed * 0.6180339887) % 1.0
+    wave = 0.5 + 0.45 * math.sin(2 * math.pi * (index / SWEEP_FRAMES + phase))
+    value = lo + round((hi - lo) * wave) + rng.randint(-2, 2)
+    if spec.binary is not None and index % HEADER_EVERY == HEADER_PHASE:
+        value = (value & ~0xFF) | spec.binary.header[0]
+        while value > hi and value - 256 >= 0:
+            value -= 256
+        while value < lo:
+            value += 256
+    value = min(hi, max(lo, value))
+    while value in spec.invalid_values and value < hi:
+        value += 1
+    span = _strength_span(spec)
+    strength = None if span is None else rng.randint(*span)
+    while strength is not None and strength in spec.strength_invalid_values:
+        strength -= 1
+    if index % SPECIAL_EVERY == SPECIAL_PHASE:
+        specials = special_values(spec)
+        _, v, s = specials[(index // SPECIAL_EVERY) % len(specials)]
+        value = v if v is not None else value
+        strength = s if s is not None and strength is not None else strength
+    return value, strength
+
+
+def reported(preset: str | FrameSpec, index: int, seed: int = 0) -> tuple[int, int | None]:
+    """What the adapter reports for frame ``index``: the profile with markers mapped to raw 0."""
+    spec = _spec(preset)
+    raw, strength = profile(spec, index, seed)
+    return clean_value(spec, raw, strength)[0], strength
+
+
+def locate(
+    preset: str | FrameSpec, values: list[int], seed: int = 0, limit: int = 1_000_000
+) -> int | None:
+    """The first frame index k where ``values`` (reported raw values, in order) start, or None.
+
+    A client that opens the port after the fake started misses its first
+    frames; this finds where the client joined, so a test can compare a log
+    with ``reported(preset, k + i, seed)``.
+    """
+    if not values:
+        return 0
+    spec = _spec(preset)
+    window = len(values)
+    seen: list[int] = []
+    for k in range(limit + window):
+        seen.append(reported(spec, k, seed)[0])
+        if len(seen) >= window and seen[-window:] == values:
+            return k - window + 1
+        if len(seen) > 4 * window:
+            del seen[: len(seen) - window]
+    return None
+
+
+@dataclass
+class FaultKnobs:
+    """Per-byte probabilities of damage, and header bytes in unused frame bytes."""
+
+    bit_flip: float = 0.0
+    drop: float = 0.0
+    insert: float = 0.0
+    header_in_payload: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("bit_flip", "drop", "insert"):
+            p = getattr(self, name)
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"fault {name}={p}: expected a probability in 0..1")
+
+
+class RangefinderFake:
+    """A FakeDevice for any FrameSpec: streams at the spec's frequency, or answers its poll."""
+
+    def __init__(
+        self,
+        spec: FrameSpec,
+        *,
+        seed: int = 0,
+        faults: FaultKnobs | None = None,
+        frequency: float | None = None,
+        record: bool = False,
+    ) -> None:
+        self.spec = spec
+        self.seed = seed
+        self.faults = faults or FaultKnobs()
+        self.frequency = frequency or spec.frequency or 10.0
+        self.polled = spec.poll is not None
+        self._rng = random.Random(seed ^ 0x5EED)
+        self._t0: float | None = None
+        self.index = 0  # next frame to send
+        self._pending_polls = 0
+        self._poll_time = 0.0
+        self._rx = bytearray()
+        #: everything the client sent (capped), for tests that check init/poll commands
+        self.received = bytearray()
+        self.damaged_frames = 0
+        #: (index, raw, strength, damaged) per frame when ``record`` is set
+        self.history: list[tuple[int, int, int | None, bool]] | None = [] if record else None
+
+    # --- FakeDevice -----------------------------------------------------------------------
+    def start(self, now: float) -> None:
+        """Power-up at ``now``; called implicitly by the first receive/output."""
+        if self._t0 is None:
+            self._t0 = now
+
+    def receive(self, data: bytes, now: float) -> None:
+        self.start(now)
+        if len(self.received) < 65536:
+            self.received += data[: 65536 - len(self.received)]
+        poll = self.spec.poll
+        if not self.polled or poll is None:
+            return
+        self._rx += data
+        count = self._rx.count(poll)
+        if count:
+            self._pending_polls += count
+            self._poll_time = now
+            del self._rx[: self._rx.rfind(poll) + len(poll)]
+        if len(self._rx) >= len(poll):
+            del self._rx[: len(self._rx) - len(poll) + 1]
+
+    def output(self, now: float) -> bytes:
+        self.start(now)
+        out = bytearray()
+        if self.polled:
+            while self._pending_polls:
+                self._pending_polls -= 1
+                out += self._frame()
+            return bytes(out)
+        while self.frame_time(self.index) <= now:
+            out += self._frame()
+        return bytes(out)
+
+    def next_deadline(self) -> float | None:
+        if self._t0 is None:
+            return 0.0  # not powered up yet: ask to be polled at once
+        if self.polled:
+            return self._poll_time if self._pending_polls else None
+        return self.frame_time(self.index)
+
+    # --- helpers --------------------------------------------------------------------------
+    def frame_time(self, index: int) -> float:
+        assert self._t0 is not None
+        return self._t0 + index / self.frequency
+
+    def _frame(self) -> bytes:
+        k = self.index
+        self.index += 1
+        raw, strength = profile(self.spec, k, self.seed)
+        frame = encode_frame(self.spec, raw, strength, filler=self._filler())
+        damaged_frame = self._damage(frame)
+        damaged = damaged_frame != frame
+        self.damaged_frames += damaged
+        if self.history is not None:
+            self.history.append((k, raw, strength, damaged))
+        return damaged_frame
+
+    def _filler(self) -> bytes | None:
+        b = self.spec.binary
+        if b is None:
+            return None
+        if self.faults.header_in_payload:
+            return (b.header * b.length)[: b.length]
+        # Unused bytes are not zero on real units (temperature, mode), which is
+        # what catches a checksum that skips them.
+        return bytes(self._rng.randrange(256) for _ in range(b.length))
+
+    def _damage(self, frame: bytes) -> bytes:
+        f = self.faults
+        if not (f.bit_flip or f.drop or f.insert):
+            return frame
+        out = bytearray()
+        rng = self._rng
+        for byte in frame:
+            if f.bit_flip and rng.random() < f.bit_flip:
+                byte ^= 1 << rng.randrange(8)
+            if not (f.drop and rng.random() < f.drop):
+                out.append(byte)
+            if f.insert and rng.random() < f.insert:
+                out.append(rng.randrange(256))
+        return bytes(out)
+
+
+def _truthy(text: str | bool) -> bool:
+    if isinstance(text, bool):
+        return text
+    value = str(text).strip().lower()
+    if value in ("1", "true", "yes", "on", ""):
+        return True
+    if value in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true/false, got {text!r}")
+
+
+def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``ranger-driver fake rangefinder`` (also the ``fake://rangefinder?`` keys)."""
+    parser.add_argument("--preset", default="tfmini", help=f"one of {', '.join(list_presets())}")
+    parser.add_argument(
+        "--spec",
+        default=None,
+        metavar="FILE",
+        help="a TOML file with a [rangefinder] table (custom sensor) instead of a preset",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="profile and fault seed")
+    parser.add_argument(
+        "--frequency",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="frame rate (default: the preset's)",
+    )
+    g = parser.add_argument_group("faults")
+    g.add_argument(
+        "--bit-flip",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="per-byte probability of flipping one bit",
+    )
+    g.add_argument(
+        "--drop",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="per-byte probability of losing the byte",
+    )
+    g.add_argument(
+        "--insert",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="per-byte probability of a random byte inserted after it",
+    )
+    g.add_argument(
+        "--header-in-payload",
+        type=_truthy,
+        nargs="?",
+        const=True,
+        default=False,
+        help="fill unused frame bytes with header bytes",
+    )
+
+
+def _get(args: Any, name: str, default: Any) -> Any:
+    value = args.get(name, default) if isinstance(args, dict) else getattr(args, name, default)
+    return default if value is None else value
+
+
+def make_device(args: argparse.Namespace | dict[str, Any]) -> RangefinderFake:
+    """A RangefinderFake from ``add_fake_arguments`` options or a dict with the same names.
+
+    A dict may also carry ``spec`` as a FrameSpec or ``rangefinder`` as a table.
+    """
+    spec_arg = _get(args, "spec", None)
+    table = _get(args, "rangefinder", None)
+    if isinstance(spec_arg, FrameSpec):
+        spec = spec_arg
+    elif table is not None:
+        spec = load_frame_spec(table, "fake rangefinder")
+    elif spec_arg:
+        path = Path(spec_arg)
+        spec = load_frame_spec(tomllib.loads(path.read_text(encoding="utf-8")), str(path))
+    else:
+        spec = _preset(str(_get(args, "preset", "tfmini")))
+    frequency = _get(args, "frequency", None)
+    return RangefinderFake(
+        spec,
+        seed=int(_get(args, "seed", 0)),
+        frequency=float(frequency) if frequency is not None else None,
+        faults=FaultKnobs(
+            bit_flip=float(_get(args, "bit_flip", 0.0)),
+            drop=float(_get(args, "drop", 0.0)),
+            insert=float(_get(args, "insert", 0.0)),
+            header_in_payload=_truthy(_get(args, "header_in_payload", False)),
+        ),
+    )
