@@ -94,6 +94,7 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
             value = list(value)
         config.set(key, value)
     config.check_angles()
+    _defaults_from_fake_url(config)
     if config.get("device.adapter") is None:
         if config.get("device.preset") is not None or config.rangefinder is not None:
             config.values["device.adapter"] = "rangefinder"
@@ -105,6 +106,21 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     if adapter == "rangefinder" and not (config.get("device.preset") or config.rangefinder):
         raise ConfigError("the rangefinder adapter needs --preset NAME or a [rangefinder] table")
     return config
+
+
+def _defaults_from_fake_url(config: RunConfig) -> None:
+    """``fake://rangefinder?preset=tfmini`` implies the adapter and preset the fake speaks."""
+    url = config.get("device.url") or ""
+    if not url.startswith("fake://"):
+        return
+    parts = urlsplit(url)
+    kind = parts.netloc or parts.path.strip("/")
+    query = dict(parse_qsl(parts.query))
+    if kind in ADAPTERS:
+        config.values.setdefault("device.adapter", kind)
+    for key in ("preset", "variant"):
+        if key in query:
+            config.values.setdefault(f"device.{key}", query[key])
 
 
 def make_adapter_factory(config: RunConfig, *, passive: bool = False) -> Callable[[], Any]:

@@ -170,6 +170,20 @@ class ScanPipeline:
             self.on_scan(scan)
 
 
+def send_pending(
+    adapter: Adapter, transport: Transport, capture: CaptureSink | None = None
+) -> None:
+    """Write what the adapter queued; then follow its ``wanted_baud`` (SICK rate hunting)."""
+    data = adapter.data_to_send()
+    if data:
+        transport.write(data)
+        if capture is not None:
+            capture.write_chunk("w", getattr(transport, "last_write_ns", 0), data)
+    baud = getattr(adapter, "wanted_baud", None)
+    if baud and hasattr(transport, "set_baud") and transport.baud != baud:
+        transport.set_baud(baud)
+
+
 class LiveSession:
     """Runs an adapter against a live transport until done, stopped, or failed.
 
@@ -190,6 +204,7 @@ class LiveSession:
         stop_timeout: float = 2.0,
         read_timeout: float = 0.02,
         watchdog_periods: float = 3.0,
+        first_scan_grace: float = 2.0,
         warn: Callable[[str], None] = _stderr,
     ) -> None:
         self.open_transport = open_transport
@@ -201,6 +216,8 @@ class LiveSession:
         self.stop_timeout = stop_timeout
         self.read_timeout = read_timeout
         self.watchdog_periods = watchdog_periods
+        self.first_scan_grace = first_scan_grace
+        self._awaiting_first = True
         self.warn = warn
         self._last_frame = 0.0
         self._watchdog_level = 0
@@ -217,14 +234,7 @@ class LiveSession:
         return clock.now_ns() / 1e9 if clock is not None else time.time()
 
     def _send_pending(self) -> None:
-        data = self.adapter.data_to_send()
-        if data:
-            self.transport.write(data)
-            if self.capture is not None:
-                self.capture.write_chunk("w", getattr(self.transport, "last_write_ns", 0), data)
-        baud = getattr(self.adapter, "wanted_baud", None)
-        if baud and hasattr(self.transport, "set_baud") and self.transport.baud != baud:
-            self.transport.set_baud(baud)
+        send_pending(self.adapter, self.transport, self.capture)
 
     def _connect(self) -> None:
         self.transport = self.open_transport()
@@ -239,19 +249,29 @@ class LiveSession:
     def _watchdog(self, t: float, frames_before: int) -> None:
         """No scan for ``watchdog_periods`` scan periods while streaming: restart, escalating.
 
-        Level 1 re-runs the open sequence on the same port (drain, QT, ...,
-        stream again); level 2 also asks the device to reset (Hokuyo RS);
-        level 3 reopens the port.
+        The count starts when the adapter reaches ``streaming`` (the first
+        scan after a (re)start gets at least ``first_scan_grace`` seconds, as
+        a unit needs a revolution or two to switch its laser on). Level 1
+        re-runs the open sequence on the same port (drain, QT, ..., stream
+        again); level 2 also asks the device to reset (Hokuyo RS); level 3
+        reopens the port.
         """
+        streaming = self.adapter.state == "streaming"
         if self.pipeline.report.frames != frames_before:
             self._last_frame = t
             self._watchdog_level = 0
+            self._awaiting_first = False
+            return
+        if not streaming:
+            self._last_frame = t
+            self._awaiting_first = True
             return
         spec = self.pipeline.assembler.spec
-        if self.adapter.state != "streaming" or spec is None or spec.scan_rate <= 0:
-            return
-        limit = self.watchdog_periods / spec.scan_rate * (self._watchdog_level + 1)
-        if t - self._last_frame <= max(limit, 0.05):
+        rate = spec.scan_rate if spec is not None and spec.scan_rate > 0 else 10.0
+        limit = self.watchdog_periods / rate
+        if self._awaiting_first:
+            limit = max(limit, self.first_scan_grace)
+        if t - self._last_frame <= limit:
             return
         self._watchdog_level += 1
         self.pipeline.report.watchdog_restarts += 1

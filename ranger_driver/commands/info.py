@@ -12,6 +12,7 @@ import sys
 from ranger_driver.config import ConfigError
 from ranger_driver.devices.events import DeviceFailure, DeviceInfo, DeviceWarning, SensorSpec
 from ranger_driver.runsetup import default_baud, make_adapter_factory, start_url_fake, warn
+from ranger_driver.session import send_pending
 from ranger_driver.transport import SerialTransport, TransportError
 
 HELP = "print a device's model, firmware, serial, parameters and status"
@@ -78,9 +79,7 @@ def run(args: argparse.Namespace) -> int:
         adapter.start(start)
         stop_at: float | None = None
         while True:
-            out = adapter.data_to_send()
-            if out:
-                transport.write(out)
+            send_pending(adapter, transport)
             data, now = transport.read(0.02)
             if data:
                 adapter.receive_data(data, now)

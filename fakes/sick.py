@@ -1,0 +1,512 @@
+"""A fake SICK LMS 2xx: the telegram protocol, baud-rate behaviour and a deterministic scene.
+
+``FakeSickLms`` implements ``fakes.device.FakeDevice`` (sans-I/O; served on a
+pty by ``fakes.pty`` or driven in-process by tests). What it does, per
+../shared/docs/sick-lms200.md section 11:
+
+- powers up at 9600 baud (``baud=`` to start elsewhere), in mode 0x25;
+- a valid request gets ACK 0x06 then its reply telegram; a request with a
+  bad CRC gets NAK 0x15; a command it does not emulate gets reply 92;
+- baud changes (0x20 0x40/0x41/0x42/0x48) take effect right *after* the A0
+  reply went out. ``line_speed(baud)`` tells the fake the speed the client
+  set on its end (the pty host reads it from termios); while the two differ
+  the fake ignores what it receives and garbles what it sends (line noise
+  made of bytes that never form STX, ACK or NAK, so a wrong rate never
+  yields a telegram), which is what rate hunting has to cope with;
+- 0x20 0x24 streams B0 scans at the variant's real rate for the current
+  baud (``sick_lms.scan_rate``) until 0x20 0x25; 0x30 0x01 sends one scan;
+- 0x20 0x00 + password (``SICK_LMS``) enters installation mode, the only
+  mode in which 0x77 (7 to 34 block bytes) is accepted; 0x3B accepts the
+  five LMS variants; 0x31, 0x3A and 0x74 answer B1 (152 bytes), BA, F4 (34);
+  0x10 resets (91, then 90 after 0.5 s, back at 9600).
+
+Scene: ``scene_values(variant, index, seed)`` is the raw range of every
+value of scan ``index`` (error codes included) and ``scene_flags`` the flag
+bits; the fake sends exactly these, so a test can recompute every value.
+``scans_sent`` lists the index of every B0 that left the fake intact and at
+the right speed.
+
+Fault knobs (probabilities, seeded): ``nak`` answers a valid request with
+NAK instead of a reply; ``crc_error`` flips one byte after the header of an
+outgoing telegram (its CRC fails); ``truncate`` cuts an outgoing telegram
+short; ``status`` is the status byte of every reply (0x10 healthy; e.g.
+0x13 error severity, 0x90 pollution).
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import random
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ranger_driver.devices.sick_adapter import parse_variant
+from ranger_driver.devices.sick_lms import (
+    ACK,
+    BAUD_MODES,
+    CMD_MODE,
+    CMD_READ_CONFIG,
+    CMD_RESET,
+    CMD_SCAN,
+    CMD_STATUS,
+    CMD_TYPE,
+    CMD_VARIANT,
+    CMD_WRITE_CONFIG,
+    CONFIG_BLOCK_LEN,
+    CONFIG_MEASURING_MODE,
+    CONFIG_UNITS,
+    MODE_INSTALLATION,
+    MODE_ON_REQUEST,
+    MODE_STREAM_ALL,
+    NAK,
+    RANGE_BITS,
+    STATUS_BAUD_CODES,
+    UNIT_CODES,
+    UNIT_NAMES,
+    VARIANTS,
+    Telegram,
+    TelegramDecoder,
+    encode_reply,
+    reply_config,
+    reply_config_write,
+    reply_incorrect,
+    reply_mode,
+    reply_scan,
+    reply_type,
+    reply_variant,
+    scan_rate,
+)
+
+ACK_DELAY = 0.002
+REPLY_DELAY = 0.010
+CONFIG_WRITE_DELAY = 0.050
+RESET_DELAY = 0.5
+MAX_BACKLOG = 1.0  # seconds of scans a slow host may still collect; older ones are skipped
+POWER_ON_BAUD = 9600
+# bytes a receiver at the wrong rate typically sees (framing-error shapes); none of them
+# is STX, ACK or NAK, so noise never starts a telegram or fakes a control byte
+_NOISE = bytes([0x00, 0x80, 0xC0, 0xE0, 0xF0, 0xF8, 0xFC, 0xFE, 0xFF, 0x7F, 0x3F, 0x1F, 0x0F])
+
+
+def _angles(variant: tuple[int, int]) -> np.ndarray:
+    angle, res = variant
+    return np.radians(-angle / 2 + np.arange(VARIANTS[variant]) * res / 100)
+
+
+def scene_metres(variant: tuple[int, int], index: int, seed: int) -> np.ndarray:
+    """True distances (m) of scan ``index``: a rectangular room and an object moving across.
+
+    The room is 2.5-4.3 m deep ahead and 2.0-2.8 m to each side (from
+    ``seed``); a 0.2 rad wide object at 1.2 m sweeps the field of view as
+    ``index`` grows. Every distance is between 1.2 and 5.1 m.
+    """
+    theta = _angles(variant)
+    ahead = 2.5 + (seed % 7) * 0.3
+    side = 2.0 + (seed % 5) * 0.2
+    with np.errstate(divide="ignore"):
+        d = np.minimum(ahead / np.abs(np.cos(theta)), side / np.abs(np.sin(theta)))
+    bearing = np.radians(variant[0] / 2) * 0.8 * np.sin(0.05 * index + seed)
+    return np.where(np.abs(theta - bearing) < 0.1, 1.2, d)
+
+
+def error_codes(bits: int) -> tuple[int, ...]:
+    """The LMS error codes in a ``bits``-bit range field: no return, dazzle, overflow,
+    signal-to-noise, channel 1 error, value > maximum (0x1FFF ... 0x1FF7 for 13 bits)."""
+    top = (1 << bits) - 1
+    return (top, top - 1, top - 2, top - 4, top - 5, top - 8)
+
+
+def error_positions(variant: tuple[int, int], index: int, seed: int) -> np.ndarray:
+    """Indices of scan ``index`` that carry an error code: ``(7*i + index + seed) % 41 == 0``."""
+    i = np.arange(VARIANTS[variant])
+    return np.nonzero((7 * i + index + seed) % 41 == 0)[0]
+
+
+def scene_values(
+    variant: tuple[int, int], index: int, seed: int, *, units: str = "mm", bits: int = 13
+) -> np.ndarray:
+    """Raw range field of every value of scan ``index`` as the fake sends it.
+
+    Distances from ``scene_metres`` in ``units`` plus up to +-5 units of
+    deterministic noise; at ``error_positions`` the error code
+    ``error_codes(bits)[(i + index) % 6]`` instead.
+    """
+    scale = 1000 if units == "mm" else 100
+    n = VARIANTS[variant]
+    i = np.arange(n, dtype=np.int64)
+    noise = (i * 7919 + index * 104729 + seed * 31) % 11 - 5
+    raw = np.rint(scene_metres(variant, index, seed) * scale).astype(np.int64) + noise
+    codes = np.array(error_codes(bits), dtype=np.int64)
+    where = error_positions(variant, index, seed)
+    raw[where] = codes[(where + index) % len(codes)]
+    return raw
+
+
+def scene_flags(
+    variant: tuple[int, int], index: int, seed: int, *, flag_bits: int = 3
+) -> np.ndarray:
+    """Flag bits (reflectivity level or field flags) of every value of scan ``index``."""
+    if flag_bits <= 0:
+        return np.zeros(VARIANTS[variant], dtype=np.int64)
+    i = np.arange(VARIANTS[variant], dtype=np.int64)
+    return (i // 5 + index + seed) % (1 << flag_bits)
+
+
+def scene_words(
+    variant: tuple[int, int], index: int, seed: int, *, units: str = "mm", measuring_mode: int = 0
+) -> np.ndarray:
+    """The 16-bit value words of scan ``index``: range field plus flag bits."""
+    bits = RANGE_BITS[measuring_mode]
+    values = scene_values(variant, index, seed, units=units, bits=bits)
+    flags = scene_flags(variant, index, seed, flag_bits=16 - bits)
+    return values | (flags << bits)
+
+
+@dataclass(order=True)
+class _Out:
+    due: float
+    seq: int
+    data: bytes = field(compare=False)
+    action: Callable[[], None] | None = field(compare=False, default=None)
+    scan_index: int | None = field(compare=False, default=None)
+    intact: bool = field(compare=False, default=True)
+
+
+class FakeSickLms:
+    """An emulated LMS 2xx; see the module docstring."""
+
+    def __init__(
+        self,
+        *,
+        variant: tuple[int, int] = (180, 50),
+        units: str = "mm",
+        seed: int = 0,
+        baud: int = POWER_ON_BAUD,
+        nak: float = 0.0,
+        crc_error: float = 0.0,
+        truncate: float = 0.0,
+        status: int = 0x10,
+        measuring_mode: int = 0x00,
+        type_string: str = "LMS200;30106",
+        password: str = "SICK_LMS",
+    ) -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f"variant {variant} is not an LMS variant")
+        if baud not in BAUD_MODES:
+            raise ValueError(f"baud {baud} not supported ({sorted(BAUD_MODES)})")
+        self.variant = variant
+        self.units = units
+        self.seed = seed
+        self.baud = baud
+        self.nak = nak
+        self.crc_error = crc_error
+        self.truncate = truncate
+        self.status = status
+        self.type_string = type_string
+        self.password = password
+        self.block = bytearray(CONFIG_BLOCK_LEN)
+        self.block[CONFIG_MEASURING_MODE] = measuring_mode
+        self.block[CONFIG_UNITS] = UNIT_CODES[units]
+        self.mode = MODE_ON_REQUEST
+        self.installation = False
+        self.line: int | None = None  # the client's speed; None = unknown, assume it matches
+        self.scans_sent: list[int] = []
+        self.requests: list[int] = []
+        self.faults: Counter[str] = Counter()
+        self._decoder = TelegramDecoder(replies=False)
+        self._queue: list[_Out] = []
+        self._seq = 0
+        self._rng = random.Random(seed)
+        self._noise_rng = random.Random(seed + 1)
+        self._streaming = False
+        self._next_scan_time = 0.0
+        self._scan_index = 0
+
+    # --- FakeDevice ----------------------------------------------------------------
+    def line_speed(self, baud: int) -> None:
+        """The client's line speed (termios of the pty slave)."""
+        if baud != self.line:
+            self.line = baud
+            self._decoder.reset()
+
+    def in_sync(self) -> bool:
+        return self.line is None or self.line == self.baud
+
+    def receive(self, data: bytes, now: float) -> None:
+        if not self.in_sync():
+            self._decoder.reset()
+            self.faults["input_ignored_bytes"] += len(data)
+            return
+        self._schedule_scans(now)  # scans due before this request went out first
+        failures = self._decoder.crc_failures
+        for item in self._decoder.feed(data):
+            if isinstance(item, Telegram) and item.address == 0:
+                self._on_request(item, now)
+        if self._decoder.crc_failures > failures:
+            self._push(now + ACK_DELAY, bytes([NAK]))
+
+    def output(self, now: float) -> bytes:
+        self._schedule_scans(now)
+        out = bytearray()
+        while self._queue and self._queue[0].due <= now:
+            item = heapq.heappop(self._queue)
+            if self.in_sync():
+                out += item.data
+                if item.scan_index is not None and item.intact:
+                    self.scans_sent.append(item.scan_index)
+            else:
+                out += self._garble(item.data)
+            if item.action is not None:
+                item.action()
+            self._schedule_scans(now)
+        return bytes(out)
+
+    def next_deadline(self) -> float | None:
+        times = [self._queue[0].due] if self._queue else []
+        if self._streaming:
+            times.append(self._next_scan_time)
+        return min(times) if times else None
+
+    # --- helpers -------------------------------------------------------------------
+    @property
+    def streaming(self) -> bool:
+        """True while mode 0x24 is on."""
+        return self._streaming
+
+    @property
+    def measuring_mode(self) -> int:
+        return self.block[CONFIG_MEASURING_MODE]
+
+    def scan_period(self) -> float:
+        return 1.0 / scan_rate(self.variant, self.baud)
+
+    def _push(
+        self,
+        due: float,
+        data: bytes,
+        action: Callable[[], None] | None = None,
+        scan_index: int | None = None,
+        intact: bool = True,
+    ) -> None:
+        self._seq += 1
+        heapq.heappush(self._queue, _Out(due, self._seq, data, action, scan_index, intact))
+
+    def _faulty(self, telegram: bytes) -> tuple[bytes, bool]:
+        """Apply the CRC and truncation knobs to one outgoing telegram."""
+        if self.crc_error and self._rng.random() < self.crc_error:
+            self.faults["crc_error"] += 1
+            pos = self._rng.randrange(4, len(telegram))
+            flipped = bytearray(telegram)
+            flipped[pos] ^= 1 << self._rng.randrange(8)
+            return bytes(flipped), False
+        if self.truncate and self._rng.random() < self.truncate:
+            self.faults["truncate"] += 1
+            return telegram[: self._rng.randrange(1, len(telegram))], False
+        return telegram, True
+
+    def _reply(
+        self,
+        now: float,
+        telegram: bytes,
+        delay: float = REPLY_DELAY,
+        action: Callable[[], None] | None = None,
+    ) -> None:
+        self._push(now + ACK_DELAY, bytes([ACK]))
+        data, _ = self._faulty(telegram)
+        self._push(now + delay, data, action)
+
+    def _garble(self, data: bytes) -> bytes:
+        self.faults["garbled_bytes"] += len(data)
+        size = max(1, round(len(data) * (self.line or self.baud) / self.baud))
+        return bytes(self._noise_rng.choice(_NOISE) for _ in range(size))
+
+    def _schedule_scans(self, now: float) -> None:
+        if not self._streaming:
+            return
+        period = self.scan_period()
+        if now - self._next_scan_time > MAX_BACKLOG:
+            skipped = int((now - self._next_scan_time - MAX_BACKLOG) / period) + 1
+            self._scan_index += skipped
+            self._next_scan_time += skipped * period
+        while self._next_scan_time <= now:
+            self._push_scan(self._next_scan_time)
+            self._next_scan_time += period
+
+    def _push_scan(self, due: float) -> None:
+        index = self._scan_index
+        self._scan_index += 1
+        words = scene_words(
+            self.variant, index, self.seed, units=self.units, measuring_mode=self.measuring_mode
+        )
+        data, intact = self._faulty(reply_scan(words, self.units, status=self.status))
+        self._push(due, data, scan_index=index, intact=intact)
+
+    def _start_stream(self, t: float) -> None:
+        if not self._streaming:
+            self._streaming = True
+            self._next_scan_time = t + self.scan_period()
+
+    # --- requests ------------------------------------------------------------------
+    def _on_request(self, tel: Telegram, now: float) -> None:
+        self.requests.append(tel.code)
+        if self.nak and self._rng.random() < self.nak:
+            self.faults["nak"] += 1
+            self._push(now + ACK_DELAY, bytes([NAK]))
+            return
+        st = self.status
+        code, data = tel.code, tel.data
+        if code == CMD_MODE and data:
+            self._on_mode(data[0], data[1:], now)
+        elif code == CMD_SCAN and data[:1] == b"\x01":
+            self._push(now + ACK_DELAY, bytes([ACK]))
+            self._push_scan(now + REPLY_DELAY)
+        elif code == CMD_STATUS:
+            self._reply(now, encode_reply(0xB1, self._status_block(), status=st))
+        elif code == CMD_TYPE:
+            self._reply(now, reply_type(self.type_string, status=st))
+        elif code == CMD_VARIANT and len(data) == 4:
+            wanted = (int.from_bytes(data[:2], "little"), int.from_bytes(data[2:], "little"))
+            ok = wanted in VARIANTS
+            if ok:
+                self.variant = wanted
+            self._reply(now, reply_variant(ok, *self.variant, status=st))
+        elif code == CMD_READ_CONFIG:
+            self._reply(now, reply_config(bytes(self.block), status=st))
+        elif code == CMD_WRITE_CONFIG:
+            ok = self.installation and self._write_config(data)
+            self._reply(
+                now, reply_config_write(ok, bytes(self.block), status=st), CONFIG_WRITE_DELAY
+            )
+        elif code == CMD_RESET:
+            self._reply(now, encode_reply(0x91, status=st), action=self._reset)
+            self._push(now + RESET_DELAY, encode_reply(0x90, b"LMS200 power on      ", status=st))
+        else:
+            self._reply(now, reply_incorrect(status=st))
+
+    def _on_mode(self, mode: int, extra: bytes, now: float) -> None:
+        st = self.status
+        bauds = {code: rate for rate, code in BAUD_MODES.items()}
+        if mode == MODE_INSTALLATION:
+            ok = extra.decode("latin-1") == self.password
+            if ok:
+                self.installation = True
+                self.mode = MODE_INSTALLATION
+            self._reply(now, reply_mode(0 if ok else 1, status=st))
+        elif mode == MODE_ON_REQUEST:
+            self._streaming = False
+            self.installation = False
+            self.mode = mode
+            self._reply(now, reply_mode(0, status=st))
+        elif mode == MODE_STREAM_ALL:
+            self.installation = False
+            self.mode = mode
+            due = now + REPLY_DELAY
+            self._reply(now, reply_mode(0, status=st), action=lambda: self._start_stream(due))
+        elif mode in bauds:
+            self._reply(now, reply_mode(0, status=st), action=lambda: self._set_baud(bauds[mode]))
+        else:
+            self._reply(now, reply_incorrect(status=st))
+
+    def _set_baud(self, baud: int) -> None:
+        self.baud = baud
+
+    def _reset(self) -> None:
+        self._streaming = False
+        self.mode = MODE_ON_REQUEST
+        self.installation = False
+        self.baud = POWER_ON_BAUD
+
+    def _write_config(self, data: bytes) -> bool:
+        if not 7 <= len(data) <= CONFIG_BLOCK_LEN:
+            return False
+        if data[CONFIG_MEASURING_MODE] not in RANGE_BITS or data[CONFIG_UNITS] not in UNIT_NAMES:
+            return False
+        self.block[: len(data)] = data
+        self.units = UNIT_NAMES[self.block[CONFIG_UNITS]]
+        return True
+
+    def _status_block(self) -> bytes:
+        """152 bytes of B1 data (offsets of the notes minus one: [0] is the reply code)."""
+        raw = bytearray(152)
+        raw[0:7] = b"V02.10 "
+        raw[7] = self.mode
+        raw[101] = self.measuring_mode
+        raw[106:108] = self.variant[0].to_bytes(2, "little")
+        raw[108:110] = self.variant[1].to_bytes(2, "little")
+        raw[115:117] = STATUS_BAUD_CODES[self.baud].to_bytes(2, "little")
+        raw[121] = UNIT_CODES[self.units]
+        raw[123:130] = b"V01.00 "
+        return bytes(raw)
+
+
+def _probability(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a probability in 0..1")
+    return value
+
+
+def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``ranger-driver fake sick``."""
+    parser.add_argument(
+        "--variant",
+        default="180,0.5",
+        help="ANGLE,RESOLUTION at power-on: 180,1 180,0.5 100,1 100,0.5 100,0.25",
+    )
+    parser.add_argument(
+        "--units", choices=sorted(UNIT_CODES), default="mm", help="measured-value unit at power-on"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="scene and fault seed")
+    parser.add_argument(
+        "--baud",
+        type=int,
+        choices=sorted(BAUD_MODES),
+        default=POWER_ON_BAUD,
+        help="rate at power-on (a real LMS: 9600)",
+    )
+    parser.add_argument(
+        "--nak",
+        type=_probability,
+        default=0.0,
+        metavar="P",
+        help="probability of answering a valid request with NAK",
+    )
+    parser.add_argument(
+        "--crc-error",
+        type=_probability,
+        default=0.0,
+        metavar="P",
+        help="probability of a corrupt byte in an outgoing telegram",
+    )
+    parser.add_argument(
+        "--truncate",
+        type=_probability,
+        default=0.0,
+        metavar="P",
+        help="probability of cutting an outgoing telegram short",
+    )
+    parser.add_argument(
+        "--status",
+        type=lambda s: int(s, 0),
+        default=0x10,
+        metavar="BYTE",
+        help="status byte of every reply (0x10 healthy, 0x90 pollution, 0x13 error)",
+    )
+
+
+def make_device(args: argparse.Namespace) -> FakeSickLms:
+    """A ``FakeSickLms`` from parsed ``add_fake_arguments`` options."""
+    return FakeSickLms(
+        variant=parse_variant(args.variant),
+        units=args.units,
+        seed=args.seed,
+        baud=args.baud,
+        nak=args.nak,
+        crc_error=args.crc_error,
+        truncate=args.truncate,
+        status=args.status,
+    )
