@@ -14,7 +14,9 @@ being written. The layout is specified in ``docs/capture-format.md``; in short
       16  M  metadata        UTF-8 JSON object
       16+M 4 header CRC32    u32 over bytes 8 .. 16+M
     chunks, until the end of the file
-      0   1  direction       b"r" (device -> host) or b"w" (host -> device)
+      0   1  direction       b"r" (device -> host), b"w" (host -> device), or
+                             b"e" (a host event, JSON: {"event": "stop"} when the
+                             run decided to stop, so a replay stops there too)
       1   8  time_ns         i64, host wall time, ns since the Unix epoch
       9   4  length          u32 = L (at most MAX_CHUNK)
       13  L  data
@@ -57,8 +59,8 @@ _PREAMBLE = struct.Struct("<8sHHI")  # magic, version, flags, metadata length
 _CHUNK_HEAD = struct.Struct("<cqI")  # direction, time_ns, length
 _CRC = struct.Struct("<I")
 CHUNK_OVERHEAD = _CHUNK_HEAD.size + _CRC.size
-DIRECTIONS = ("r", "w")
-_DIRECTION_BYTES = {b"r": "r", b"w": "w"}
+DIRECTIONS = ("r", "w", "e")
+_DIRECTION_BYTES = {b"r": "r", b"w": "w", b"e": "e"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,7 +108,7 @@ def encode_header(metadata: dict[str, Any]) -> bytes:
 def encode_chunk(direction: str, time_ns: int, data: bytes) -> bytes:
     """One chunk record (header, data, CRC). ``data`` must fit in ``MAX_CHUNK``."""
     if direction not in DIRECTIONS:
-        raise ValueError(f"direction must be 'r' or 'w', not {direction!r}")
+        raise ValueError(f"direction must be 'r', 'w' or 'e', not {direction!r}")
     if len(data) > MAX_CHUNK:
         raise ValueError(f"chunk of {len(data)} bytes; at most {MAX_CHUNK}")
     rec = _CHUNK_HEAD.pack(direction.encode("ascii"), time_ns, len(data)) + data
@@ -395,7 +397,7 @@ class CaptureReader:
         dbyte, time_ns, length = _CHUNK_HEAD.unpack(head)
         direction = _DIRECTION_BYTES.get(dbyte)
         if direction is None:
-            what = f"expected direction b'r' or b'w', found {dbyte!r}"
+            what = f"expected direction b'r', b'w' or b'e', found {dbyte!r}"
             return None, self._damage(offset, what)
         if length > MAX_CHUNK:
             what = f"length {length} exceeds the {MAX_CHUNK}-byte maximum"

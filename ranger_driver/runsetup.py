@@ -56,7 +56,7 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--index", type=int, help="Player device index (default 0)")
     out.add_argument("--pose", type=float, nargs=6, metavar=("X", "Y", "Z", "R", "P", "YAW"))
     out.add_argument("--size", type=float, nargs=3, metavar=("W", "L", "H"))
-    out.add_argument("--quiet", action="store_true", help="no progress or summary on stderr")
+    out.add_argument("-q", "--quiet", action="store_true", help="no progress or summary on stderr")
 
 
 FLAG_KEYS = {

@@ -15,6 +15,7 @@ rule is what makes a replay of a capture stop exactly where the live run did.
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections import Counter
@@ -35,6 +36,8 @@ from ranger_driver.devices.events import (
 )
 from ranger_driver.model import Scan
 from ranger_driver.transport import TransportError
+
+STOP_EVENT = json.dumps({"event": "stop"}).encode()
 
 
 class SessionError(Exception):
@@ -79,8 +82,8 @@ class RunReport:
         text = (
             f"scans {self.scans}, lines {self.lines}, bad replies {bad}"
             + (f" ({reasons})" if reasons else "")
-            + f", reconnects {self.reconnects}, span {span:.3f} s,"
-            f" longest gap {self.longest_gap:.3f} s"
+            + f", reconnects {self.reconnects}, watchdog restarts {self.watchdog_restarts},"
+            f" span {span:.3f} s, longest gap {self.longest_gap:.3f} s"
         )
         return text
 
@@ -229,6 +232,16 @@ class LiveSession:
         """Ask for a clean stop (signal handlers call this)."""
         self.stop_requested = True
 
+    def _mark_stop(self) -> float:
+        """Fix the stop time (frames arriving later are not logged) and record it."""
+        clock = getattr(self.transport, "clock", None)
+        now_ns = clock.now_ns() if clock is not None else time.time_ns()
+        if self.pipeline.stop_time is None:
+            self.pipeline.stop_time = now_ns / 1e9
+            if self.capture is not None:
+                self.capture.write_chunk("e", now_ns, STOP_EVENT)
+        return now_ns / 1e9
+
     def _now(self) -> float:
         clock = getattr(self.transport, "clock", None)
         return clock.now_ns() / 1e9 if clock is not None else time.time()
@@ -321,9 +334,7 @@ class LiveSession:
                     if stopping_since is None and (
                         self.stop_requested or pipeline.done or pipeline.failure
                     ):
-                        now = self._now()
-                        if pipeline.stop_time is None:
-                            pipeline.stop_time = now
+                        now = self._mark_stop()
                         self.adapter.stop(now)
                         stopping_since = now
                     self._send_pending()
@@ -371,10 +382,25 @@ class LiveSession:
             pass
 
 
+def _is_stop(data: bytes) -> bool:
+    try:
+        return json.loads(data).get("event") == "stop"
+    except (ValueError, AttributeError):
+        return False
+
+
 def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> RunReport:
-    """Feed recorded device->host chunks (objects with .direction, .time_ns, .data)."""
+    """Feed recorded device->host chunks (objects with .direction, .time_ns, .data).
+
+    Host->device chunks are skipped (the adapter is passive); a recorded stop
+    event fixes the stop time as it was in the live run.
+    """
     started = False
     for chunk in chunks:
+        if chunk.direction == "e":
+            if _is_stop(chunk.data) and pipeline.stop_time is None:
+                pipeline.stop_time = chunk.time_ns / 1e9
+            continue
         if chunk.direction != "r":
             continue
         t = chunk.time_ns / 1e9

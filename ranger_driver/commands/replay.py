@@ -120,7 +120,6 @@ def run(args: argparse.Namespace) -> int:
         max_scans=max_scans,
         deadline=deadline,
     )
-    pipeline.stop_time = metadata.get("stop_ns", 0) / 1e9 or None
     progress = _Progress(getattr(source, "total_bytes", 0) or 0, not args.quiet)
     t0 = time.monotonic()
     status = 0
@@ -137,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
     for message in getattr(source, "warnings", []):
         warn(f"warning: {message}")
     try:
+        if status == 0 and report.scans:
+            writer.write_comment(f"end of run: {report.summary()}")
         writer.close()
     except (OSError, LogWriteError) as exc:
         warn(f"cannot finish the log: {exc}")
