@@ -1,17 +1,197 @@
-"""`ranger-driver check`: placeholder until implemented."""
+"""`ranger-driver check`: validate a Player ranger log and print what is in it.
+
+Exit status: 0 valid (or repaired with --repair), 1 invalid (the first error goes to
+stderr as ``path:line: message``), 2 the file cannot be read or the arguments are wrong.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
 
-HELP = "check (not implemented yet)"
+import numpy as np
+
+from ranger_driver.logreader import (
+    IntensitiesRecord,
+    IntensitiesStampedRecord,
+    LogFormatError,
+    LogReader,
+    NotRepairable,
+    RangesRecord,
+    RangesStampedRecord,
+    Record,
+    iter_records,
+    repair_log_report,
+)
+
+HELP = "validate a Player ranger log and summarise it"
+
+_HIST_BINS = 20
+_HIST_WIDTH = 50
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("log", metavar="LOG", help="log file (.gz is read compressed)")
+    parser.add_argument(
+        "--lenient",
+        action="store_true",
+        help="also accept Player writelog's own 1:2/1:4 layout (no have_config flag)",
+    )
+    parser.add_argument("--histogram", action="store_true", help="add a histogram of ranges")
+    parser.add_argument(
+        "--repair",
+        action="store_true",
+        help="write NAME.repaired.log without a torn or invalid tail",
+    )
+
+
+@dataclass
+class Summary:
+    """What one pass over a log saw."""
+
+    records: Counter[str] = field(default_factory=Counter)
+    first_time: float | None = None
+    last_time: float | None = None
+    data_first: float | None = None
+    data_last: float | None = None
+    values_min: int | None = None
+    values_max: int | None = None
+    values_total: int = 0
+    range_min: float = math.inf
+    range_max: float = -math.inf
+    intensity_values: int = 0
+    geometry: bool = False
+    config: bool = False
+
+    def add(self, rec: Record) -> None:
+        self.records[f"{rec.type}:{rec.subtype}"] += 1
+        t = rec.timestamp
+        self.first_time = t if self.first_time is None else min(self.first_time, t)
+        self.last_time = t if self.last_time is None else max(self.last_time, t)
+        if rec.type == 1:
+            self.data_first = t if self.data_first is None else min(self.data_first, t)
+            self.data_last = t if self.data_last is None else max(self.data_last, t)
+        if isinstance(rec, RangesRecord | RangesStampedRecord):
+            n = rec.ranges.size
+            self.values_total += n
+            self.values_min = n if self.values_min is None else min(self.values_min, n)
+            self.values_max = n if self.values_max is None else max(self.values_max, n)
+            if n:
+                self.range_min = min(self.range_min, float(rec.ranges.min()))
+                self.range_max = max(self.range_max, float(rec.ranges.max()))
+        elif isinstance(rec, IntensitiesRecord | IntensitiesStampedRecord):
+            self.intensity_values += rec.intensities.size
+        if rec.type == 4 and rec.subtype == 1:
+            self.geometry = True
+        elif rec.type == 4 and rec.subtype == 5:
+            self.config = True
+        if isinstance(rec, RangesStampedRecord | IntensitiesStampedRecord):
+            self.geometry = self.geometry or rec.geometry is not None
+            self.config = self.config or rec.config is not None
+
+    def scans(self) -> int:
+        # A scan may be logged as both 1:1 and 1:2 ("both"); count the larger stream.
+        return max(self.records["1:1"], self.records["1:2"])
+
+
+def _print_summary(path: str, s: Summary, reader: LogReader) -> None:
+    print(f"{path}: valid Player ranger log")
+    print("records:")
+    for key in sorted(s.records, key=lambda k: tuple(int(x) for x in k.split(":"))):
+        print(f"  {key}  {s.records[key]}")
+    if not s.records:
+        print("  (none)")
+    print(f"comment lines: {reader.comments}")
+    for name, n in sorted(reader.other_interfaces.items()):
+        print(f"other interface {name}: {n} lines skipped")
+    for name, n in sorted(reader.unknown_records.items()):
+        print(f"unlogged ranger message {name}: {n} header-only lines skipped")
+    if s.first_time is not None and s.last_time is not None:
+        span = s.last_time - s.first_time
+        print(f"time span: {s.first_time:.3f} .. {s.last_time:.3f} ({span:.3f} s)")
+        scans = s.scans()
+        data_span = (s.data_last or 0.0) - (s.data_first or 0.0)
+        if scans >= 2 and data_span > 0:
+            rate = (scans - 1) / data_span
+            print(f"mean scan rate: {rate:.3f} Hz ({scans} scans over {data_span:.3f} s)")
+        else:
+            print(f"mean scan rate: n/a ({scans} scans)")
+    if s.values_min is not None:
+        print(f"range values: {s.values_total} total, {s.values_min}..{s.values_max} per record")
+    if s.range_min <= s.range_max:
+        print(f"range min/max: {s.range_min:.3f} / {s.range_max:.3f} m")
+    if s.intensity_values:
+        print(f"intensity values: {s.intensity_values}")
+    print(f"geometry (4:1) seen: {'yes' if s.records['4:1'] else 'no'}", end="")
+    print(" (in stamped records)" if s.geometry and not s.records["4:1"] else "")
+    print(f"config (4:5) seen: {'yes' if s.records['4:5'] else 'no'}", end="")
+    print(" (in stamped records)" if s.config and not s.records["4:5"] else "")
+
+
+def _print_histogram(path: str, lenient: bool, lo: float, hi: float) -> None:
+    """Second streaming pass: the bin edges need the min/max of the first."""
+    if hi <= lo:
+        hi = lo + 1e-3
+    counts = np.zeros(_HIST_BINS, dtype=np.int64)
+    for rec in iter_records(path, lenient=lenient):
+        if isinstance(rec, RangesRecord | RangesStampedRecord) and rec.ranges.size:
+            counts += np.histogram(rec.ranges, bins=_HIST_BINS, range=(lo, hi))[0]
+    peak = int(counts.max()) or 1
+    edges = np.linspace(lo, hi, _HIST_BINS + 1)
+    print("range histogram (m):")
+    for i, n in enumerate(counts.tolist()):
+        bar = "#" * round(_HIST_WIDTH * n / peak)
+        print(f"  {edges[i]:8.3f} .. {edges[i + 1]:8.3f} | {n:>10} {bar}")
+
+
+def _scan(path: str, lenient: bool) -> tuple[Summary, LogReader]:
+    summary = Summary()
+    reader = LogReader(path, lenient=lenient)
+    for rec in reader:
+        summary.add(rec)
+    return summary, reader
+
+
+def _report(path: str, lenient: bool, histogram: bool) -> int:
+    summary, reader = _scan(path, lenient)
+    _print_summary(path, summary, reader)
+    if histogram and summary.range_min <= summary.range_max:
+        _print_histogram(path, lenient, summary.range_min, summary.range_max)
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    print("ranger-driver check: not implemented yet", file=sys.stderr)
-    return 2
+    path: str = args.log
+    if Path(path).is_dir():
+        print(f"ranger-driver check: {path}: is a directory", file=sys.stderr)
+        return 2
+    try:
+        return _report(path, args.lenient, args.histogram)
+    except LogFormatError as exc:
+        print(f"ranger-driver check: {exc}", file=sys.stderr)
+        if not args.repair:
+            return 1
+    except OSError as exc:
+        print(f"ranger-driver check: {path}: cannot read: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    try:
+        out, first_bad, dropped = repair_log_report(path, lenient=args.lenient)
+    except NotRepairable as exc:
+        print(f"ranger-driver check: not repaired: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"ranger-driver check: cannot write the repaired log: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"repaired: wrote {out} without lines {first_bad}..{first_bad + dropped - 1}"
+        f" ({dropped} invalid trailing line{'s' if dropped != 1 else ''} dropped)"
+    )
+    try:
+        return _report(str(out), args.lenient, args.histogram)
+    except LogFormatError as exc:  # pragma: no cover - repair_log keeps only valid lines
+        print(f"ranger-driver check: repaired log still invalid: {exc}", file=sys.stderr)
+        return 1

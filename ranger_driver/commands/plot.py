@@ -1,17 +1,80 @@
-"""`ranger-driver plot`: placeholder until implemented."""
+"""`ranger-driver plot`: draw one scan (xy, polar) or a whole log (waterfall) as a PNG.
+
+Needs the optional ``plot`` extra (matplotlib). Exit status: 0 written, 1 the log is
+invalid, 2 bad arguments, unreadable log, no such scan, or matplotlib missing.
+"""
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
-HELP = "plot (not implemented yet)"
+HELP = "draw a scan or a whole log as a PNG (needs the 'plot' extra)"
+
+
+def _size(text: str) -> tuple[int, int]:
+    m = re.fullmatch(r"(\d+)x(\d+)", text)
+    if not m or not (16 <= int(m[1]) <= 10000 and 16 <= int(m[2]) <= 10000):
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT in pixels (16..10000), got {text!r}"
+        )
+    return int(m[1]), int(m[2])
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("log", metavar="LOG", help="Player ranger log (.gz is read compressed)")
+    parser.add_argument("-o", "--output", required=True, metavar="OUT.png", help="PNG to write")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--scan", type=int, metavar="K", help="scan number, from 0 (default 0)")
+    which.add_argument("--time", type=float, metavar="T", help="first scan at or after log time T")
+    parser.add_argument(
+        "--mode",
+        choices=("xy", "polar", "waterfall"),
+        default="xy",
+        help="xy: points in the sensor frame; polar: range vs angle; waterfall: whole log",
+    )
+    parser.add_argument(
+        "--size",
+        type=_size,
+        default=(800, 600),
+        metavar="WxH",
+        help="image size in pixels (default 800x600)",
+    )
+    parser.add_argument(
+        "--lenient", action="store_true", help="also accept Player writelog's own 1:2/1:4 layout"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    print("ranger-driver plot: not implemented yet", file=sys.stderr)
-    return 2
+    from ranger_driver.logreader import LogFormatError
+    from ranger_driver.plot import MissingMatplotlib, PlotError, render
+
+    if args.scan is not None and args.scan < 0:
+        print("ranger-driver plot: --scan must be >= 0", file=sys.stderr)
+        return 2
+    try:
+        render(
+            args.log,
+            args.output,
+            mode=args.mode,
+            scan=args.scan,
+            time=args.time,
+            size=args.size,
+            lenient=args.lenient,
+        )
+    except MissingMatplotlib as exc:
+        print(f"ranger-driver plot: {exc}", file=sys.stderr)
+        return 2
+    except LogFormatError as exc:
+        print(f"ranger-driver plot: {exc}", file=sys.stderr)
+        return 1
+    except PlotError as exc:
+        print(f"ranger-driver plot: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        name = exc.filename or args.log
+        print(f"ranger-driver plot: {name}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.output} ({args.mode}, {args.size[0]}x{args.size[1]})")
+    return 0

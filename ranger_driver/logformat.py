@@ -1,0 +1,225 @@
+"""Player ranger log format: record codes, header text and byte-exact number formatting.
+
+Shared by the writer (``logwriter``) and the reader (``logreader``) so both agree on the
+codes and the format strings. Everything here is pure: values in, bytes out.
+
+Format facts (Player's ``writelog``, see ../shared/docs/anchors-framework.md section 5):
+each line is ``%014.3f %u %u ranger %02u %03u %03u `` followed by payload tokens, each
+followed by one space, then ``\\n``. Counts ``%04d``, ranges and intensities ``%.3f``,
+flags ``%d``, pose/size values ``%+07.3f``, config inside 1:2/1:4 ``%.4f``, the 4:5
+config reply ``%f``.
+
+Whole-millimetre ranges (what a Hokuyo reports) go through a precomputed table instead of
+per-value float formatting; the table entries are produced by ``'%.3f'`` itself, and a
+value only takes the table path when it *is* the double that the table entry was made
+from, so the output is byte-identical to ``'%.3f' % v``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Final
+
+import numpy as np
+
+from ranger_driver.model import Geometry, RangerConfig
+
+INTERFACE: Final = "ranger"
+
+# Message types (libplayerinterface/player.h) and ranger subtypes (062_ranger.def).
+TYPE_DATA: Final = 1
+TYPE_RESP_ACK: Final = 4
+DATA_RANGE: Final = 1
+DATA_RANGESTAMPED: Final = 2
+DATA_INTNS: Final = 3
+DATA_INTNSSTAMPED: Final = 4
+REQ_GET_GEOM: Final = 1
+REQ_GET_CONFIG: Final = 5
+
+KNOWN_RECORDS: Final = frozenset(
+    {
+        (TYPE_DATA, DATA_RANGE),
+        (TYPE_DATA, DATA_RANGESTAMPED),
+        (TYPE_DATA, DATA_INTNS),
+        (TYPE_DATA, DATA_INTNSSTAMPED),
+        (TYPE_RESP_ACK, REQ_GET_GEOM),
+        (TYPE_RESP_ACK, REQ_GET_CONFIG),
+    }
+)
+
+DEFAULT_HOST: Final = 16777343  # 127.0.0.1 packed the way Player packs it
+DEFAULT_ROBOT: Final = 6665  # Player's default port
+DEFAULT_INDEX: Final = 0
+
+# The Player release whose writelog output these files reproduce; readlog never reads it.
+PLAYER_VERSION: Final = "3.0.2"
+FILE_VERSION: Final = "0.3.0"
+
+# Trailing spaces are part of writelog's header text and are kept on purpose.
+HEADER_LINES: Final[tuple[str, ...]] = (
+    f"## Player version {PLAYER_VERSION} ",
+    f"## File version {FILE_VERSION} ",
+    "## Format: ",
+    "## - Messages are newline-separated",
+    "## - Common header to each message is:",
+    "##   time     host   robot  interface index  type   subtype",
+    "##   (double) (uint) (uint) (string)  (uint) (uint) (uint)",
+    "## - Following the common header is the message payload ",
+)
+HEADER: Final[bytes] = "".join(line + "\n" for line in HEADER_LINES).encode("ascii")
+
+# Number of tokens in the common per-line header (time .. subtype).
+HEADER_TOKENS: Final = 7
+# readlog's line buffer (PLAYER_MAX_MESSAGE_SIZE); longer lines cannot be replayed.
+MAX_LINE_BYTES: Final = 8 * 1024 * 1024
+
+TABLE_MAX: Final = 65535
+# Bit pattern of 65535.0: for doubles, unsigned bit patterns of non-negative values sort
+# like the values, and every negative value, -0.0 and NaN has a larger pattern. One max()
+# over the patterns therefore checks "0 <= v <= 65535, not -0.0, not NaN" at once.
+_TABLE_MAX_BITS: Final = int(np.array(float(TABLE_MAX)).view(np.uint64))
+
+
+def _table(scale: float, width: int) -> np.ndarray:
+    # Fixed-width entries, NUL padded: a gather plus one bytes.translate that deletes the
+    # padding gives the joined tokens without a Python object per value.
+    entries = [(b"%.3f " % (i / scale)).ljust(width, b"\0") for i in range(TABLE_MAX + 1)]
+    assert all(len(e) == width for e in entries)
+    return np.frombuffer(b"".join(entries), dtype=f"V{width}")
+
+
+# Entry i is '%.3f ' of the double i/1000 (ranges, at most "65.535 ") or of float(i)
+# (intensities, at most "65535.000 ").
+MM_TABLE: Final[np.ndarray] = _table(1000.0, 8)
+INT_TABLE: Final[np.ndarray] = _table(1.0, 16)
+
+
+def table_entry(table: np.ndarray, i: int) -> bytes:
+    """Entry ``i`` of a table without its padding (for tests and diagnostics)."""
+    return table[i].tobytes().rstrip(b"\0")
+
+
+def line_header(
+    timestamp: float, host: int, robot: int, index: int, mtype: int, subtype: int
+) -> bytes:
+    """The common header of one line, with its trailing space."""
+    return b"%014.3f %u %u ranger %02u %03u %03u " % (
+        timestamp,
+        host,
+        robot,
+        index,
+        mtype,
+        subtype,
+    )
+
+
+def format_count(n: int) -> bytes:
+    return b"%04d " % n
+
+
+def format_values_naive(values: np.ndarray) -> bytes:
+    """Each value as ``'%.3f '``, one float formatting call per value (the reference)."""
+    return b"".join([b"%.3f " % v for v in np.asarray(values, dtype=np.float64).tolist()])
+
+
+def _format_with_table(values: np.ndarray, scale: float, table: np.ndarray) -> bytes:
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    if values.size == 0:
+        return b""
+    # Huge values overflow to inf here and simply miss the table; no warning wanted.
+    with np.errstate(over="ignore"):
+        scaled = np.rint(values * scale) if scale != 1.0 else np.rint(values)
+    exact = (scaled / scale if scale != 1.0 else scaled) == values
+    if int(scaled.view(np.uint64).max()) <= _TABLE_MAX_BITS and bool(exact.all()):
+        return table.take(scaled.astype(np.intp)).tobytes().translate(None, b"\0")
+    # A log our own reader rejects is worse than an error at the source.
+    finite = np.isfinite(values)
+    if not bool(finite.all()):
+        bad = int(np.flatnonzero(~finite)[0])
+        raise ValueError(f"value {bad} is {values[bad]!r}; log values must be finite")
+    # Mixed input: table where it is exact, '%.3f' for the rest, spliced in order.
+    ok = exact & (scaled.view(np.uint64) <= _TABLE_MAX_BITS)
+    gathered = table.take(np.where(ok, scaled, 0.0).astype(np.intp))
+    chunks = []
+    start = 0
+    for i in np.flatnonzero(~ok).tolist():
+        chunks.append(gathered[start:i].tobytes())
+        chunks.append(b"%.3f " % float(values[i]))
+        start = i + 1
+    chunks.append(gathered[start:].tobytes())
+    return b"".join(chunks).translate(None, b"\0")
+
+
+def format_ranges(values: np.ndarray) -> bytes:
+    """Ranges (metres) as ``'%.3f '`` tokens; whole millimetres 0..65.535 m via the table.
+
+    Raises ValueError for NaN or infinite values.
+    """
+    return _format_with_table(values, 1000.0, MM_TABLE)
+
+
+def format_intensities(values: np.ndarray) -> bytes:
+    """Intensities as ``'%.3f '`` tokens; integers 0..65535 via the table."""
+    return _format_with_table(values, 1.0, INT_TABLE)
+
+
+def _check_finite(values: Sequence[float], what: str) -> None:
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError(f"{what} value {v!r} is not finite")
+
+
+def _pose_size(values: Sequence[float]) -> bytes:
+    _check_finite(values, "geometry")
+    return b"".join([b"%+07.3f " % v for v in values])
+
+
+def format_geometry(geometry: Geometry) -> bytes:
+    """Payload of 4:1, also the geometry block inside 1:2/1:4 (after the flag)."""
+    parts = [_pose_size(geometry.pose.as_tuple() + geometry.size.as_tuple())]
+    parts.append(format_count(len(geometry.element_poses)))
+    parts.extend(_pose_size(p.as_tuple()) for p in geometry.element_poses)
+    parts.append(format_count(len(geometry.element_sizes)))
+    parts.extend(_pose_size(s.as_tuple()) for s in geometry.element_sizes)
+    return b"".join(parts)
+
+
+def format_config_stamped(config: RangerConfig) -> bytes:
+    """The 7 config values as they appear inside 1:2/1:4 (``%.4f``)."""
+    _check_finite(config.as_tuple(), "config")
+    return b"".join([b"%.4f " % v for v in config.as_tuple()])
+
+
+def format_config_reply(config: RangerConfig) -> bytes:
+    """Payload of the 4:5 GET_CONFIG reply (``%f``, 6 decimals)."""
+    _check_finite(config.as_tuple(), "config")
+    return b"".join([b"%f " % v for v in config.as_tuple()])
+
+
+def format_stamped_tail(geometry: Geometry | None, config: RangerConfig | None) -> bytes:
+    """What follows the values of a 1:2/1:4 record, as the seed documents it.
+
+    ``have_geom`` then, only when it is 1, the geometry block; ``have_config`` then, only
+    when it is 1, the 7 config values. A missing part is just its ``0`` flag: writelog
+    prints the geometry only when the flag is set, and we treat config the same way.
+    """
+    parts = []
+    if geometry is None:
+        parts.append(b"0 ")
+    else:
+        parts.append(b"1 ")
+        parts.append(format_geometry(geometry))
+    if config is None:
+        parts.append(b"0 ")
+    else:
+        parts.append(b"1 ")
+        parts.append(format_config_stamped(config))
+    return b"".join(parts)
+
+
+def format_comment(text: str) -> bytes:
+    """A free comment line: the token ``#``, a space, the text (readlog skips it)."""
+    if "\n" in text or "\r" in text:
+        raise ValueError("a log comment must be a single line")
+    return b"# " + text.encode("utf-8") + b"\n"

@@ -1,0 +1,528 @@
+"""Player ranger log reader: streams typed records out of a log, strict by default.
+
+One line is read, checked and turned into a record at a time, so memory stays constant
+whatever the file size (a line is capped at readlog's own 8 MiB buffer). ``#``/``##``
+lines and lines of other Player interfaces are skipped and counted. Anything else that
+is not a well-formed ranger record raises ``LogFormatError`` naming file and line.
+
+Strict mode accepts exactly what ``LogWriter`` writes (1:2/1:4 with the seed's
+``have_config`` flag). ``lenient=True`` also accepts what Player's writelog really
+writes: stamped records without the ``have_config`` flag (the 7 config values follow the
+geometry directly, or nothing does), extra trailing tokens on 4:1/4:5 (readlog ignores
+them), blank lines and ``#text`` comments (readlog warns and skips them), and header-only
+lines of ranger messages writelog does not log (counted in ``unknown_records``).
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import os
+import zlib
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar, TextIO
+
+import numpy as np
+
+from ranger_driver import logformat as fmt
+from ranger_driver.model import Geometry, Pose, RangerConfig, Size
+
+
+class LogFormatError(Exception):
+    """A log line is not what the format allows; ``str`` is ``path:line: message``."""
+
+    def __init__(self, path: str, line: int, message: str) -> None:
+        super().__init__(f"{path}:{line}: {message}")
+        self.path = path
+        self.line = line
+        self.message = message
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RangesRecord:
+    """1:1 PLAYER_RANGER_DATA_RANGE."""
+
+    type: ClassVar[int] = fmt.TYPE_DATA
+    subtype: ClassVar[int] = fmt.DATA_RANGE
+    timestamp: float
+    host: int
+    robot: int
+    index: int
+    ranges: np.ndarray
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RangesStampedRecord:
+    """1:2 PLAYER_RANGER_DATA_RANGESTAMPED; geometry/config are None when not present."""
+
+    type: ClassVar[int] = fmt.TYPE_DATA
+    subtype: ClassVar[int] = fmt.DATA_RANGESTAMPED
+    timestamp: float
+    host: int
+    robot: int
+    index: int
+    ranges: np.ndarray
+    geometry: Geometry | None
+    config: RangerConfig | None
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class IntensitiesRecord:
+    """1:3 PLAYER_RANGER_DATA_INTNS."""
+
+    type: ClassVar[int] = fmt.TYPE_DATA
+    subtype: ClassVar[int] = fmt.DATA_INTNS
+    timestamp: float
+    host: int
+    robot: int
+    index: int
+    intensities: np.ndarray
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class IntensitiesStampedRecord:
+    """1:4 PLAYER_RANGER_DATA_INTNSSTAMPED; geometry/config are None when not present."""
+
+    type: ClassVar[int] = fmt.TYPE_DATA
+    subtype: ClassVar[int] = fmt.DATA_INTNSSTAMPED
+    timestamp: float
+    host: int
+    robot: int
+    index: int
+    intensities: np.ndarray
+    geometry: Geometry | None
+    config: RangerConfig | None
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class GeometryRecord:
+    """4:1 reply to PLAYER_RANGER_REQ_GET_GEOM."""
+
+    type: ClassVar[int] = fmt.TYPE_RESP_ACK
+    subtype: ClassVar[int] = fmt.REQ_GET_GEOM
+    timestamp: float
+    host: int
+    robot: int
+    index: int
+    geometry: Geometry
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class ConfigRecord:
+    """4:5 reply to PLAYER_RANGER_REQ_GET_CONFIG."""
+
+    type: ClassVar[int] = fmt.TYPE_RESP_ACK
+    subtype: ClassVar[int] = fmt.REQ_GET_CONFIG
+    timestamp: float
+    host: int
+    robot: int
+    index: int
+    config: RangerConfig
+    line: int = 0
+
+
+Record = (
+    RangesRecord
+    | RangesStampedRecord
+    | IntensitiesRecord
+    | IntensitiesStampedRecord
+    | GeometryRecord
+    | ConfigRecord
+)
+
+_NAMES = {
+    (1, 1): "1:1 range",
+    (1, 2): "1:2 stamped range",
+    (1, 3): "1:3 intensity",
+    (1, 4): "1:4 stamped intensity",
+    (4, 1): "4:1 geometry",
+    (4, 5): "4:5 config",
+}
+
+
+class _Bad(ValueError):
+    """Internal: a line-level problem; turned into LogFormatError with path and line."""
+
+
+# What a non-record line was, for the counters.
+_COMMENT = "comment"
+_OTHER = "other"
+_UNKNOWN = "unknown"
+
+
+def _uint(token: str, what: str, limit: int = 2**32 - 1) -> int:
+    if not (token.isascii() and token.isdigit()):
+        raise _Bad(f"expected {what} as an unsigned integer, found {token!r}")
+    value = int(token)
+    if value > limit:
+        raise _Bad(f"{what} {value} is larger than {limit}")
+    return value
+
+
+def _float(token: str, what: str) -> float:
+    try:
+        value = float(token)
+    except ValueError:
+        raise _Bad(f"expected {what} as a number, found {token!r}") from None
+    if not np.isfinite(value):
+        raise _Bad(f"{what} must be finite, found {token!r}")
+    return value
+
+
+def _floats(tokens: list[str], start: int, stop: int, what: str) -> np.ndarray:
+    chunk = tokens[start:stop]
+    try:
+        arr = np.array(chunk, dtype=np.float64)
+    except ValueError:
+        for i, token in enumerate(chunk):
+            try:
+                float(token)
+            except ValueError:
+                raise _Bad(f"expected {what} {i} as a number, found {token!r}") from None
+        raise _Bad(f"expected {what}s as numbers") from None  # pragma: no cover - numpy-only
+    if arr.size and not np.isfinite(arr).all():
+        i = int(np.flatnonzero(~np.isfinite(arr))[0])
+        raise _Bad(f"{what} {i} must be finite, found {chunk[i]!r}")
+    arr.flags.writeable = False
+    return arr
+
+
+def _need(tokens: list[str], pos: int, n: int, what: str) -> None:
+    # Compared against the tokens actually present before anything of size n is built.
+    have = len(tokens) - pos
+    if n > have:
+        raise _Bad(f"{what}: expected {n} tokens, only {max(have, 0)} left on the line")
+
+
+def _pose(values: list[float]) -> Pose:
+    return Pose(*values)
+
+
+def _parse_geometry(tokens: list[str], pos: int) -> tuple[Geometry, int]:
+    _need(tokens, pos, 10, "geometry (9 pose/size values and the element pose count)")
+    head = [_float(t, "geometry value") for t in tokens[pos : pos + 9]]
+    pos += 9
+    n_poses = _uint(tokens[pos], "element pose count")
+    pos += 1
+    _need(tokens, pos, 6 * n_poses + 1, f"{n_poses} element poses and the element size count")
+    poses = tuple(
+        _pose([_float(t, "element pose value") for t in tokens[pos + 6 * i : pos + 6 * i + 6]])
+        for i in range(n_poses)
+    )
+    pos += 6 * n_poses
+    n_sizes = _uint(tokens[pos], "element size count")
+    pos += 1
+    _need(tokens, pos, 3 * n_sizes, f"{n_sizes} element sizes")
+    sizes = tuple(
+        Size(*[_float(t, "element size value") for t in tokens[pos + 3 * i : pos + 3 * i + 3]])
+        for i in range(n_sizes)
+    )
+    pos += 3 * n_sizes
+    geometry = Geometry(
+        pose=_pose(head[:6]), size=Size(*head[6:9]), element_poses=poses, element_sizes=sizes
+    )
+    return geometry, pos
+
+
+def _parse_config(tokens: list[str], pos: int) -> RangerConfig:
+    return RangerConfig(*[_float(t, "config value") for t in tokens[pos : pos + 7]])
+
+
+def _flag(tokens: list[str], pos: int, what: str) -> bool:
+    if pos >= len(tokens):
+        raise _Bad(f"expected the {what} flag, found the end of the line")
+    return _uint(tokens[pos], f"{what} flag", 255) != 0
+
+
+def _stamped_tail(
+    tokens: list[str], pos: int, lenient: bool
+) -> tuple[Geometry | None, RangerConfig | None]:
+    geometry = None
+    if _flag(tokens, pos, "have_geom"):
+        geometry, pos = _parse_geometry(tokens, pos + 1)
+    else:
+        pos += 1
+    left = len(tokens) - pos
+    if lenient and left in (0, 7):
+        # writelog's own output: no have_config flag, config values or nothing.
+        return geometry, (_parse_config(tokens, pos) if left == 7 else None)
+    if not _flag(tokens, pos, "have_config"):
+        config = None
+        pos += 1
+    else:
+        pos += 1
+        _need(tokens, pos, 7, "config (7 values)")
+        config = _parse_config(tokens, pos)
+        pos += 7
+    if pos != len(tokens):
+        raise _Bad(f"{len(tokens) - pos} unexpected tokens after the config section")
+    return geometry, config
+
+
+def parse_line(text: str, *, lenient: bool = False, line: int = 0) -> Record | tuple[str, str]:
+    """Parse one line (without path context); ``line`` is stored in the record.
+
+    Returns a record, or ``(kind, detail)`` for a skipped line: kind is
+    ``"comment"``, ``"other"`` (detail: the interface name) or ``"unknown"`` (lenient only;
+    detail ``"type:subtype"``). Raises ``ValueError`` (internal subclass) on a bad line;
+    use ``iter_records`` for errors with file and line.
+    """
+    tokens = text.split()
+    if not tokens:
+        if lenient:
+            return (_COMMENT, "")
+        raise _Bad("blank line (readlog reports it as an invalid line)")
+    first = tokens[0]
+    if first in ("#", "##"):
+        return (_COMMENT, "")
+    if first.startswith("#"):
+        if lenient:
+            return (_COMMENT, "")
+        raise _Bad(f"comment must start with the token '#' and a space, found {first!r}")
+    if len(tokens) < fmt.HEADER_TOKENS:
+        raise _Bad(
+            "expected a header of 7 tokens (time host robot interface index type subtype),"
+            f" found {len(tokens)} tokens"
+        )
+    # The common header is checked for every interface, so a line of garbage with
+    # enough tokens is not waved through as "some other interface".
+    timestamp = _float(tokens[0], "timestamp")
+    host = _uint(tokens[1], "host")
+    robot = _uint(tokens[2], "robot")
+    index = _uint(tokens[4], "index")
+    mtype = _uint(tokens[5], "message type")
+    subtype = _uint(tokens[6], "subtype")
+    interface = tokens[3]
+    if interface != fmt.INTERFACE:
+        return (_OTHER, interface)
+    key = (mtype, subtype)
+    if key not in fmt.KNOWN_RECORDS:
+        if lenient:
+            return (_UNKNOWN, f"{mtype}:{subtype}")
+        raise _Bad(
+            f"unknown ranger record {mtype}:{subtype} (expected 1:1, 1:2, 1:3, 1:4, 4:1 or 4:5)"
+        )
+    name = _NAMES[key]
+    common = (timestamp, host, robot, index)
+    try:
+        if mtype == fmt.TYPE_RESP_ACK:
+            if subtype == fmt.REQ_GET_GEOM:
+                geometry, pos = _parse_geometry(tokens, 7)
+                if pos != len(tokens) and not lenient:
+                    raise _Bad(f"{len(tokens) - pos} unexpected tokens after the geometry")
+                return GeometryRecord(*common, geometry, line=line)
+            _need(tokens, 7, 7, "config (7 values)")
+            if len(tokens) != 14 and not lenient:
+                raise _Bad(f"expected 7 config values, found {len(tokens) - 7}")
+            return ConfigRecord(*common, _parse_config(tokens, 7), line=line)
+        if len(tokens) < 8:
+            raise _Bad("expected the value count, found the end of the line")
+        count = _uint(tokens[7], "value count")
+        what = "range" if subtype in (fmt.DATA_RANGE, fmt.DATA_RANGESTAMPED) else "intensity"
+        if subtype in (fmt.DATA_RANGE, fmt.DATA_INTNS):
+            present = len(tokens) - 8
+            if count != present:
+                raise _Bad(f"count says {count} values, the line has {present}")
+            values = _floats(tokens, 8, len(tokens), what)
+            if subtype == fmt.DATA_RANGE:
+                return RangesRecord(*common, values, line=line)
+            return IntensitiesRecord(*common, values, line=line)
+        _need(tokens, 8, count + 1, f"{count} values and the have_geom flag")
+        values = _floats(tokens, 8, 8 + count, what)
+        geometry, config = _stamped_tail(tokens, 8 + count, lenient)
+        if subtype == fmt.DATA_RANGESTAMPED:
+            return RangesStampedRecord(*common, values, geometry, config, line=line)
+        return IntensitiesStampedRecord(*common, values, geometry, config, line=line)
+    except _Bad as exc:
+        raise _Bad(f"{name}: {exc}") from None
+
+
+def _open(source: str | os.PathLike[str] | TextIO) -> tuple[TextIO, str, bool]:
+    if isinstance(source, str | os.PathLike):
+        path = os.fspath(source)
+        # latin-1 maps every byte to a character, so undecodable bytes reach the
+        # tokenizer and are reported as bad tokens with their line number.
+        if path.endswith(".gz"):
+            return gzip.open(path, "rt", encoding="latin-1", newline="\n"), path, True
+        return open(path, encoding="latin-1", newline="\n"), path, True  # noqa: SIM115
+    return source, str(getattr(source, "name", "<stream>")), False
+
+
+class LogReader:
+    """Iterates records of one log and counts what it skipped.
+
+    ``comments``: ``#``/``##`` lines (and, lenient, blank or ``#text`` lines);
+    ``other_interfaces``: lines per non-ranger interface name; ``unknown_records``
+    (lenient): header-only ranger lines per ``"type:subtype"``; ``lines``: lines read.
+    I/O errors (missing file, unreadable device) propagate as ``OSError``.
+    """
+
+    def __init__(self, source: str | os.PathLike[str] | TextIO, *, lenient: bool = False) -> None:
+        self.lenient = lenient
+        self.comments = 0
+        self.other_interfaces: Counter[str] = Counter()
+        self.unknown_records: Counter[str] = Counter()
+        self.lines = 0
+        self._stream, self.path, self._owned = _open(source)
+
+    def __iter__(self) -> Iterator[Record]:
+        try:
+            yield from self._records()
+        finally:
+            self.close()
+
+    def _readline(self) -> str:
+        try:
+            return self._stream.readline(fmt.MAX_LINE_BYTES + 1)
+        except (EOFError, zlib.error, gzip.BadGzipFile) as exc:
+            raise LogFormatError(
+                self.path, self.lines + 1, f"compressed data is cut off or corrupt ({exc})"
+            ) from None
+        except UnicodeDecodeError as exc:  # only for text streams handed in by the caller
+            raise LogFormatError(self.path, self.lines + 1, f"undecodable text: {exc}") from None
+
+    def _records(self) -> Iterator[Record]:
+        while True:
+            text = self._readline()
+            if not text:
+                return
+            self.lines += 1
+            lineno = self.lines
+            if not text.endswith("\n"):
+                if len(text) > fmt.MAX_LINE_BYTES:
+                    raise LogFormatError(
+                        self.path, lineno, f"line is longer than {fmt.MAX_LINE_BYTES} bytes"
+                    )
+                raise LogFormatError(
+                    self.path,
+                    lineno,
+                    "last line is cut off (no newline at the end of the file; torn write?)",
+                )
+            try:
+                result = parse_line(text, lenient=self.lenient, line=lineno)
+            except _Bad as exc:
+                raise LogFormatError(self.path, lineno, str(exc)) from None
+            if isinstance(result, tuple):
+                kind, detail = result
+                if kind == _COMMENT:
+                    self.comments += 1
+                elif kind == _OTHER:
+                    self.other_interfaces[detail] += 1
+                else:
+                    self.unknown_records[detail] += 1
+                continue
+            yield result
+
+    def close(self) -> None:
+        if self._owned:
+            self._stream.close()
+
+    def __enter__(self) -> LogReader:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def iter_records(
+    source: str | os.PathLike[str] | TextIO, *, lenient: bool = False
+) -> Iterator[Record]:
+    """Stream the records of a log (``.gz`` by suffix); raises LogFormatError on bad lines."""
+    return iter(LogReader(source, lenient=lenient))
+
+
+def repaired_path(path: str | os.PathLike[str]) -> Path:
+    """``NAME.log`` -> ``NAME.repaired.log`` (``NAME.log.gz`` -> ``NAME.repaired.log.gz``)."""
+    p = Path(path)
+    name = p.name
+    gz = name.endswith(".gz")
+    if gz:
+        name = name[:-3]
+    stem, dot, ext = name.rpartition(".")
+    base = f"{stem}.repaired.{ext}" if dot and stem else f"{name}.repaired"
+    return p.with_name(base + (".gz" if gz else ""))
+
+
+class NotRepairable(Exception):
+    """The log's damage is not confined to its tail, so cutting lines off would hide it."""
+
+
+def repair_log(path: str | os.PathLike[str], *, lenient: bool = False) -> Path:
+    """Write ``NAME.repaired.log`` beside ``path`` without its torn / invalid tail.
+
+    Returns the repaired file's path; see ``repair_log_report`` for the exceptions.
+    """
+    return repair_log_report(path, lenient=lenient)[0]
+
+
+def repair_log_report(
+    path: str | os.PathLike[str], *, lenient: bool = False
+) -> tuple[Path, int, int]:
+    """Write a copy of ``path`` without its torn / invalid trailing lines.
+
+    Returns (repaired path, first dropped line number, number of dropped lines).
+    Raises ``NotRepairable`` (with the first error) when a valid record follows an
+    invalid line, and ``ValueError`` when the log has nothing to repair.
+    """
+    src = os.fspath(path)
+    first_error: LogFormatError | None = None
+    try:
+        for _ in iter_records(src, lenient=lenient):
+            pass
+    except LogFormatError as exc:
+        first_error = exc
+    if first_error is None:
+        raise ValueError(f"{src}: the log is valid; nothing to repair")
+    bad_from = first_error.line
+    opener = gzip.open if src.endswith(".gz") else open
+    out = repaired_path(src)
+    dropped = 0
+    try:
+        with opener(src, "rb") as fin:  # type: ignore[operator]
+            data_iter = _raw_lines(fin)
+            tmp = out.with_name(out.name + ".tmp")
+            with opener(tmp, "wb") as fout:  # type: ignore[operator]
+                for lineno, raw in enumerate(data_iter, start=1):
+                    if lineno < bad_from:
+                        fout.write(raw)
+                        continue
+                    dropped += 1
+                    if lineno == bad_from or not raw.endswith(b"\n"):
+                        continue
+                    text = raw.decode("latin-1")
+                    try:
+                        result = parse_line(text, lenient=lenient)
+                    except ValueError:
+                        continue
+                    if not isinstance(result, tuple) or result[0] != _COMMENT:
+                        raise NotRepairable(
+                            f"{first_error}; line {lineno} after it is valid again,"
+                            " so the damage is not only at the end of the file"
+                        )
+    except BaseException:
+        tmp = out.with_name(out.name + ".tmp")
+        if tmp.exists():
+            tmp.unlink()
+        raise
+    os.replace(tmp, out)
+    return out, bad_from, dropped
+
+
+def _raw_lines(stream: io.BufferedIOBase) -> Iterator[bytes]:
+    """Lines as bytes; a compressed stream that is cut off just ends."""
+    while True:
+        try:
+            raw = stream.readline(fmt.MAX_LINE_BYTES + 1)
+        except (EOFError, zlib.error):
+            return
+        if not raw:
+            return
+        yield raw

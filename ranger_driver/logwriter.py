@@ -1,0 +1,417 @@
+"""Player ranger log writer: turns Scan / Geometry / RangerConfig into log lines on a file.
+
+Thin I/O layer over the pure formatting in ``ranger_driver.logformat``. A log starts with
+writelog's ``##`` header block; the caller then writes 4:1 and 4:5 once and data lines
+per scan. Every line (or every scan's group of lines) is handed to the OS in a single
+write so a reader never sees half a line from us, and by default it is flushed at once.
+
+Stamped records (1:2/1:4) are written the way the seed documents them: ``have_geom``,
+the geometry only if that flag is 1, ``have_config``, the 7 config values only if that
+flag is 1. A missing geometry or config is therefore a lone ``0`` token.
+"""
+
+from __future__ import annotations
+
+import errno as errno_mod
+import gzip
+import os
+import sys
+import time
+from typing import BinaryIO, Literal
+
+import numpy as np
+
+from ranger_driver import logformat as fmt
+from ranger_driver.model import Geometry, RangerConfig, Scan
+
+Records = Literal["plain", "stamped", "both"]
+
+# With flush_lines=False, whole lines are gathered up to this size before one write.
+_BUFFER_BYTES = 64 * 1024
+
+
+class LogWriteError(Exception):
+    """Writing the log failed (disk full, directory gone, closed pipe ...).
+
+    Lines written before the failure stay intact; on a regular file a partly written
+    group of lines is cut off again so the file still ends in a whole line.
+    """
+
+    def __init__(self, path: str, message: str, errno: int | None = None) -> None:
+        super().__init__(f"{path}: {message}")
+        self.path = path
+        self.message = message
+        self.errno = errno
+
+
+class _FdSink:
+    """A regular file written with os.write; knows the offset of the last whole line."""
+
+    def __init__(self, path: str, buffered: bool) -> None:
+        self.path = path
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._good = 0
+        self._buffered = buffered
+        self._buf = bytearray()
+
+    def write(self, data: bytes) -> None:
+        if self._buffered:
+            self._buf += data
+            if len(self._buf) >= _BUFFER_BYTES:
+                self.flush()
+        else:
+            self._write_all(data)
+
+    def _write_all(self, data: bytes) -> None:
+        view = memoryview(data)
+        try:
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+        except OSError:
+            # Cut back to the last whole line we know of, so no torn line stays behind.
+            try:
+                os.ftruncate(self._fd, self._good)
+                os.lseek(self._fd, self._good, os.SEEK_SET)
+            except OSError:
+                pass
+            raise
+        self._good += len(data)
+
+    def flush(self) -> None:
+        if self._buf:
+            data = bytes(self._buf)
+            self._buf.clear()
+            self._write_all(data)
+
+    def fsync(self) -> None:
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            os.close(self._fd)
+
+
+class _StreamSink:
+    """A binary file object (stdout, a caller's stream, or a gzip stream we opened)."""
+
+    def __init__(self, stream: BinaryIO, path: str, flush_lines: bool, owned: bool) -> None:
+        self.path = path
+        self._stream = stream
+        self._flush_lines = flush_lines
+        self._owned = owned
+        self._raw: BinaryIO | None = None
+
+    def write(self, data: bytes) -> None:
+        self._stream.write(data)
+        if self._flush_lines:
+            self._stream.flush()
+
+    def flush(self) -> None:
+        self._stream.flush()
+
+    def fsync(self) -> None:
+        target = self._raw if self._raw is not None else self._stream
+        target.flush()
+        try:
+            fd = target.fileno()
+        except (AttributeError, OSError, ValueError):
+            return  # not backed by a file descriptor: nothing to sync
+        try:
+            os.fsync(fd)
+        except OSError as exc:
+            # Pipes and terminals cannot be synced; that is not a write failure.
+            if exc.errno not in (errno_mod.EINVAL, errno_mod.EROFS, errno_mod.ENOTSUP):
+                raise
+
+    def close(self) -> None:
+        try:
+            self._stream.flush()
+        finally:
+            if self._owned:
+                self._stream.close()
+                if self._raw is not None:
+                    self._raw.close()
+
+
+def _target_name(target: object) -> str:
+    if isinstance(target, str | os.PathLike):
+        return os.fspath(target) if target != "-" else "<stdout>"
+    return str(getattr(target, "name", "<stream>"))
+
+
+class LogWriter:
+    """Writes a Player ranger log (header, 4:1, 4:5, 1:1..1:4, comments).
+
+    ``target`` is a path (``.gz`` suffix: gzip), ``"-"`` for stdout, or a binary stream.
+    ``lines_written`` counts the lines written after the ``##`` header block.
+    """
+
+    def __init__(
+        self,
+        target: str | os.PathLike[str] | BinaryIO,
+        *,
+        host: int = fmt.DEFAULT_HOST,
+        robot: int = fmt.DEFAULT_ROBOT,
+        index: int = fmt.DEFAULT_INDEX,
+        flush_lines: bool = True,
+        fsync_interval: float | None = None,
+    ) -> None:
+        for name, value, limit in (("host", host, 2**32 - 1), ("robot", robot, 2**32 - 1)):
+            if not isinstance(value, int) or not 0 <= value <= limit:
+                raise ValueError(f"{name} must be an integer 0..{limit}, got {value!r}")
+        if not isinstance(index, int) or not 0 <= index <= 99:
+            raise ValueError(f"index must be an integer 0..99, got {index!r}")
+        if fsync_interval is not None and not fsync_interval >= 0:
+            raise ValueError(f"fsync_interval must be >= 0 seconds, got {fsync_interval!r}")
+        self.host = host
+        self.robot = robot
+        self.index = index
+        self.path = _target_name(target)
+        self.lines_written = 0
+        self._fsync_interval = fsync_interval
+        self._last_fsync = time.monotonic()
+        self._closed = False
+        # (geometry, config, formatted tail) of the last stamped line. Matched by
+        # identity, not equality: Pose(-0.0) == Pose(0.0) but they print differently.
+        self._tail: tuple[object, object, bytes] = (None, None, fmt.format_stamped_tail(None, None))
+        self._sink: _FdSink | _StreamSink = self._open(target, flush_lines)
+        try:
+            self._emit(fmt.HEADER, 0)
+        except LogWriteError:
+            self._closed = True
+            try:
+                self._sink.close()
+            except (OSError, ValueError):
+                pass  # the header error is the one worth reporting
+            raise
+
+    def _open(self, target: object, flush_lines: bool) -> _FdSink | _StreamSink:
+        if target == "-":
+            return _StreamSink(sys.stdout.buffer, self.path, flush_lines, owned=False)
+        if not isinstance(target, str | os.PathLike):
+            return _StreamSink(target, self.path, flush_lines, owned=False)  # type: ignore[arg-type]
+        try:
+            if self.path.endswith(".gz"):
+                raw = open(self.path, "wb")  # noqa: SIM115 - closed by the sink
+                sink = _StreamSink(
+                    gzip.GzipFile(fileobj=raw, mode="wb"),  # type: ignore[arg-type]
+                    self.path,
+                    flush_lines,
+                    owned=True,
+                )
+                sink._raw = raw
+                return sink
+            return _FdSink(self.path, buffered=not flush_lines)
+        except OSError as exc:
+            raise LogWriteError(
+                self.path, f"cannot open for writing: {exc.strerror or exc}", exc.errno
+            ) from exc
+
+    # -- output -------------------------------------------------------------------------
+
+    def _emit(self, data: bytes, lines: int) -> None:
+        if self._closed:
+            raise LogWriteError(self.path, "write to a closed log writer")
+        try:
+            self._sink.write(data)
+            if self._fsync_interval is not None:
+                now = time.monotonic()
+                if now - self._last_fsync >= self._fsync_interval:
+                    self._sink.flush()
+                    self._sink.fsync()
+                    self._last_fsync = now
+        except OSError as exc:
+            raise LogWriteError(
+                self.path, f"write failed: {exc.strerror or exc}", exc.errno
+            ) from exc
+        except ValueError as exc:  # a stream closed under us
+            raise LogWriteError(self.path, f"write failed: {exc}") from exc
+        self.lines_written += lines
+
+    def _header(self, timestamp: float, mtype: int, subtype: int) -> bytes:
+        if not np.isfinite(timestamp):
+            raise ValueError(f"timestamp must be finite, got {timestamp!r}")
+        return fmt.line_header(timestamp, self.host, self.robot, self.index, mtype, subtype)
+
+    def _values_line(
+        self, timestamp: float, subtype: int, values: np.ndarray, intensities: bool
+    ) -> bytes:
+        values = np.asarray(values, dtype=np.float64).reshape(-1)
+        body = fmt.format_intensities(values) if intensities else fmt.format_ranges(values)
+        return b"".join(
+            (self._header(timestamp, fmt.TYPE_DATA, subtype), fmt.format_count(values.size), body)
+        )
+
+    def format_geometry(self, timestamp: float, geometry: Geometry) -> bytes:
+        """The 4:1 line (GET_GEOM reply), without writing it."""
+        return (
+            self._header(timestamp, fmt.TYPE_RESP_ACK, fmt.REQ_GET_GEOM)
+            + fmt.format_geometry(geometry)
+            + b"\n"
+        )
+
+    def format_config(self, timestamp: float, config: RangerConfig) -> bytes:
+        """The 4:5 line (GET_CONFIG reply), without writing it."""
+        return (
+            self._header(timestamp, fmt.TYPE_RESP_ACK, fmt.REQ_GET_CONFIG)
+            + fmt.format_config_reply(config)
+            + b"\n"
+        )
+
+    def format_ranges(self, timestamp: float, ranges: np.ndarray) -> bytes:
+        """The 1:1 line."""
+        return self._values_line(timestamp, fmt.DATA_RANGE, ranges, False) + b"\n"
+
+    def format_intensities(self, timestamp: float, intensities: np.ndarray) -> bytes:
+        """The 1:3 line."""
+        return self._values_line(timestamp, fmt.DATA_INTNS, intensities, True) + b"\n"
+
+    def _stamped_tail(self, geometry: Geometry | None, config: RangerConfig | None) -> bytes:
+        g, c, tail = self._tail
+        if g is not geometry or c is not config:
+            tail = fmt.format_stamped_tail(geometry, config)
+            self._tail = (geometry, config, tail)
+        return tail
+
+    def format_ranges_stamped(
+        self,
+        timestamp: float,
+        ranges: np.ndarray,
+        geometry: Geometry | None = None,
+        config: RangerConfig | None = None,
+    ) -> bytes:
+        """The 1:2 line."""
+        return (
+            self._values_line(timestamp, fmt.DATA_RANGESTAMPED, ranges, False)
+            + self._stamped_tail(geometry, config)
+            + b"\n"
+        )
+
+    def format_intensities_stamped(
+        self,
+        timestamp: float,
+        intensities: np.ndarray,
+        geometry: Geometry | None = None,
+        config: RangerConfig | None = None,
+    ) -> bytes:
+        """The 1:4 line."""
+        return (
+            self._values_line(timestamp, fmt.DATA_INTNSSTAMPED, intensities, True)
+            + self._stamped_tail(geometry, config)
+            + b"\n"
+        )
+
+    def format_scan(
+        self,
+        scan: Scan,
+        records: Records = "plain",
+        geometry: Geometry | None = None,
+        config: RangerConfig | None = None,
+    ) -> bytes:
+        """All lines for one scan (no I/O): plain 1:1(+1:3), stamped 1:2(+1:4), both = all."""
+        if records not in ("plain", "stamped", "both"):
+            raise ValueError(f"records must be plain, stamped or both, got {records!r}")
+        t = scan.timestamp
+        parts = []
+        if records in ("plain", "both"):
+            parts.append(self.format_ranges(t, scan.ranges))
+            if scan.intensities is not None:
+                parts.append(self.format_intensities(t, scan.intensities))
+        if records in ("stamped", "both"):
+            parts.append(self.format_ranges_stamped(t, scan.ranges, geometry, config))
+            if scan.intensities is not None:
+                parts.append(self.format_intensities_stamped(t, scan.intensities, geometry, config))
+        return b"".join(parts)
+
+    def write_geometry(self, timestamp: float, geometry: Geometry) -> None:
+        self._emit(self.format_geometry(timestamp, geometry), 1)
+
+    def write_config(self, timestamp: float, config: RangerConfig) -> None:
+        self._emit(self.format_config(timestamp, config), 1)
+
+    def write_ranges(self, timestamp: float, ranges: np.ndarray) -> None:
+        self._emit(self.format_ranges(timestamp, ranges), 1)
+
+    def write_ranges_stamped(
+        self,
+        timestamp: float,
+        ranges: np.ndarray,
+        geometry: Geometry | None = None,
+        config: RangerConfig | None = None,
+    ) -> None:
+        self._emit(self.format_ranges_stamped(timestamp, ranges, geometry, config), 1)
+
+    def write_intensities(self, timestamp: float, intensities: np.ndarray) -> None:
+        self._emit(self.format_intensities(timestamp, intensities), 1)
+
+    def write_intensities_stamped(
+        self,
+        timestamp: float,
+        intensities: np.ndarray,
+        geometry: Geometry | None = None,
+        config: RangerConfig | None = None,
+    ) -> None:
+        self._emit(self.format_intensities_stamped(timestamp, intensities, geometry, config), 1)
+
+    def write_scan(
+        self,
+        scan: Scan,
+        records: Records = "plain",
+        geometry: Geometry | None = None,
+        config: RangerConfig | None = None,
+    ) -> int:
+        """Write one scan's lines in a single write; returns how many lines that was."""
+        data = self.format_scan(scan, records, geometry, config)
+        lines = data.count(b"\n")
+        self._emit(data, lines)
+        return lines
+
+    def write_comment(self, text: str) -> None:
+        """A ``# text`` line; readlog skips it."""
+        self._emit(fmt.format_comment(text), 1)
+
+    def write_block(self, data: bytes) -> None:
+        """Pre-formatted whole lines (e.g. several ``format_scan`` results) in one write."""
+        if data and not data.endswith(b"\n"):
+            raise ValueError("write_block takes whole lines: data must end with a newline")
+        self._emit(data, data.count(b"\n"))
+
+    # -- lifecycle ----------------------------------------------------------------------
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def flush(self) -> None:
+        if self._closed:
+            return
+        try:
+            self._sink.flush()
+        except (OSError, ValueError) as exc:
+            raise LogWriteError(
+                self.path, f"flush failed: {exc}", getattr(exc, "errno", None)
+            ) from exc
+
+    def close(self) -> None:
+        """Flush (and fsync when periodic fsync is on) and close; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._fsync_interval is not None:
+                self._sink.flush()
+                self._sink.fsync()
+            self._sink.close()
+        except (OSError, ValueError) as exc:
+            raise LogWriteError(
+                self.path, f"close failed: {exc}", getattr(exc, "errno", None)
+            ) from exc
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
