@@ -1,0 +1,230 @@
+"""End to end with the fake Hokuyo on a real pty: `fake` and `log` are separate processes.
+
+Every logged range must equal the fake's scene for the revolution it came
+from: the fake's truth file lists the revolutions it sent, and the logged
+scans are a contiguous run of them.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ranger_driver.capture import CaptureReader
+from ranger_driver.fakes.hokuyo import find_model, read_truth
+from ranger_driver.fakes.scene import scene_scan
+from ranger_driver.logreader import (
+    IntensitiesRecord,
+    RangesRecord,
+    iter_records,
+)
+
+CLI = [sys.executable, "-m", "ranger_driver"]
+
+
+class FakeProcess:
+    """`ranger-driver fake hokuyo ...` in a subprocess; ``path`` is its pty (first stdout line)."""
+
+    def __init__(self, args: list[str], timeout: float = 20.0) -> None:
+        self.proc = subprocess.Popen(
+            [*CLI, "fake", "hokuyo", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+        deadline = time.monotonic() + timeout
+        line = b""
+        while not line.endswith(b"\n"):
+            left = deadline - time.monotonic()
+            ready, _, _ = select.select([self.proc.stdout], [], [], max(left, 0))
+            if not ready:
+                self.kill()
+                raise AssertionError("the fake printed no pty path in time")
+            chunk = os.read(self.proc.stdout.fileno(), 1)
+            if not chunk:
+                raise AssertionError(f"fake exited: {self.proc.stderr.read().decode()}")
+            line += chunk
+        self.path = line.decode().strip()
+
+    def stop(self) -> int:
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout=10)
+        finally:
+            self.kill()
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+@pytest.fixture
+def fake_hokuyo(tmp_path):
+    started: list[FakeProcess] = []
+
+    def start(model: str, *extra: str) -> tuple[FakeProcess, Path]:
+        truth = tmp_path / f"truth-{len(started)}.txt"
+        fake = FakeProcess(["--model", model, "--truth", str(truth), *extra])
+        started.append(fake)
+        return fake, truth
+
+    yield start
+    for fake in started:
+        fake.kill()
+
+
+def run_log(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*CLI, "log", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def check(path: Path) -> None:
+    proc = subprocess.run([*CLI, "check", str(path)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def logged(path: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    ranges, intensities = [], []
+    for rec in iter_records(path):
+        if isinstance(rec, RangesRecord):
+            ranges.append(np.asarray(rec.ranges))
+        elif isinstance(rec, IntensitiesRecord):
+            intensities.append(np.asarray(rec.intensities))
+    return ranges, intensities
+
+
+def assert_scene_matches(model_name: str, truth: Path, ranges, intensities=None, seed=0):
+    """The logged scans are consecutive scene revolutions, value for value."""
+    model = find_model(model_name)
+    rows = [r for r in read_truth(str(truth)) if not r["damaged"]]
+    assert len(ranges) >= 1
+    expected = []
+    for row in rows:
+        r, i = scene_scan(model, row["scan_index"], seed)
+        sl = slice(row["first_step"], row["last_step"] + 1)
+        expected.append((r[sl] / 1000.0, i[sl].astype(float)))
+    start = next(
+        (k for k, (r, _) in enumerate(expected) if np.array_equal(r, ranges[0])), None
+    )
+    assert start is not None, "the first logged scan matches no scan the fake sent"
+    assert len(expected) - start >= len(ranges)
+    for k, got in enumerate(ranges):
+        np.testing.assert_array_equal(got, expected[start + k][0], err_msg=f"scan {k}")
+        if intensities is not None:
+            np.testing.assert_array_equal(intensities[k], expected[start + k][1])
+
+
+def test_urg04lx_booting_in_scip11_logs_the_scene(fake_hokuyo, tmp_path):
+    fake, truth = fake_hokuyo("URG-04LX")
+    out = tmp_path / "urg.log"
+    proc = run_log(fake.path, "--scans", "15", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    check(out)
+    ranges, intensities = logged(out)
+    assert len(ranges) == 15 and not intensities
+    assert all(r.size == 682 for r in ranges)  # AMIN..AMAX = 44..725
+    assert_scene_matches("URG-04LX", truth, ranges)
+    assert fake.stop() == 0
+
+
+def test_utm30lx_with_intensities_logs_ranges_and_intensities(fake_hokuyo, tmp_path):
+    fake, truth = fake_hokuyo("UTM-30LX")
+    out = tmp_path / "utm.log"
+    proc = run_log(fake.path, "--scans", "40", "--intensities", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    check(out)
+    ranges, intensities = logged(out)
+    assert len(ranges) == len(intensities) == 40
+    assert all(r.size == 1081 for r in ranges)
+    assert_scene_matches("UTM-30LX", truth, ranges, intensities)
+    fake.stop()
+
+
+def test_sigint_leaves_a_valid_log_and_a_stopped_device(fake_hokuyo, tmp_path):
+    fake, _ = fake_hokuyo("UTM-30LX")
+    out, cap = tmp_path / "int.log", tmp_path / "int.cap"
+    proc = subprocess.Popen(
+        [*CLI, "log", fake.path, "--intensities", "-o", str(out), "--capture", str(cap)],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # wait until scans are being logged
+        if out.exists() and out.read_bytes().count(b" 001 001 ") >= 5:
+            break
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.02)
+    else:
+        pytest.fail("no scans were logged")
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=15) == 0, proc.stderr.read()
+    check(out)
+    assert out.read_text().splitlines()[-1].startswith("# end of run: scans ")
+    chunks = list(CaptureReader(str(cap)))
+    stop_at = next(k for k, c in enumerate(chunks) if c.direction == "e")
+    sent_after = b"".join(c.data for c in chunks[stop_at:] if c.direction == "w")
+    assert b"QT\n" in sent_after
+    replies_after = b"".join(c.data for c in chunks[stop_at:] if c.direction == "r")
+    assert b"QT\n00P\n\n" in replies_after  # the device acknowledged the stop
+    fake.stop()
+
+
+def test_live_capture_replays_to_the_same_log_byte_for_byte(fake_hokuyo, tmp_path):
+    fake, _ = fake_hokuyo("UTM-30LX", "--latency-ms", "0,3")
+    live, cap, again = tmp_path / "live.log", tmp_path / "live.cap", tmp_path / "again.log"
+    proc = run_log(
+        fake.path, "--scans", "30", "--intensities", "--records", "both",
+        "-o", str(live), "--capture", str(cap),
+    )
+    assert proc.returncode == 0, proc.stderr
+    rep = subprocess.run(
+        [*CLI, "replay", str(cap), "-o", str(again)], capture_output=True, text=True, timeout=60
+    )
+    assert rep.returncode == 0, rep.stderr
+    assert live.read_bytes() == again.read_bytes()
+    twice = tmp_path / "twice.log"
+    subprocess.run([*CLI, "replay", str(cap), "-o", str(twice), "-q"], check=True, timeout=60)
+    assert twice.read_bytes() == again.read_bytes()
+    fake.stop()
+
+
+def test_ust10lx_over_tcp_like_an_ethernet_unit(fake_hokuyo, tmp_path):
+    fake, truth = fake_hokuyo("UST-10LX", "--tcp", "0")
+    assert fake.path.startswith("socket://127.0.0.1:")
+    out = tmp_path / "ust.log"
+    proc = run_log(fake.path, "--scans", "20", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    check(out)
+    ranges, _ = logged(out)
+    assert_scene_matches("UST-10LX", truth, ranges)
+    fake.stop()
+
+
+def test_crop_cluster_and_invert_reach_the_log(fake_hokuyo, tmp_path):
+    fake, truth = fake_hokuyo("UTM-30LX")
+    out = tmp_path / "crop.log"
+    proc = run_log(
+        fake.path, "--scans", "10", "--min-angle", "-0.5", "--max-angle", "0.5",
+        "--invert", "--records", "stamped", "-o", str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    check(out)
+    recs = [r for r in iter_records(out) if r.type == 1 and r.subtype == 2]
+    config = recs[0].config
+    assert config.min_angle == pytest.approx(-0.5, abs=2 * np.pi / 1440)
+    assert config.max_angle == pytest.approx(0.5, abs=2 * np.pi / 1440)
+    rows = read_truth(str(truth))
+    first = rows[0]["first_step"]
+    assert first > 0  # the fake was asked for fewer steps than AMIN..AMAX
+    ranges = [np.asarray(r.ranges)[::-1] for r in recs]  # undo the inversion
+    assert_scene_matches("UTM-30LX", truth, ranges)
+    fake.stop()
