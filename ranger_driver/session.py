@@ -208,6 +208,7 @@ class LiveSession:
         read_timeout: float = 0.02,
         watchdog_periods: float = 3.0,
         first_scan_grace: float = 2.0,
+        watchdog_floor: float = 0.5,
         warn: Callable[[str], None] = _stderr,
     ) -> None:
         self.open_transport = open_transport
@@ -220,6 +221,7 @@ class LiveSession:
         self.read_timeout = read_timeout
         self.watchdog_periods = watchdog_periods
         self.first_scan_grace = first_scan_grace
+        self.watchdog_floor = watchdog_floor
         self._awaiting_first = True
         self.warn = warn
         self._last_frame = 0.0
@@ -281,7 +283,8 @@ class LiveSession:
             return
         spec = self.pipeline.assembler.spec
         rate = spec.scan_rate if spec is not None and spec.scan_rate > 0 else 10.0
-        limit = self.watchdog_periods / rate
+        # a floor, so that a busy host's scheduling hiccup is not taken for a hung device
+        limit = max(self.watchdog_periods / rate, self.watchdog_floor)
         if self._awaiting_first:
             limit = max(limit, self.first_scan_grace)
         if t - self._last_frame <= limit:
