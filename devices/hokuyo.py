@@ -1,0 +1,625 @@
+"""The Hokuyo SCIP adapter: open sequence, streaming or polling, clean stop (sans-I/O).
+
+Open sequence (live), driven by replies and by ``tick(now)`` timeouts; it
+works whatever state the unit is in (scip.md sections 9.1, 9.7):
+
+1. drain: ignore everything until the line has been quiet for
+   ``DRAIN_QUIET`` s (or ``DRAIN_MAX`` s passed: a running stream never
+   goes quiet);
+2. ``QT``: ``00`` -> SCIP 2.0 idle; SCIP 1.1 status ``E`` -> send
+   ``SCIP2.0`` (``0`` and ``0E`` both mean "now SCIP 2.0"); ``0E`` -> the
+   unit is in time-adjust mode: ``TM2`` then ``QT`` again. Scan messages
+   of a stream that was running arrive before the ``QT`` echo. A refused
+   switch (or none) falls back to SCIP 1.1: ``V`` then ``G`` polling;
+3. optional ``RS`` (setting ``reset``), then ``VV``, ``PP``, ``II``; scan
+   parameters come from PP, the built-in model table only when PP fails;
+4. ``MD``/``ME`` count 00 (mode ``stream``), or ``BM`` then ``GD``/``GE``
+   one scan at a time (mode ``poll``; an unanswered or damaged reply is
+   asked for again, after ~4 revolutions at most, without ever giving up:
+   a stalled device is for the session runner's watchdog to judge, as with
+   a silent stream). ``ME`` refused -> ``MD`` + warning.
+
+``stop(now)`` sends ``QT`` and waits for its echo (then ``Stopped``).
+
+Reply-driven events, identical in live and passive mode for the same bytes
+and times (what makes a replay of a capture give the live run's frames):
+``DeviceInfo`` per VV/V (kind ``version``), PP (``parameters``), II
+(``status``); ``SensorSpec`` per PP that differs from the last one; one
+``DeviceFrame`` per scan reply (GD/GS/GE, MD/MS/ME stream message, SCIP
+1.1 G), preceded, when no PP was seen, by a ``SensorSpec`` from the SCIP
+1.1 ``V`` FIRM line or else the model table (setting ``model``, else the
+VV/V product name); ``Rejected``
+per bad reply (parser reasons ``checksum``/``malformed``/``length``/
+``garbage``/``overflow``; ``status`` for a scan that did not come because of
+laser-off / hardware / unstable statuses; ``pp`` for a PP reply that lacks
+a parameter); ``DeviceWarning`` for soft statuses (BM 02, CR 03/04, HS
+0C...), for scan requests the device refused (parameter or command errors)
+and, once, for scans that came before any PP with no model to fall back on
+(a stream left running, seen while draining: dropped, counted in
+``unplaced_scans``). Frames that arrive after ``stop()`` and before the QT
+echo are still emitted, as a replay would; the runner decides by arrival
+time whether to log them.
+
+Live only: ``DeviceWarning`` for retries and fallbacks, ``DeviceFailure``
+when the sequence cannot complete, ``Stopped`` on the QT echo after
+``stop``. Passive: ``Stopped`` on a QT echo once frames have been seen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.events import (
+    DeviceFailure,
+    DeviceFrame,
+    DeviceInfo,
+    DeviceWarning,
+    Rejected,
+    SensorSpec,
+    Stopped,
+)
+from ranger_driver.devices.hokuyo_models import lookup
+from ranger_driver.devices.scip import (
+    BadReply,
+    InfoReply,
+    PPInfo,
+    Reply,
+    ReplyEvent,
+    ScanReply,
+    ScipParser,
+    SwitchReply,
+    cmd_gd,
+    cmd_md,
+    cmd_scip1_g,
+    cmd_scip1_l,
+    cmd_scip1_v,
+    cmd_scip2,
+    cmd_simple,
+    cmd_tm,
+    firmware_major,
+    parse_ii,
+    parse_pp,
+    parse_v_params,
+)
+from ranger_driver.devices.scip_status import describe, is_ok, is_soft
+
+DRAIN_QUIET = 0.15  # s of silence that ends the drain (> 1 URG-04LX revolution + margin)
+DRAIN_MAX = 0.6  # s: a running stream never goes quiet; send QT anyway after this
+ATTEMPTS = 3  # sends of one command before giving up on it
+HEALTHY_STAT = (
+    "Sensor works well",
+    "Stable 000 no error",
+    "sensor is working normally",
+    "failed to synchronize",
+    "detected multiple master sensor",
+)
+
+# parameter errors (01-07) and generic command errors (0A-0I): the device refused a request
+_REFUSALS = frozenset(("01", "02", "03", "04", "05", "06", "07")) | frozenset(
+    "0" + c for c in "ABCDEFGHI"
+)
+_NOT_A_REPLY = frozenset(("garbage", "overflow"))
+_SCAN_COMMANDS = frozenset(("GD", "GS", "GE", "MD", "MS", "ME", "G"))
+_PHASE_STATE = {
+    "idle": "opening",
+    "stream": "streaming",
+    "poll": "streaming",
+    "stopping": "stopping",
+    "stopped": "stopped",
+    "failed": "failed",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class HokuyoSettings:
+    """Validated adapter options (see ``create``)."""
+
+    model: str | None = None
+    intensities: bool = False
+    min_angle: float | None = None
+    max_angle: float | None = None
+    cluster: int = 1
+    skip: int = 0
+    mode: str = "stream"
+    timeout: float = 1.0
+    reset: bool = False
+
+
+def _setting(settings: dict, key: str, kinds: tuple[type, ...], default):
+    value = settings.get(key, default)
+    if value is None:
+        return default
+    if isinstance(value, bool) and bool not in kinds:
+        raise ValueError(f"hokuyo setting {key!r}: expected {kinds[0].__name__}, got {value!r}")
+    if not isinstance(value, kinds):
+        raise ValueError(f"hokuyo setting {key!r}: expected {kinds[0].__name__}, got {value!r}")
+    return value
+
+
+def parse_settings(settings: dict) -> HokuyoSettings:
+    """Check the keys this adapter uses (others, meant for other layers, are ignored)."""
+    s = HokuyoSettings(
+        model=_setting(settings, "model", (str,), None),
+        intensities=_setting(settings, "intensities", (bool,), False),
+        min_angle=_setting(settings, "min_angle", (float, int), None),
+        max_angle=_setting(settings, "max_angle", (float, int), None),
+        cluster=_setting(settings, "cluster", (int,), 1),
+        skip=_setting(settings, "skip", (int,), 0),
+        mode=_setting(settings, "mode", (str,), "stream"),
+        timeout=float(_setting(settings, "timeout", (float, int), 1.0)),
+        reset=_setting(settings, "reset", (bool,), False),
+    )
+    if not 1 <= s.cluster <= 99:
+        raise ValueError(f"hokuyo setting 'cluster': expected 1..99, got {s.cluster}")
+    if not 0 <= s.skip <= 9:
+        raise ValueError(f"hokuyo setting 'skip': expected 0..9, got {s.skip}")
+    if s.mode not in ("stream", "poll"):
+        raise ValueError(f"hokuyo setting 'mode': expected 'stream' or 'poll', got {s.mode!r}")
+    if s.timeout <= 0:
+        raise ValueError(f"hokuyo setting 'timeout': expected seconds > 0, got {s.timeout}")
+    for key in ("min_angle", "max_angle"):
+        value = getattr(s, key)
+        if value is not None and not -math.pi <= value <= math.pi:
+            raise ValueError(f"hokuyo setting {key!r}: expected radians in -pi..pi, got {value}")
+    if s.min_angle is not None and s.max_angle is not None and s.min_angle > s.max_angle:
+        raise ValueError("hokuyo settings: min_angle is greater than max_angle")
+    if s.model is not None and lookup(s.model) is None:
+        raise ValueError(f"hokuyo setting 'model': unknown model {s.model!r}")
+    return s
+
+
+def step_range(pp: PPInfo, min_angle: float | None, max_angle: float | None) -> tuple[int, int]:
+    """First and last step for an angle window, rounded inwards (the scan stays inside the
+    requested angles) and clipped to AMIN..AMAX. angle(step) = (step - AFRT) * 2pi / ARES."""
+    per_rad = pp.ares / (2 * math.pi)
+    first, last = pp.amin, pp.amax
+    if min_angle is not None:
+        first = max(first, math.ceil(pp.afrt + min_angle * per_rad - 1e-9))
+    if max_angle is not None:
+        last = min(last, math.floor(pp.afrt + max_angle * per_rad + 1e-9))
+    return first, last
+
+
+def _short_model(text: str) -> str:
+    return text.split("(")[0].strip() or text.strip()
+
+
+class HokuyoAdapter(Adapter):
+    """SCIP 1.1 / 2.0 scanners (URG, UTM, UST, UXM series). See the module docstring."""
+
+    name = "hokuyo"
+
+    def __init__(self, settings: HokuyoSettings, *, passive: bool = False) -> None:
+        super().__init__(passive=passive)
+        self.settings = settings
+        self.parser = ScipParser()
+        self._phase = "idle"
+        self._deadline: float | None = None
+        self._attempts = 0
+        self._expect = ""  # command whose echo the current phase waits for
+        self._sent = b""  # bytes of the last command, for retries
+        self._wait = settings.timeout  # s the current command may take
+        self._drain_start = 0.0
+        self._last_rx = 0.0
+        # reply-driven knowledge
+        self._pp: PPInfo | None = None  # from a PP reply
+        self._v_pp: PPInfo | None = None  # from a SCIP 1.1 V FIRM line
+        self._product = ""  # VV/V PROD
+        self._spec: SensorSpec | None = None  # last SensorSpec emitted
+        self._frames = 0
+        self.unplaced_scans = 0  # scans dropped because nothing said how to interpret them
+        # live decisions
+        self._scip1 = False
+        self._kind = ""  # scan command in use
+        self._scan_cmd = b""
+        self._stopped_emitted = False
+
+    # --- Adapter interface ---------------------------------------------------------------
+    @property
+    def state(self) -> str:
+        if self.passive and self._phase not in ("stopped",):
+            return "streaming" if self._frames else "opening"
+        return _PHASE_STATE.get(self._phase, "opening")
+
+    @property
+    def scan_params(self) -> PPInfo | None:
+        """The parameters scans are interpreted with (PP, else SCIP 1.1 V, else the table)."""
+        if self._pp is not None:
+            return self._pp
+        if self._v_pp is not None:
+            return self._v_pp
+        model = lookup(self.settings.model) or lookup(self._product)
+        return model.pp if model is not None else None
+
+    def start(self, now: float) -> None:
+        self._drain_start = self._last_rx = now
+        if self.passive:
+            self._phase = "passive"
+            return
+        self._phase = "drain"
+
+    def receive_data(self, data: bytes, now: float) -> None:
+        self._last_rx = now
+        for ev in self.parser.feed(data):
+            self._on_reply(ev, now)
+            if not self.passive:
+                self._step(ev, now)
+        self._check_time(now)
+
+    def tick(self, now: float) -> None:
+        self._check_time(now)
+
+    def stop(self, now: float) -> None:
+        if self.passive:
+            if self._phase != "stopped":
+                self._phase = "stopped"
+                self._emit(Stopped())
+            return
+        if self._phase in ("stopping", "stopped"):
+            return
+        was_failed = self._phase == "failed"
+        self._command(cmd_simple("QT"), "QT", "stopping", now)
+        if was_failed:  # best effort QT; the adapter stays failed
+            self._phase = "failed"
+            self._deadline = None
+
+    # --- reply-driven part (same in live and passive mode) -------------------------------
+    def _on_reply(self, ev: ReplyEvent, now: float) -> None:
+        if isinstance(ev, ScanReply):
+            self._on_scan(ev, now)
+        elif isinstance(ev, BadReply):
+            self._emit(Rejected(ev.reason, ev.detail, ev.offset))
+        elif isinstance(ev, InfoReply):
+            self._on_info(ev)
+        elif isinstance(ev, Reply):
+            if ev.command in _SCAN_COMMANDS and not ev.scip1 and not is_ok(ev.status):
+                if ev.status in _REFUSALS:  # the request was refused: no scan was lost
+                    self._emit(DeviceWarning(describe(ev.command, ev.status)))
+                else:  # laser off, hardware trouble, unstable: a scan that did not come
+                    self._emit(Rejected("status", describe(ev.command, ev.status), ev.offset))
+            elif ev.command == "G" and ev.scip1 and ev.status != "0":
+                self._emit(Rejected("status", f"G status {ev.status}", ev.offset))
+            elif not ev.scip1 and is_soft(ev.command, ev.status):
+                self._emit(DeviceWarning(describe(ev.command, ev.status)))
+            if self.passive and ev.command == "QT" and self._frames and self._phase != "stopped":
+                self._phase = "stopped"
+                self._emit(Stopped())
+
+    def _on_info(self, ev: InfoReply) -> None:
+        if ev.scip1:  # SCIP 1.1 V
+            self._product = ev.fields.get("PROD", self._product)
+            self._v_pp = parse_v_params(ev.fields)
+            self._emit(DeviceInfo(dict(ev.fields), kind="version"))
+            return
+        if not is_ok(ev.status):
+            return
+        if ev.command == "VV":
+            self._product = ev.fields.get("PROD", self._product)
+            self._emit(DeviceInfo(dict(ev.fields), kind="version"))
+        elif ev.command == "II":
+            self._emit(DeviceInfo(dict(ev.fields), kind="status"))
+        elif ev.command == "PP":
+            self._emit(DeviceInfo(dict(ev.fields), kind="parameters"))
+            try:
+                pp = parse_pp(ev.fields)
+            except ValueError as exc:
+                self._emit(Rejected("pp", str(exc), ev.offset))
+                return
+            self._pp = pp
+            self._emit_spec(self._make_spec(pp, "PP"))
+
+    def _make_spec(self, pp: PPInfo, source: str) -> SensorSpec:
+        name = _short_model(pp.model) or _short_model(
+            self._product.split()[-1] if self._product else ""
+        )
+        return SensorSpec(
+            model=name or "Hokuyo",
+            unit=0.001,
+            min_value=pp.dmin,
+            max_value=pp.dmax,
+            range_res=0.001,
+            steps_per_rev=pp.ares,
+            front_step=pp.afrt,
+            first_step=pp.amin,
+            last_step=pp.amax,
+            scan_rate=pp.scan_rpm / 60.0,
+            extra={"source": source, "MODL": pp.model},
+        )
+
+    def _emit_spec(self, spec: SensorSpec) -> None:
+        # ``extra`` only says where the values came from; same values, no new spec
+        if self._spec is None or replace(spec, extra={}) != replace(self._spec, extra={}):
+            self._spec = spec
+            self._emit(spec)
+
+    def _on_scan(self, ev: ScanReply, now: float) -> None:
+        if self._spec is None:
+            if self._v_pp is not None:
+                self._emit_spec(self._make_spec(self._v_pp, "V"))
+            else:
+                model = lookup(self.settings.model) or lookup(self._product)
+                if model is None:
+                    # typically a stream another client left running, seen while draining:
+                    # expected, so one warning rather than a "bad reply" per scan
+                    self.unplaced_scans += 1
+                    if self.unplaced_scans == 1:
+                        self._emit(
+                            DeviceWarning(
+                                f"{ev.command} scan data before any PP reply and no model "
+                                "setting to interpret it with: dropped (a stream left running?)"
+                            )
+                        )
+                    return
+                self._emit_spec(self._make_spec(replace(model.pp, model=model.name), "table"))
+        self._frames += 1
+        self._emit(
+            DeviceFrame(
+                values=ev.ranges,
+                intensities=ev.intensities,
+                arrival=now,
+                device_time=ev.timestamp,
+                first_step=ev.start,
+                cluster=max(ev.cluster, 1),
+                skip=ev.skip or 0,
+            )
+        )
+
+    # --- live open sequence ----------------------------------------------------------------
+    def _command(
+        self, data: bytes, expect: str, phase: str, now: float, timeout: float | None = None
+    ) -> None:
+        self._send(data)
+        self._sent = data
+        self._expect = expect
+        self._phase = phase
+        self._attempts = 1
+        self._wait = self.settings.timeout if timeout is None else timeout
+        self._deadline = now + self._wait
+
+    def _fail(self, message: str) -> None:
+        self._phase = "failed"
+        self._deadline = None
+        self._emit(DeviceFailure(message))
+
+    def _check_time(self, now: float) -> None:
+        if self.passive:
+            return
+        if self._phase == "drain":
+            if now - self._last_rx >= DRAIN_QUIET or now - self._drain_start >= DRAIN_MAX:
+                self._command(cmd_simple("QT"), "QT", "qt", now)
+            return
+        if self._deadline is None or now < self._deadline:
+            return
+        # Polling never gives up by itself: like a silent stream, a stalled poll is for the
+        # session runner's watchdog to judge. Everything else has ATTEMPTS sends.
+        if self._phase == "poll" or (self._attempts < ATTEMPTS and self._phase != "switch"):
+            self._attempts += 1
+            self._deadline = now + self._wait
+            self._send(self._sent)
+            if self._attempts == 2 or self._phase != "poll":
+                self._emit(
+                    DeviceWarning(f"no reply to {self._expect} within {self._wait:.3g} s; resent")
+                )
+            return
+        self._on_timeout(now)
+
+    def _on_timeout(self, now: float) -> None:
+        phase = self._phase
+        if phase in ("qt", "tm2"):
+            self._fail("no SCIP reply to QT: is a Hokuyo scanner on this port, at this bit rate?")
+        elif phase == "switch":
+            self._emit(DeviceWarning("no reply to SCIP2.0; trying SCIP 1.1"))
+            self._command(cmd_scip1_v(), "V", "v", now)
+        elif phase == "v":
+            self._fail("no reply to SCIP 1.1 V")
+        elif phase == "rs":
+            self._emit(DeviceWarning("no reply to RS; going on"))
+            self._command(cmd_simple("VV"), "VV", "vv", now)
+        elif phase == "vv":
+            self._emit(DeviceWarning("no reply to VV; going on"))
+            self._command(cmd_simple("PP"), "PP", "pp", now)
+        elif phase == "pp":
+            self._after_pp(now)
+        elif phase == "ii":
+            self._emit(DeviceWarning("no reply to II; going on"))
+            self._begin(now)
+        elif phase in ("ack", "bm", "l1"):
+            self._fail(f"no reply to {self._expect}: the scanner does not answer scan requests")
+        elif phase == "stopping":
+            self._emit(DeviceWarning("no QT echo after stop; giving up waiting"))
+            self._phase = "stopped"
+            self._deadline = None
+            self._emit_stopped()
+
+    def _emit_stopped(self) -> None:
+        if not self._stopped_emitted:
+            self._stopped_emitted = True
+            self._emit(Stopped())
+
+    def _step(self, ev: ReplyEvent, now: float) -> None:
+        """Advance the open sequence / polling loop on a reply we were waiting for."""
+        phase = self._phase
+        if phase in ("drain", "idle", "failed", "stopped"):
+            return
+        if phase == "stopping":
+            if isinstance(ev, Reply) and ev.command == "QT":
+                self._phase = "stopped"
+                self._deadline = None
+                self._emit_stopped()
+            return
+        if phase == "switch":
+            if isinstance(ev, SwitchReply):
+                if ev.ok:
+                    self._after_qt(now)
+                else:
+                    self._emit(
+                        DeviceWarning(f"SCIP2.0 refused (status {ev.status}); using SCIP 1.1")
+                    )
+                    self._command(cmd_scip1_v(), "V", "v", now)
+            return
+        if isinstance(ev, ScanReply):
+            self._step_scan(ev, now)
+            return
+        if phase == "poll" and isinstance(ev, BadReply) and ev.reason not in _NOT_A_REPLY:
+            self._poll(now)  # our scan reply arrived damaged: the device is free, ask again
+            return
+        if not isinstance(ev, (Reply, InfoReply)) or ev.command != self._expect:
+            return
+        status = ev.status
+        if phase == "qt":
+            if ev.scip1 and status == "E":
+                self._command(cmd_scip2(), "SCIP2.0", "switch", now)
+            elif status == "0E":
+                self._command(cmd_tm(2), "TM", "tm2", now)
+            else:
+                if not is_ok(status) and not is_soft("QT", status):
+                    self._emit(DeviceWarning(describe("QT", status) + "; going on"))
+                self._after_qt(now)
+        elif phase == "tm2":
+            self._command(cmd_simple("QT"), "QT", "qt", now)
+        elif phase == "v":
+            if isinstance(ev, InfoReply):
+                self._scip1_start(ev, now)
+            else:
+                self._fail(f"SCIP 1.1 V refused (status {status})")
+        elif phase == "rs":
+            if not is_ok(status):
+                self._emit(DeviceWarning(describe("RS", status)))
+            self._command(cmd_simple("VV"), "VV", "vv", now)
+        elif phase == "vv":
+            if not is_ok(status):
+                self._emit(DeviceWarning(describe("VV", status)))
+            self._command(cmd_simple("PP"), "PP", "pp", now)
+        elif phase == "pp":
+            self._after_pp(now)
+        elif phase == "ii":
+            if isinstance(ev, InfoReply) and is_ok(status):
+                stat = parse_ii(ev.fields).status
+                if stat and not any(stat.startswith(h) for h in HEALTHY_STAT):
+                    self._emit(DeviceWarning(f"II reports STAT {stat!r}"))
+            self._begin(now)
+        elif phase == "bm":
+            if is_ok(status) or is_soft("BM", status):
+                self._poll(now)
+            else:
+                self._fail(f"laser cannot be switched on: {describe('BM', status)}")
+        elif phase == "ack":
+            self._step_ack(ev, now)
+        elif phase == "poll":
+            if self._kind == "G" and status == "2":  # SCIP 1.1 laser off: L1, poll again
+                self._command(cmd_scip1_l(True), "L", "l1", now)
+            elif status == "10":  # laser went off: BM, then poll again
+                self._command(cmd_simple("BM"), "BM", "bm", now)
+            else:
+                self._poll(now)  # the error was reported as Rejected; ask again
+        elif phase == "l1":
+            self._poll(now)
+
+    def _after_qt(self, now: float) -> None:
+        if self.settings.reset:
+            self._command(cmd_simple("RS"), "RS", "rs", now)
+        else:
+            self._command(cmd_simple("VV"), "VV", "vv", now)
+
+    def _after_pp(self, now: float) -> None:
+        if self._pp is None:
+            params = self.scan_params
+            if params is None:
+                self._fail("no usable PP reply and no known model to fall back on")
+                return
+            self._emit(DeviceWarning("no usable PP reply; using the built-in model table"))
+        self._command(cmd_simple("II"), "II", "ii", now)
+
+    def _window(self) -> tuple[int, int] | None:
+        params = self.scan_params
+        if params is None:
+            self._fail("no scan parameters (PP, V or model table)")
+            return None
+        first, last = step_range(params, self.settings.min_angle, self.settings.max_angle)
+        if first > last:
+            self._fail(
+                f"angle window {self.settings.min_angle}..{self.settings.max_angle} rad selects "
+                f"no step inside {params.amin}..{params.amax}"
+            )
+            return None
+        return first, last
+
+    def _begin(self, now: float) -> None:
+        window = self._window()
+        if window is None:
+            return
+        first, last = window
+        s = self.settings
+        if s.mode == "stream":
+            self._kind = "ME" if s.intensities else "MD"
+            self._scan_cmd = cmd_md(first, last, s.cluster, s.skip, 0, kind=self._kind)
+            self._command(self._scan_cmd, self._kind, "ack", now)
+        else:
+            self._kind = "GE" if s.intensities else "GD"
+            self._scan_cmd = cmd_gd(first, last, s.cluster, kind=self._kind)
+            self._command(cmd_simple("BM"), "BM", "bm", now)
+
+    def _step_ack(self, ev: Reply | InfoReply, now: float) -> None:
+        status = ev.status
+        if is_ok(status):
+            self._phase = "stream"
+            self._deadline = None
+        elif self._kind == "ME":
+            self._emit(
+                DeviceWarning(
+                    f"ME refused ({describe('ME', status)}); streaming without intensities"
+                )
+            )
+            self._kind = "MD"
+            self._scan_cmd = b"MD" + self._scan_cmd[2:]
+            self._command(self._scan_cmd, "MD", "ack", now)
+        else:
+            self._fail(f"scanner refused to stream: {describe(self._kind, status)}")
+
+    def _poll(self, now: float) -> None:
+        # A scan reply comes within about two revolutions; waiting the full timeout for one
+        # that noise made unrecognisable would cost many scans.
+        params = self.scan_params
+        wait = self.settings.timeout
+        if params is not None and params.scan_rpm > 0:
+            wait = min(wait, max(0.1, 4 * 60.0 / params.scan_rpm))
+        self._command(self._scan_cmd, self._kind, "poll", now, wait)
+
+    def _step_scan(self, ev: ScanReply, now: float) -> None:
+        if self._phase == "ack" and ev.command == self._kind:
+            self._phase = "stream"  # the acknowledgement was lost; the stream runs anyway
+            self._deadline = None
+        elif self._phase == "poll" and ev.command == self._kind:
+            self._poll(now)
+
+    def _scip1_start(self, ev: InfoReply, now: float) -> None:
+        major = firmware_major(ev.fields.get("FIRM", ""))
+        self._emit(
+            DeviceWarning(
+                f"scanner stays in SCIP 1.1 (firmware {ev.fields.get('FIRM', '?')}); "
+                "polling with G, 2-character ranges (max 4095 mm)"
+                + ("" if major is None or major >= 3 else ", no SCIP 2.0 on firmware < 3")
+            )
+        )
+        self._scip1 = True
+        window = self._window()
+        if window is None:
+            return
+        first, last = window
+        if last > 999:
+            self._fail(f"SCIP 1.1 cannot address step {last}")
+            return
+        self._kind = "G"
+        self._scan_cmd = cmd_scip1_g(first, last, min(self.settings.cluster, 99))
+        self._poll(now)
+
+
+def create(settings: dict, *, passive: bool) -> HokuyoAdapter:
+    """Build the adapter. Keys (all optional): ``model`` (fallback table name), ``intensities``
+    (bool), ``min_angle``/``max_angle`` (radians; None = whole AMIN..AMAX), ``cluster``
+    (1..99, default 1), ``skip`` (0..9, default 0), ``mode`` (``stream`` MD/ME, default, or
+    ``poll`` GD/GE), ``timeout`` (s per reply, default 1.0), ``reset`` (send RS while opening).
+    Other keys are ignored; a bad value raises ValueError naming the key."""
+    return HokuyoAdapter(parse_settings(settings), passive=passive)
