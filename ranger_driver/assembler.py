@@ -32,6 +32,8 @@ from ranger_driver.model import Geometry, RangerConfig, Scan
 
 INVALID_POLICIES = ("raw", "zero", "max", "last-valid")
 TIMESTAMP_MODES = ("device", "host")
+#: for recordings without host times (raw byte dumps): the device clock alone, from the first scan
+DEVICE_ONLY = "device-only"
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,7 +56,7 @@ class AssemblySettings:
             raise ValueError(
                 f"invalid policy {self.invalid!r}: expected one of {', '.join(INVALID_POLICIES)}"
             )
-        if self.timestamps not in TIMESTAMP_MODES:
+        if self.timestamps not in (*TIMESTAMP_MODES, DEVICE_ONLY):
             raise ValueError(
                 f"timestamps {self.timestamps!r}: expected one of {', '.join(TIMESTAMP_MODES)}"
             )
@@ -111,6 +113,7 @@ class ScanAssembler:
         self.config_version = 0
         self._layout: tuple[int, int, int, int] | None = None
         self._seq = 0
+        self._device_origin: tuple[int, float] | None = None
 
     @property
     def geometry(self) -> Geometry:
@@ -151,8 +154,15 @@ class ScanAssembler:
         )
 
     def _timestamp(self, frame: DeviceFrame) -> float:
-        if self.settings.timestamps == "host" or frame.device_time is None:
+        mode = self.settings.timestamps
+        if mode == "host" or frame.device_time is None:
             return frame.arrival
+        if mode == DEVICE_ONLY:
+            # no host timing at all: arrival is the recording's start time for every chunk
+            if self._device_origin is None:
+                self._device_origin = (self.clock.unwrap(frame.device_time), frame.arrival)
+            ticks, start = self._device_origin
+            return start + (self.clock.unwrap(frame.device_time) - ticks) * self.clock.tick
         spec = self.spec
         t = self.clock.update(frame.device_time, frame.arrival)
         latency = self.settings.latency

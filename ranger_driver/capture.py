@@ -353,7 +353,7 @@ class CaptureReader:
             if not block:
                 return None
             for i in range(len(block)):
-                if block[i] not in (0x72, 0x77):  # b"r", b"w"
+                if block[i] not in (0x72, 0x77, 0x65):  # b"r", b"w", b"e"
                     continue
                 if self._chunk_ok_at(pos + i):
                     return pos + i

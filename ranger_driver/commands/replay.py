@@ -10,10 +10,11 @@ byte; a capture made by ``log --capture`` replays to the log that run wrote.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 
-from ranger_driver.assembler import ScanAssembler
+from ranger_driver.assembler import DEVICE_ONLY, ScanAssembler
 from ranger_driver.config import ConfigError, parse_config
 from ranger_driver.runsetup import add_run_arguments, make_adapter_factory, resolve_config, warn
 from ranger_driver.session import ScanPipeline, run_replay
@@ -113,8 +114,12 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, LogWriteError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
         return 2
+    assembly = config.assembly_settings()
+    if source.format == "raw" and assembly.timestamps == "device":
+        # a raw dump has no host times: stamps follow the device clock from --start-time
+        assembly = dataclasses.replace(assembly, timestamps=DEVICE_ONLY)
     pipeline = ScanPipeline(
-        ScanAssembler(config.assembly_settings()),
+        ScanAssembler(assembly),
         writer,
         records=config.get("log.records", "plain"),
         max_scans=max_scans,
