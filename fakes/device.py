@@ -12,6 +12,11 @@ Optional hooks a device may define:
   (read from the pty's termios); a device may garble output at a wrong rate.
 - ``wants_disconnect(now) -> float | None``: the host should drop the link
   now and bring it back after that many seconds (unplug/reappear faults).
+- ``link_down(now)`` / ``link_up(now)``: the host dropped or restored the link
+  (a USB-powered unit may power-cycle).
+- ``counters() -> dict``: what the fake did (scans, faults injected...),
+  printed by ``ranger-driver fake`` at exit.
+- ``close()``: release side files (truth files...) when the host stops.
 """
 
 from __future__ import annotations
