@@ -1,0 +1,326 @@
+"""End to end, generic rangefinder (issue 4): fake subprocess on a pty -> `log` -> `check` -> reader.
+
+For every built-in preset, and for a custom ASCII and a custom binary sensor
+described only in TOML, ``ranger-driver fake rangefinder`` serves frames on a
+real pty, ``ranger-driver log`` (a second subprocess) logs them, ``check``
+must accept the log, and every logged value must equal the fake's own
+profile from the frame where the logger joined the stream (found with
+``fakes.rangefinder.locate``). The scan counts cover a whole cycle of the
+fake's special values, so every invalid marker of the sensor is in the log;
+the invalid-value policies are checked on one preset with markers.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from e2e_util import (
+    FakeProcesses,
+    as_logged,
+    check_valid,
+    config_records,
+    geometry_records,
+    intensities_records,
+    log_from,
+    ranges_records,
+    read_records,
+    stamped_intensities,
+    stamped_ranges,
+)
+
+from ranger_driver.devices.frame_spec import FrameSpec, load_frame_spec, with_range
+from ranger_driver.devices.frames import invalid_reason
+from ranger_driver.devices.rangefinder import list_presets, load_preset
+from ranger_driver.fakes.rangefinder import SPECIAL_EVERY, locate, profile, reported, special_values
+from ranger_driver.logreader import Record
+
+FAST_HZ = 250.0  # streaming sensors slower than this are sped up on the fake (--frequency)
+LOCATE_LIMIT = 50_000  # frames the fake may have sent before the logger joined
+SEED = 0
+
+
+@pytest.fixture
+def fakes(tmp_path: Path) -> Iterator[FakeProcesses]:
+    procs = FakeProcesses(tmp_path)
+    yield procs
+    procs.close()
+
+
+def scans_for_all_specials(spec: FrameSpec) -> int:
+    """Frames that contain every special value of ``spec`` wherever the window starts."""
+    return SPECIAL_EVERY * len(special_values(spec)) + 1
+
+
+def fake_speed_args(spec: FrameSpec) -> list[str]:
+    """Speed a slow streaming sensor up; polled sensors answer at the logger's poll rate."""
+    if spec.poll is None and (spec.frequency or 10.0) < FAST_HZ:
+        return ["--frequency", str(FAST_HZ)]
+    return []
+
+
+def logged_ranges(records: list[Record]) -> np.ndarray:
+    plain = ranges_records(records)
+    assert plain, "no 1:1 range records in the log"
+    assert all(r.ranges.size == 1 for r in plain), "a single-beam scan must hold one range"
+    return np.array([r.ranges[0] for r in plain])
+
+
+def join_index(spec: FrameSpec, logged: np.ndarray) -> int:
+    """The fake's frame index of the first logged range (AssertionError if nowhere)."""
+    raw = np.rint(logged / spec.resolution).astype(np.int64).tolist()
+    k = locate(spec, raw, SEED, limit=LOCATE_LIMIT)
+    assert k is not None, (
+        f"logged values {raw[:10]}... are nowhere in the first {LOCATE_LIMIT} frames "
+        "of the fake's profile"
+    )
+    return k
+
+
+def expected_metres(spec: FrameSpec, indices: range) -> np.ndarray:
+    """The adapter's report (markers as raw 0) for frames ``indices``, in metres."""
+    return np.array([reported(spec, i, SEED)[0] * spec.resolution for i in indices])
+
+
+def markers_in(spec: FrameSpec, indices: range) -> dict[int, str]:
+    """Frame position (0-based in ``indices``) -> invalid reason, for the sensor's own markers."""
+    out = {}
+    for pos, i in enumerate(indices):
+        reason = invalid_reason(spec, *profile(spec, i, SEED))
+        if reason is not None:
+            out[pos] = reason
+    return out
+
+
+def assert_log_matches_profile(spec: FrameSpec, log: Path, scans: int) -> range:
+    """`check` passes; 1:1/1:2 ranges and 1:3/1:4 intensities equal the profile; returns indices."""
+    check_valid(log)
+    records = read_records(log)
+    logged = logged_ranges(records)
+    assert logged.size == scans, f"asked for {scans} scans, the log has {logged.size}"
+    k = join_index(spec, logged)
+    indices = range(k, k + scans)
+    np.testing.assert_array_equal(logged, as_logged(expected_metres(spec, indices)))
+
+    times = [r.timestamp for r in ranges_records(records)]
+    assert times == sorted(times) and times[-1] > times[0], "timestamps must run forward"
+    stamped = stamped_ranges(records)
+    assert [r.ranges.tolist() for r in stamped] == [[v] for v in logged.tolist()]
+    assert [r.timestamp for r in stamped] == [r.timestamp for r in ranges_records(records)]
+
+    if spec.has_strength:
+        strengths = [float(reported(spec, i, SEED)[1]) for i in indices]
+        for kind in (intensities_records(records), stamped_intensities(records)):
+            assert [r.intensities.tolist() for r in kind] == [[s] for s in strengths]
+    else:
+        assert not intensities_records(records) and not stamped_intensities(records)
+
+    configs = config_records(records)
+    assert configs, "no 4:5 config record"
+    config = configs[0].config
+    assert config.min_range == pytest.approx(spec.min_value * spec.resolution, abs=1e-6)
+    assert config.max_range == pytest.approx(spec.max_value * spec.resolution, abs=1e-6)
+    assert config.min_angle == config.max_angle == 0.0
+    if spec.frequency:
+        assert config.frequency == pytest.approx(spec.frequency, abs=1e-6)
+    assert geometry_records(records), "no 4:1 geometry record"
+    assert all(r.config == stamped[0].config for r in stamped)
+    return indices
+
+
+@pytest.mark.parametrize("preset", list_presets())
+def test_preset_logs_the_fakes_profile(preset: str, fakes: FakeProcesses, tmp_path: Path) -> None:
+    spec = load_preset(preset)
+    scans = scans_for_all_specials(spec)
+    fake = fakes.start("rangefinder", "--preset", preset, *fake_speed_args(spec))
+    out = tmp_path / f"{preset}.log"
+    log_from(
+        fake.path,
+        out,
+        "--adapter",
+        "rangefinder",
+        "--preset",
+        preset,
+        "--scans",
+        str(scans),
+        "--records",
+        "both",
+    )
+    fake.assert_stops_cleanly()
+    indices = assert_log_matches_profile(spec, out, scans)
+
+    # Every marker the sensor has is in the window, and went out as raw 0 (policy "raw").
+    markers = markers_in(spec, indices)
+    wanted = {reason for reason, _, _ in special_values(spec) if not reason.startswith("edge")}
+    assert set(markers.values()) == wanted
+    logged = logged_ranges(read_records(out))
+    assert all(logged[pos] == 0.0 for pos in markers)
+    if not wanted:  # no markers of its own: the fake sends the valid extremes instead
+        lo, hi = spec.min_value * spec.resolution, spec.max_value * spec.resolution
+        assert {float(f"{lo:.3f}"), float(f"{hi:.3f}")} <= set(logged.tolist())
+
+
+POLICY_PRESET = "tfmini-plus"  # markers: too far (0xFFFF... >= 32768), weak, saturated strength
+POLICY_MIN_RANGE = 4.0  # raised on the logger, so valid readings below it are "invalid" too
+SWEEP_HZ = 1000.0
+SWEEP_SCANS = 401  # one whole sweep of the profile: readings on both sides of POLICY_MIN_RANGE
+
+
+@pytest.mark.parametrize("policy", ["raw", "zero", "max", "last-valid"])
+def test_invalid_policy(policy: str, fakes: FakeProcesses, tmp_path: Path) -> None:
+    """Markers and readings below the configured min_range follow ``--invalid``.
+
+    Markers reach the assembler as raw 0, so ``raw`` logs them as 0.0 while it
+    keeps a real reading below min_range; ``zero`` writes 0.0 for both,
+    ``max`` the max_range, ``last-valid`` (one value per scan: none to
+    repeat) 0.0.
+    """
+    spec = load_preset(POLICY_PRESET)
+    narrowed = with_range(spec, POLICY_MIN_RANGE, None)
+    config = tmp_path / "policy.toml"
+    config.write_text(f"[scan]\nmin_range = {POLICY_MIN_RANGE}\n", encoding="utf-8")
+    fake = fakes.start("rangefinder", "--preset", POLICY_PRESET, "--frequency", str(SWEEP_HZ))
+    out = tmp_path / f"{policy}.log"
+    log_from(
+        fake.path,
+        out,
+        "--adapter",
+        "rangefinder",
+        "--preset",
+        POLICY_PRESET,
+        "--config",
+        config,
+        "--invalid",
+        policy,
+        "--scans",
+        str(SWEEP_SCANS),
+    )
+    fake.assert_stops_cleanly()
+    check_valid(out)
+    records = read_records(out)
+    logged = logged_ranges(records)
+    assert logged.size == SWEEP_SCANS
+
+    # Where the logger joined, from the values that are valid under every policy.
+    max_range = narrowed.max_value * narrowed.resolution
+    valid_logged = [
+        (i, v) for i, v in enumerate(logged.tolist()) if POLICY_MIN_RANGE <= v < max_range
+    ]
+    assert valid_logged, "no reading above min_range in a whole sweep"
+    k = None
+    for start in range(LOCATE_LIMIT):
+        if all(
+            as_logged([reported(spec, start + i, SEED)[0] * spec.resolution])[0] == v
+            for i, v in valid_logged[:20]
+        ):
+            k = start
+            break
+    assert k is not None, "the logged readings are not the fake's profile"
+
+    raw = np.array([reported(spec, k + i, SEED)[0] for i in range(SWEEP_SCANS)])
+    metres = raw * spec.resolution
+    valid = raw >= narrowed.min_value
+    marker = raw == 0
+    below = ~valid & ~marker
+    assert marker.any() and below.any() and valid.any(), "the sweep must show all three cases"
+    expected = {
+        "raw": metres,
+        "zero": np.where(valid, metres, 0.0),
+        "max": np.where(valid, metres, max_range),
+        "last-valid": np.where(valid, metres, 0.0),
+    }[policy]
+    np.testing.assert_array_equal(logged, as_logged(expected))
+    assert config_records(records)[0].config.min_range == pytest.approx(POLICY_MIN_RANGE)
+
+
+CUSTOM_ASCII = """\
+[device]
+adapter = "rangefinder"
+
+[rangefinder]
+name = "bench ultrasonic"
+frame = "ascii"
+pattern = 'dist=(?P<value>\\d+) cm\\Z'
+terminator = "\\n"
+strip = [0x0D]
+max_line = 24
+format = "dist={value} cm\\r\\n"
+unit = 0.01
+min_range = 0.05
+max_range = 6.0
+invalid_at_or_above = 700
+frequency = 50
+"""
+
+CUSTOM_BINARY = """\
+[device]
+adapter = "rangefinder"
+
+[rangefinder]
+name = "bench lidar"
+frame = "binary"
+header = "A55A"
+length = 8
+value = { offset = 2, width = 2, endian = "big" }
+strength = { offset = 4, width = 1 }
+checksum = { kind = "crc16", poly = 0x1021, init = 0xFFFF, covers = [0, 6], offset = 6, endian = "big" }
+unit = 0.001
+min_range = 0.1
+max_range = 20.0
+invalid_values = [0]
+invalid_at_or_above = 60000
+strength_min = 10
+frequency = 100
+"""
+
+
+@pytest.mark.parametrize(
+    ("name", "text"), [("custom-ascii", CUSTOM_ASCII), ("custom-binary", CUSTOM_BINARY)]
+)
+def test_custom_sensor_from_toml_only(
+    name: str, text: str, fakes: FakeProcesses, tmp_path: Path
+) -> None:
+    """A sensor described only in TOML: the fake takes it as --spec, `log` as --config."""
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text, encoding="utf-8")
+    spec = load_frame_spec(tomllib.loads(text), str(path))
+    scans = scans_for_all_specials(spec)
+    link = tmp_path / f"tty-{name}"
+    fake = fakes.start("rangefinder", "--spec", str(path), "--link", str(link))
+    assert fake.path == str(link)
+    out = tmp_path / f"{name}.log"
+    log_from(fake.path, out, "--config", path, "--scans", str(scans), "--records", "both")
+    fake.assert_stops_cleanly()
+    assert not link.exists(), "the fake must remove its --link on exit"
+    indices = assert_log_matches_profile(spec, out, scans)
+    markers = markers_in(spec, indices)
+    wanted = {reason for reason, _, _ in special_values(spec)}
+    assert set(markers.values()) == wanted and wanted
+    logged = logged_ranges(read_records(out))
+    assert all(logged[pos] == 0.0 for pos in markers)
+
+
+def test_header_bytes_inside_frames_do_not_lose_frames(
+    fakes: FakeProcesses, tmp_path: Path
+) -> None:
+    """Unused frame bytes full of 0x59 (``--header-in-payload``): resync keeps every frame."""
+    spec = load_preset("tfmini")
+    scans = scans_for_all_specials(spec)
+    fake = fakes.start("rangefinder", "--preset", "tfmini", "--header-in-payload")
+    out = tmp_path / "resync.log"
+    log_from(fake.path, out, "--preset", "tfmini", "--scans", str(scans), "--records", "both")
+    fake.assert_stops_cleanly()
+    assert_log_matches_profile(spec, out, scans)
+
+
+def test_fake_url_logs_the_profile(tmp_path: Path) -> None:
+    """``fake://rangefinder?preset=P`` implies the adapter and preset and serves the same frames."""
+    spec = load_preset("maxbotix-hr")
+    scans = scans_for_all_specials(spec)
+    out = tmp_path / "url.log"
+    url = f"fake://rangefinder?preset=maxbotix-hr&frequency={FAST_HZ}"
+    log_from(url, out, "--scans", str(scans), "--records", "both")
+    assert_log_matches_profile(spec, out, scans)
