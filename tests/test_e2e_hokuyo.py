@@ -82,9 +82,7 @@ def fake_hokuyo(tmp_path):
 
 
 def run_log(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [*CLI, "log", *args], capture_output=True, text=True, timeout=timeout
-    )
+    return subprocess.run([*CLI, "log", *args], capture_output=True, text=True, timeout=timeout)
 
 
 def check(path: Path) -> None:
@@ -112,9 +110,7 @@ def assert_scene_matches(model_name: str, truth: Path, ranges, intensities=None,
         r, i = scene_scan(model, row["scan_index"], seed)
         sl = slice(row["first_step"], row["last_step"] + 1)
         expected.append((r[sl] / 1000.0, i[sl].astype(float)))
-    start = next(
-        (k for k, (r, _) in enumerate(expected) if np.array_equal(r, ranges[0])), None
-    )
+    start = next((k for k, (r, _) in enumerate(expected) if np.array_equal(r, ranges[0])), None)
     assert start is not None, "the first logged scan matches no scan the fake sent"
     assert len(expected) - start >= len(ranges)
     for k, got in enumerate(ranges):
@@ -182,8 +178,16 @@ def test_live_capture_replays_to_the_same_log_byte_for_byte(fake_hokuyo, tmp_pat
     fake, _ = fake_hokuyo("UTM-30LX", "--latency-ms", "0,3")
     live, cap, again = tmp_path / "live.log", tmp_path / "live.cap", tmp_path / "again.log"
     proc = run_log(
-        fake.path, "--scans", "30", "--intensities", "--records", "both",
-        "-o", str(live), "--capture", str(cap),
+        fake.path,
+        "--scans",
+        "30",
+        "--intensities",
+        "--records",
+        "both",
+        "-o",
+        str(live),
+        "--capture",
+        str(cap),
     )
     assert proc.returncode == 0, proc.stderr
     rep = subprocess.run(
@@ -213,8 +217,18 @@ def test_crop_cluster_and_invert_reach_the_log(fake_hokuyo, tmp_path):
     fake, truth = fake_hokuyo("UTM-30LX")
     out = tmp_path / "crop.log"
     proc = run_log(
-        fake.path, "--scans", "10", "--min-angle", "-0.5", "--max-angle", "0.5",
-        "--invert", "--records", "stamped", "-o", str(out),
+        fake.path,
+        "--scans",
+        "10",
+        "--min-angle",
+        "-0.5",
+        "--max-angle",
+        "0.5",
+        "--invert",
+        "--records",
+        "stamped",
+        "-o",
+        str(out),
     )
     assert proc.returncode == 0, proc.stderr
     check(out)
