@@ -7,16 +7,14 @@ scans are a contiguous run of them.
 
 from __future__ import annotations
 
-import os
-import select
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from e2e_util import CLI, FakeProcess, FakeProcesses, check_valid, run_cli, run_ok
 
 from ranger_driver.capture import CaptureReader
 from ranger_driver.fakes.hokuyo import find_model, read_truth
@@ -27,67 +25,21 @@ from ranger_driver.logreader import (
     iter_records,
 )
 
-CLI = [sys.executable, "-m", "ranger_driver"]
-
-
-class FakeProcess:
-    """`ranger-driver fake hokuyo ...` in a subprocess; ``path`` is its pty (first stdout line)."""
-
-    def __init__(self, args: list[str], timeout: float = 20.0) -> None:
-        self.proc = subprocess.Popen(
-            [*CLI, "fake", "hokuyo", *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-        )
-        deadline = time.monotonic() + timeout
-        line = b""
-        while not line.endswith(b"\n"):
-            left = deadline - time.monotonic()
-            ready, _, _ = select.select([self.proc.stdout], [], [], max(left, 0))
-            if not ready:
-                self.kill()
-                raise AssertionError("the fake printed no pty path in time")
-            chunk = os.read(self.proc.stdout.fileno(), 1)
-            if not chunk:
-                raise AssertionError(f"fake exited: {self.proc.stderr.read().decode()}")
-            line += chunk
-        self.path = line.decode().strip()
-
-    def stop(self) -> int:
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            return self.proc.wait(timeout=10)
-        finally:
-            self.kill()
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-
 
 @pytest.fixture
 def fake_hokuyo(tmp_path):
-    started: list[FakeProcess] = []
+    fakes = FakeProcesses(tmp_path)
 
     def start(model: str, *extra: str) -> tuple[FakeProcess, Path]:
-        truth = tmp_path / f"truth-{len(started)}.txt"
-        fake = FakeProcess(["--model", model, "--truth", str(truth), *extra])
-        started.append(fake)
-        return fake, truth
+        truth = tmp_path / f"truth-{len(fakes.started)}.txt"
+        return fakes.start("hokuyo", "--model", model, "--truth", str(truth), *extra), truth
 
     yield start
-    for fake in started:
-        fake.kill()
+    fakes.close()
 
 
-def run_log(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, "log", *args], capture_output=True, text=True, timeout=timeout)
-
-
-def check(path: Path) -> None:
-    proc = subprocess.run([*CLI, "check", str(path)], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+def run_log(*args: str):
+    return run_cli("log", *args)
 
 
 def logged(path: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -124,12 +76,12 @@ def test_urg04lx_booting_in_scip11_logs_the_scene(fake_hokuyo, tmp_path):
     out = tmp_path / "urg.log"
     proc = run_log(fake.path, "--scans", "15", "-o", str(out))
     assert proc.returncode == 0, proc.stderr
-    check(out)
+    check_valid(out)
     ranges, intensities = logged(out)
     assert len(ranges) == 15 and not intensities
     assert all(r.size == 682 for r in ranges)  # AMIN..AMAX = 44..725
     assert_scene_matches("URG-04LX", truth, ranges)
-    assert fake.stop() == 0
+    fake.assert_stops_cleanly()
 
 
 def test_utm30lx_with_intensities_logs_ranges_and_intensities(fake_hokuyo, tmp_path):
@@ -137,7 +89,7 @@ def test_utm30lx_with_intensities_logs_ranges_and_intensities(fake_hokuyo, tmp_p
     out = tmp_path / "utm.log"
     proc = run_log(fake.path, "--scans", "40", "--intensities", "-o", str(out))
     assert proc.returncode == 0, proc.stderr
-    check(out)
+    check_valid(out)
     ranges, intensities = logged(out)
     assert len(ranges) == len(intensities) == 40
     assert all(r.size == 1081 for r in ranges)
@@ -163,7 +115,7 @@ def test_sigint_leaves_a_valid_log_and_a_stopped_device(fake_hokuyo, tmp_path):
         pytest.fail("no scans were logged")
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=15) == 0, proc.stderr.read()
-    check(out)
+    check_valid(out)
     assert out.read_text().splitlines()[-1].startswith("# end of run: scans ")
     chunks = list(CaptureReader(str(cap)))
     stop_at = next(k for k, c in enumerate(chunks) if c.direction == "e")
@@ -190,13 +142,10 @@ def test_live_capture_replays_to_the_same_log_byte_for_byte(fake_hokuyo, tmp_pat
         str(cap),
     )
     assert proc.returncode == 0, proc.stderr
-    rep = subprocess.run(
-        [*CLI, "replay", str(cap), "-o", str(again)], capture_output=True, text=True, timeout=60
-    )
-    assert rep.returncode == 0, rep.stderr
+    run_ok("replay", str(cap), "-o", str(again))
     assert live.read_bytes() == again.read_bytes()
     twice = tmp_path / "twice.log"
-    subprocess.run([*CLI, "replay", str(cap), "-o", str(twice), "-q"], check=True, timeout=60)
+    run_ok("replay", str(cap), "-o", str(twice), "-q")
     assert twice.read_bytes() == again.read_bytes()
     fake.stop()
 
@@ -207,7 +156,7 @@ def test_ust10lx_over_tcp_like_an_ethernet_unit(fake_hokuyo, tmp_path):
     out = tmp_path / "ust.log"
     proc = run_log(fake.path, "--scans", "20", "-o", str(out))
     assert proc.returncode == 0, proc.stderr
-    check(out)
+    check_valid(out)
     ranges, _ = logged(out)
     assert_scene_matches("UST-10LX", truth, ranges)
     fake.stop()
@@ -231,7 +180,7 @@ def test_crop_cluster_and_invert_reach_the_log(fake_hokuyo, tmp_path):
         str(out),
     )
     assert proc.returncode == 0, proc.stderr
-    check(out)
+    check_valid(out)
     recs = [r for r in iter_records(out) if r.type == 1 and r.subtype == 2]
     config = recs[0].config
     assert config.min_angle == pytest.approx(-0.5, abs=2 * np.pi / 1440)
@@ -242,3 +191,32 @@ def test_crop_cluster_and_invert_reach_the_log(fake_hokuyo, tmp_path):
     ranges = [np.asarray(r.ranges)[::-1] for r in recs]  # undo the inversion
     assert_scene_matches("UTM-30LX", truth, ranges)
     fake.stop()
+
+
+def test_a_recorded_session_served_by_fake_from_logs_the_recorded_scans(fake_hokuyo, tmp_path):
+    fake, _ = fake_hokuyo("UTM-30LX")
+    live, cap = tmp_path / "live.log", tmp_path / "live.cap"
+    assert (
+        run_log(
+            fake.path, "--scans", "40", "--intensities", "-o", str(live), "--capture", str(cap)
+        ).returncode
+        == 0
+    )
+    fake.assert_stops_cleanly()
+    fakes = FakeProcesses(tmp_path)
+    try:
+        served = fakes.start("hokuyo", "--from", str(cap))
+        out = tmp_path / "served.log"
+        proc = run_log(served.path, "--scans", "20", "--intensities", "-o", str(out))
+        assert proc.returncode == 0, proc.stderr
+        served.assert_stops_cleanly()
+    finally:
+        fakes.close()
+    check_valid(out)
+    recorded, recorded_i = logged(live)
+    got, got_i = logged(out)
+    assert len(got) == 20
+    start = next(k for k, r in enumerate(recorded) if np.array_equal(r, got[0]))
+    for k in range(20):  # the recorded scans, in their recorded order
+        np.testing.assert_array_equal(got[k], recorded[start + k])
+        np.testing.assert_array_equal(got_i[k], recorded_i[start + k])
