@@ -18,6 +18,7 @@ from __future__ import annotations
 import gzip
 import io
 import os
+import re
 import zlib
 from collections import Counter
 from collections.abc import Iterator
@@ -267,6 +268,21 @@ def _stamped_tail(
     return geometry, config
 
 
+# Python's str.split() and float() are more liberal than readlog's C: split() also breaks on
+# \x1c-\x1f and Unicode spaces, float() takes '1_000'. One corrupted byte could then change a
+# value unnoticed, so a strict read refuses what C would read differently.
+_NOT_C = re.compile(r"[^\x09-\x0d\x20-\x7e]|_")
+
+
+def _check_c_tokens(text: str) -> None:
+    bad = _NOT_C.search(text)
+    if bad is not None:
+        raise _Bad(
+            f"unexpected character {bad.group()!r} at column {bad.start() + 1}"
+            " (ranger lines hold ASCII numbers separated by spaces)"
+        )
+
+
 def parse_line(text: str, *, lenient: bool = False, line: int = 0) -> Record | tuple[str, str]:
     """Parse one line (without path context); ``line`` is stored in the record.
 
@@ -310,6 +326,8 @@ def parse_line(text: str, *, lenient: bool = False, line: int = 0) -> Record | t
         raise _Bad(
             f"unknown ranger record {mtype}:{subtype} (expected 1:1, 1:2, 1:3, 1:4, 4:1 or 4:5)"
         )
+    if not lenient:
+        _check_c_tokens(text)
     name = _NAMES[key]
     common = (timestamp, host, robot, index)
     try:

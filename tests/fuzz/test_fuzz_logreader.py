@@ -22,10 +22,9 @@ from ranger_driver.logreader import LogFormatError, iter_records
 
 T = TARGETS["logreader"]
 
-# Open finding, pinned by the strict-xfail reproducers below: the strict reader takes
-# tokens Player's readlog reads differently (Python float/split are more liberal
-# than atof and C isspace), so one corrupted byte can change a value unnoticed.
-KNOWN = ("but readlog splits it", "is not a number atof")
+# Fixed finding, kept as regression tests below: the strict reader took tokens Player's
+# readlog reads differently (Python float/split are more liberal than atof and C isspace).
+KNOWN: tuple[str, ...] = ()
 _LINE = "0001700000000.000 16777343 6665 ranger 00 001 001 0002 1.000 2.000 \n"
 
 _TOKENS = st.sampled_from(
@@ -70,14 +69,12 @@ def test_token_soup_only_raises_log_format_error(lines):
             assert 1 <= exc.line <= len(lines)
 
 
-@pytest.mark.xfail(strict=True, reason="finding: float() takes '1_000'; readlog's atof reads 1")
 def test_underscore_in_a_value_is_rejected():
     # '.' -> '_' is one corrupted byte; strict mode reads 1000.0 where writelog wrote 1.000
     with pytest.raises(LogFormatError):
         list(iter_records(io.StringIO(_LINE.replace("1.000", "1_000"), newline="\n")))
 
 
-@pytest.mark.xfail(strict=True, reason="finding: str.split() splits on NBSP/NEL, readlog does not")
 def test_non_c_whitespace_is_rejected():
     with pytest.raises(LogFormatError):
         list(iter_records(io.StringIO(_LINE.replace("1.000 ", "1.000\xa0"), newline="\n")))

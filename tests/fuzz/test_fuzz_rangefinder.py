@@ -34,7 +34,7 @@ PRESETS = list_presets()
 
 # Open finding, pinned by the strict-xfail reproducer below: with ``strip = [0x0D]``
 # a line whose LF was lost merges with the next one into a different number.
-KNOWN = {"lightware-ascii": ("read across a line break",)}
+KNOWN: dict[str, tuple[str, ...]] = {}
 
 
 def _target(preset):
@@ -79,7 +79,6 @@ def test_random_bytes(preset, data, cuts):
     assert_no_findings(res, KNOWN.get(preset, ()))
 
 
-@pytest.mark.xfail(strict=True, reason="finding: CR stripped inside a line merges two readings")
 def test_lightware_ascii_lost_lf_does_not_merge_two_readings():
     # "10.01\r\n" then "5.25\r\n" with the first LF lost: 15.25 m (in range) comes out.
     got = make_decoder(load_preset("lightware-ascii")).feed(b"10.01\r5.25\r\n")
