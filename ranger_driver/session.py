@@ -118,6 +118,9 @@ class ScanPipeline:
         self.failure: str | None = None
         self.stopped = False
         self._config_written = 0
+        #: benchmarks only (bench/bench_live.py): called with each written frame's arrival
+        #: time right after its lines were handed to the OS
+        self.latency_probe: Callable[[float], None] | None = None
 
     @property
     def done(self) -> bool:
@@ -162,6 +165,8 @@ class ScanPipeline:
             writer.write_config(scan.timestamp, config)
             self._config_written = self.assembler.config_version
         self.report.lines += writer.write_scan(scan, self.records, geometry, config)
+        if self.latency_probe is not None:
+            self.latency_probe(frame.arrival)
         rep = self.report
         if rep.last_time is not None:
             rep.longest_gap = max(rep.longest_gap, scan.timestamp - rep.last_time)
@@ -289,13 +294,17 @@ class LiveSession:
             limit = max(limit, self.first_scan_grace)
         if t - self._last_frame <= limit:
             return
+        self._escalate(t, f"no scan for {t - self._last_frame:.2f} s")
+
+    def _escalate(self, t: float, why: str) -> None:
+        """One watchdog step: restart the stream, then with a device reset, then reopen."""
         self._watchdog_level += 1
         self.pipeline.report.watchdog_restarts += 1
         if self._watchdog_level >= 3:
             self._watchdog_level = 0
-            raise TransportError(self.transport.url, f"no scan for {t - self._last_frame:.2f} s")
+            raise TransportError(self.transport.url, why)
         self.warn(
-            f"no scan for {t - self._last_frame:.2f} s: restarting the stream"
+            f"{why}: restarting the stream"
             + (" with a device reset" if self._watchdog_level == 2 else "")
         )
         self.adapter.stop(t)
@@ -351,6 +360,13 @@ class LiveSession:
                         self.adapter.tick(t)
                     frames_before = pipeline.report.frames
                     pipeline.handle(self.adapter.next_events())
+                    if stopping_since is None and pipeline.failure and pipeline.report.frames:
+                        # The device streamed in this run, so it is there: a re-open that
+                        # fails (a hung unit, a stall longer than the reply timeouts) is
+                        # for the watchdog to escalate, not a reason to end the run.
+                        why, pipeline.failure = pipeline.failure, None
+                        self._escalate(t, why)
+                        continue
                     if stopping_since is None:
                         self._watchdog(t, frames_before)
                 except TransportError as exc:
@@ -368,6 +384,11 @@ class LiveSession:
                     break
                 if pipeline.deadline is not None and t >= pipeline.deadline:
                     self.stop_requested = True
+        except Exception:
+            # The log or the capture cannot be written (or a bug): stop the device before
+            # the port closes, so it is not left streaming.
+            self.emergency_stop()
+            raise
         finally:
             if self.transport is not None:
                 self.transport.close()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
@@ -66,6 +67,59 @@ def _open_capture(path: str, config, url: str, start_ns: int, args):
     }
     json.dumps(metadata)  # fail early on anything not serialisable
     return CaptureWriter(path, metadata)
+
+
+class OutputWatch:
+    """Notices a log file taken away under the run (its directory removed, the file unlinked).
+
+    Writes to an unlinked file still succeed, so without this a run would go
+    on "logging" into a file nobody can ever read. Checked at most once per
+    ``interval`` seconds, from the scan callback.
+    """
+
+    def __init__(self, path: str, interval: float = 0.5) -> None:
+        st = os.stat(path)
+        self.path = path
+        self.key = (st.st_dev, st.st_ino)
+        self.interval = interval
+        self._next = time.monotonic() + interval
+
+    def check(self) -> None:
+        from ranger_driver.logwriter import LogWriteError
+
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + self.interval
+        try:
+            st = os.stat(self.path)
+        except OSError as exc:
+            raise LogWriteError(
+                self.path, f"the log file vanished ({exc.strerror}: was its directory removed?)"
+            ) from None
+        if (st.st_dev, st.st_ino) != self.key:
+            raise LogWriteError(self.path, "the log file was replaced by another file")
+
+
+#: bench/bench_live.py sets this to a file path to measure read-to-written latency
+LATENCY_ENV = "RANGER_DRIVER_LATENCY_LOG"
+
+
+def _latency_probe(path: str, session):
+    """Per written scan, one line "ARRIVAL WRITTEN" (host seconds, the transport's clock):
+    when the read that completed the reply returned, and just after the scan's lines were
+    written. Off unless the benchmark asks for it; the file is flushed at exit."""
+    import atexit
+
+    side = open(path, "w", buffering=1 << 16)  # noqa: SIM115 - closed at exit
+    atexit.register(side.close)
+
+    def probe(arrival: float) -> None:
+        clock = getattr(session.transport, "clock", None)
+        now_ns = clock.now_ns() if clock is not None else time.time_ns()
+        side.write(f"{arrival:.9f} {now_ns / 1e9:.9f}\n")
+
+    return probe
 
 
 def run(args: argparse.Namespace) -> int:
@@ -127,6 +181,10 @@ def run(args: argparse.Namespace) -> int:
             capture = _open_capture(args.capture, config, url, start_wall, args)
     except (OSError, TypeError, ValueError) as exc:
         warn(f"{args.capture}: cannot write the capture: {exc}")
+        transport.close()
+        writer.close()
+        if fake:
+            fake.stop()
         return 2
 
     pipeline = ScanPipeline(
@@ -136,11 +194,20 @@ def run(args: argparse.Namespace) -> int:
         max_scans=args.scans,
         deadline=deadline,
     )
+    watch = OutputWatch(out) if out != "-" else None
+    view = None
     if args.view:
         from ranger_driver.liveview import LiveView
 
         view = LiveView()
-        pipeline.on_scan = lambda scan: view.update(scan, pipeline.report)
+
+    def on_scan(scan) -> None:
+        if watch is not None:
+            watch.check()
+        if view is not None:
+            view.update(scan, pipeline.report)
+
+    pipeline.on_scan = on_scan
     first = [transport]
 
     def reopen() -> SerialTransport:
@@ -151,6 +218,8 @@ def run(args: argparse.Namespace) -> int:
     session = LiveSession(
         reopen, make_adapter, pipeline, capture=capture, reconnect=not args.no_reconnect
     )
+    if os.environ.get(LATENCY_ENV):
+        pipeline.latency_probe = _latency_probe(os.environ[LATENCY_ENV], session)
 
     def on_signal(signum, frame):  # noqa: ARG001
         session.request_stop()
@@ -160,13 +229,22 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     try:
         report = session.run()
-    except LogWriteError as exc:
-        session.emergency_stop()
+    except LogWriteError as exc:  # the session already sent the stop command
         warn(f"cannot write the log: {exc}; device stopped")
         report, status = pipeline.report, 1
-    except SessionError as exc:
-        warn(str(exc))
+    except OSError as exc:  # the capture file (the log's errors are LogWriteError)
+        warn(f"{args.capture}: cannot write the capture: {exc.strerror or exc}; device stopped")
         report, status = pipeline.report, 1
+    except SessionError as exc:
+        report = pipeline.report
+        if report.frames == 0 and not isinstance(exc.__cause__, TransportError):
+            # The device never gave a scan: a wrong port, bit rate or device kind, which
+            # retrying cannot fix (exit 2, like a port that does not exist).
+            warn(f"{exc} (tried {port} at {baud} bit/s; --baud sets another rate)")
+            status = 2
+        else:
+            warn(str(exc))
+            status = 1
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)
