@@ -6,7 +6,10 @@ works whatever state the unit is in (scip.md sections 9.1, 9.7):
 1. drain: ignore everything until the line has been quiet for
    ``DRAIN_QUIET`` s (or ``DRAIN_MAX`` s passed: a running stream never
    goes quiet);
-2. ``QT``: ``00`` -> SCIP 2.0 idle; SCIP 1.1 status ``E`` -> send
+2. ``QT`` (at once when scans arrive while draining: a stream is running);
+   no reply at all -> the next RS-232 bit rate (``wanted_baud``: the runner
+   sets the port to it; ``HUNT_RATES`` after the requested ``baud``), one
+   short try each, then fail naming the rates tried. ``00`` -> SCIP 2.0 idle; SCIP 1.1 status ``E`` -> send
    ``SCIP2.0`` (``0`` and ``0E`` both mean "now SCIP 2.0"); ``0E`` -> the
    unit is in time-adjust mode: ``TM2`` then ``QT`` again. Scan messages
    of a stream that was running arrive before the ``QT`` echo. A refused
@@ -88,6 +91,10 @@ from ranger_driver.devices.scip_status import describe, is_ok, is_soft
 DRAIN_QUIET = 0.15  # s of silence that ends the drain (> 1 URG-04LX revolution + margin)
 DRAIN_MAX = 0.6  # s: a running stream never goes quiet; send QT anyway after this
 ATTEMPTS = 3  # sends of one command before giving up on it
+# RS-232 rates tried, after the requested one, when QT gets no reply (urg_library's order
+# plus 38400); over USB or TCP the rate is irrelevant and the first try answers.
+HUNT_RATES = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
+HUNT_TIMEOUT = 0.35  # s for QT at a hunted rate (one send: a unit answers within a revolution)
 HEALTHY_STAT = (
     "Sensor works well",
     "Stable 000 no error",
@@ -125,6 +132,7 @@ class HokuyoSettings:
     mode: str = "stream"
     timeout: float = 1.0
     reset: bool = False
+    baud: int | None = None
 
 
 def _setting(settings: dict, key: str, kinds: tuple[type, ...], default):
@@ -150,6 +158,7 @@ def parse_settings(settings: dict) -> HokuyoSettings:
         mode=_setting(settings, "mode", (str,), "stream"),
         timeout=float(_setting(settings, "timeout", (float, int), 1.0)),
         reset=_setting(settings, "reset", (bool,), False),
+        baud=_setting(settings, "baud", (int,), None),
     )
     if not 1 <= s.cluster <= 99:
         raise ValueError(f"hokuyo setting 'cluster': expected 1..99, got {s.cluster}")
@@ -215,6 +224,13 @@ class HokuyoAdapter(Adapter):
         self._kind = ""  # scan command in use
         self._scan_cmd = b""
         self._stopped_emitted = False
+        self._stream_seen = False  # scans arrived while draining: a stream is running
+        # bit-rate hunting: the runner sets the port to ``wanted_baud`` whenever it changes
+        first = settings.baud or 115200
+        self._rates = [first, *(r for r in HUNT_RATES if r != first)]
+        self._rate_index = 0
+        self.wanted_baud: int | None = None
+        self._hunt_reported = False
 
     # --- Adapter interface ---------------------------------------------------------------
     @property
@@ -239,12 +255,15 @@ class HokuyoAdapter(Adapter):
             self._phase = "passive"
             return
         self._phase = "drain"
+        self.wanted_baud = self._rates[0]
 
     def receive_data(self, data: bytes, now: float) -> None:
         self._last_rx = now
         for ev in self.parser.feed(data):
             self._on_reply(ev, now)
             if not self.passive:
+                if self._phase == "drain" and isinstance(ev, ScanReply):
+                    self._stream_seen = True
                 self._step(ev, now)
         self._check_time(now)
 
@@ -344,7 +363,9 @@ class HokuyoAdapter(Adapter):
                     # typically a stream another client left running, seen while draining:
                     # expected, so one warning rather than a "bad reply" per scan
                     self.unplaced_scans += 1
-                    if self.unplaced_scans == 1:
+                    # while draining, a running stream is expected (our own, after a
+                    # restart or a reconnect): no warning then
+                    if self.unplaced_scans == 1 and self._phase not in ("drain", "qt"):
                         self._emit(
                             DeviceWarning(
                                 f"{ev.command} scan data before any PP reply and no model "
@@ -387,8 +408,16 @@ class HokuyoAdapter(Adapter):
         if self.passive:
             return
         if self._phase == "drain":
-            if now - self._last_rx >= DRAIN_QUIET or now - self._drain_start >= DRAIN_MAX:
-                self._command(cmd_simple("QT"), "QT", "qt", now)
+            # a running stream never goes quiet: stop it at once instead of waiting DRAIN_MAX
+            if (
+                self._stream_seen
+                or now - self._last_rx >= DRAIN_QUIET
+                or now - self._drain_start >= DRAIN_MAX
+            ):
+                hunting = self._rate_index > 0
+                self._command(cmd_simple("QT"), "QT", "qt", now, HUNT_TIMEOUT if hunting else None)
+                if hunting:
+                    self._attempts = ATTEMPTS  # one send per hunted rate
             return
         if self._deadline is None or now < self._deadline:
             return
@@ -407,8 +436,17 @@ class HokuyoAdapter(Adapter):
 
     def _on_timeout(self, now: float) -> None:
         phase = self._phase
-        if phase in ("qt", "tm2"):
-            self._fail("no SCIP reply to QT: is a Hokuyo scanner on this port, at this bit rate?")
+        if phase == "qt" and self._rate_index + 1 < len(self._rates):
+            self._rate_index += 1
+            self.wanted_baud = self._rates[self._rate_index]
+            self._phase = "drain"
+            self._deadline = None
+            self._drain_start = self._last_rx = now
+        elif phase in ("qt", "tm2"):
+            tried = ", ".join(str(r) for r in self._rates[: self._rate_index + 1])
+            self._fail(
+                f"no SCIP reply to QT (tried {tried} bit/s): is a Hokuyo scanner on this port?"
+            )
         elif phase == "switch":
             self._emit(DeviceWarning("no reply to SCIP2.0; trying SCIP 1.1"))
             self._command(cmd_scip1_v(), "V", "v", now)
@@ -518,6 +556,14 @@ class HokuyoAdapter(Adapter):
             self._poll(now)
 
     def _after_qt(self, now: float) -> None:
+        if self._rate_index > 0 and not self._hunt_reported:
+            self._hunt_reported = True
+            self._emit(
+                DeviceWarning(
+                    f"the scanner answered at {self.wanted_baud} bit/s, not {self._rates[0]}"
+                    " (staying at that rate)"
+                )
+            )
         if self.settings.reset:
             self._command(cmd_simple("RS"), "RS", "rs", now)
         else:

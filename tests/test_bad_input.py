@@ -172,8 +172,9 @@ def _assert_no_reply_diagnosis(proc, took: float, port: str) -> None:
     assert proc.returncode == 2, proc.stderr
     err = proc.stderr
     assert "no SCIP reply to QT" in err, err  # what was sent
-    assert f"tried {port} at 115200 bit/s" in err, err  # where and at which rate
-    assert took < 15, took  # a diagnosis, not a hang (3 QT sends, 1 s apart)
+    assert "tried 115200, 19200, 38400, 57600, 250000, 500000, 750000 bit/s" in err, err
+    assert f"port {port}" in err, err  # where
+    assert took < 20, took  # a diagnosis, not a hang (3 QT sends at 115200, then one per rate)
 
 
 def test_nothing_behind_the_port_is_diagnosed_not_a_hang(tmp_path, pty_nothing_behind):

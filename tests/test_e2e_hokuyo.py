@@ -220,3 +220,15 @@ def test_a_recorded_session_served_by_fake_from_logs_the_recorded_scans(fake_hok
     for k in range(20):  # the recorded scans, in their recorded order
         np.testing.assert_array_equal(got[k], recorded[start + k])
         np.testing.assert_array_equal(got_i[k], recorded_i[start + k])
+
+
+def test_an_rs232_unit_at_another_rate_is_found_by_hunting(fake_hokuyo, tmp_path):
+    fake, truth = fake_hokuyo("UTM-30LX", "--baud", "57600")
+    out = tmp_path / "hunt.log"
+    proc = run_log(fake.path, "--scans", "10", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "answered at 57600 bit/s, not 115200" in proc.stderr
+    check_valid(out)
+    ranges, _ = logged(out)
+    assert_scene_matches("UTM-30LX", truth, ranges)
+    fake.assert_stops_cleanly()

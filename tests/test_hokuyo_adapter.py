@@ -23,7 +23,7 @@ from ranger_driver.devices.events import (
     SensorSpec,
     Stopped,
 )
-from ranger_driver.devices.hokuyo import DRAIN_MAX, create, step_range
+from ranger_driver.devices.hokuyo import DRAIN_MAX, HUNT_RATES, create, step_range
 from ranger_driver.devices.hokuyo_models import MODELS
 from ranger_driver.devices.registry import create_adapter
 from ranger_driver.devices.scip import (
@@ -198,8 +198,12 @@ class Run:
 
 
 def drive(device: Scripted, settings: dict | None = None, *, until: float = 2.0,
-          stop_at: float | None = None, dt: float = 0.01, split: int = 0) -> Run:  # fmt: skip
-    """Run adapter and device on a simulated clock; ``split`` > 0 delivers bytes in pieces."""
+          stop_at: float | None = None, dt: float = 0.01, split: int = 0,
+          on_step=None) -> Run:  # fmt: skip
+    """Run adapter and device on a simulated clock; ``split`` > 0 delivers bytes in pieces.
+
+    ``on_step`` is called with the adapter's ``wanted_baud`` after every step.
+    """
     adapter = create(settings or {}, passive=False)
     events: list = []
     chunks: list = []
@@ -221,6 +225,8 @@ def drive(device: Scripted, settings: dict | None = None, *, until: float = 2.0,
         else:
             adapter.tick(t)
         events += adapter.next_events()
+        if on_step is not None:
+            on_step(adapter.wanted_baud)
         if stop_at is not None and t >= stop_at and not stopped:
             adapter.stop(t)
             stopped = True
@@ -316,13 +322,14 @@ def test_switch_refused_falls_back_to_scip1_g_polling():
 def test_open_while_a_stream_is_running():
     dev = Scripted("UTM-30LX", streaming=True, stream_echo=b"MD0100020001000")
     run = drive(dev, {"intensities": True}, until=1.5)
-    # the drain cannot end by silence: QT goes out after DRAIN_MAX
+    # the drain cannot end by silence: QT goes out as soon as a scan shows the stream
     assert dev.received[0] == "QT"
     assert "ME0000108001000" in dev.received
     frames = of(run.events, DeviceFrame)
-    # scans of the old stream came before any PP and without a model: not frames, one warning
-    assert run.adapter.unplaced_scans >= 5
-    (warning,) = [w for w in of(run.events, DeviceWarning) if "before any PP" in w.message]
+    # scans of the old stream came before any PP and without a model: not frames, and
+    # no warning either (expected while draining)
+    assert run.adapter.unplaced_scans >= 1
+    assert not [w for w in of(run.events, DeviceWarning) if "before any PP" in w.message]
     assert all(f.first_step == 0 and f.values.size == 1081 for f in frames)
     assert all(f.intensities is not None and f.intensities.size == 1081 for f in frames)
     for f in frames:
@@ -377,11 +384,15 @@ def test_pp_refused_uses_model_table():
 
 def test_no_reply_at_all_fails_after_retries():
     dev = Scripted("URG-04LX", mute=True)
-    run = drive(dev, {"timeout": 0.2}, until=3.0)
-    assert dev.received == ["QT", "QT", "QT"]
+    bauds = []
+    run = drive(dev, {"timeout": 0.2, "baud": 19200}, until=8.0, on_step=bauds.append)
+    # three sends at the requested rate, then one at each other RS-232 rate
+    assert dev.received == ["QT"] * (3 + len(HUNT_RATES) - 1)
     (failure,) = of(run.events, DeviceFailure)
     assert "no SCIP reply" in failure.message
+    assert "tried 19200, 38400, 57600, 115200, 250000, 500000, 750000 bit/s" in failure.message
     assert run.adapter.state == "failed"
+    assert bauds[0] == 19200 and set(bauds) == set(HUNT_RATES)
 
 
 def test_stop_without_echo_gives_up_with_warning():

@@ -240,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
         if report.frames == 0 and not isinstance(exc.__cause__, TransportError):
             # The device never gave a scan: a wrong port, bit rate or device kind, which
             # retrying cannot fix (exit 2, like a port that does not exist).
-            warn(f"{exc} (tried {port} at {baud} bit/s; --baud sets another rate)")
+            warn(f"{exc} (port {port}; --baud sets the first rate tried)")
             status = 2
         else:
             warn(str(exc))
