@@ -33,6 +33,16 @@ from ranger_driver.transport import SerialTransport, TransportError
 HELP = "log a scanner to a Player ranger log"
 
 
+def _backoff(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected MIN,MAX seconds") from None
+    if not 0 < lo <= hi:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 0 < MIN <= MAX")
+    return lo, hi
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "url", nargs="?", help="port or URL: /dev/ttyACM0, socket://host:10940, fake://hokuyo?..."
@@ -46,6 +56,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--view", action="store_true", help="live view on stderr (when it is a terminal)"
     )
     parser.add_argument("--no-reconnect", action="store_true", help="fail when the port vanishes")
+    parser.add_argument(
+        "--backoff",
+        type=_backoff,
+        default=(0.1, 2.0),
+        metavar="MIN,MAX",
+        help="reconnect back-off: first and longest wait in seconds (default 0.1,2)",
+    )
+    parser.add_argument(
+        "--watchdog",
+        type=float,
+        default=3.0,
+        metavar="PERIODS",
+        help="restart the stream after this many scan periods without a scan (default 3)",
+    )
     parser.add_argument(
         "--fsync", type=float, metavar="S", help="fsync the log every S seconds (default: never)"
     )
@@ -216,7 +240,13 @@ def run(args: argparse.Namespace) -> int:
         return open_transport()
 
     session = LiveSession(
-        reopen, make_adapter, pipeline, capture=capture, reconnect=not args.no_reconnect
+        reopen,
+        make_adapter,
+        pipeline,
+        capture=capture,
+        reconnect=not args.no_reconnect,
+        backoff=args.backoff,
+        watchdog_periods=args.watchdog,
     )
     if os.environ.get(LATENCY_ENV):
         pipeline.latency_probe = _latency_probe(os.environ[LATENCY_ENV], session)
