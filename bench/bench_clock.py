@@ -9,9 +9,10 @@ two ways of stamping each scan against the truth (host time of step 0 + minimum 
 Scenarios: the issue-7 acceptance run (100 ppm, 0-8 ms, 2 min at 40 Hz, 10 s warm-up), a
 URG-04LX-like 1500 ppm at 10 Hz, a 24-bit wrap 5 s in, a +70 ms and a -70 ms host clock step at
 half-way, a device reset (RS) half-way, and a mirror locked to the clock crystal (every revolution
-exactly 25 device ms, so the sub-ms phase never changes). Step scenarios also print how long
-after the event the error was last above 1.5 ms, and the figures from 3 s after it. Then times
-``update``: mean and p99 microseconds per call (target < 20 us).
+exactly 25 device ms, so the sub-ms phase never changes), and motors without jitter whose
+sub-ms phase crawls (100 ppm at 40 Hz: a tick in 10 s) or races (-1100 ppm). Step scenarios
+also print how long after the event the error was last above 1.5 ms, and the figures from 3 s
+after it. Then times ``update``: mean and p99 microseconds per call (target < 20 us).
 
     /work/venv/bin/python bench/bench_clock.py [--seeds N] [--seconds S]
 """
@@ -42,6 +43,7 @@ class Scenario:
     reset: bool = False
     event: bool = False  # the step or reset happens half-way through the run
     locked: bool = False  # mirror on the clock's crystal: whole-ms revolutions, fixed sub-ms phase
+    jitter: float = 50e-6  # motor: s.d. of each revolution's start (s)
 
 
 SCENARIOS = [
@@ -53,6 +55,9 @@ SCENARIOS = [
     Scenario("host step +70 ms, 10 Hz", hz=10.0, ppm=1500.0, step=0.07, event=True),
     Scenario("device reset mid-run", reset=True, event=True),
     Scenario("crystal-locked mirror", locked=True),
+    # the sub-ms phase crawls through a tick in 10 s: the hardest case for the phase tracker
+    Scenario("steady motor, slow phase", jitter=0.0),
+    Scenario("steady motor, -1100 ppm", ppm=-1100.0, jitter=0.0),
 ]
 
 
@@ -64,7 +69,7 @@ def simulate(sc: Scenario, seconds: float, seed: int) -> tuple[np.ndarray, ...]:
     if sc.locked:
         rel = np.arange(n) / sc.hz / (1 + sc.ppm * 1e-6)
     else:
-        rel = np.arange(n) / sc.hz + rng.normal(0.0, 50e-6, n)
+        rel = np.arange(n) / sc.hz + rng.normal(0.0, sc.jitter, n)
     dev_ms = sc.start_ms + rel * 1000.0 * (1 + sc.ppm * 1e-6)
     if sc.reset and sc.event:
         after = rel >= event_at

@@ -6,15 +6,33 @@ compares every logged stamp with the true host wall time of that scan's first
 returned step. Prints mean, p99 and max |error| in ms for each mode.
 
     python bench/bench_timestamps.py [--seconds 130] [--warmup 10] [--ppm 100]
-        [--latency 0,8] [--model UTM-30LX] [--clock-start MS]
+        [--motor-ppm 1200|0|locked] [--latency 0,8] [--model UTM-30LX] [--clock-start MS]
 
 The log stores times as %.3f, so every logged stamp carries up to 0.5 ms of
 rounding; the figures include it (that is what a user of the log gets).
+
+Path floor. The logger also writes a capture; decoding its frames gives each scan's arrival
+time, and the least (arrival - time the scan was complete) over the run is the path's own
+minimum latency: the fake's random latency at its least where it coincides with a quick fake
+host, pty and logger, 0.4-0.6 ms on a 2-core machine (a scan drawn with almost no latency
+waits for the fake host to finish the revolution's work). A passive filter maps a device time to its earliest possible arrival, so that floor
+is in every device stamp and no filter can see it; the bench prints the floor and the error
+beyond it (|stamp - truth - floor|, still with the rounding) as well.
+
+Motor: by default the mirror turns 1200 ppm fast, not locked to the clock crystal. That is
+what real units do (a URG-04LX's polled scans are 100 or 99 device ms apart, scip.md
+section 12.2; the fake reproduces that mix with motor_ppm 1200), and it makes the true scan
+times sweep through every sub-millisecond fraction, so the log's rounding averages out as it
+would for a user. ``locked`` (the fake's default: motor on the clock's crystal) also sweeps;
+``0`` (a motor at exactly its nominal host-time speed) does not: every true time then has the
+same sub-ms fraction, the rounding error is one constant for the whole run, and the figures
+depend on where in a millisecond the fake happened to start.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import select
 import signal
@@ -22,10 +40,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ranger_driver.capture import CaptureReader
+from ranger_driver.devices.events import DeviceFrame
+from ranger_driver.devices.hokuyo import create as create_hokuyo
 from ranger_driver.fakes.hokuyo import find_model, read_truth
 from ranger_driver.fakes.scene import scene_scan
 from ranger_driver.logreader import RangesRecord, iter_records
@@ -53,33 +75,146 @@ def stamp_errors(
     *,
     model: str = "UTM-30LX",
     ppm: float = 100.0,
-    motor_ppm: float = 0.0,
+    motor_ppm: float | None = 1200.0,
     latency: str = "0,8",
     clock_start: int = 0,
     seed: int = 1,
 ) -> np.ndarray:
-    """|logged stamp - truth| in seconds for each scan logged after ``warmup`` seconds."""
+    """|logged stamp - truth| in seconds for each scan logged after ``warmup`` seconds.
+
+    ``motor_ppm`` None: the motor is locked to the device clock (the fake's default).
+    """
+    return stamp_run(
+        mode,
+        seconds,
+        warmup,
+        model=model,
+        ppm=ppm,
+        motor_ppm=motor_ppm,
+        latency=latency,
+        clock_start=clock_start,
+        seed=seed,
+    ).errors
+
+
+@dataclass
+class StampRun:
+    """One measured run: |stamp - truth| and signed errors (s, after warm-up), and the path's
+    own minimum latency (s): the least delay, over the run, from the moment a scan was complete
+    to the arrival time the logger gave its frame."""
+
+    errors: np.ndarray
+    signed: np.ndarray
+    floor: float
+
+    def beyond_floor(self) -> np.ndarray:
+        """|stamp - truth - floor|: the error a passive filter can do anything about."""
+        return np.abs(self.signed - self.floor)
+
+
+def stamp_run(
+    mode: str,
+    seconds: float,
+    warmup: float,
+    *,
+    model: str = "UTM-30LX",
+    ppm: float = 100.0,
+    motor_ppm: float | None = 1200.0,
+    latency: str = "0,8",
+    clock_start: int = 0,
+    seed: int = 1,
+) -> StampRun:
+    """Run fake and logger (with a capture, for the path floor) and measure the stamps."""
     with tempfile.TemporaryDirectory() as tmp:
         truth, out = Path(tmp) / "truth.txt", Path(tmp) / "out.log"
+        capture = Path(tmp) / "run.rdcap"
+        motor = [] if motor_ppm is None else ["--motor-ppm", str(motor_ppm)]
         fake, path = _start_fake(
-            ["--model", model, "--seed", str(seed), "--clock-ppm", str(ppm),
-             "--motor-ppm", str(motor_ppm),
-             "--latency-ms", latency, "--clock-start", str(clock_start), "--truth", str(truth)]
+            [
+                "--model",
+                model,
+                "--seed",
+                str(seed),
+                "--clock-ppm",
+                str(ppm),
+                *motor,
+                "--latency-ms",
+                latency,
+                "--clock-start",
+                str(clock_start),
+                "--truth",
+                str(truth),
+            ]
         )
         try:
             subprocess.run(
-                [*CLI, "log", path, "--duration", str(seconds), "--timestamps", mode,
-                 "-o", str(out), "-q"],
-                check=True, timeout=seconds + 60,
+                [
+                    *CLI,
+                    "log",
+                    path,
+                    "--duration",
+                    str(seconds),
+                    "--timestamps",
+                    mode,
+                    "-o",
+                    str(out),
+                    "--capture",
+                    str(capture),
+                    "-q",
+                ],
+                check=True,
+                timeout=seconds + 60,
             )
         finally:
             fake.send_signal(signal.SIGTERM)
             fake.wait(timeout=10)
-        return match_errors(out, truth, model, seed, warmup)
+        signed = match_errors(out, truth, model, seed, warmup, signed=True)
+        return StampRun(np.abs(signed), signed, path_floor(capture, truth, model, seed))
 
 
-def match_errors(log: Path, truth: Path, model: str, seed: int, warmup: float) -> np.ndarray:
-    """Pair each logged scan with the revolution it shows (by content); errors after warm-up."""
+def path_floor(capture: Path, truth: Path, model: str, seed: int) -> float:
+    """Least (frame arrival - time the scan was complete) over a run, in seconds.
+
+    That is the smallest latency the filter could have seen: the fake's random latency at its
+    least where it coincides with a quick fake host, pty and logger. The frames are decoded
+    from the logger's capture by the same adapter, passively.
+    """
+    fake_model = find_model(model)
+    # the scan is complete (and could be sent) this long after its step 0
+    finish = (fake_model.step_d + 1) / fake_model.ares * fake_model.period
+    due = {}
+    for row in read_truth(str(truth)):
+        if row["damaged"]:
+            continue
+        r, _ = scene_scan(fake_model, row["scan_index"], seed)
+        values = np.asarray(r[row["first_step"] : row["last_step"] + 1], dtype=np.int64)
+        due[values.tobytes()] = row["t_step0_wall"] + finish
+    adapter = create_hokuyo({"model": model}, passive=True)
+    started = False
+    floor = math.inf
+    for chunk in CaptureReader(capture):
+        if chunk.direction != "r":
+            continue
+        t = chunk.time_ns / 1e9
+        if not started:
+            adapter.start(t)
+            started = True
+        adapter.receive_data(chunk.data, t)
+        for event in adapter.next_events():
+            if isinstance(event, DeviceFrame):
+                sent = due.get(np.asarray(event.values, dtype=np.int64).tobytes())
+                if sent is not None:
+                    floor = min(floor, event.arrival - sent)
+    if not math.isfinite(floor):
+        raise RuntimeError(f"{capture}: no captured frame matches the truth file")
+    return floor
+
+
+def match_errors(
+    log: Path, truth: Path, model: str, seed: int, warmup: float, *, signed: bool = False
+) -> np.ndarray:
+    """Pair each logged scan with the revolution it shows (by content); |errors| (or signed
+    errors, stamp - truth) after warm-up."""
     fake_model = find_model(model)
     by_content = {}
     for row in read_truth(str(truth)):
@@ -97,7 +232,8 @@ def match_errors(log: Path, truth: Path, model: str, seed: int, warmup: float) -
             pairs.append((rec.timestamp, truth_time))
     stamps, truths = np.array(pairs).T
     keep = stamps - stamps[0] >= warmup
-    return np.abs(stamps - truths)[keep]
+    err = (stamps - truths)[keep]
+    return err if signed else np.abs(err)
 
 
 def describe(errors: np.ndarray) -> str:
@@ -108,30 +244,52 @@ def describe(errors: np.ndarray) -> str:
     )
 
 
+def _motor(text: str) -> float | None:
+    if text == "locked":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected ppm or 'locked'") from None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=130.0)
     parser.add_argument("--warmup", type=float, default=10.0)
     parser.add_argument("--ppm", type=float, default=100.0)
     parser.add_argument(
-        "--motor-ppm", type=float, default=0.0,
-        help="motor rate error; a real unit's motor is not locked to its clock (default 0)",
+        "--motor-ppm",
+        type=_motor,
+        default=1200.0,
+        help="motor rate error in ppm, or 'locked' to the clock (default 1200: see above)",
     )
     parser.add_argument("--latency", default="0,8")
     parser.add_argument("--model", default="UTM-30LX")
     parser.add_argument("--clock-start", type=int, default=0)
     args = parser.parse_args()
+    motor = "locked" if args.motor_ppm is None else f"{args.motor_ppm:g} ppm"
     print(
-        f"{args.model}, clock {args.ppm:g} ppm, motor {args.motor_ppm:g} ppm, latency {args.latency} ms, {args.seconds:g} s"
-        f" ({args.warmup:g} s warm-up), clock start {args.clock_start}"
+        f"{args.model}, clock {args.ppm:g} ppm, motor {motor}, latency {args.latency} ms,"
+        f" {args.seconds:g} s ({args.warmup:g} s warm-up), clock start {args.clock_start}"
     )
     for mode in ("device", "host"):
-        errors = stamp_errors(
-            mode, args.seconds, args.warmup, model=args.model, ppm=args.ppm,
+        run = stamp_run(
+            mode,
+            args.seconds,
+            args.warmup,
+            model=args.model,
+            ppm=args.ppm,
             motor_ppm=args.motor_ppm,
-            latency=args.latency, clock_start=args.clock_start,
+            latency=args.latency,
+            clock_start=args.clock_start,
         )
-        print(f"  {mode:6s} {describe(errors)}")
+        print(f"  {mode:6s} {describe(run.errors)}", flush=True)
+        if mode == "device":
+            print(
+                f"         path floor {run.floor * 1000:.3f} ms (least arrival - scan complete, in"
+                f" every stamp); beyond it: {describe(run.beyond_floor())}"
+            )
 
 
 if __name__ == "__main__":

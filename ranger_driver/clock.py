@@ -25,22 +25,36 @@ section 10.1), not to the first returned step. The filter gives the host time of
 assembler adds :func:`step_time_offset` (first returned step / (ARES * revolutions per second)) to
 get the time of the first returned step, which is what the log records.
 
-Sub-tick phase: the event is taken to lie half a tick after the counter changed to ``n``, which
-centres the quantisation error, unless the stamps are *phase locked*: when every counter step
-between samples is a multiple of one period of two or more ticks (a mirror driven off the clock's
-own crystal, so each revolution starts at the same point within a tick), the envelope already
-contains that fixed fraction of a tick and nothing is added (``tick_phase`` overrides both). A real
-URG-04LX is not locked: its polled scans are 100 or 99 ms apart (scip.md section 12.2).
+Sub-tick phase. A stamp says only that the event fell somewhere in tick ``n``; half a tick of
+quantisation would cost a mean 0.25 ms on its own. But the events are revolutions of a mirror
+turning at a steady rate: event ``k`` is at device time ``D + k*P`` ticks, the stamp its floor,
+and every stamp bounds that line from both sides. Unless ``tick_phase`` is configured, the filter
+counts the events (``k`` from the counter steps), fits the line over ``phase_window``
+(:class:`_PhaseTracker`) and places each event at its own fraction of a tick
+(:attr:`DeviceClock.current_phase`). A real URG-04LX is not locked to its clock (its polled
+scans are 100 or 99 ms apart, scip.md section 12.2), so the fraction moves from scan to scan and
+pins the line to a small part of a tick; a mirror on the clock's own crystal gives a whole-tick
+``P`` and a constant fraction, which the envelope absorbs. While no line fits (too few events,
+an irregular motor, events that are not periodic) the event is taken to lie half a tick into
+``n`` (centring the quantisation error), or at its start when every counter step is a multiple
+of one period of two or more ticks (phase locked: the envelope already holds the fixed fraction);
+:attr:`DeviceClock.tick_phase` tells which.
 
 How the filter works
 --------------------
-Points ``(t, y)``, ``t`` the unwrapped device time in seconds and ``y = arrival - t``, lie on or
-above a line ``y = c + s*t``, the lower envelope (``1 + s`` is host seconds per device second).
-Latency only ever adds, so the envelope is found from minima, which late arrivals cannot pull:
+Points ``(t, y)``, ``t`` the device time of the event in seconds (unwrapped counter plus its
+sub-tick phase) and ``y = arrival - t``, lie on or above a line ``y = c + s*t``, the lower
+envelope (``1 + s`` is host seconds per device second). Latency only ever adds, so the envelope
+is found from minima, which late arrivals cannot pull:
 
-* the drift ``s``: least squares through per-block minima (a block is a second of device time)
-  over a sliding ``window``, with one intercept per *segment* so that re-anchoring keeps it;
-* the intercept ``c``: the minimum of ``y - s*t`` over the last ``offset_window`` seconds.
+* the drift ``s``: the line under the per-block minima (a block is a second of device time) of
+  the current segment over a sliding ``window`` that is closest to them on the whole (the edge
+  of their lower convex hull above the mean time: Olson's linear programme); until the segment
+  has 8 blocks, least squares through the window's block minima with one intercept per
+  *segment*, so that re-anchoring keeps the drift;
+* the intercept ``c``: the minimum of ``y - s*t`` over the last ``offset_window`` seconds (the
+  longer, the closer the lowest latency seen comes to the true minimum), but no more than
+  ``rise_tol`` below the minimum of the last ``recent_window`` seconds.
 
 A *segment* is a stretch without discontinuities. A new one starts (a new intercept, same drift)
 
@@ -54,8 +68,9 @@ A *segment* is a stretch without discontinuities. A new one starts (a new interc
   segment starts with the later half of them. Arrivals all far later than that (3 x) and at the
   device's pace, not bunched like a backlog after a stall, make a step after ``detect_time_large``
   already. "Clearly" is 1.5 x the median residual (at least ``step_min``): steps within the
-  latency spread go undetected and are absorbed after ``offset_window`` instead, and a latency
-  plateau longer than ``detect_time`` is taken for a step (and undone when it ends).
+  latency spread go undetected and are absorbed to within ``rise_tol`` after ``recent_window``
+  (fully after ``offset_window``) instead, and a latency plateau longer than ``detect_time`` is
+  taken for a step (and undone when it ends).
 
 The arrival times decide which clock the stamps are in: wall time (steps of the wall clock are
 followed as above) or monotonic time plus a fixed epoch (nothing to follow). Take them as close
@@ -78,6 +93,8 @@ import math
 import operator
 from collections import deque
 
+import numpy as np
+
 # Arrival times beyond this are not epoch seconds of any plausible clock; refusing them keeps
 # every difference the filter computes finite.
 _ARRIVAL_LIMIT = 1e12
@@ -88,11 +105,144 @@ _RESIDUAL_MEDIANS = 15
 # Fewest per-segment-demeaned block minima and least sum of squares (s^2) for a drift fit.
 _MIN_FIT_BLOCKS = 3
 _MIN_FIT_SXX = 1.5
+# Blocks of the current segment from which its own lower hull gives the drift.
+_HULL_MIN_BLOCKS = 8
 # Arrivals later than this many thresholds, at the device's pace, are a step after
 # detect_time_large already.
 _LARGE_FACTOR = 3.0
 # Forward counter steps seen before a common period of >= 2 ticks counts as phase locking.
 _LOCK_MIN_STEPS = 8
+# Sub-tick phase tracking (see _PhaseTracker): events needed before a fit, fewest ticks per
+# event, largest misfit of a step between events, largest misfit of the line (ticks), grid size
+# and bisections of the slope search, how far below the best fit (ticks) a slope still fits,
+# and blocks between refits once a model holds.
+_PHASE_MIN_EVENTS = 40
+_PHASE_MIN_PERIOD = 4.0
+_PHASE_STEP_SLACK = 1.5
+_PHASE_SLACK = 0.75
+_PHASE_GRID = 65
+_PHASE_BISECTIONS = 8
+_PHASE_FIT_MARGIN = 0.05
+_PHASE_REFIT_BLOCKS = 5
+
+
+class _PhaseTracker:
+    """Sub-tick device time of periodic events (revolutions) from their quantised stamps.
+
+    A mirror turning at a steady rate starts revolution ``k`` at device time ``D + k*P`` ticks;
+    the stamp is ``floor`` of that. Every stamp bounds the line from both sides
+    (``x_k <= D + k*P < x_k + 1``), so over a window the line is pinned far more finely than a
+    tick wherever the sub-tick phase moves (P not a whole number of ticks). For a slope ``P``
+    the stamps leave ``D`` the band ``[max(x - kP), min(x - kP) + 1)``; its width is concave in
+    ``P``, the slopes where it is not negative (or, with motor jitter, nearly the widest) form
+    an interval, and the fit is the middle of that interval and of its band. Events are counted
+    by rounding counter steps to whole periods; a step that does not round (a stall of the
+    count, a motor that changed speed) starts a new window. A motor whose stamps do not fit a
+    line within ``_PHASE_SLACK`` ticks (irregular, or events that are not periodic) gives no
+    model. A mirror locked to the clock (P whole) fits too: its phase is then constant, which
+    the envelope absorbs. Only the phase *differences* between events matter to the filter.
+    """
+
+    def __init__(self, window_ticks: float) -> None:
+        self._window = window_ticks
+        self.epoch = 0
+        self._items: deque[tuple[int, int]] = deque()  # (k, x - x0)
+        self.origin = 0
+        self._period = 0.0  # ticks per event: rough from the stamps, then fitted
+        self.model: tuple[float, float] | None = None  # (D relative to x0, P)
+
+    def reset(self) -> None:
+        self.epoch += 1
+        self._items.clear()
+        self.model = None
+
+    def add(self, x: int) -> int:
+        """The event index of stamp ``x`` (unwrapped ticks) in the current epoch."""
+        items = self._items
+        if not items:
+            self.origin = x
+            items.append((0, 0))
+            return 0
+        k_last, xr_last = items[-1]
+        dx = x - self.origin - xr_last
+        if len(items) == 1:
+            self._period = float(dx)
+        period = self._period
+        if period < _PHASE_MIN_PERIOD:
+            # too few ticks per event to count events by rounding: start again from here
+            self.reset()
+            return self.add(x)
+        m = round(dx / period)
+        if m < 1 or abs(dx - m * period) > _PHASE_STEP_SLACK:
+            self.reset()
+            return self.add(x)
+        k = k_last + m
+        items.append((k, x - self.origin))
+        while items[-1][1] - items[0][1] > self._window:
+            items.popleft()
+        k0, xr0 = items[0]
+        if self.model is None and k > k0:
+            self._period = (x - self.origin - xr0) / (k - k0)
+        return k
+
+    @property
+    def full(self) -> bool:
+        """The window spans (nearly) all it may."""
+        items = self._items
+        return bool(items) and items[-1][1] - items[0][1] >= 0.9 * self._window
+
+    def phase(self, k: int, x: int) -> float | None:
+        """Estimated fraction of a tick between stamp ``x`` and the event ``k``, or None."""
+        if self.model is None:
+            return None
+        d, p = self.model
+        return d + k * p - (x - self.origin)
+
+    def fit(self) -> None:
+        items = self._items
+        self.model = None
+        if len(items) < _PHASE_MIN_EVENTS:
+            return
+        arr = np.array(items, dtype=np.float64)
+        k, x = arr[:, 0], arr[:, 1]
+        span = k[-1] - k[0]
+        if span <= 0:
+            return
+
+        def width(p: np.ndarray) -> np.ndarray:
+            u = x[None, :] - p[:, None] * k[None, :]
+            return u.min(axis=1) + 1.0 - u.max(axis=1)
+
+        # Any line through the window has a slope within about a tick over the span of this.
+        centre = (x[-1] - x[0]) / span
+        grid = np.linspace(centre - 2.0 / span, centre + 2.0 / span, _PHASE_GRID)
+        w = width(grid)
+        w_max = float(w.max())
+        if w_max < -_PHASE_SLACK:
+            return
+        # The band width is concave in the slope, so the slopes that fit (every stamp within
+        # its tick, or as nearly as the motor's jitter allows) form one interval: take its
+        # middle. The widest band alone would favour a whole-tick period whenever the phase has
+        # wrapped only once in the window.
+        floor = min(0.0, w_max) - _PHASE_FIT_MARGIN
+        inside = np.nonzero(w >= floor)[0]
+        edges = []
+        for i, j in ((int(inside[0]), int(inside[0]) - 1), (int(inside[-1]), int(inside[-1]) + 1)):
+            if not 0 <= j < len(grid):
+                edges.append(float(grid[i]))
+                continue
+            good, bad = float(grid[i]), float(grid[j])
+            for _ in range(_PHASE_BISECTIONS):
+                mid = 0.5 * (good + bad)
+                if width(np.array([mid]))[0] >= floor:
+                    good = mid
+                else:
+                    bad = mid
+            edges.append(good)
+        p = 0.5 * (edges[0] + edges[1])
+        u = x - p * k
+        self._period = p
+        self.model = (0.5 * (float(u.max()) + float(u.min()) + 1.0), p)
 
 
 def step_time_offset(first_step: int, steps_per_rev: int, scan_rate: float) -> float:
@@ -125,17 +275,20 @@ class DeviceClock:
     * ``expected_rate_ppm_max``: largest drift believed; the fitted drift is clamped to it.
     * ``window``: device time over which block minima feed the drift fit.
     * ``offset_window``: device time over which the lowest point pins the intercept; a forward
-      step of the host clock too small to be detected is absorbed after this long.
+      step of the host clock too small to be detected is absorbed after this long, and to
+      within ``rise_tol`` already after ``recent_window``.
     * ``block``: device time per block minimum.
     * ``latency``: constant subtracted from every estimate (settable later as an attribute).
-    * ``tick_phase``: fraction of a tick added to a stamp; None chooses 0.5, or 0 once the stamps
-      are seen to be phase locked.
+    * ``tick_phase``: fraction of a tick added to a stamp; None tracks the sub-tick phase of
+      periodic events over ``phase_window`` and, while no line fits, chooses 0.5, or 0 once
+      the stamps are seen to be phase locked.
     * ``step_min``: smallest host clock step (either way) treated as one.
     * ``detect_samples`` / ``detect_time``: how many late arrivals, spanning at least how much
       device time, make a forward step of the host clock; ``detect_time_large`` is the span that
       suffices when they are all more than three thresholds late and not a backlog.
     * ``max_gap``: longest gap across a counter wrap still taken as a wrap (else a reset).
     * ``max_backward``: largest backward counter step taken as jitter (else a reset).
+    * ``phase_window``: device time over which the event line is fitted.
     """
 
     def __init__(
@@ -145,7 +298,9 @@ class DeviceClock:
         wrap_bits: int = 24,
         expected_rate_ppm_max: float = 2000.0,
         window: float = 30.0,
-        offset_window: float = 10.0,
+        offset_window: float = 30.0,
+        recent_window: float = 10.0,
+        rise_tol: float = 0.0005,
         block: float = 1.0,
         latency: float = 0.0,
         tick_phase: float | None = None,
@@ -155,6 +310,7 @@ class DeviceClock:
         detect_time_large: float = 0.25,
         max_gap: float = 60.0,
         max_backward: float = 1.0,
+        phase_window: float = 20.0,
     ) -> None:
         self.tick = _check_positive("tick", tick)
         if not (isinstance(wrap_bits, int) and 2 <= wrap_bits <= 64):
@@ -165,6 +321,10 @@ class DeviceClock:
         self._s_max = _check_positive("expected_rate_ppm_max", expected_rate_ppm_max) * 1e-6
         self._window = _check_positive("window", window)
         self._offset_window = _check_positive("offset_window", offset_window)
+        self._recent_window = _check_positive("recent_window", recent_window)
+        self._rise_tol = float(rise_tol)
+        if not (math.isfinite(self._rise_tol) and self._rise_tol >= 0):
+            raise ValueError(f"rise_tol must be >= 0, got {rise_tol}")
         self._block = _check_positive("block", block)
         self._step_min = _check_positive("step_min", step_min)
         if not (isinstance(detect_samples, int) and detect_samples >= 1):
@@ -191,6 +351,13 @@ class DeviceClock:
         if self._max_gap_ticks >= self._half or self._max_back_ticks >= self._half:
             raise ValueError("max_gap and max_backward must be below half the counter range")
         self.latency = latency  # validated by the property setter
+        # Sub-tick phase of periodic events; not with a configured phase, which is taken as meant.
+        self._phase: _PhaseTracker | None = None
+        if tick_phase is None:
+            window = _check_positive("phase_window", phase_window) / self.tick
+            self._phase = _PhaseTracker(window)
+        self._blocks_since_phase_fit = 0
+        self._cur_phase: float | None = None  # phase of the latest sample
 
         # Counter unwrapping.
         self._last_raw: int | None = None
@@ -211,17 +378,22 @@ class DeviceClock:
         self._tau = 0.0  # device seconds elapsed, summed over segments: never goes back
         self._last_t = 0.0
         self._seg_last_x = 0
-        self._pts: deque[tuple[float, float, float]] = deque()  # (tau, t, arrival)
+        # Points: (tau, t, arrival, key); t includes the sub-tick phase, key = (phase epoch,
+        # event index, ticks) lets it be recomputed when the phase model is refitted.
+        # Points of the offset window as columns (numpy rebuilds them fast): tau, t, arrival,
+        # and the phase key: epoch (-1: none), event index, ticks.
+        self._pts = tuple(deque() for _ in range(6))
         self._pin: deque[tuple[float, float]] = deque()  # (tau, v): ascending v, sliding minimum
-        # Consecutive clearly-late points, not yet added: (tau, t, arrival, residual).
-        self._run: list[tuple[float, float, float, float]] = []
+        # Consecutive clearly-late points, not yet added: (tau, t, arrival, residual, key).
+        self._run: list[tuple[float, float, float, float, tuple | None]] = []
         self._drop_tau: float | None = None  # start of the latest fall of the envelope, and
         self._drop_c = 0.0  # the intercept before it
-        # Current block: start tau, best (v, t, arrival), residuals; closed blocks (tau, seg, t, y).
+        # Current block: start tau, best (v, t, arrival, key), residuals; closed blocks
+        # (tau, seg, t, y, arrival, key).
         self._blk_start = 0.0
-        self._blk_best: tuple[float, float, float] | None = None
+        self._blk_best: tuple[float, float, float, tuple | None] | None = None
         self._blk_resid: list[float] = []
-        self._blocks: deque[tuple[float, int, float, float]] = deque()
+        self._blocks: deque[tuple[float, int, float, float, float, tuple | None]] = deque()
         self._resid_medians: deque[float] = deque(maxlen=_RESIDUAL_MEDIANS)
         self._thr = self._step_min  # "clearly" off the envelope; follows the latency spread
         # TM samples: (segment, device seconds incl. phase, midpoint, half round trip).
@@ -250,20 +422,36 @@ class DeviceClock:
     def offset(self) -> float | None:
         """Host time of unwrapped device time 0 of the current epoch: host = offset + rate*t.
 
-        ``t`` is the unwrapped counter in seconds (``unwrap(raw) * tick``). None before the first
-        sample of the current segment.
+        ``t`` is the unwrapped counter in seconds (``unwrap(raw) * tick``); the sub-tick phase of
+        the latest event (:attr:`current_phase`) is included. None before the first sample of the
+        current segment.
         """
         if self._ref is None or self._seg_points == 0:
             return None
-        return self._ref + self._c + (1.0 + self._s) * self.tick_phase * self.tick - self._latency
+        return (
+            self._ref + self._c + (1.0 + self._s) * self.current_phase * self.tick - self._latency
+        )
 
     @property
     def tick_phase(self) -> float:
-        """Fraction of a tick added to a timestamp: configured, or 0 if phase locked, else 0.5."""
+        """Fraction of a tick added to a stamp while the sub-tick phase is not tracked:
+        configured, or 0 if phase locked, else 0.5."""
         if self._fixed_phase is not None:
             return self._fixed_phase
         locked = self._step_gcd >= 2 and self._step_count >= _LOCK_MIN_STEPS
         return 0.0 if locked else 0.5
+
+    @property
+    def current_phase(self) -> float:
+        """Fraction of a tick added to the latest stamp (and by :meth:`to_host`): the tracked
+        sub-tick phase of the latest event when the events fit a steady period, else
+        :attr:`tick_phase`."""
+        return self.tick_phase if self._cur_phase is None else self._cur_phase
+
+    @property
+    def phase_tracked(self) -> bool:
+        """True while the stamps fit a steady event period and their sub-tick phase is used."""
+        return self._phase is not None and self._phase.model is not None
 
     @property
     def samples(self) -> int:
@@ -357,6 +545,8 @@ class DeviceClock:
             self._resets += 1
             self._last_reason = "device reset"
             self._begin_segment()
+            if self._phase is not None:
+                self._phase.reset()
         self._last_raw = raw
         self._last_x = x
         return x, reset
@@ -372,6 +562,9 @@ class DeviceClock:
         self._resets += 1
         self._last_reason = "device reset"
         self._begin_segment()
+        if self._phase is not None:
+            self._phase.reset()
+        self._cur_phase = None
 
     # ---------------------------------------------------------------- filter
 
@@ -379,7 +572,8 @@ class DeviceClock:
         """Forget the intercept; the next point anchors a new segment."""
         self._seg += 1
         self._seg_points = 0
-        self._pts.clear()
+        for col in self._pts:
+            col.clear()
         self._pin.clear()
         self._run.clear()
         self._drop_tau = None
@@ -396,34 +590,55 @@ class DeviceClock:
         meds = sorted(self._resid_medians)
         self._thr = max(self._step_min, 1.5 * meds[len(meds) // 2]) if meds else self._step_min
 
-    def _add_point(self, tau: float, t: float, arrival: float, residual: float | None) -> None:
+    def _add_point(
+        self, tau: float, t: float, arrival: float, residual: float | None, key: tuple | None
+    ) -> None:
         """Put one point of the current segment into the offset and drift state."""
         assert self._ref is not None
         v = arrival - self._ref - t - self._s * t
         if self._seg_points == 0:
             self._seg_tau = tau
         self._seg_points += 1
-        self._pts.append((tau, t, arrival))
+        cols = self._pts
+        cols[0].append(tau)
+        cols[1].append(t)
+        cols[2].append(arrival)
+        if key is None:
+            cols[3].append(-1)
+            cols[4].append(0)
+            cols[5].append(0)
+        else:
+            cols[3].append(key[0])
+            cols[4].append(key[1])
+            cols[5].append(key[2])
         pin = self._pin
         while pin and pin[-1][1] >= v:
             pin.pop()
         pin.append((tau, v))
-        self._c = pin[0][1]
+        self._c = self._pin_floor()
 
         if self._blk_best is None:
             self._blk_start = tau
-            self._blk_best = (v, t, arrival)
+            self._blk_best = (v, t, arrival, key)
         elif v < self._blk_best[0]:
-            self._blk_best = (v, t, arrival)
+            self._blk_best = (v, t, arrival, key)
         if residual is not None:
             self._blk_resid.append(residual)
         if tau - self._blk_start >= self._block:
             self._close_block(tau)
 
+    def _retime(self, t: float, key: tuple | None) -> float:
+        """``t`` of a stored point with the current phase model (unchanged if it has none)."""
+        phase = self._phase
+        if key is None or phase is None or key[0] != phase.epoch:
+            return t
+        psi = phase.phase(key[1], key[2])
+        return t if psi is None else (key[2] + psi) * self.tick
+
     def _close_block(self, tau: float) -> None:
         assert self._blk_best is not None and self._ref is not None
-        _, t, arrival = self._blk_best
-        self._blocks.append((tau, self._seg, t, arrival - self._ref - t))
+        _, t, arrival, key = self._blk_best
+        self._blocks.append((tau, self._seg, t, arrival - self._ref - t, arrival, key))
         if self._blk_resid:
             resid = sorted(self._blk_resid)
             self._resid_medians.append(resid[len(resid) // 2])
@@ -432,8 +647,36 @@ class DeviceClock:
         self._blk_resid = []
         while self._blocks and self._blocks[0][0] < tau - self._window:
             self._blocks.popleft()
-        if self._fit_drift():
+        refitted = self._refit_phase()
+        if self._fit_drift() or refitted:
             self._rebuild_pin()
+
+    def _refit_phase(self) -> bool:
+        """Refit the sub-tick phase model now and then; True if stored times were recomputed."""
+        phase = self._phase
+        if phase is None:
+            return False
+        self._blocks_since_phase_fit += 1
+        # every block while the window fills (the slope is loose on a short one), then now and then
+        if (
+            phase.model is not None
+            and phase.full
+            and self._blocks_since_phase_fit < _PHASE_REFIT_BLOCKS
+        ):
+            return False
+        self._blocks_since_phase_fit = 0
+        had = phase.model is not None
+        phase.fit()
+        if phase.model is None and not had:
+            return False
+        ref = self._ref
+        assert ref is not None
+        blocks = deque()
+        for tau_b, seg, t, _, arrival, key in self._blocks:
+            t = self._retime(t, key)
+            blocks.append((tau_b, seg, t, arrival - ref - t, arrival, key))
+        self._blocks = blocks
+        return True
 
     def _fit_drift(self) -> bool:
         """Least-squares slope through the window's block minima, one intercept per segment.
@@ -441,8 +684,15 @@ class DeviceClock:
         Returns False (and keeps the slope) while the blocks span too little device time.
         """
         groups: dict[int, list[tuple[float, float]]] = {}
-        for _, seg, t, y in self._blocks:
+        for _, seg, t, y, _, _ in self._blocks:
             groups.setdefault(seg, []).append((t, y))
+        mine = groups.get(self._seg, [])
+        if len(mine) >= _HULL_MIN_BLOCKS:
+            s = self._support_slope(mine)
+            if s is not None:
+                self._s = min(self._s_max, max(-self._s_max, s))
+                self._rate_known = True
+                return True
         demeaned: list[tuple[float, float]] = []
         for pts in groups.values():
             if len(pts) < 2:
@@ -468,6 +718,32 @@ class DeviceClock:
         return True
 
     @staticmethod
+    def _support_slope(points: list[tuple[float, float]]) -> float | None:
+        """Slope of the line under every block minimum that is closest to them on the whole.
+
+        That line (the linear programme of passive synchronisation) is the edge of the lower
+        convex hull above the mean device time: it rests on the lowest points only, which late
+        arrivals cannot lift and whose scatter is far below that of the minima themselves.
+        """
+        hull: list[tuple[float, float]] = []
+        for t, y in points:  # chronological: t increases
+            while len(hull) >= 2:
+                (t1, y1), (t2, y2) = hull[-2], hull[-1]
+                if (t2 - t1) * (y - y1) - (y2 - y1) * (t - t1) <= 0.0:
+                    hull.pop()
+                else:
+                    break
+            hull.append((t, y))
+        if len(hull) < 2:
+            return None
+        mean_t = sum(t for t, _ in points) / len(points)
+        for (t1, y1), (t2, y2) in zip(hull, hull[1:], strict=False):
+            if t2 >= mean_t and t2 > t1:
+                s = (y2 - y1) / (t2 - t1)
+                return s if math.isfinite(s) else None
+        return None
+
+    @staticmethod
     def _slope(points: list[tuple[float, float]]) -> float | None:
         sxx = sum(dx * dx for dx, _ in points)
         if not sxx >= _MIN_FIT_SXX:
@@ -476,29 +752,65 @@ class DeviceClock:
         return s if math.isfinite(s) else None
 
     def _rebuild_pin(self) -> None:
-        """Recompute the sliding minimum after the slope changed."""
+        """Recompute the sliding minimum after the slope or the phase model changed."""
         assert self._ref is not None
         self._drop_tau = None  # the intercept just moved: an earlier one is no reference
         pin = self._pin
         pin.clear()
-        for tau, t, arrival in self._pts:
-            v = arrival - self._ref - t - self._s * t
-            while pin and pin[-1][1] >= v:
+        cols = self._pts
+        n = len(cols[0])
+        if not n:
+            return
+        tau = np.fromiter(cols[0], np.float64, n)
+        t = np.fromiter(cols[1], np.float64, n)
+        arrival = np.fromiter(cols[2], np.float64, n)
+        phase = self._phase
+        if phase is not None and phase.model is not None:
+            mine = np.fromiter(cols[3], np.int64, n) == phase.epoch
+            if mine.any():
+                k = np.fromiter(cols[4], np.float64, n)
+                d, p = phase.model
+                t = np.where(mine, (phase.origin + d + k * p) * self.tick, t)
+                cols[1].clear()
+                cols[1].extend(t.tolist())
+        v = arrival - self._ref - t - self._s * t
+        # the sliding minimum holds the points lower than every later one
+        later = np.minimum.accumulate(v[::-1])[::-1]
+        keep = np.nonzero(v <= later)[0]
+        for i in keep.tolist():
+            vi = float(v[i])
+            while pin and pin[-1][1] >= vi:
                 pin.pop()
-            pin.append((tau, v))
-        if pin:
-            self._c = pin[0][1]
+            pin.append((float(tau[i]), vi))
+        self._c = self._pin_floor()
+
+    def _pin_floor(self) -> float:
+        """The intercept: the lowest point of ``offset_window``, but not more than ``rise_tol``
+        below the lowest of the last ``recent_window``, so that a forward step of the host clock
+        too small to be detected costs at most ``rise_tol`` once ``recent_window`` has passed."""
+        pin = self._pin
+        low = pin[0][1]
+        recent = self._tau - self._recent_window
+        if pin[0][0] >= recent:
+            return low
+        # ascending in both tau and v, and the newest point is always in it
+        for tau, v in pin:
+            if tau >= recent:
+                return max(low, v - self._rise_tol)
+        return low
 
     def _expire(self) -> None:
         horizon = self._tau - self._offset_window
-        pts = self._pts
-        while len(pts) > 1 and pts[0][0] < horizon:
-            pts.popleft()
+        cols = self._pts
+        taus = cols[0]
+        while len(taus) > 1 and taus[0] < horizon:
+            for col in cols:
+                col.popleft()
         pin = self._pin
         while len(pin) > 1 and pin[0][0] < horizon:
             pin.popleft()
         if pin:
-            self._c = pin[0][1]
+            self._c = self._pin_floor()
 
     def _check_arrival(self, value: float, name: str = "arrival") -> float:
         try:
@@ -525,12 +837,24 @@ class DeviceClock:
         self._samples += 1
         if self._ref is None:
             self._ref = arrival
+        # te: the event's device time with its sub-tick phase, tracked or assumed
+        key = None
+        psi = None
+        if self._phase is not None:
+            k = self._phase.add(x)
+            key = (self._phase.epoch, k, x)
+            psi = self._phase.phase(k, x)
+        self._cur_phase = psi
+        # Untracked points are stored at the start of their tick, the phase added on output, so
+        # that they only ever lie above the envelope of tracked points (which sit at their
+        # events): mixed in a window, the tracked points set the envelope.
+        te = (x + (psi or 0.0)) * self.tick
 
         if self._seg_points == 0:
             self._last_t = t
             self._seg_last_x = x
-            self._add_point(self._tau, t, arrival, None)
-            return self._host(t)
+            self._add_point(self._tau, te, arrival, None, key)
+            return self._host(x)
 
         if t > self._last_t:
             self._tau += t - self._last_t
@@ -539,7 +863,7 @@ class DeviceClock:
         self._last_t = t
         self._seg_last_x = x
         self._expire()
-        residual = arrival - self._ref - t - self._s * t - self._c
+        residual = arrival - self._ref - te - self._s * te - self._c
         # Step rules need a few points in the segment and a first idea of the latency spread.
         settled = self._seg_points >= self._detect_samples and bool(self._resid_medians)
         mature = settled and self._rate_known and self._tau - self._seg_tau >= 2.0 * self._block
@@ -564,15 +888,15 @@ class DeviceClock:
             # clock jumped ahead. Anchor afresh on this point.
             self._reanchors += 1
             self._begin_segment()
-            self._add_point(self._tau, t, arrival, None)
-            return self._host(t)
+            self._add_point(self._tau, te, arrival, None, key)
+            return self._host(x)
 
         threshold = self._thr
         if settled and self._rate_known and residual > threshold:
             # Held back from the drift and threshold statistics until it is clear whether the
             # host clock stepped (they belong to a new segment) or they were just late.
             run = self._run
-            run.append((self._tau, t, arrival, residual))
+            run.append((self._tau, te, arrival, residual, key))
             seed = self._step_evidence(run, threshold)
             if seed is not None:
                 # Every recent arrival is late by more than the latency spread explains: the
@@ -581,20 +905,20 @@ class DeviceClock:
                 self._last_reason = "host clock forward"
                 self._reanchors += 1
                 self._begin_segment()
-                for tau_i, t_i, a_i, _ in seed:
-                    self._add_point(tau_i, t_i, a_i, None)
-            return self._host(t)
+                for tau_i, t_i, a_i, _, key_i in seed:
+                    self._add_point(tau_i, t_i, a_i, None, key_i)
+            return self._host(x)
         if self._run:
             run, self._run = self._run, []
-            for tau_i, t_i, a_i, r_i in run:
-                self._add_point(tau_i, t_i, a_i, r_i)
+            for tau_i, t_i, a_i, r_i, key_i in run:
+                self._add_point(tau_i, t_i, a_i, r_i, key_i)
 
-        self._add_point(self._tau, t, arrival, residual)
-        return self._host(t)
+        self._add_point(self._tau, te, arrival, residual, key)
+        return self._host(x)
 
     def _step_evidence(
-        self, run: list[tuple[float, float, float, float]], threshold: float
-    ) -> list[tuple[float, float, float, float]] | None:
+        self, run: list[tuple[float, float, float, float, tuple | None]], threshold: float
+    ) -> list[tuple[float, float, float, float, tuple | None]] | None:
         """The points to anchor on if the run of late arrivals shows a forward step, else None."""
         n = self._detect_samples
         if len(run) < n:
@@ -619,11 +943,13 @@ class DeviceClock:
             return recent
         return None
 
-    def _host(self, t: float) -> float:
-        return self._envelope(t + self.tick_phase * self.tick) - self._latency
+    def _host(self, x: int) -> float:
+        return self._envelope((x + self.current_phase) * self.tick) - self._latency
 
     def to_host(self, raw_device_time: int) -> float:
         """Host time of a device timestamp with the current estimate; changes nothing.
+
+        The stamp gets the sub-tick phase of the latest event (:attr:`current_phase`).
 
         Before the first scan sample of the current segment, the best TM calibration sample of the
         segment is used if there is one (that maps to true time: no ``L_min`` in it). Raises
@@ -636,7 +962,7 @@ class DeviceClock:
         x, reset = self._unwrap_peek(raw)
         if reset:
             raise ValueError(f"device time {raw} is a counter reset; feed it through update()")
-        t = (x + self.tick_phase) * self.tick
+        t = (x + self.current_phase) * self.tick
         if self._seg_points:
             return self._envelope(t) - self._latency
         usable = [c for c in self._cal if c[0] == self._seg]

@@ -477,3 +477,83 @@ def test_step_time_offset() -> None:
 def test_bad_configuration(kwargs: dict) -> None:
     with pytest.raises(ValueError):
         DeviceClock(**kwargs)
+
+
+# ------------------------------------------------------------------------- sub-tick phase
+
+
+def _circular_ticks(a: float, b: float) -> float:
+    d = (a - b) % 1.0
+    return min(d, 1.0 - d)
+
+
+@pytest.mark.parametrize(("ppm", "hz"), [(100.0, 40.0), (-1100.0, 40.0), (1500.0, 10.0)])
+def test_sub_tick_phase_of_a_steady_motor_is_tracked(ppm: float, hz: float) -> None:
+    # 100 ppm at 40 Hz: the phase crawls through a tick in 10 s (the slow case); -1100 ppm: in
+    # under a second; 1500 ppm at 10 Hz: the URG-04LX's 100/99 ms steps
+    run = simulate(seconds=60.0, hz=hz, ppm=ppm, motor_jitter=0.0, seed=21)
+    clock = DeviceClock()
+    # from 20 s: until then the drift (fitted on a short span) still moves the intercept
+    err = abs_ms(feed(clock, run) - run.truth)[run.rel >= 20.0]
+    assert clock.phase_tracked
+    # Half a tick of quantisation would be a mean of 0.25 ms: tracking does far better
+    assert err.mean() <= 0.1
+    assert np.percentile(err, 99) <= 0.35
+    true_phase = (500_000.25 + run.rel[-1] * 1000.0 * (1 + ppm * 1e-6)) % 1.0
+    assert _circular_ticks(clock.current_phase, true_phase) <= 0.1
+
+
+def test_motor_jitter_still_tracked() -> None:
+    run = simulate(seconds=60.0, motor_jitter=50e-6, seed=22)
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)[run.rel >= 10.0]
+    assert clock.phase_tracked
+    assert err.mean() <= 0.15
+
+
+def test_irregular_events_fall_back_to_half_a_tick() -> None:
+    run = simulate(seconds=60.0, seed=23)
+    rng = np.random.default_rng(23)
+    # events at random device times: no period to count them by
+    dev_ms = 500_000.25 + np.cumsum(rng.uniform(5.0, 45.0, run.rel.size))
+    rel = (dev_ms - 500_000.25) / 1000.0 / (1 + 100e-6)
+    arrival = T0 + rel + rng.uniform(0.0, 0.008, rel.size)
+    clock = DeviceClock()
+    stamps = np.array(
+        [
+            clock.update(int(r), a)
+            for r, a in zip(np.floor(dev_ms).tolist(), arrival.tolist(), strict=True)
+        ]
+    )
+    err = abs_ms(stamps - (T0 + rel))[rel >= 10.0]
+    assert not clock.phase_tracked
+    assert clock.current_phase == clock.tick_phase == 0.5
+    assert np.percentile(err, 99) <= 1.5
+    assert err.mean() <= 0.6
+
+
+def test_phase_tracking_restarts_after_a_device_reset() -> None:
+    run = simulate(reset_at=30.0, motor_jitter=0.0, seed=24)
+    clock = DeviceClock()
+    stamps = feed(clock, run)
+    assert clock.resets == 1 and clock.phase_tracked
+    err = abs_ms(stamps - run.truth)
+    assert err[run.rel >= 40.0].mean() <= 0.1
+    assert err[run.rel >= 33.0].max() <= 1.5
+
+
+def test_configured_phase_disables_tracking() -> None:
+    run = simulate(seconds=30.0, motor_jitter=0.0, seed=25)
+    clock = DeviceClock(tick_phase=0.5)
+    feed(clock, run)
+    assert not clock.phase_tracked and clock.current_phase == 0.5
+
+
+def test_small_forward_step_is_absorbed_within_the_recent_window() -> None:
+    # 4 ms forward: inside the latency spread, so no rule detects it; the intercept may not
+    # stay below the recent arrivals by more than rise_tol once recent_window has passed
+    run = simulate(step_at=60.0, step=0.004, seed=26)
+    clock = DeviceClock()
+    err = abs_ms(feed(clock, run) - run.truth)
+    assert clock.reanchors == 0
+    assert err[run.rel >= 60.0 + 10.5].max() <= 1.0
