@@ -365,6 +365,35 @@ _LFS = [b"\n" * i for i in range(MAX_BLOCK // _LINE + 2)]
 _WEIGHTS = {w: np.array([64.0**i for i in range(w - 1, -1, -1)], np.float32) for w in (2, 3, 4)}
 
 
+#: replies decoded together at most (bounds the temporaries of a replay's multi-MB feed)
+_RUN = 128
+_TS_SHIFTS = np.array([18, 12, 6, 0], np.int64)
+
+
+@dataclass(frozen=True, slots=True)
+class _RunLayout:
+    """Where the fixed bytes of a standard-layout scan reply of a given size lie."""
+
+    fixed: np.ndarray  # columns that every reply of the run has in common with the first
+    d0: int  # first data line
+    full: int  # whole 64-character data lines
+    rem: int  # bytes of the short last line (chars + checksum + LF), 0 when none
+
+
+_RUN_LAYOUTS: dict[tuple[int, int], _RunLayout] = {}
+
+
+def _run_layout(size: int, echo_len: int) -> _RunLayout:
+    lay = _RUN_LAYOUTS.get((size, echo_len))
+    if lay is None:
+        d0 = echo_len + 11  # echo LF, status (3) LF, timestamp (5) LF
+        full, rem = divmod(size - 1 - d0, _LINE)
+        lfs = [d0 + _LINE * i + _LINE - 1 for i in range(full)] + ([size - 2] if rem else [])
+        cols = [*range(echo_len + 5), echo_len + 10, *lfs, size - 1]
+        lay = _RUN_LAYOUTS[(size, echo_len)] = _RunLayout(np.array(cols, np.intp), d0, full, rem)
+    return lay
+
+
 @dataclass(frozen=True, slots=True)
 class _Echo:
     command: str
@@ -475,7 +504,9 @@ class ScipParser:
                 fast = self._fast_scan(buf, pos, n)
                 if fast is not None:
                     out.append(fast[0])
-                    pos = searched = fast[1]
+                    # replay hands over megabytes: decode the run of same-layout replies
+                    # that follows in a few whole-array operations
+                    pos = searched = self._fast_run(buf, fast[0], pos, fast[1], n, out)
                     continue
             idx = find(b"\n\n", max(pos, searched))
             if idx < 0:
@@ -552,6 +583,91 @@ class ScipParser:
             None if tag is None else tag.decode(),
         )  # fmt: skip
         return reply, stop + 1
+
+    def _fast_run(
+        self,
+        buf: bytes | bytearray,
+        first: ScanReply,
+        pos: int,
+        nxt: int,
+        n: int,
+        out: list[ReplyEvent],
+    ) -> int:
+        """Replies after the flawless scan reply ``buf[pos:nxt]`` that repeat its layout byte
+        for byte (same echo, status and line structure; only timestamp and data differ) and
+        are flawless too, decoded together; returns the position after the last one.
+
+        Each reply checked here passes exactly the checks ``_fast_scan`` makes, so the events
+        are the ones reply-by-reply parsing gives. Stops at the first reply that differs in
+        any way (the caller then parses it on its own) and after ``_RUN`` replies, which
+        keeps the temporaries cache-sized.
+        """
+        size = nxt - pos
+        k = min((n - nxt) // size, _RUN)
+        echo = first.echo
+        le = len(echo)
+        if k < 2 or buf[nxt : nxt + le + 5] != buf[pos : pos + le + 5]:
+            return nxt
+        lay = _run_layout(size, le)
+        grid = np.frombuffer(buf, np.uint8, k * size, nxt).reshape(k, size)
+        tmpl = np.frombuffer(buf, np.uint8, size, pos)
+        fixed = lay.fixed
+        ok = (grid[:, fixed] == tmpl[fixed]).all(axis=1)
+        k = int(np.argmin(ok)) if not ok.all() else k
+        if k < 2:
+            return nxt
+        grid = grid[:k]
+        full, rem, d0 = lay.full, lay.rem, lay.d0
+        nchars = full * DATA_LINE + max(rem - 2, 0)
+        flat = np.empty((k, nchars), np.float32)
+        ts = grid[:, le + 5 : le + 10]
+        tsd = np.subtract(ts[:, :4], _ZERO, dtype=np.int16)
+        good = (tsd.view(np.uint16).max(axis=1) <= 63) & (
+            ((tsd.sum(axis=1) + 4 * _ZERO) & 0x3F) + 0x30 == ts[:, 4]
+        )
+        if full:
+            lines = grid[:, d0 : d0 + full * _LINE].reshape(k, full, _LINE)
+            digits = flat[:, : full * DATA_LINE].reshape(k, full, DATA_LINE)
+            np.subtract(lines[:, :, :DATA_LINE], _ZERO, out=digits, dtype=np.float32)
+        if rem:
+            tail = grid[:, size - 1 - rem : size - 1]
+            np.subtract(
+                tail[:, : rem - 2], _ZERO, out=flat[:, full * DATA_LINE :], dtype=np.float32
+            )
+        good &= flat.view(np.uint32).max(axis=1) <= _F32_63
+        if full:
+            # stacked (3-D) products: numpy's own loop; one 2-D product this big would let
+            # BLAS start threads, which costs far more than it saves here
+            sums = (digits @ _ONES).astype(np.intp)
+            good &= (_CHECKSUM_OF_SUM[sums].reshape(k, full) == lines[:, :, DATA_LINE]).all(axis=1)
+        if rem:
+            # digit sums; the checksum is over the characters, (rem - 2) * 0x30 more
+            tail_sums = flat[:, full * DATA_LINE :].sum(axis=1, dtype=np.float64).astype(np.intp)
+            good &= ((tail_sums + (rem - 2) * _ZERO) & 0x3F) + 0x30 == tail[:, rem - 2]
+        if not good.all():
+            k = int(np.argmin(good))
+            if k < 2:
+                return nxt
+            flat, tsd = flat[:k], tsd[:k]
+        width = _SCAN_WIDTH[first.command]
+        values = flat.reshape(k, -1, width) @ _WEIGHTS[width]
+        stamps = ((tsd.astype(np.int64) << _TS_SHIFTS).sum(axis=1)).tolist()
+        if first.intensities is not None:
+            both = values.reshape(k, -1, 2).transpose(2, 0, 1).astype(np.int64, order="C")
+            ranges, intens = both[0], both[1]
+        else:
+            ranges, intens = values.reshape(k, -1).astype(np.int64), None
+        cmd, start, end, cluster = first.command, first.start, first.end, first.cluster
+        skip, remaining, status, tag = first.skip, first.remaining, first.status, first.tag
+        at = self._base + nxt
+        for j in range(k):
+            out.append(
+                ScanReply(
+                    echo, cmd, start, end, cluster, skip, remaining, status, stamps[j],
+                    ranges[j], None if intens is None else intens[j], at + j * size, tag,
+                )
+            )  # fmt: skip
+        return nxt + k * size
 
     def _overflow(self, pos: int, out: list[ReplyEvent]) -> None:
         out.append(

@@ -189,12 +189,13 @@ class ScanAssembler:
         if self.settings.invert:
             ranges = ranges[::-1]
             intens = intens[::-1] if intens is not None else None
-        scan = Scan(
-            timestamp=self._timestamp(frame),
-            ranges=ranges,
-            intensities=intens,
-            device_timestamp=frame.device_time,
-            seq=self._seq,
+        if ranges is frame.values or not ranges.flags.c_contiguous:
+            ranges = np.array(ranges, dtype=np.float64)  # not ours to freeze / not compact
+        if intens is not None:
+            # always a new array: the frame's own stays as the adapter made it
+            intens = np.array(intens, dtype=np.float64).reshape(-1)
+        scan = Scan._from_owned(
+            self._timestamp(frame), ranges, intens, frame.device_time, self._seq
         )
         self._seq += 1
         return scan

@@ -90,9 +90,17 @@ def _table(scale: float, width: int) -> np.ndarray:
 
 
 # Entry i is '%.3f ' of the double i/1000 (ranges, at most "65.535 ") or of float(i)
-# (intensities, at most "65535.000 ").
-MM_TABLE: Final[np.ndarray] = _table(1000.0, 8)
-INT_TABLE: Final[np.ndarray] = _table(1.0, 16)
+# (intensities, at most "65535.000 "). Entries are exactly as wide as the longest one:
+# the padding the translate has to delete costs as much as the digits.
+MM_TABLE: Final[np.ndarray] = _table(1000.0, 7)
+INT_TABLE: Final[np.ndarray] = _table(1.0, 10)
+# |v| beyond this is never a table value; clipping to it first keeps v * 1000 finite.
+_CLIP: Final = 1.0e12
+# Below 10 m every range token is 6 bytes wide ("9.999 "): a table without padding needs no
+# translate at all (indoor scans, most of a short-range unit's).
+_NARROW_MAX: Final = 9999
+_MM6_TABLE: Final[np.ndarray] = MM_TABLE[: _NARROW_MAX + 1].astype("V6")
+_NARROW_BITS: Final = int(np.array(float(_NARROW_MAX)).view(np.uint64))
 
 
 def table_entry(table: np.ndarray, i: int) -> bytes:
@@ -127,11 +135,21 @@ def _format_with_table(values: np.ndarray, scale: float, table: np.ndarray) -> b
     values = np.asarray(values, dtype=np.float64).reshape(-1)
     if values.size == 0:
         return b""
-    # Huge values overflow to inf here and simply miss the table; no warning wanted.
-    with np.errstate(over="ignore"):
-        scaled = np.rint(values * scale) if scale != 1.0 else np.rint(values)
-    exact = (scaled / scale if scale != 1.0 else scaled) == values
-    if int(scaled.view(np.uint64).max()) <= _TABLE_MAX_BITS and bool(exact.all()):
+    if scale != 1.0:
+        # Clipped first so that huge values do not overflow (and warn); they miss the
+        # table either way. Cheaper than an np.errstate block per line.
+        scaled = np.minimum(values, _CLIP)  # (np.clip's Python wrapper costs more)
+        np.maximum(scaled, -_CLIP, out=scaled)
+        scaled *= scale
+        np.rint(scaled, out=scaled)
+        exact = scaled / scale == values
+    else:
+        scaled = np.rint(values)
+        exact = scaled == values
+    top = int(scaled.view(np.uint64).max())
+    if top <= _TABLE_MAX_BITS and bool(exact.all()):
+        if top <= _NARROW_BITS and table is MM_TABLE:
+            return _MM6_TABLE.take(scaled.astype(np.intp)).tobytes()
         return table.take(scaled.astype(np.intp)).tobytes().translate(None, b"\0")
     # A log our own reader rejects is worse than an error at the source.
     finite = np.isfinite(values)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import errno as errno_mod
 import gzip
+import math
 import os
 import sys
 import time
@@ -27,7 +28,7 @@ from ranger_driver.model import Geometry, RangerConfig, Scan
 Records = Literal["plain", "stamped", "both"]
 
 # With flush_lines=False, whole lines are gathered up to this size before one write.
-_BUFFER_BYTES = 64 * 1024
+_BUFFER_BYTES = 256 * 1024
 
 
 class LogWriteError(Exception):
@@ -62,7 +63,17 @@ class _FdSink:
         else:
             self._write_all(data)
 
-    def _write_all(self, data: bytes) -> None:
+    def write_parts(self, parts: list[bytes]) -> None:
+        if self._buffered:
+            buf = self._buf
+            for part in parts:
+                buf += part
+            if len(buf) >= _BUFFER_BYTES:
+                self.flush()
+        else:
+            self._write_all(b"".join(parts))  # still one write: no torn line for a reader
+
+    def _write_all(self, data: bytes | bytearray) -> None:
         view = memoryview(data)
         try:
             while view:
@@ -80,9 +91,12 @@ class _FdSink:
 
     def flush(self) -> None:
         if self._buf:
-            data = bytes(self._buf)
-            self._buf.clear()
-            self._write_all(data)
+            # written straight from the buffer (no bytes() copy); dropped even on failure,
+            # as the lines are cut off again then
+            try:
+                self._write_all(self._buf)
+            finally:
+                self._buf.clear()
 
     def fsync(self) -> None:
         os.fsync(self._fd)
@@ -108,6 +122,9 @@ class _StreamSink:
         self._stream.write(data)
         if self._flush_lines:
             self._stream.flush()
+
+    def write_parts(self, parts: list[bytes]) -> None:
+        self.write(b"".join(parts))
 
     def flush(self) -> None:
         self._stream.flush()
@@ -177,6 +194,7 @@ class LogWriter:
         # (geometry, config, formatted tail) of the last stamped line. Matched by
         # identity, not equality: Pose(-0.0) == Pose(0.0) but they print differently.
         self._tail: tuple[object, object, bytes] = (None, None, fmt.format_stamped_tail(None, None))
+        self._header_rest: dict[tuple[int, ...], bytes] = {}
         self._sink: _FdSink | _StreamSink = self._open(target, flush_lines)
         try:
             self._emit(fmt.HEADER, 0)
@@ -212,11 +230,15 @@ class LogWriter:
 
     # -- output -------------------------------------------------------------------------
 
-    def _emit(self, data: bytes, lines: int) -> None:
+    def _emit(self, data: bytes | list[bytes], lines: int) -> None:
+        """Hand whole lines (bytes, or a list of pieces that make them) to the sink."""
         if self._closed:
             raise LogWriteError(self.path, "write to a closed log writer")
         try:
-            self._sink.write(data)
+            if type(data) is list:
+                self._sink.write_parts(data)
+            else:
+                self._sink.write(data)
             if self._fsync_interval is not None:
                 now = time.monotonic()
                 if now - self._last_fsync >= self._fsync_interval:
@@ -232,18 +254,28 @@ class LogWriter:
         self.lines_written += lines
 
     def _header(self, timestamp: float, mtype: int, subtype: int) -> bytes:
-        if not np.isfinite(timestamp):
+        if not math.isfinite(timestamp):
             raise ValueError(f"timestamp must be finite, got {timestamp!r}")
-        return fmt.line_header(timestamp, self.host, self.robot, self.index, mtype, subtype)
+        # Only the time changes from line to line: the rest of the header is formatted once
+        # per record type, the time alone as fmt.line_header formats it.
+        key = (self.host, self.robot, self.index, mtype, subtype)
+        rest = self._header_rest.get(key)
+        if rest is None:
+            rest = fmt.line_header(0.0, *key)
+            rest = self._header_rest[key] = rest[rest.index(b" ") :]
+        return b"%014.3f" % timestamp + rest
 
     def _values_line(
         self, timestamp: float, subtype: int, values: np.ndarray, intensities: bool
-    ) -> bytes:
+    ) -> list[bytes]:
+        """A data line's pieces up to the values: header, count, values."""
         values = np.asarray(values, dtype=np.float64).reshape(-1)
         body = fmt.format_intensities(values) if intensities else fmt.format_ranges(values)
-        return b"".join(
-            (self._header(timestamp, fmt.TYPE_DATA, subtype), fmt.format_count(values.size), body)
-        )
+        return [
+            self._header(timestamp, fmt.TYPE_DATA, subtype),
+            fmt.format_count(values.size),
+            body,
+        ]
 
     def format_geometry(self, timestamp: float, geometry: Geometry) -> bytes:
         """The 4:1 line (GET_GEOM reply), without writing it."""
@@ -263,11 +295,11 @@ class LogWriter:
 
     def format_ranges(self, timestamp: float, ranges: np.ndarray) -> bytes:
         """The 1:1 line."""
-        return self._values_line(timestamp, fmt.DATA_RANGE, ranges, False) + b"\n"
+        return b"".join([*self._values_line(timestamp, fmt.DATA_RANGE, ranges, False), b"\n"])
 
     def format_intensities(self, timestamp: float, intensities: np.ndarray) -> bytes:
         """The 1:3 line."""
-        return self._values_line(timestamp, fmt.DATA_INTNS, intensities, True) + b"\n"
+        return b"".join([*self._values_line(timestamp, fmt.DATA_INTNS, intensities, True), b"\n"])
 
     def _stamped_tail(self, geometry: Geometry | None, config: RangerConfig | None) -> bytes:
         g, c, tail = self._tail
@@ -284,11 +316,7 @@ class LogWriter:
         config: RangerConfig | None = None,
     ) -> bytes:
         """The 1:2 line."""
-        return (
-            self._values_line(timestamp, fmt.DATA_RANGESTAMPED, ranges, False)
-            + self._stamped_tail(geometry, config)
-            + b"\n"
-        )
+        return b"".join(self._stamped_line(timestamp, ranges, False, geometry, config))
 
     def format_intensities_stamped(
         self,
@@ -298,11 +326,20 @@ class LogWriter:
         config: RangerConfig | None = None,
     ) -> bytes:
         """The 1:4 line."""
-        return (
-            self._values_line(timestamp, fmt.DATA_INTNSSTAMPED, intensities, True)
-            + self._stamped_tail(geometry, config)
-            + b"\n"
-        )
+        return b"".join(self._stamped_line(timestamp, intensities, True, geometry, config))
+
+    def _stamped_line(
+        self,
+        timestamp: float,
+        values: np.ndarray,
+        intensities: bool,
+        geometry: Geometry | None,
+        config: RangerConfig | None,
+    ) -> list[bytes]:
+        subtype = fmt.DATA_INTNSSTAMPED if intensities else fmt.DATA_RANGESTAMPED
+        parts = self._values_line(timestamp, subtype, values, intensities)
+        parts += (self._stamped_tail(geometry, config), b"\n")
+        return parts
 
     def format_scan(
         self,
@@ -312,19 +349,34 @@ class LogWriter:
         config: RangerConfig | None = None,
     ) -> bytes:
         """All lines for one scan (no I/O): plain 1:1(+1:3), stamped 1:2(+1:4), both = all."""
+        return b"".join(self._scan_parts(scan, records, geometry, config)[0])
+
+    def _scan_parts(
+        self,
+        scan: Scan,
+        records: Records,
+        geometry: Geometry | None,
+        config: RangerConfig | None,
+    ) -> tuple[list[bytes], int]:
+        """The pieces of ``format_scan``'s lines, in order, and how many lines they make
+        (pieces, so the buffered sink copies each byte once instead of joining first)."""
         if records not in ("plain", "stamped", "both"):
             raise ValueError(f"records must be plain, stamped or both, got {records!r}")
         t = scan.timestamp
-        parts = []
+        intens = scan.intensities
+        parts: list[bytes] = []
         if records in ("plain", "both"):
-            parts.append(self.format_ranges(t, scan.ranges))
-            if scan.intensities is not None:
-                parts.append(self.format_intensities(t, scan.intensities))
+            parts += self._values_line(t, fmt.DATA_RANGE, scan.ranges, False)
+            parts.append(b"\n")
+            if intens is not None:
+                parts += self._values_line(t, fmt.DATA_INTNS, intens, True)
+                parts.append(b"\n")
         if records in ("stamped", "both"):
-            parts.append(self.format_ranges_stamped(t, scan.ranges, geometry, config))
-            if scan.intensities is not None:
-                parts.append(self.format_intensities_stamped(t, scan.intensities, geometry, config))
-        return b"".join(parts)
+            parts += self._stamped_line(t, scan.ranges, False, geometry, config)
+            if intens is not None:
+                parts += self._stamped_line(t, intens, True, geometry, config)
+        lines = (1 + (intens is not None)) * (2 if records == "both" else 1)
+        return parts, lines
 
     def write_geometry(self, timestamp: float, geometry: Geometry) -> None:
         self._emit(self.format_geometry(timestamp, geometry), 1)
@@ -364,9 +416,8 @@ class LogWriter:
         config: RangerConfig | None = None,
     ) -> int:
         """Write one scan's lines in a single write; returns how many lines that was."""
-        data = self.format_scan(scan, records, geometry, config)
-        lines = data.count(b"\n")
-        self._emit(data, lines)
+        parts, lines = self._scan_parts(scan, records, geometry, config)
+        self._emit(parts, lines)
         return lines
 
     def write_comment(self, text: str) -> None:

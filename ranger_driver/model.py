@@ -104,9 +104,40 @@ class Scan:
     def __post_init__(self) -> None:
         object.__setattr__(self, "ranges", _frozen_array(self.ranges, np.float64))
         if self.intensities is not None:
-            intens = _frozen_array(self.intensities, np.float64)
-            if intens.shape != self.ranges.shape:
-                raise ValueError(
-                    f"intensities has {intens.size} values but ranges has {self.ranges.size}"
-                )
-            object.__setattr__(self, "intensities", intens)
+            self._set_intensities(_frozen_array(self.intensities, np.float64))
+
+    def _set_intensities(self, intens: np.ndarray) -> None:
+        if intens.shape != self.ranges.shape:
+            raise ValueError(
+                f"intensities has {intens.size} values but ranges has {self.ranges.size}"
+            )
+        object.__setattr__(self, "intensities", intens)
+
+    @classmethod
+    def _from_owned(
+        cls,
+        timestamp: float,
+        ranges: np.ndarray,
+        intensities: np.ndarray | None,
+        device_timestamp: int | None,
+        seq: int,
+    ) -> Scan:
+        """A Scan over arrays the caller made for it and hands over (the assembler's fresh
+        float64 results): they are frozen in place instead of copied. Same checks and the
+        same resulting Scan as the constructor; for per-scan hot paths only."""
+        owned = (ranges,) if intensities is None else (ranges, intensities)
+        if any(type(a) is not np.ndarray or a.dtype != np.float64 for a in owned):
+            return cls(timestamp, ranges, intensities, device_timestamp, seq)
+        scan = object.__new__(cls)
+        ranges = ranges.reshape(-1)
+        ranges.flags.writeable = False
+        object.__setattr__(scan, "timestamp", timestamp)
+        object.__setattr__(scan, "ranges", ranges)
+        object.__setattr__(scan, "intensities", None)
+        object.__setattr__(scan, "device_timestamp", device_timestamp)
+        object.__setattr__(scan, "seq", seq)
+        if intensities is not None:
+            intensities = intensities.reshape(-1)
+            intensities.flags.writeable = False
+            scan._set_intensities(intensities)
+        return scan

@@ -16,9 +16,13 @@ from __future__ import annotations
 
 import errno
 import os
+import select
 import time
 
 import serial
+
+#: bytes asked for per read of a local port (a pty hands over at most ~4 kB at a time)
+READ_SIZE = 1 << 16
 
 
 class TransportError(Exception):
@@ -77,6 +81,11 @@ class SerialTransport:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise _describe_open_error(url, exc) from exc
         self.port = port
+        # A local port (tty, pty) is read straight from its descriptor: pyserial's read costs
+        # ~0.1 ms of CPU per call, which at 2-3 reads per scan was most of live logging's CPU
+        self._fd: int | None = (
+            port.fd if type(port).__module__ == "serial.serialposix" and "://" not in url else None
+        )
 
     @property
     def baud(self) -> int:
@@ -89,6 +98,8 @@ class SerialTransport:
             raise TransportError(self.url, f"cannot set {baud} bit/s: {exc}") from exc
 
     def read(self, timeout: float) -> tuple[bytes, float]:
+        if self._fd is not None:
+            return self._read_fd(self._fd, timeout)
         try:
             if self.port.timeout != timeout:
                 self.port.timeout = timeout
@@ -99,6 +110,24 @@ class SerialTransport:
                     data += self.port.read(more)
         except (serial.SerialException, OSError, TypeError) as exc:
             # TypeError: pyserial's posix read on a port closed under it
+            raise TransportError(self.url, f"read failed: {exc}") from exc
+        self.last_read_ns = self.clock.now_ns()
+        return data, self.last_read_ns / 1e9
+
+    def _read_fd(self, fd: int, timeout: float) -> tuple[bytes, float]:
+        """What pyserial's read does for a local port, minus its per-call overhead: wait up to
+        ``timeout`` for data, then take everything there is in one read."""
+        data = b""
+        try:
+            if select.select([fd], [], [], timeout)[0]:
+                try:
+                    data = os.read(fd, READ_SIZE)
+                except BlockingIOError:
+                    data = b""  # readable, then taken by someone else: nothing for us
+                else:
+                    if not data:  # as pyserial: readable but empty means the port is gone
+                        raise OSError(errno.EIO, "the device reports data but returns none")
+        except (OSError, ValueError) as exc:
             raise TransportError(self.url, f"read failed: {exc}") from exc
         self.last_read_ns = self.clock.now_ns()
         return data, self.last_read_ns / 1e9

@@ -13,8 +13,10 @@ import argparse
 import dataclasses
 import sys
 import time
+from collections.abc import Iterable, Iterator
 
 from ranger_driver.assembler import DEVICE_ONLY, ScanAssembler
+from ranger_driver.capture import Chunk
 from ranger_driver.config import ConfigError, parse_config
 from ranger_driver.runsetup import add_run_arguments, make_adapter_factory, resolve_config, warn
 from ranger_driver.session import ScanPipeline, run_replay
@@ -53,6 +55,38 @@ def _config_from_capture(metadata: dict, args: argparse.Namespace):
     if flagged.rangefinder is not None:
         recorded.rangefinder = flagged.rangefinder
     return recorded
+
+
+#: raw dumps are fed in pieces this big: the parser decodes runs of replies together
+RAW_FEED = 4 << 20
+
+
+def _coalesce_raw(chunks: Iterable[Chunk], limit: int = RAW_FEED) -> Iterator[Chunk]:
+    """A raw dump's chunks (all device->host, all at the one start time) joined into bigger
+    feeds. Decoding does not depend on how bytes are cut and every byte keeps its time, so
+    the events are the same; fewer, bigger feeds let the parser batch more replies."""
+    pending: list[Chunk] = []
+    size = 0
+    for chunk in chunks:
+        if pending and (
+            chunk.direction != "r" or chunk.time_ns != pending[0].time_ns or size >= limit
+        ):
+            yield _joined(pending)
+            pending, size = [], 0
+        if chunk.direction != "r":
+            yield chunk
+            continue
+        pending.append(chunk)
+        size += len(chunk.data)
+    if pending:
+        yield _joined(pending)
+
+
+def _joined(chunks: list[Chunk]) -> Chunk:
+    first = chunks[0]
+    if len(chunks) == 1:
+        return first
+    return Chunk(first.direction, first.time_ns, b"".join(c.data for c in chunks), first.offset)
 
 
 class _Progress:
@@ -129,7 +163,10 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     status = 0
     try:
-        report = run_replay(progress.wrap(source, pipeline), make_adapter(), pipeline)
+        chunks = progress.wrap(source, pipeline)
+        if source.format == "raw":
+            chunks = _coalesce_raw(chunks)
+        report = run_replay(chunks, make_adapter(), pipeline)
     except LogWriteError as exc:
         warn(f"cannot write the log: {exc}")
         report, status = pipeline.report, 1

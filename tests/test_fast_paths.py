@@ -1,0 +1,268 @@
+"""The replay speed-ups give the same results as the plain paths (issue 8).
+
+Covered: the SCIP parser's run decoding (many same-layout replies per numpy call) against
+reply-by-reply and generic parsing; the writer's narrow millimetre table and piecewise
+writes against '%.3f' and ``format_scan``; ``Scan._from_owned`` against the constructor;
+the assembler leaving the adapter's arrays alone; raw-replay chunk joining; the local-port
+read path of ``SerialTransport`` on a real pty.
+"""
+
+from __future__ import annotations
+
+import os
+import tty
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ranger_driver import logformat as fmt
+from ranger_driver.assembler import AssemblySettings, ScanAssembler
+from ranger_driver.capture import Chunk
+from ranger_driver.commands.replay import _coalesce_raw
+from ranger_driver.devices.events import DeviceFrame, SensorSpec
+from ranger_driver.devices.scip import (
+    BadReply,
+    ScanReply,
+    ScipParser,
+    encode_interleaved,
+    encode_scan_reply,
+    encode_values,
+)
+from ranger_driver.logwriter import LogWriter
+from ranger_driver.model import Geometry, RangerConfig, Scan
+from ranger_driver.transport import SerialTransport, TransportError
+
+PROPS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _reference(values: np.ndarray) -> bytes:
+    return "".join("%.3f " % v for v in np.asarray(values, float).tolist()).encode()  # noqa: UP031
+
+
+def key(ev):
+    if isinstance(ev, ScanReply):
+        return (
+            "scan", ev.echo, ev.command, ev.start, ev.end, ev.cluster, ev.skip, ev.remaining,
+            ev.status, ev.timestamp, ev.ranges.dtype, ev.ranges.tolist(),
+            None if ev.intensities is None else ev.intensities.tolist(), ev.offset, ev.tag,
+        )  # fmt: skip
+    return ev
+
+
+def _stream(rng: np.random.Generator, n: int, kind: str, steps: int, vary_count: bool) -> bytes:
+    parts = []
+    for k in range(n):
+        ranges = rng.integers(0, 1 << 18, steps)
+        echo = b"%s0000%04d01%d%02d" % (
+            kind.encode(),
+            steps - 1,
+            0,
+            (n - k) % 100 if vary_count else 0,
+        )
+        if kind == "ME":
+            chars = encode_interleaved(ranges, rng.integers(0, 1 << 18, steps))
+        else:
+            chars = encode_values(ranges, 3)
+        parts.append(encode_scan_reply(echo, b"99", int(rng.integers(0, 1 << 24)), chars))
+    return b"".join(parts)
+
+
+def _events(data: bytes, cuts: list[int] | None = None, fast: bool = True) -> list:
+    parser = ScipParser(fast=fast)
+    if cuts is None:
+        return [key(e) for e in parser.feed(data)]
+    out, last = [], 0
+    for c in sorted(set(cuts)) + [len(data)]:
+        out += parser.feed(data[last:c])
+        last = c
+    return [key(e) for e in out]
+
+
+@PROPS
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(2, 12),
+    kind=st.sampled_from(["ME", "MD"]),
+    steps=st.sampled_from([1, 21, 22, 64, 181, 1081]),
+    vary_count=st.booleans(),
+    damage=st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), max_size=3),
+)
+def test_run_decoding_gives_the_reply_by_reply_events(seed, n, kind, steps, vary_count, damage):
+    data = bytearray(_stream(np.random.default_rng(seed), n, kind, steps, vary_count))
+    for pos, byte in damage:
+        data[pos % len(data)] = byte
+    data = bytes(data)
+    whole = _events(data)
+    size = len(data) // n
+    assert whole == _events(data, list(range(0, len(data), size)))  # one reply per feed
+    assert whole == _events(data, fast=False)  # the generic, line-by-line path
+
+
+def test_a_clean_run_is_decoded_whole_and_a_damaged_reply_ends_it():
+    rng = np.random.default_rng(3)
+    data = bytearray(_stream(rng, 40, "ME", 1081, False))
+    size = len(data) // 40
+    data[17 * size + 300] ^= 0x01  # a data character: that reply's line checksum fails
+    events = ScipParser().feed(bytes(data))
+    scans = [e for e in events if isinstance(e, ScanReply)]
+    bad = [e for e in events if isinstance(e, BadReply)]
+    assert len(scans) == 39 and [b.offset for b in bad] == [17 * size]
+    assert [s.offset for s in scans] == [k * size for k in range(40) if k != 17]
+    assert all(s.ranges.flags.c_contiguous and s.ranges.dtype == np.int64 for s in scans)
+    assert _events(bytes(data)) == _events(bytes(data), fast=False)
+
+
+def test_every_millimetre_and_integer_intensity_matches_percent_format():
+    i = np.arange(fmt.TABLE_MAX + 1)
+    assert fmt.format_ranges(i / 1000.0) == _reference(i / 1000.0)
+    assert fmt.format_intensities(i.astype(float)) == _reference(i.astype(float))
+    indoor = np.arange(10000) / 1000.0  # all below 10 m: the padding-free table
+    assert fmt.format_ranges(indoor) == _reference(indoor)
+    for j in range(10000):
+        assert fmt._MM6_TABLE[j].tobytes() == fmt.table_entry(fmt.MM_TABLE, j)
+
+
+@PROPS
+@given(
+    st.lists(
+        st.one_of(
+            st.integers(0, 9999).map(lambda k: k / 1000.0),
+            st.integers(0, 70000).map(lambda k: k / 1000.0),
+            st.floats(-1e300, 1e300, allow_nan=False),
+            st.sampled_from([-0.0, 9.9995, 10.0, 65.535, 65.536, 1e-300, -1e308, 1e308]),
+        ),
+        max_size=60,
+    )
+)
+def test_ranges_and_intensities_match_percent_format(values):
+    v = np.array(values, dtype=float)
+    assert fmt.format_ranges(v) == _reference(v)
+    assert fmt.format_intensities(v) == _reference(v)
+
+
+def _scan(seed: int, intens: bool) -> Scan:
+    rng = np.random.default_rng(seed)
+    r = rng.integers(0, 60000, 50) / 1000.0
+    return Scan(12.5, r, rng.integers(0, 5000, 50).astype(float) if intens else None, 7, 3)
+
+
+@pytest.mark.parametrize("records", ["plain", "stamped", "both"])
+@pytest.mark.parametrize("intens", [False, True])
+@pytest.mark.parametrize("flush_lines", [False, True])
+def test_write_scan_writes_format_scan_and_counts_its_lines(tmp_path, records, intens, flush_lines):
+    geometry, config = (
+        Geometry.single_element(),
+        RangerConfig(-1.0, 1.0, 0.01, 0.02, 30.0, 0.001, 40.0),
+    )
+    path = tmp_path / "out.log"
+    w = LogWriter(str(path), flush_lines=flush_lines)
+    expected = b""
+    for seed in range(5):
+        scan = _scan(seed, intens)
+        text = w.format_scan(scan, records, geometry, config)
+        assert w.write_scan(scan, records, geometry, config) == text.count(b"\n")
+        expected += text
+    w.close()
+    assert path.read_bytes() == fmt.HEADER + expected
+    assert w.lines_written == expected.count(b"\n")
+
+
+def test_from_owned_is_the_constructors_scan_without_the_copies():
+    r, i = np.arange(5) / 1000.0, np.arange(5, dtype=float)
+    a = Scan(1.5, r.copy(), i.copy(), 9, 2)
+    b = Scan._from_owned(1.5, r, i, 9, 2)
+    assert b.ranges is not None and np.shares_memory(b.ranges, r)  # frozen in place
+    for s in (a, b):
+        assert not s.ranges.flags.writeable and not s.intensities.flags.writeable
+        assert s.ranges.dtype == s.intensities.dtype == np.float64
+    assert (a.timestamp, a.device_timestamp, a.seq) == (b.timestamp, b.device_timestamp, b.seq)
+    assert (
+        a.ranges.tolist() == b.ranges.tolist() and a.intensities.tolist() == b.intensities.tolist()
+    )
+    with pytest.raises(ValueError, match="intensities has 4 values but ranges has 5"):
+        Scan._from_owned(0.0, np.zeros(5), np.zeros(4), None, 0)
+    c = Scan._from_owned(0.0, [1, 2], np.array([3, 4]), None, 0)  # not float64: copied
+    assert c.ranges.dtype == c.intensities.dtype == np.float64 and not c.intensities.flags.writeable
+
+
+@pytest.mark.parametrize("invert", [False, True])
+def test_assembler_leaves_the_frames_arrays_alone(invert):
+    spec = SensorSpec(model="UTM-30LX", min_value=23, max_value=60000, steps_per_rev=1440,
+                      front_step=540, first_step=0, last_step=1080, scan_rate=40.0)  # fmt: skip
+    asm = ScanAssembler(AssemblySettings(invert=invert, timestamps="host"))
+    asm.set_spec(spec)
+    values, intens = np.array([100, 2000, 30000]), np.array([1, 2, 3])
+    frame = DeviceFrame(values=values, intensities=intens, arrival=5.0, first_step=0)
+    scan = asm.assemble(frame)
+    assert values.flags.writeable and intens.flags.writeable
+    assert not scan.ranges.flags.writeable and not scan.intensities.flags.writeable
+    order = slice(None, None, -1) if invert else slice(None)
+    assert scan.ranges.tolist() == (values / 1000.0)[order].tolist()
+    assert scan.intensities.tolist() == intens[order].astype(float).tolist()
+    assert scan.ranges.flags.c_contiguous and scan.intensities.flags.c_contiguous
+
+
+def test_raw_chunks_are_joined_per_time_up_to_the_limit():
+    chunks = [Chunk("r", 5, bytes([k]) * 10, 10 * k) for k in range(7)]
+    chunks.insert(3, Chunk("e", 5, b"{}", 0))
+    chunks.append(Chunk("r", 6, b"late", 70))
+    out = list(_coalesce_raw(chunks, limit=25))
+    assert [(c.direction, c.time_ns, len(c.data), c.offset) for c in out] == [
+        ("r", 5, 30, 0), ("e", 5, 2, 0), ("r", 5, 30, 30), ("r", 5, 10, 60), ("r", 6, 4, 70),
+    ]  # fmt: skip
+    assert b"".join(c.data for c in out if c.direction == "r") == b"".join(
+        c.data for c in chunks if c.direction == "r"
+    )
+
+
+def test_local_port_reads_come_straight_from_the_descriptor():
+    master, slave = os.openpty()
+    tty.setraw(master)
+    port = SerialTransport(os.ttyname(slave))
+    os.close(slave)
+    try:
+        assert port._fd is not None
+        assert port.read(0.01)[0] == b""
+        os.write(master, b"QT\n00P\n\n")
+        got = b""
+        for _ in range(50):  # bounded: each read waits at most 0.1 s for data
+            got += port.read(0.1)[0]
+            if len(got) >= 8:
+                break
+        assert got == b"QT\n00P\n\n"
+        os.close(master)
+        master = -1
+        with pytest.raises(TransportError, match="read failed"):
+            for _ in range(50):
+                port.read(0.1)
+    finally:
+        port.close()
+        if master >= 0:
+            os.close(master)
+
+
+def test_url_ports_keep_pyserials_reads():
+    port = SerialTransport("loop://")
+    try:
+        assert port._fd is None
+        port.write(b"abc")
+        assert port.read(0.1)[0] == b"abc"
+    finally:
+        port.close()
+
+
+def test_latency_probe_sees_each_written_frames_arrival(tmp_path):
+    from ranger_driver.session import ScanPipeline
+
+    spec = SensorSpec(model="UTM-30LX", min_value=23, max_value=60000, steps_per_rev=1440,
+                      front_step=540, last_step=1080, scan_rate=40.0)  # fmt: skip
+    writer = LogWriter(str(tmp_path / "p.log"))
+    pipeline = ScanPipeline(ScanAssembler(AssemblySettings(timestamps="host")), writer, max_scans=2)
+    seen: list[float] = []
+    pipeline.latency_probe = seen.append
+    frames = [DeviceFrame(np.array([100, 200]), None, arrival=t) for t in (1.0, 1.025, 1.05)]
+    pipeline.handle([spec, *frames])
+    writer.close()
+    assert seen == [1.0, 1.025]  # the third is past max_scans: not written, not probed
