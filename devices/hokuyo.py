@@ -9,7 +9,9 @@ works whatever state the unit is in (scip.md sections 9.1, 9.7):
 2. ``QT`` (at once when scans arrive while draining: a stream is running);
    no reply at all -> the next RS-232 bit rate (``wanted_baud``: the runner
    sets the port to it; ``HUNT_RATES`` after the requested ``baud``), one
-   short try each, then fail naming the rates tried. ``00`` -> SCIP 2.0 idle; SCIP 1.1 status ``E`` -> send
+   short try each, then fail naming the rates tried (setting ``hunt``, on by
+   default; the runner turns it off when it restarts a stream on a link whose
+   rate is known). ``00`` -> SCIP 2.0 idle; SCIP 1.1 status ``E`` -> send
    ``SCIP2.0`` (``0`` and ``0E`` both mean "now SCIP 2.0"); ``0E`` -> the
    unit is in time-adjust mode: ``TM2`` then ``QT`` again. Scan messages
    of a stream that was running arrive before the ``QT`` echo. A refused
@@ -133,6 +135,7 @@ class HokuyoSettings:
     timeout: float = 1.0
     reset: bool = False
     baud: int | None = None
+    hunt: bool = True
 
 
 def _setting(settings: dict, key: str, kinds: tuple[type, ...], default):
@@ -159,6 +162,7 @@ def parse_settings(settings: dict) -> HokuyoSettings:
         timeout=float(_setting(settings, "timeout", (float, int), 1.0)),
         reset=_setting(settings, "reset", (bool,), False),
         baud=_setting(settings, "baud", (int,), None),
+        hunt=_setting(settings, "hunt", (bool,), True),
     )
     if not 1 <= s.cluster <= 99:
         raise ValueError(f"hokuyo setting 'cluster': expected 1..99, got {s.cluster}")
@@ -436,7 +440,7 @@ class HokuyoAdapter(Adapter):
 
     def _on_timeout(self, now: float) -> None:
         phase = self._phase
-        if phase == "qt" and self._rate_index + 1 < len(self._rates):
+        if phase == "qt" and self.settings.hunt and self._rate_index + 1 < len(self._rates):
             self._rate_index += 1
             self.wanted_baud = self._rates[self._rate_index]
             self._phase = "drain"

@@ -257,6 +257,7 @@ def parse_settings(settings: dict) -> SickSettings:
         "password",
         "measuring_mode",
         "reset",
+        "hunt",  # a Hokuyo option the runner passes on restarts; the LMS always hunts
         "min_angle",
         "max_angle",
         "model",

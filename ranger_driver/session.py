@@ -260,6 +260,11 @@ class LiveSession:
         self.transport = self.open_transport()
         self._restart_adapter()
 
+    def _known_rate(self) -> dict:
+        """Restarting on a link that worked: stay at its bit rate, do not hunt for another."""
+        baud = getattr(self.transport, "baud", None)
+        return {"hunt": False, "baud": baud} if baud else {"hunt": False}
+
     def _restart_adapter(self, **extra) -> None:
         self.adapter = self.make_adapter(**extra)
         now = self._now()
@@ -310,9 +315,9 @@ class LiveSession:
         self.adapter.stop(t)
         self._send_pending()
         if self._watchdog_level == 2:
-            self._restart_adapter(reset=True)
+            self._restart_adapter(reset=True, **self._known_rate())
         else:
-            self._restart_adapter()
+            self._restart_adapter(**self._known_rate())
 
     def _reconnect(self, exc: TransportError) -> bool:
         """Back off and reopen until it works or the run's deadline passes."""
