@@ -235,6 +235,14 @@ def _combine(digits: np.ndarray, width: int, pairs: bool) -> tuple[np.ndarray, n
     return (digits.reshape(-1, width) @ _WEIGHTS[width]).astype(np.int64), None
 
 
+_PRINTABLE = re.compile(rb"[\x20-\x7e]*")
+
+
+def _is_encoded(chars: bytes) -> bool:
+    """Every character is a SCIP 6-bit digit ('0'..'o')."""
+    return all(0x30 <= c <= 0x6F for c in chars)
+
+
 def _decode_int(chars: bytes) -> int:
     value = 0
     for c in chars:
@@ -793,6 +801,15 @@ class ScipParser:
             pos = e + 1
         ts = None
         if echo.command == "TM" and len(lines) == 1 and len(lines[0]) == 4:
+            if not _is_encoded(lines[0]):  # the 6-bit checksum cannot see a flipped top bit
+                out.append(
+                    BadReply(
+                        "malformed",
+                        f"TM reply at {offset}: clock {lines[0]!r} is not SCIP-encoded",
+                        offset,
+                    )
+                )
+                return self._resync_point(block, pos)
             ts = _decode_int(lines[0])
         out.append(
             Reply(
@@ -867,6 +884,16 @@ class ScipParser:
                     )
                     return self._resync_point(block, e + 1)
                 text = line[:-2]
+                if _PRINTABLE.fullmatch(text) is None:
+                    # the checksum keeps 6 bits of the sum: a byte off by 64 or 128 passes it
+                    out.append(
+                        BadReply(
+                            "malformed",
+                            f"{cmd} reply at {offset}: info line {line[:32]!r} is not text",
+                            offset,
+                        )
+                    )
+                    return self._resync_point(block, e + 1)
                 if checksum(text) != line[-1] and not (
                     self.lenient_ii
                     and b"<-" in text
@@ -1054,9 +1081,11 @@ class ScipParser:
         digits = np.frombuffer(data, np.uint8) - np.uint8(_ZERO)
         lo, hi = _expected_counts(start, end, cluster)
         count, rest = divmod(digits.size, 2)
+        # a G reply has no checksums: on bad data go on at the next line that starts a reply
+        # (the empty line may have been lost and the next reply glued on)
         if digits.size and int(digits.max()) > 63:
             out.append(BadReply("malformed", f"G reply at {offset}: bad data character", offset))
-            return n
+            return self._resync_point(block, body)
         if end < start or rest or not (lo <= count <= hi):
             out.append(
                 BadReply(
@@ -1066,7 +1095,7 @@ class ScipParser:
                     offset,
                 )
             )
-            return n
+            return self._resync_point(block, body)
         ranges = _decode_digits(digits, 2)
         out.append(
             ScanReply(

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import random
 
-import pytest
 from conftest import (
     FUZZ,
     TARGETS,
@@ -31,12 +30,9 @@ from ranger_driver.devices import scip
 
 T = TARGETS["scip"]
 
-# Open findings, pinned by the strict-xfail reproducers below.
-KNOWN = (
-    "'info', b'",  # a 6-bit-checksum-blind change in an info line is accepted
-    "(mutation in: scan G)",  # a SCIP 1.1 G reply without its empty line swallows the next reply
-    "'reply', b'TM1'",  # a TM1 clock line is not checked for encoding characters
-)
+# Fixed findings, kept as regression tests below: info lines and TM1 clocks with bytes the
+# 6-bit checksum cannot see; a SCIP 1.1 G reply that lost its empty line.
+KNOWN: tuple[str, ...] = ()
 
 
 @FUZZ
@@ -95,7 +91,6 @@ def test_overlong_garbage_is_dropped_and_parsing_resumes(seed, size, cuts):
 # --- reproducers of open findings -----------------------------------------------------
 
 
-@pytest.mark.xfail(strict=True, reason="finding: 6-bit checksum cannot see +-64; bytes not checked")
 def test_info_line_with_a_control_byte_is_rejected():
     good = scip.encode_info_reply(b"PP", [("MODL", "UTM-30LX[x")])
     bad = good.replace(b"[x", b"\x1bx")  # '[' 0x5B -> ESC 0x1B: the checksum stays right
@@ -103,7 +98,6 @@ def test_info_line_with_a_control_byte_is_rejected():
     assert isinstance(ev, scip.BadReply)
 
 
-@pytest.mark.xfail(strict=True, reason="finding: bad G data ends the whole block, no resync")
 def test_scip1_g_reply_without_empty_line_does_not_swallow_the_next_reply():
     g = scip.encode_scip1_scan_reply(b"G00000101", [100, 200])
     stream = g[:-1] + b"\x7f\n" + b"SCIP2.0\n0\n\n"  # G's empty line lost, a noise byte
@@ -111,7 +105,6 @@ def test_scip1_g_reply_without_empty_line_does_not_swallow_the_next_reply():
     assert any(isinstance(e, scip.SwitchReply) for e in events)
 
 
-@pytest.mark.xfail(strict=True, reason="finding: TM1 clock characters are not range-checked")
 def test_tm1_clock_with_a_flipped_top_bit_is_rejected():
     line = scip.encode_timestamp_line(0)  # b"00000\n"
     bad = line[:3] + bytes([line[3] ^ 0x80]) + line[4:]  # same checksum modulo 64
