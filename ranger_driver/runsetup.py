@@ -200,3 +200,30 @@ def start_url_fake(url: str) -> FakeHandle:
 
 def warn(message: str) -> None:
     print(f"ranger-driver: {message}", file=sys.stderr, flush=True)
+
+
+def open_writer(config: RunConfig, out: str, **options: Any) -> Any:
+    """The log writer for ``out`` ('-' = stdout) with the configured host/robot/index."""
+    from ranger_driver.logwriter import LogWriter
+
+    return LogWriter(
+        sys.stdout.buffer if out == "-" else out,
+        host=config.get("log.host", 16777343),
+        robot=config.get("log.robot", 6665),
+        index=config.get("log.index", 0),
+        **options,
+    )
+
+
+def finish_log(writer: Any, report: Any, *, summary: bool) -> bool:
+    """Append the end-of-run comment (when ``summary``) and close; False if that failed."""
+    from ranger_driver.logwriter import LogWriteError
+
+    try:
+        if summary:
+            writer.write_comment(f"end of run: {report.summary()}")
+        writer.close()
+    except (OSError, LogWriteError) as exc:
+        warn(f"cannot finish the log: {exc}")
+        return False
+    return True

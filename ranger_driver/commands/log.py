@@ -13,7 +13,6 @@ import argparse
 import json
 import os
 import signal
-import sys
 import time
 
 from ranger_driver import __version__
@@ -22,7 +21,9 @@ from ranger_driver.config import ConfigError
 from ranger_driver.runsetup import (
     add_run_arguments,
     default_baud,
+    finish_log,
     make_adapter_factory,
+    open_writer,
     resolve_config,
     start_url_fake,
     warn,
@@ -147,7 +148,7 @@ def _latency_probe(path: str, session):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ranger_driver.logwriter import LogWriteError, LogWriter
+    from ranger_driver.logwriter import LogWriteError
 
     fake = None
     try:
@@ -186,13 +187,7 @@ def run(args: argparse.Namespace) -> int:
     start_wall = transport.clock.now_ns()
     deadline = start_wall / 1e9 + args.duration if args.duration else None
     try:
-        writer = LogWriter(
-            sys.stdout.buffer if out == "-" else out,
-            host=config.get("log.host", 16777343),
-            robot=config.get("log.robot", 6665),
-            index=config.get("log.index", 0),
-            fsync_interval=args.fsync,
-        )
+        writer = open_writer(config, out, fsync_interval=args.fsync)
     except (OSError, LogWriteError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
         transport.close()
@@ -282,16 +277,10 @@ def run(args: argparse.Namespace) -> int:
             fake.stop()
         if capture is not None:
             capture.close()
-    summary = report.summary()
-    try:
-        if status == 0 or report.scans:
-            writer.write_comment(f"end of run: {summary}")
-        writer.close()
-    except (OSError, LogWriteError) as exc:
-        warn(f"cannot finish the log: {exc}")
+    if not finish_log(writer, report, summary=status == 0 or report.scans > 0):
         status = 1
     if not args.quiet:
-        warn(f"{summary} ({time.monotonic() - t0:.1f} s)")
+        warn(f"{report.summary()} ({time.monotonic() - t0:.1f} s)")
     if status == 0 and report.scans == 0:
         warn("no scans were logged")
         status = 1

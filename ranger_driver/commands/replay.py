@@ -18,7 +18,14 @@ from collections.abc import Iterable, Iterator
 from ranger_driver.assembler import DEVICE_ONLY, ScanAssembler
 from ranger_driver.capture import Chunk
 from ranger_driver.config import ConfigError, parse_config
-from ranger_driver.runsetup import add_run_arguments, make_adapter_factory, resolve_config, warn
+from ranger_driver.runsetup import (
+    add_run_arguments,
+    finish_log,
+    make_adapter_factory,
+    open_writer,
+    resolve_config,
+    warn,
+)
 from ranger_driver.session import ScanPipeline, run_replay
 
 HELP = "replay a captured serial stream into a Player ranger log"
@@ -112,7 +119,7 @@ class _Progress:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ranger_driver.logwriter import LogWriteError, LogWriter
+    from ranger_driver.logwriter import LogWriteError
     from ranger_driver.replay_source import open_replay
 
     try:
@@ -138,13 +145,7 @@ def run(args: argparse.Namespace) -> int:
     if metadata.get("duration") and metadata.get("start_ns"):
         deadline = metadata["start_ns"] / 1e9 + metadata["duration"]
     try:
-        writer = LogWriter(
-            sys.stdout.buffer if out == "-" else out,
-            host=config.get("log.host", 16777343),
-            robot=config.get("log.robot", 6665),
-            index=config.get("log.index", 0),
-            flush_lines=False,
-        )
+        writer = open_writer(config, out, flush_lines=False)
     except (OSError, LogWriteError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
         return 2
@@ -177,12 +178,7 @@ def run(args: argparse.Namespace) -> int:
         progress.close()
     for message in getattr(source, "warnings", []):
         warn(f"warning: {message}")
-    try:
-        if status == 0 and report.scans:
-            writer.write_comment(f"end of run: {report.summary()}")
-        writer.close()
-    except (OSError, LogWriteError) as exc:
-        warn(f"cannot finish the log: {exc}")
+    if not finish_log(writer, report, summary=status == 0 and report.scans > 0):
         status = 1
     if not args.quiet:
         elapsed = time.monotonic() - t0
