@@ -15,31 +15,17 @@ import re
 import select
 import signal
 import subprocess
-import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from e2e_util import CLI, run_cli, wait_for  # noqa: F401 - re-exported for the fault tests
 
 from ranger_driver.fakes.hokuyo import find_model, read_truth
 from ranger_driver.fakes.scene import scene_scan
 from ranger_driver.logreader import IntensitiesRecord, RangesRecord, iter_records
 
-CLI = [sys.executable, "-m", "ranger_driver"]
 RANGES_LINE = b" ranger 00 001 001 "  # a plain ranges record (type 1, subtype 1)
-
-
-def wait_for(condition: Callable[[], object], timeout: float, what: str, step: float = 0.02):
-    """Poll ``condition`` until it is truthy (returned) or ``timeout`` s pass (AssertionError)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() >= deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(step)
 
 
 class Fake:
@@ -113,10 +99,6 @@ def start_log(workdir: Path, *args: str, name: str = "log") -> tuple[subprocess.
     with open(err, "wb") as fh:
         proc = subprocess.Popen([*CLI, "log", *args], stdout=subprocess.DEVNULL, stderr=fh)
     return proc, err
-
-
-def run_cli(*args: str, timeout: float = 60.0, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout, **kw)
 
 
 def count_scans(log: Path) -> int:

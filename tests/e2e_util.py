@@ -151,9 +151,12 @@ class FakeProcesses:
 
 
 def run_cli(
-    *args: str | os.PathLike[str], timeout: float = RUN_TIMEOUT
+    *args: str | os.PathLike[str], timeout: float = RUN_TIMEOUT, **popen: object
 ) -> subprocess.CompletedProcess[str]:
-    """``ranger-driver ARGS...`` to completion (killed after ``timeout`` s: AssertionError)."""
+    """``ranger-driver ARGS...`` to completion (killed after ``timeout`` s: AssertionError).
+
+    ``popen`` goes to ``subprocess.run`` (e.g. ``preexec_fn``).
+    """
     argv = [*CLI, *map(os.fspath, args)]
     try:
         return subprocess.run(
@@ -163,6 +166,7 @@ def run_cli(
             timeout=timeout,
             stdin=subprocess.DEVNULL,
             env=_env(),
+            **popen,
         )
     except subprocess.TimeoutExpired as exc:
         raise AssertionError(
@@ -240,10 +244,14 @@ def record_key(record: Record) -> tuple:
     return tuple(out)
 
 
-def wait_for(condition: Callable[[], bool], timeout: float, what: str, poll: float = 0.05) -> None:
-    """Poll ``condition`` until it holds; AssertionError naming ``what`` after ``timeout`` s."""
+def wait_for(condition: Callable[[], object], timeout: float, what: str, poll: float = 0.02):
+    """Poll ``condition`` until it is truthy (returned); AssertionError naming ``what`` after
+    ``timeout`` s."""
     deadline = time.monotonic() + timeout
-    while not condition():
+    while True:
+        value = condition()
+        if value:
+            return value
         if time.monotonic() >= deadline:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}")
         time.sleep(poll)

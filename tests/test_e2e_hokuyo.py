@@ -14,14 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _faults_util import logged, match_scene
 from e2e_util import CLI, FakeProcess, FakeProcesses, check_valid, run_cli, run_ok
 
 from ranger_driver.capture import CaptureReader
-from ranger_driver.fakes.hokuyo import find_model, read_truth
-from ranger_driver.fakes.scene import scene_scan
+from ranger_driver.fakes.hokuyo import read_truth
 from ranger_driver.logreader import (
-    IntensitiesRecord,
-    RangesRecord,
     iter_records,
 )
 
@@ -42,33 +40,10 @@ def run_log(*args: str):
     return run_cli("log", *args)
 
 
-def logged(path: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    ranges, intensities = [], []
-    for rec in iter_records(path):
-        if isinstance(rec, RangesRecord):
-            ranges.append(np.asarray(rec.ranges))
-        elif isinstance(rec, IntensitiesRecord):
-            intensities.append(np.asarray(rec.intensities))
-    return ranges, intensities
-
-
-def assert_scene_matches(model_name: str, truth: Path, ranges, intensities=None, seed=0):
-    """The logged scans are consecutive scene revolutions, value for value."""
-    model = find_model(model_name)
-    rows = [r for r in read_truth(str(truth)) if not r["damaged"]]
-    assert len(ranges) >= 1
-    expected = []
-    for row in rows:
-        r, i = scene_scan(model, row["scan_index"], seed)
-        sl = slice(row["first_step"], row["last_step"] + 1)
-        expected.append((r[sl] / 1000.0, i[sl].astype(float)))
-    start = next((k for k, (r, _) in enumerate(expected) if np.array_equal(r, ranges[0])), None)
-    assert start is not None, "the first logged scan matches no scan the fake sent"
-    assert len(expected) - start >= len(ranges)
-    for k, got in enumerate(ranges):
-        np.testing.assert_array_equal(got, expected[start + k][0], err_msg=f"scan {k}")
-        if intensities is not None:
-            np.testing.assert_array_equal(intensities[k], expected[start + k][1])
+def assert_scene_matches(model_name: str, truth: Path, ranges, intensities=None) -> None:
+    """The logged scans are consecutive revolutions of the scene, value for value."""
+    found = match_scene(model_name, read_truth(str(truth)), ranges, intensities)
+    assert found == list(range(found[0], found[0] + len(found))), "a scan was skipped"
 
 
 def test_urg04lx_booting_in_scip11_logs_the_scene(fake_hokuyo, tmp_path):
@@ -77,7 +52,7 @@ def test_urg04lx_booting_in_scip11_logs_the_scene(fake_hokuyo, tmp_path):
     proc = run_log(fake.path, "--scans", "15", "-o", str(out))
     assert proc.returncode == 0, proc.stderr
     check_valid(out)
-    ranges, intensities = logged(out)
+    ranges, intensities, _ = logged(out)
     assert len(ranges) == 15 and not intensities
     assert all(r.size == 682 for r in ranges)  # AMIN..AMAX = 44..725
     assert_scene_matches("URG-04LX", truth, ranges)
@@ -90,7 +65,7 @@ def test_utm30lx_with_intensities_logs_ranges_and_intensities(fake_hokuyo, tmp_p
     proc = run_log(fake.path, "--scans", "40", "--intensities", "-o", str(out))
     assert proc.returncode == 0, proc.stderr
     check_valid(out)
-    ranges, intensities = logged(out)
+    ranges, intensities, _ = logged(out)
     assert len(ranges) == len(intensities) == 40
     assert all(r.size == 1081 for r in ranges)
     assert_scene_matches("UTM-30LX", truth, ranges, intensities)
@@ -157,7 +132,7 @@ def test_ust10lx_over_tcp_like_an_ethernet_unit(fake_hokuyo, tmp_path):
     proc = run_log(fake.path, "--scans", "20", "-o", str(out))
     assert proc.returncode == 0, proc.stderr
     check_valid(out)
-    ranges, _ = logged(out)
+    ranges, _, _ = logged(out)
     assert_scene_matches("UST-10LX", truth, ranges)
     fake.stop()
 
@@ -213,8 +188,8 @@ def test_a_recorded_session_served_by_fake_from_logs_the_recorded_scans(fake_hok
     finally:
         fakes.close()
     check_valid(out)
-    recorded, recorded_i = logged(live)
-    got, got_i = logged(out)
+    recorded, recorded_i, _ = logged(live)
+    got, got_i, _ = logged(out)
     assert len(got) == 20
     start = next(k for k, r in enumerate(recorded) if np.array_equal(r, got[0]))
     for k in range(20):  # the recorded scans, in their recorded order
@@ -229,6 +204,6 @@ def test_an_rs232_unit_at_another_rate_is_found_by_hunting(fake_hokuyo, tmp_path
     assert proc.returncode == 0, proc.stderr
     assert "answered at 57600 bit/s, not 115200" in proc.stderr
     check_valid(out)
-    ranges, _ = logged(out)
+    ranges, _, _ = logged(out)
     assert_scene_matches("UTM-30LX", truth, ranges)
     fake.assert_stops_cleanly()
