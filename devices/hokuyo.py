@@ -274,6 +274,14 @@ class HokuyoAdapter(Adapter):
     def tick(self, now: float) -> None:
         self._check_time(now)
 
+    def next_deadline(self) -> float | None:
+        """When ``tick`` next has something to do (None: only replies matter now)."""
+        if self.passive:
+            return None
+        if self._phase == "drain":
+            return min(self._last_rx + DRAIN_QUIET, self._drain_start + DRAIN_MAX)
+        return self._deadline
+
     def stop(self, now: float) -> None:
         if self.passive:
             if self._phase != "stopped":

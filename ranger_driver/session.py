@@ -211,6 +211,7 @@ class LiveSession:
         backoff: tuple[float, float] = (0.1, 2.0),
         stop_timeout: float = 2.0,
         read_timeout: float = 0.02,
+        idle_timeout: float = 0.1,
         watchdog_periods: float = 3.0,
         first_scan_grace: float = 2.0,
         watchdog_floor: float = 0.5,
@@ -224,6 +225,7 @@ class LiveSession:
         self.backoff = backoff
         self.stop_timeout = stop_timeout
         self.read_timeout = read_timeout
+        self.idle_timeout = idle_timeout
         self.watchdog_periods = watchdog_periods
         self.first_scan_grace = first_scan_grace
         self.watchdog_floor = watchdog_floor
@@ -259,6 +261,17 @@ class LiveSession:
     def _connect(self) -> None:
         self.transport = self.open_transport()
         self._restart_adapter()
+
+    def _read_timeout(self) -> float:
+        """How long a read may wait: until the adapter's next deadline when it says (at most
+        ``idle_timeout``: each wake-up costs CPU), else ``read_timeout``."""
+        deadline = getattr(self.adapter, "next_deadline", None)
+        if deadline is None:
+            return self.read_timeout
+        when = deadline()
+        if when is None:
+            return self.idle_timeout
+        return min(max(when - self._now(), 0.001), self.idle_timeout)
 
     def _known_rate(self) -> dict:
         """Restarting on a link that worked: stay at its bit rate, do not hunt for another."""
@@ -355,7 +368,7 @@ class LiveSession:
                         self.adapter.stop(now)
                         stopping_since = now
                     self._send_pending()
-                    data, t = self.transport.read(self.read_timeout)
+                    data, t = self.transport.read(self._read_timeout())
                     if data:
                         pipeline.report.bytes_in += len(data)
                         if self.capture is not None:
