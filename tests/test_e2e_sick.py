@@ -183,6 +183,16 @@ def assert_log_is_scene(
 VARIANT_CASES = [(v, v) for v in VARIANTS] + [((180, 100), (100, 25))]
 
 
+def log_at_500k_and_check(fake, out: Path, variant) -> None:
+    """`log` SCANS scans from ``fake`` at a 500000 bit/s session, stop the fake, compare."""
+    log_from(
+        fake.path, out, "--adapter", "sick", "--variant", variant_arg(variant),
+        "--baud", "500000", "--scans", str(SCANS),
+    )  # fmt: skip
+    fake.assert_stops_cleanly()
+    assert_log_is_scene(out, variant, SCANS, session_baud=500000)
+
+
 @pytest.mark.parametrize(
     ("power_on", "wanted"),
     VARIANT_CASES,
@@ -194,20 +204,7 @@ def test_every_variant(
     """Power-on at 9600; the logger hunts it, switches to 500000 and sets the variant."""
     fake = fakes.start("sick", "--variant", variant_arg(power_on))
     out = tmp_path / "lms.log"
-    log_from(
-        fake.path,
-        out,
-        "--adapter",
-        "sick",
-        "--variant",
-        variant_arg(wanted),
-        "--baud",
-        "500000",
-        "--scans",
-        str(SCANS),
-    )
-    fake.assert_stops_cleanly()
-    assert_log_is_scene(out, wanted, SCANS, session_baud=500000)
+    log_at_500k_and_check(fake, out, wanted)
 
 
 @pytest.mark.parametrize("power_on_baud", [9600, 19200, 38400, 500000])
@@ -216,20 +213,7 @@ def test_every_start_up_rate(power_on_baud: int, fakes: FakeProcesses, tmp_path:
     variant = (180, 100)
     fake = fakes.start("sick", "--variant", variant_arg(variant), "--baud", str(power_on_baud))
     out = tmp_path / "lms.log"
-    log_from(
-        fake.path,
-        out,
-        "--adapter",
-        "sick",
-        "--variant",
-        variant_arg(variant),
-        "--baud",
-        "500000",
-        "--scans",
-        str(SCANS),
-    )
-    fake.assert_stops_cleanly()
-    assert_log_is_scene(out, variant, SCANS, session_baud=500000)
+    log_at_500k_and_check(fake, out, variant)
 
 
 # "raw" is the default policy, checked by every other test here (error codes logged as 0.0)
@@ -340,17 +324,4 @@ def test_opens_an_lms_left_streaming_by_a_killed_logger(
         proc.kill()
         proc.wait(10.0)
     out = tmp_path / "second.log"
-    log_from(
-        fake.path,
-        out,
-        "--adapter",
-        "sick",
-        "--variant",
-        variant_arg(variant),
-        "--baud",
-        "500000",
-        "--scans",
-        str(SCANS),
-    )
-    fake.assert_stops_cleanly()
-    assert_log_is_scene(out, variant, SCANS, session_baud=500000)
+    log_at_500k_and_check(fake, out, variant)
