@@ -68,35 +68,6 @@ def _start_fake(args: list[str]) -> tuple[subprocess.Popen, str]:
     return proc, line.decode().strip()
 
 
-def stamp_errors(
-    mode: str,
-    seconds: float,
-    warmup: float,
-    *,
-    model: str = "UTM-30LX",
-    ppm: float = 100.0,
-    motor_ppm: float | None = 1200.0,
-    latency: str = "0,8",
-    clock_start: int = 0,
-    seed: int = 1,
-) -> np.ndarray:
-    """|logged stamp - truth| in seconds for each scan logged after ``warmup`` seconds.
-
-    ``motor_ppm`` None: the motor is locked to the device clock (the fake's default).
-    """
-    return stamp_run(
-        mode,
-        seconds,
-        warmup,
-        model=model,
-        ppm=ppm,
-        motor_ppm=motor_ppm,
-        latency=latency,
-        clock_start=clock_start,
-        seed=seed,
-    ).errors
-
-
 @dataclass
 class StampRun:
     """One measured run: |stamp - truth| and signed errors (s, after warm-up), and the path's

@@ -146,8 +146,3 @@ class SerialTransport:
             self.port.close()
         except (serial.SerialException, OSError):
             pass
-
-
-def port_exists(url: str) -> bool:
-    """Whether a local device path is present again (URLs with a scheme: assume yes)."""
-    return "://" in url or os.path.exists(url)
