@@ -25,31 +25,12 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
-CLI = [sys.executable, "-m", "ranger_driver"]
-TICK = os.sysconf("SC_CLK_TCK")
-
-
-def wait_for(condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            sys.exit(f"bench_live: timed out waiting for {what}")
-        time.sleep(0.05)  # polling a condition with a deadline
-
-
-def cpu_seconds(pid: int) -> float | None:
-    """utime + stime of ``pid`` from /proc (None once it is gone)."""
-    try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "
-    return (int(fields[11]) + int(fields[12])) / TICK  # fields 14, 15 of the man page
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from logproc import CLI, run_log, wait_for  # noqa: E402 - the benchmark's own helper
 
 
 def main() -> int:
@@ -69,34 +50,9 @@ def main() -> int:
     try:
         wait_for(link.exists, 30.0, f"the fake's pty link {link}")
         env = dict(os.environ, RANGER_DRIVER_LATENCY_LOG=str(lat))
-        argv = [*CLI, "log", str(link), "--intensities", "--records", "stamped"]
+        argv = [str(link), "--intensities", "--records", "stamped"]
         argv += ["--duration", str(args.duration), "-o", str(out), "-q"]
-        t0 = time.monotonic()
-        log = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL)
-        ended: list = []  # (status, rusage) once reaped; wait4 keeps the child's rusage
-
-        def running() -> bool:
-            if not ended:
-                pid, status, usage = os.wait4(log.pid, os.WNOHANG)
-                if pid:
-                    ended.append((status, usage))
-            return not ended
-
-        wait_for(
-            lambda: (out.exists() and out.stat().st_size > 4096) or not running(),
-            30.0,
-            "the first scan",
-        )
-        # steady state: from the first scan on, one sample a second while it runs
-        samples: list[tuple[float, float]] = []
-        while running():
-            c = cpu_seconds(log.pid)
-            if c is not None:
-                samples.append((time.monotonic(), c))
-            time.sleep(1.0)
-        wall = time.monotonic() - t0
-        status, usage = ended[0]
-        log.returncode = os.waitstatus_to_exitcode(status)
+        run = run_log(argv, out, env=env)
     finally:
         fake.send_signal(signal.SIGTERM)
         try:
@@ -104,23 +60,22 @@ def main() -> int:
         except subprocess.TimeoutExpired:
             fake.kill()
             fake.wait()
-    if log.returncode != 0:
-        print(f"log exited with status {log.returncode}")
+    if run.returncode != 0:
+        print(f"log exited with status {run.returncode}")
     pairs = np.loadtxt(lat, ndmin=2) if lat.exists() and lat.stat().st_size else np.zeros((0, 2))
     lines = sum(1 for _ in open(out, "rb")) if out.exists() else 0
+    wall = run.wall
     print(
         f"log: {len(pairs)} scans, {lines} lines, {out.stat().st_size / 1e6:.1f} MB in {wall:.1f} s"
     )
-    cpu = usage.ru_utime + usage.ru_stime
     print(
-        f"driver CPU, whole run: {cpu:.2f} s in {wall:.1f} s = {100 * cpu / wall:.2f} % of one"
-        f" core (user {usage.ru_utime:.2f} s, sys {usage.ru_stime:.2f} s, start-up included)"
+        f"driver CPU, whole run: {run.cpu:.2f} s in {wall:.1f} s = {100 * run.cpu / wall:.2f} % of"
+        f" one core (user {run.user:.2f} s, sys {run.sys:.2f} s, start-up included)"
     )
-    if len(samples) >= 2:
-        (ta, ca), (tb, cb) = samples[0], samples[-1]
+    if run.steady_percent is not None:
         print(
-            f"driver CPU, steady state: {cb - ca:.2f} s in {tb - ta:.1f} s = "
-            f"{100 * (cb - ca) / (tb - ta):.2f} % of one core (target < 2 %)"
+            f"driver CPU, steady state: {run.steady_percent:.2f} % of one core over"
+            f" {run.steady_span:.1f} s (target < 2 %)"
         )
     if len(pairs):
         ms = (pairs[:, 1] - pairs[:, 0]) * 1e3

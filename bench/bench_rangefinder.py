@@ -15,6 +15,11 @@ Run: /work/venv/bin/python bench/bench_rangefinder.py [--mb 10] [--live-seconds 
    process, read by this process through the session transport (one wake-up
    per arrival) and with reads batched every 20 ms, each with and without
    the adapter, so the adapter's own share is visible.
+3. The acceptance figure: the whole ``ranger-driver log`` process logging the
+   250 Hz fake (1:1 + 1:3 lines per frame), its own CPU in steady state
+   (bench/logproc.py), with the default batched reads (``read_interval``
+   0.1 s for a fast streaming sensor) and with a read per arrival
+   (``read_interval = 0``), side by side. Target: < 1 % of one core.
 """
 
 from __future__ import annotations
@@ -23,7 +28,9 @@ import argparse
 import resource
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -246,16 +253,65 @@ def bench_luna_live(seconds: float, rate: int = 250) -> None:
         proc.wait(timeout=5)
 
 
+def bench_luna_log(seconds: float, rate: int = 250) -> None:
+    """``ranger-driver log`` against ``ranger-driver fake rangefinder``: the log process's CPU."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from logproc import CLI, run_log
+
+    fake = subprocess.Popen(
+        [*CLI, "fake", "rangefinder", "--preset", "tf-luna", "--frequency", str(rate)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        path = fake.stdout.readline().strip() if fake.stdout else ""
+        if not path:
+            print("TF-Luna log process: skipped (the fake did not start)")
+            return
+        print(
+            f"TF-Luna {rate} Hz, the whole `ranger-driver log` process ({seconds:.0f} s each,"
+            " steady-state CPU of that process; target < 1 %):"
+        )
+        with tempfile.TemporaryDirectory(prefix="bench_rf.") as tmp:
+            work = Path(tmp)
+            per_arrival = work / "per-arrival.toml"
+            per_arrival.write_text("[rangefinder]\nread_interval = 0\n")
+            for label, extra in (
+                ("batched reads (default, 0.1 s)", []),
+                ("a read per arrival", ["--config", str(per_arrival)]),
+            ):
+                out = work / "luna.log"
+                argv = [path, "--adapter", "rangefinder", "--preset", "tf-luna", *extra]
+                argv += ["--duration", str(seconds), "-o", str(out), "-q"]
+                run = run_log(argv, out)
+                frames = sum(1 for line in open(out, "rb") if b" 001 001 " in line)
+                pct = run.steady_percent
+                shown = f"{pct:5.2f} %" if pct is not None else "  n/a"
+                print(
+                    f"  {label:32s} {shown} of one core ({frames / run.wall:.0f} frames/s logged,"
+                    f" whole run {100 * run.cpu / run.wall:.2f} % with start-up, exit {run.returncode})"
+                )
+    finally:
+        fake.terminate()
+        fake.wait(timeout=5)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mb", type=float, default=10.0, help="stream size in MB (default 10)")
     parser.add_argument("--live-seconds", type=float, default=4.0, help="pty run length (0: skip)")
+    parser.add_argument(
+        "--log-seconds", type=float, default=20.0, help="log process run length (0: skip)"
+    )
     args = parser.parse_args()
     bench_throughput(args.mb, 0.0)
     bench_throughput(args.mb, 1e-4)
     bench_luna_simulated()
     if args.live_seconds > 0:
         bench_luna_live(args.live_seconds)
+    if args.log_seconds > 0:
+        bench_luna_log(args.log_seconds)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 Runs `ranger-driver fake hokuyo` (clock drift, random output latency, truth
 side file) and `ranger-driver log` as separate processes on a real pty, then
 compares every logged stamp with the true host wall time of that scan's first
-returned step. Prints mean, p99 and max |error| in ms for each mode.
+returned step. Prints mean, p99 and max |error| in ms for device mode with the TM clock
+calibration (the default) and without it (``--no-calibrate``), and for host mode.
 
     python bench/bench_timestamps.py [--seconds 130] [--warmup 10] [--ppm 100]
         [--motor-ppm 1200|0|locked] [--latency 0,8] [--model UTM-30LX] [--clock-start MS]
@@ -94,8 +95,12 @@ def stamp_run(
     latency: str = "0,8",
     clock_start: int = 0,
     seed: int = 1,
+    calibrate: bool = True,
 ) -> StampRun:
-    """Run fake and logger (with a capture, for the path floor) and measure the stamps."""
+    """Run fake and logger (with a capture, for the path floor) and measure the stamps.
+
+    ``calibrate`` False runs the logger with ``--no-calibrate`` (no TM calibration: the
+    stamps then carry the path floor)."""
     with tempfile.TemporaryDirectory() as tmp:
         truth, out = Path(tmp) / "truth.txt", Path(tmp) / "out.log"
         capture = Path(tmp) / "run.rdcap"
@@ -132,6 +137,7 @@ def stamp_run(
                     "--capture",
                     str(capture),
                     "-q",
+                    *([] if calibrate else ["--no-calibrate"]),
                 ],
                 check=True,
                 timeout=seconds + 60,
@@ -244,7 +250,11 @@ def main() -> None:
         f"{args.model}, clock {args.ppm:g} ppm, motor {motor}, latency {args.latency} ms,"
         f" {args.seconds:g} s ({args.warmup:g} s warm-up), clock start {args.clock_start}"
     )
-    for mode in ("device", "host"):
+    for mode, calibrate, label in (
+        ("device", True, "device, TM calibration"),
+        ("device", False, "device, --no-calibrate"),
+        ("host", True, "host"),
+    ):
         run = stamp_run(
             mode,
             args.seconds,
@@ -254,12 +264,15 @@ def main() -> None:
             motor_ppm=args.motor_ppm,
             latency=args.latency,
             clock_start=args.clock_start,
+            calibrate=calibrate,
         )
-        print(f"  {mode:6s} {describe(run.errors)}", flush=True)
+        print(f"  {label:24s} {describe(run.errors)}", flush=True)
         if mode == "device":
             print(
-                f"         path floor {run.floor * 1000:.3f} ms (least arrival - scan complete, in"
-                f" every stamp); beyond it: {describe(run.beyond_floor())}"
+                f"  {'':24s} signed mean {run.signed.mean() * 1000:+.3f} ms; path floor"
+                f" {run.floor * 1000:.3f} ms (least arrival - scan complete); beyond it:"
+                f" {describe(run.beyond_floor())}",
+                flush=True,
             )
 
 

@@ -24,6 +24,10 @@ class Adapter(ABC):
 
     #: short name used on the CLI (``--adapter NAME``)
     name: str = ""
+    #: seconds a live session may let data collect between reads (0: read as it arrives).
+    #: A fast single-beam sensor batches its frames this way; the adapter then estimates
+    #: each frame's arrival itself.
+    read_interval: float = 0.0
 
     def __init__(self, *, passive: bool = False) -> None:
         self.passive = passive
@@ -41,6 +45,14 @@ class Adapter(ABC):
 
     def tick(self, now: float) -> None:  # noqa: B027 - optional hook
         """Time passed with no data: handle timeouts and retries."""
+
+    def sent(self, data: bytes, t: float) -> None:  # noqa: B027 - optional hook
+        """``data`` (taken from ``data_to_send``) was written at host time ``t``.
+
+        Live, the runner calls it with the write time it records in its capture; a replay
+        calls it for each recorded host->device chunk with the recorded time, passive or not,
+        so an adapter that times its requests (Hokuyo TM1) does so identically in both.
+        """
 
     @abstractmethod
     def stop(self, now: float) -> None:

@@ -96,8 +96,32 @@ class DeviceFailure:
 
 
 @dataclass(frozen=True, slots=True)
+class ClockSample:
+    """One answer of a clock query (Hokuyo ``TM1``): the device clock read between two host times.
+
+    ``device_time`` is the raw clock the device returned; ``t_sent`` is the host time the
+    request was written (as the capture's host->device chunk records it) and ``t_received``
+    the arrival time of the chunk that completed the answer. The device read its clock
+    somewhere in between; the assembler feeds these to ``DeviceClock.add_calibration``.
+    """
+
+    device_time: int
+    t_sent: float
+    t_received: float
+
+
+@dataclass(frozen=True, slots=True)
 class Stopped:
     """The device acknowledged the stop command (or the adapter gave up waiting for it)."""
 
 
-Event = SensorSpec | DeviceFrame | DeviceInfo | DeviceWarning | Rejected | DeviceFailure | Stopped
+Event = (
+    SensorSpec
+    | DeviceFrame
+    | DeviceInfo
+    | DeviceWarning
+    | Rejected
+    | DeviceFailure
+    | ClockSample
+    | Stopped
+)

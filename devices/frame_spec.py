@@ -11,8 +11,10 @@ Schema (all ranges in metres, all raw values in device units):
   unit of the decoded value), ``resolution`` (metres per raw count; default
   ``unit``), ``min_range``, ``max_range``, ``model``, ``name`` (the sensor's
   own name), ``baud``, ``frequency`` (Hz), ``init`` (list of commands),
-  ``poll`` (one command), ``poll_interval`` (s). A command is a text string
-  or a table ``{hex = "00 52 02 01 DF"}`` / ``{text = "d"}``.
+  ``poll`` (one command), ``poll_interval`` (s), ``read_interval`` (s, how
+  long live reads let frames collect: 0 reads each frame as it arrives;
+  default 0.1 for a streaming sensor of 20 Hz or more, else 0). A command is
+  a text string or a table ``{hex = "00 52 02 01 DF"}`` / ``{text = "d"}``.
 - invalid markers (raw values the sensor uses for "no reading"):
   ``invalid_values`` (list), ``invalid_at_or_above``, ``invalid_at_or_below``,
   ``strength_min`` (strength below it is unreliable), ``strength_max``
@@ -121,6 +123,7 @@ class FrameSpec:
     init: tuple[bytes, ...] = ()
     poll: bytes | None = None
     poll_interval: float | None = None
+    read_interval: float | None = None
     invalid_values: frozenset[int] = frozenset()
     invalid_at_or_above: int | None = None
     invalid_at_or_below: int | None = None
@@ -166,6 +169,7 @@ _COMMON = {
     "init",
     "poll",
     "poll_interval",
+    "read_interval",
     "invalid_values",
     "invalid_at_or_above",
     "invalid_at_or_below",
@@ -173,6 +177,9 @@ _COMMON = {
     "strength_max",
     "strength_invalid_values",
 }
+# A log is written at least this often, and the session's watchdog must see frames sooner.
+MAX_READ_INTERVAL = 1.0
+
 _KEYS = {
     "binary": _COMMON | {"header", "length", "value", "strength", "checksum"},
     "ascii": _COMMON | {"pattern", "terminator", "max_line", "strip", "format"},
@@ -436,6 +443,11 @@ def load_frame_spec(table: dict[str, Any], source: str, model: str | None = None
 
     frequency = reader.number("frequency", positive=True)
     poll_interval = reader.number("poll_interval", positive=True)
+    read_interval = reader.number("read_interval")
+    if read_interval is not None and read_interval > MAX_READ_INTERVAL:
+        raise reader.fail(
+            "read_interval", f"{read_interval} s is more than {MAX_READ_INTERVAL} s between reads"
+        )
     init_value = table.get("init", [])
     if not isinstance(init_value, list):
         raise reader.fail("init", "expected a list of commands")
@@ -459,6 +471,7 @@ def load_frame_spec(table: dict[str, Any], source: str, model: str | None = None
         init=init,
         poll=poll,
         poll_interval=poll_interval,
+        read_interval=read_interval,
         invalid_values=reader.int_list("invalid_values", 0, big),
         invalid_at_or_above=reader.integer("invalid_at_or_above", 0, big),
         invalid_at_or_below=reader.integer("invalid_at_or_below", 0, big),

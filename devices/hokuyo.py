@@ -18,7 +18,13 @@ works whatever state the unit is in (scip.md sections 9.1, 9.7):
    switch (or none) falls back to SCIP 1.1: ``V`` then ``G`` polling;
 3. optional ``RS`` (setting ``reset``), then ``VV``, ``PP``, ``II``; scan
    parameters come from PP, the built-in model table only when PP fails;
-4. ``MD``/``ME`` count 00 (mode ``stream``), or ``BM`` then ``GD``/``GE``
+4. clock calibration (setting ``calibrate``, on by default; SCIP 2.0 only):
+   ``TM0``, ``TM_SAMPLES`` x ``TM1`` (each sent when the previous one is
+   answered), ``TM2``. A refused TM0 still tries TM1 (UST and UTM-30LX-EW
+   answer it outside adjust mode, and then no TM2 is sent); a refused TM1 or
+   any timeout (one send each, no retries) ends it with one warning and the
+   scans start as they would have without;
+5. ``MD``/``ME`` count 00 (mode ``stream``), or ``BM`` then ``GD``/``GE``
    one scan at a time (mode ``poll``; an unanswered or damaged reply is
    asked for again, after ~4 revolutions at most, without ever giving up:
    a stalled device is for the session runner's watchdog to judge, as with
@@ -33,7 +39,10 @@ and times (what makes a replay of a capture give the live run's frames):
 ``DeviceFrame`` per scan reply (GD/GS/GE, MD/MS/ME stream message, SCIP
 1.1 G), preceded, when no PP was seen, by a ``SensorSpec`` from the SCIP
 1.1 ``V`` FIRM line or else the model table (setting ``model``, else the
-VV/V product name); ``Rejected``
+VV/V product name); ``ClockSample`` per TM1 answer, paired first in first
+out with the send times of TM1 requests that the runner reports through
+``sent(data, t)`` (live: the write time it records in its capture; replay:
+that recorded time), so a replay pairs them as the live run did; ``Rejected``
 per bad reply (parser reasons ``checksum``/``malformed``/``length``/
 ``garbage``/``overflow``; ``status`` for a scan that did not come because of
 laser-off / hardware / unstable statuses; ``pp`` for a PP reply that lacks
@@ -53,10 +62,12 @@ when the sequence cannot complete, ``Stopped`` on the QT echo after
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 
 from ranger_driver.devices.adapter import Adapter
 from ranger_driver.devices.events import (
+    ClockSample,
     DeviceFailure,
     DeviceFrame,
     DeviceInfo,
@@ -97,6 +108,8 @@ ATTEMPTS = 3  # sends of one command before giving up on it
 # plus 38400); over USB or TCP the rate is irrelevant and the first try answers.
 HUNT_RATES = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
 HUNT_TIMEOUT = 0.35  # s for QT at a hunted rate (one send: a unit answers within a revolution)
+TM_SAMPLES = 16  # TM1 round trips of the start-up clock calibration
+TM1_TIMEOUT = 0.3  # s for one TM1 answer (in adjust mode a unit answers within ~1 ms)
 HEALTHY_STAT = (
     "Sensor works well",
     "Stable 000 no error",
@@ -136,6 +149,7 @@ class HokuyoSettings:
     reset: bool = False
     baud: int | None = None
     hunt: bool = True
+    calibrate: bool = True
 
 
 def _setting(settings: dict, key: str, kinds: tuple[type, ...], default):
@@ -163,6 +177,7 @@ def parse_settings(settings: dict) -> HokuyoSettings:
         reset=_setting(settings, "reset", (bool,), False),
         baud=_setting(settings, "baud", (int,), None),
         hunt=_setting(settings, "hunt", (bool,), True),
+        calibrate=_setting(settings, "calibrate", (bool,), True),
     )
     if not 1 <= s.cluster <= 99:
         raise ValueError(f"hokuyo setting 'cluster': expected 1..99, got {s.cluster}")
@@ -235,6 +250,12 @@ class HokuyoAdapter(Adapter):
         self._rate_index = 0
         self.wanted_baud: int | None = None
         self._hunt_reported = False
+        # TM calibration: send times of TM1 requests not answered yet (both modes), TM1
+        # answers of the burst, whether TM0 put the unit into adjust mode (live)
+        self._tm1_sent: deque[float] = deque()
+        self._tm_answers = 0
+        self._tm_adjust = False
+        self._tm0_status = ""
 
     # --- Adapter interface ---------------------------------------------------------------
     @property
@@ -282,6 +303,18 @@ class HokuyoAdapter(Adapter):
             return min(self._last_rx + DRAIN_QUIET, self._drain_start + DRAIN_MAX)
         return self._deadline
 
+    def sent(self, data: bytes, t: float) -> None:
+        """Note when TM1 requests left, to pair each TM1 answer with its request.
+
+        A TM0 or TM2 ends a burst: an answer still outstanding is not paired (it would be
+        paired with a later request, whose send time is no bound on it).
+        """
+        for line in data.replace(b"\r", b"\n").split(b"\n"):
+            if line.startswith(b"TM1"):
+                self._tm1_sent.append(t)
+            elif line.startswith((b"TM0", b"TM2")):
+                self._tm1_sent.clear()
+
     def stop(self, now: float) -> None:
         if self.passive:
             if self._phase != "stopped":
@@ -314,6 +347,8 @@ class HokuyoAdapter(Adapter):
                 self._emit(Rejected("status", f"G status {ev.status}", ev.offset))
             elif not ev.scip1 and is_soft(ev.command, ev.status):
                 self._emit(DeviceWarning(describe(ev.command, ev.status)))
+            if ev.command == "TM" and not ev.scip1 and ev.params.startswith("1"):
+                self._on_tm1(ev, now)
             if self.passive and ev.command == "QT" and self._frames and self._phase != "stopped":
                 self._phase = "stopped"
                 self._emit(Stopped())
@@ -340,6 +375,15 @@ class HokuyoAdapter(Adapter):
                 return
             self._pp = pp
             self._emit_spec(self._make_spec(pp, "PP"))
+
+    def _on_tm1(self, ev: Reply, now: float) -> None:
+        # FIFO: a TM1 answer belongs to the oldest request not answered yet; paired with an
+        # older one after a lost answer it is still bounded (only more loosely)
+        if not self._tm1_sent:
+            return
+        t_sent = self._tm1_sent.popleft()
+        if is_ok(ev.status) and ev.timestamp is not None and t_sent <= now:
+            self._emit(ClockSample(ev.timestamp, t_sent, now))
 
     def _make_spec(self, pp: PPInfo, source: str) -> SensorSpec:
         name = _short_model(pp.model) or _short_model(
@@ -474,6 +518,21 @@ class HokuyoAdapter(Adapter):
             self._after_pp(now)
         elif phase == "ii":
             self._emit(DeviceWarning("no reply to II; going on"))
+            self._calibrate(now)
+        elif phase == "cal0":
+            # the answer may be what was lost: leave adjust mode in case the unit entered it
+            self._emit(DeviceWarning("no reply to TM0: no clock calibration"))
+            self._tm_command(2, "cal2", now)
+        elif phase == "cal1":
+            self._emit(
+                DeviceWarning(
+                    f"no reply to TM1 within {self._wait:.3g} s: clock calibration "
+                    + ("stopped" if self._tm_answers else "skipped")
+                )
+            )
+            self._calibrated(now)
+        elif phase == "cal2":
+            self._emit(DeviceWarning("no reply to TM2; going on"))
             self._begin(now)
         elif phase in ("ack", "bm", "l1"):
             self._fail(f"no reply to {self._expect}: the scanner does not answer scan requests")
@@ -549,7 +608,9 @@ class HokuyoAdapter(Adapter):
                 stat = parse_ii(ev.fields).status
                 if stat and not any(stat.startswith(h) for h in HEALTHY_STAT):
                     self._emit(DeviceWarning(f"II reports STAT {stat!r}"))
-            self._begin(now)
+            self._calibrate(now)
+        elif phase in ("cal0", "cal1", "cal2"):
+            self._step_calibration(ev, now)
         elif phase == "bm":
             if is_ok(status) or is_soft("BM", status):
                 self._poll(now)
@@ -589,6 +650,57 @@ class HokuyoAdapter(Adapter):
                 return
             self._emit(DeviceWarning("no usable PP reply; using the built-in model table"))
         self._command(cmd_simple("II"), "II", "ii", now)
+
+    # --- TM calibration (live): TM0, TM_SAMPLES x TM1, TM2 ------------------------------------
+    def _tm_command(self, code: int, phase: str, now: float) -> None:
+        timeout = min(self.settings.timeout, TM1_TIMEOUT) if code == 1 else None
+        self._command(cmd_tm(code), "TM", phase, now, timeout)
+        self._attempts = ATTEMPTS  # one send: calibration is optional, never worth a retry
+
+    def _calibrate(self, now: float) -> None:
+        """Measure the device clock against host time before scanning (setting ``calibrate``).
+
+        Each TM1 answer becomes a ``ClockSample`` (paired in ``_on_tm1``, in passive mode
+        too). A refused TM0 still tries TM1 (UST and UTM-30LX-EW answer it outside adjust
+        mode); whatever fails, one warning and the scans start as they would without.
+        """
+        if not self.settings.calibrate:
+            self._begin(now)
+            return
+        self._tm_answers = 0
+        self._tm_adjust = False
+        self._tm0_status = ""
+        self._tm_command(0, "cal0", now)
+
+    def _step_calibration(self, ev: Reply | InfoReply, now: float) -> None:
+        params = getattr(ev, "params", "")
+        status = ev.status
+        if self._phase == "cal0" and params.startswith("0"):
+            # 02: already in adjust mode, as good as entering it
+            self._tm_adjust = is_ok(status) or status == "02"
+            if not self._tm_adjust:
+                self._tm0_status = status
+            self._tm_command(1, "cal1", now)
+        elif self._phase == "cal1" and params.startswith("1"):
+            if is_ok(status) and isinstance(ev, Reply) and ev.timestamp is not None:
+                self._tm_answers += 1
+                if self._tm_answers < TM_SAMPLES:
+                    self._tm_command(1, "cal1", now)
+                    return
+            elif not self._tm_answers:
+                refused = describe("TM", status)
+                if self._tm0_status:
+                    refused = f"{describe('TM', self._tm0_status)}, then {refused}"
+                self._emit(DeviceWarning(f"no clock calibration: {refused}"))
+            self._calibrated(now)
+        elif self._phase == "cal2" and params.startswith("2"):
+            self._begin(now)
+
+    def _calibrated(self, now: float) -> None:
+        if self._tm_adjust:
+            self._tm_command(2, "cal2", now)
+        else:
+            self._begin(now)
 
     def _window(self) -> tuple[int, int] | None:
         params = self.scan_params
@@ -678,6 +790,7 @@ def create(settings: dict, *, passive: bool) -> HokuyoAdapter:
     """Build the adapter. Keys (all optional): ``model`` (fallback table name), ``intensities``
     (bool), ``min_angle``/``max_angle`` (radians; None = whole AMIN..AMAX), ``cluster``
     (1..99, default 1), ``skip`` (0..9, default 0), ``mode`` (``stream`` MD/ME, default, or
-    ``poll`` GD/GE), ``timeout`` (s per reply, default 1.0), ``reset`` (send RS while opening).
+    ``poll`` GD/GE), ``timeout`` (s per reply, default 1.0), ``reset`` (send RS while opening),
+    ``calibrate`` (TM clock calibration before scanning, default True).
     Other keys are ignored; a bad value raises ValueError naming the key."""
     return HokuyoAdapter(parse_settings(settings), passive=passive)

@@ -15,11 +15,28 @@ number...) is reported as raw value 0. ``SensorSpec.min_value`` is always at
 least 1, so the assembler's invalid-value policy sees every marker as below
 range. ``RangefinderAdapter.invalid_counts`` says which marker it was.
 Readings above ``max_value`` that are not markers are passed on unchanged.
+
+Batched reads: a fast streaming sensor (``AUTO_BATCH_HZ`` or more, not polled)
+sets ``read_interval`` (``AUTO_READ_INTERVAL`` unless the frame description
+says otherwise), and the live session then reads only that often: one
+wake-up per batch of frames instead of one per frame, which is what keeps a
+250 Hz sensor's cost low. The frames of a batch all arrived by the read
+time ``now``, one frame period apart; the last one arrived within the period
+before ``now`` (the next one had not arrived yet). So frame ``i`` of ``n`` is
+stamped ``now - P/2 - (n - 1 - i) * P``, ``P`` the period measured over the
+last ``PERIOD_WINDOW`` seconds of reads (frames received / time), until then
+the description's ``frequency``: within half a period of its arrival, and
+never before the stamp of the frame before it (the read after a sensor
+stops sending is the exception: its frames may be older than a period).
+Live and replay compute this
+from the same chunks and times, so they agree. With ``read_interval = 0``
+every frame is stamped with the time of the read that brought it.
 """
 
 from __future__ import annotations
 
 import tomllib
+from collections import deque
 from importlib import resources
 from typing import Any
 
@@ -52,6 +69,13 @@ __all__ = [
 ]
 
 PRESET_PACKAGE = "ranger_driver.devices.presets"
+
+#: streaming sensors at least this fast have their live reads batched by default
+AUTO_BATCH_HZ = 20.0
+#: the default time between live reads for those (s)
+AUTO_READ_INTERVAL = 0.1
+#: reads over which the frame period is measured (s)
+PERIOD_WINDOW = 2.0
 
 
 def list_presets() -> list[str]:
@@ -126,6 +150,14 @@ class RangefinderAdapter(Adapter):
         self._next_poll: float | None = None
         self._state = "opening"
         self._has_strength = spec.has_strength
+        if spec.read_interval is not None:
+            self.read_interval = spec.read_interval
+        elif spec.poll is None and (spec.frequency or 0.0) >= AUTO_BATCH_HZ:
+            self.read_interval = AUTO_READ_INTERVAL
+        else:
+            self.read_interval = 0.0
+        self._reads: deque[tuple[float, int]] = deque()  # (read time, frames so far)
+        self._last_stamp: float | None = None
         #: frames decoded, and counts of invalid markers by reason / rejects by reason
         self.frames = 0
         self.invalid_counts: dict[str, int] = {}
@@ -181,15 +213,53 @@ class RangefinderAdapter(Adapter):
     def tick(self, now: float) -> None:
         self._poll(now)
 
+    def next_deadline(self) -> float | None:
+        """When ``tick`` has a poll to send (None: streaming, only data matters)."""
+        if self.spec.poll is None or self._state != "streaming":
+            return None
+        return self._next_poll
+
     def stop(self, now: float) -> None:
         self._state = "stopped"
         self._emit(Stopped())
+
+    def frame_period(self, now: float, frames: int) -> float:
+        """Seconds between frames: measured over the reads of the last ``PERIOD_WINDOW``
+        seconds (including this one, at ``now`` with ``frames`` new frames), else the
+        description's ``frequency``, else the read interval shared by the frames."""
+        total = self.frames + frames
+        reads = self._reads
+        reads.append((now, total))
+        while len(reads) > 2 and now - reads[1][0] >= PERIOD_WINDOW:
+            reads.popleft()
+        t0, f0 = reads[0]
+        if now - t0 >= 0.25 * PERIOD_WINDOW and total > f0:
+            return (now - t0) / (total - f0)
+        if self.spec.frequency:
+            return 1.0 / self.spec.frequency
+        return self.read_interval / max(frames, 1)
+
+    def _arrivals(self, n: int, now: float) -> list[float]:
+        """Arrival estimates of a read's ``n`` frames (see the module docstring)."""
+        if not self.read_interval:
+            return [now] * n
+        period = self.frame_period(now, n)
+        end = now - 0.5 * period
+        prev = self._last_stamp
+        if prev is not None:
+            end = max(end, prev)
+            # fewer periods fit since the last stamp than frames came (a burst, a slower
+            # sensor than measured): share the time there is
+            period = min(period, (end - prev) / n)
+        self._last_stamp = end
+        return [end - (n - 1 - i) * period for i in range(n)]
 
     def _deliver(self, batch: Batch, now: float) -> None:
         values, strengths, offsets, rejects = batch
         for r in rejects:
             self.reject_counts[r.reason] = self.reject_counts.get(r.reason, 0) + 1
         spec, emit, has_strength = self.spec, self._events.append, self._has_strength
+        arrivals = self._arrivals(len(values), now) if values else ()
         ri = 0
         for i, raw in enumerate(values):
             # Keep stream order between frames and rejections.
@@ -204,7 +274,7 @@ class RangefinderAdapter(Adapter):
                 DeviceFrame(
                     values=np.array([value], dtype=np.int64),
                     intensities=np.array([strength], dtype=np.int64) if has_strength else None,
-                    arrival=now,
+                    arrival=arrivals[i],
                 )
             )
         self.frames += len(values)

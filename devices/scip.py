@@ -494,9 +494,21 @@ class ScipParser:
     def feed(self, data: bytes) -> list[ReplyEvent]:
         """Add bytes; return the events of every reply completed by them, oldest first."""
         out: list[ReplyEvent] = []
-        if self._buf:
-            self._buf += data
-            buf: bytes | bytearray = self._buf
+        pending = self._buf
+        # Live, a reply comes in several reads. Every event needs an empty line (LF LF) to
+        # end its block, or a block past MAX_BLOCK: with neither in the new bytes, there is
+        # nothing to parse yet, so keep them without looking further.
+        if (
+            len(pending) + len(data) <= MAX_BLOCK
+            and data.find(b"\n\n") < 0
+            and not (pending and pending[-1] == 10 and data[:1] == b"\n")
+        ):
+            pending += data
+            self._searched = max(len(pending) - 1, 0)
+            return out
+        if pending:
+            pending += data
+            buf: bytes | bytearray = pending
         else:  # nothing pending (the usual case): parse the caller's bytes without a copy
             buf = data if type(data) is bytes else bytes(data)
         n = len(buf)

@@ -1,7 +1,16 @@
 """The scan assembler shared by every adapter: device frames in, scans and their configuration out.
 
 It is the one place that knows about units, angles, cropping, mounting
-(``invert``), the invalid-value policy, geometry and timestamps. Adapters
+(``invert``), the invalid-value policy, geometry and timestamps.
+
+Timestamps (mode ``device``): the host wall time of the scan's first returned step. The
+device clock filter maps the device timestamp (step 0) to its earliest possible arrival;
+the assembler adds the first step's offset in the revolution and subtracts the least
+latency from step 0 to arrival: ``AssemblySettings.latency`` if set, else the one the TM
+calibration measured (``DeviceClock.path_latency``, fed by ``ClockSample`` events through
+:meth:`ScanAssembler.add_clock_sample`; kept across the filter's re-anchoring, since it
+belongs to the path, not to the clock epoch), else the time the device needs to finish the
+revolution (the stamp then lies later than the scan by the path's own floor). Adapters
 stay in device units (mm, step indices, raw clocks); the writer only sees
 metres, radians and seconds.
 
@@ -27,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ranger_driver.clock import DeviceClock, step_time_offset
-from ranger_driver.devices.events import DeviceFrame, SensorSpec
+from ranger_driver.devices.events import ClockSample, DeviceFrame, SensorSpec
 from ranger_driver.model import Geometry, RangerConfig, Scan
 
 INVALID_POLICIES = ("raw", "zero", "max", "last-valid")
@@ -48,7 +57,9 @@ class AssemblySettings:
     max_range: float | None = None
     frequency: float | None = None
     #: seconds from the device timestamp's event to the earliest possible arrival; None = the
-    #: time the device needs to finish the revolution (it sends a scan only once step D is done)
+    #: latency measured by TM calibration (``DeviceClock.path_latency``) when there is one,
+    #: else the time the device needs to finish the revolution (it sends a scan only once
+    #: step D is done)
     latency: float | None = None
 
     def __post_init__(self) -> None:
@@ -113,6 +124,7 @@ class ScanAssembler:
         self.config_version = 0
         self._layout: tuple[int, int, int, int] | None = None
         self._seq = 0
+        self._mm_unit = 0.001  # the last unit found to count whole millimetres
         self._device_origin: tuple[int, float] | None = None
 
     @property
@@ -166,12 +178,32 @@ class ScanAssembler:
         spec = self.spec
         t = self.clock.update(frame.device_time, frame.arrival)
         latency = self.settings.latency
+        if latency is None:
+            # measured by TM calibration: the path's whole minimum latency from the device
+            # timestamp's event (step 0) to the arrival, kept across re-anchoring
+            latency = self.clock.path_latency
         if spec.steps_per_rev and spec.scan_rate > 0:
             if latency is None:
                 step_d = int(spec.extra.get("step_d", spec.last_step))
                 latency = step_time_offset(step_d + 1, spec.steps_per_rev, spec.scan_rate)
             t += step_time_offset(frame.first_step, spec.steps_per_rev, spec.scan_rate)
         return t - (latency or 0.0)
+
+    def add_clock_sample(self, sample: ClockSample) -> None:
+        """A device clock reading bounded by host send and receive times (Hokuyo TM1).
+
+        Fed to the device clock's calibration (:meth:`DeviceClock.add_calibration`); in device
+        mode with ``latency`` None the stamps then use the latency it measures. Ignored in
+        host mode and for a sample the clock rejects (a receive time before the send time).
+        """
+        if self.settings.timestamps != "device":
+            return
+        if self.clock is None:
+            self.clock = self._clock_factory()
+        try:
+            self.clock.add_calibration(sample.device_time, sample.t_sent, sample.t_received)
+        except ValueError:
+            pass  # not a usable sample (out of range, times out of order): no calibration
 
     def assemble(self, frame: DeviceFrame) -> Scan:
         """One frame -> one Scan (ranges in metres, policy applied, inverted if mounted so)."""
@@ -184,31 +216,90 @@ class ScanAssembler:
             self._layout = layout
             self.config = self._make_config(frame, raw.size)
             self.config_version += 1
-        ranges = self._apply_policy(raw)
+        if raw.size == 1:
+            return self._assemble_one(frame, int(raw[0]))
+        mm = self._exact_mm(raw)
+        ranges = mm / 1000.0 if mm is not None else self._apply_policy(raw)
         intens = frame.intensities
+        counts = intens if type(intens) is np.ndarray and intens.dtype == np.int64 else None
         if self.settings.invert:
             ranges = ranges[::-1]
             intens = intens[::-1] if intens is not None else None
-        if ranges is frame.values or not ranges.flags.c_contiguous:
-            ranges = np.array(ranges, dtype=np.float64)  # not ours to freeze / not compact
+            mm = mm[::-1] if mm is not None else None
+            counts = counts[::-1] if counts is not None else None
+        if not ranges.flags.c_contiguous:
+            ranges = np.array(ranges, dtype=np.float64)  # compact, and ours to freeze
         if intens is not None:
             # always a new array: the frame's own stays as the adapter made it
             intens = np.array(intens, dtype=np.float64).reshape(-1)
         scan = Scan._from_owned(
-            self._timestamp(frame), ranges, intens, frame.device_time, self._seq
+            self._timestamp(frame),
+            ranges,
+            intens,
+            frame.device_time,
+            self._seq,
+            None if mm is None and counts is None else (mm, counts),
         )
         self._seq += 1
         return scan
 
-    def _apply_policy(self, raw: np.ndarray) -> np.ndarray:
+    def _assemble_one(self, frame: DeviceFrame, raw: int) -> Scan:
+        """A single-beam frame: the array path's arithmetic (``to_metres``, the policy) on one
+        Python float, which gives the same double; a dozen numpy calls would cost more than
+        everything else a 250 Hz rangefinder's frame needs."""
         spec = self.spec
-        ranges = to_metres(raw, spec.unit)
+        unit = spec.unit
+        per_metre = round(1.0 / unit) if unit > 0 else 0
+        if per_metre and abs(1.0 / unit - per_metre) < 1e-9:
+            metres = raw / float(per_metre)
+        else:
+            metres = raw * unit
+        policy = self.settings.invalid
+        if policy != "raw" and raw < spec.min_value:
+            # "last-valid" has no valid value in a one-value scan to take: 0, as fill_invalid
+            metres = self.config.max_range if policy == "max" else 0.0
+        intens = frame.intensities
+        if intens is not None:
+            intens = np.array(intens, dtype=np.float64).reshape(-1)
+        scan = Scan._from_owned(
+            self._timestamp(frame),
+            np.array([metres], dtype=np.float64),
+            intens,
+            frame.device_time,
+            self._seq,
+        )
+        self._seq += 1
+        return scan
+
+    def _exact_mm(self, raw: np.ndarray) -> np.ndarray | None:
+        """The policy applied to whole millimetres (kept as ``Scan.exact`` so the writer can
+        format them without rounding); None unless the device counts in mm and the policy
+        yields whole millimetres (``max`` with a max_range that is not)."""
+        spec = self.spec
+        if spec.unit != self._mm_unit:
+            # the same test as to_metres: then raw / 1000 is what it computes
+            if not (spec.unit > 0 and abs(1.0 / spec.unit - 1000.0) < 1e-9):
+                return None
+            self._mm_unit = spec.unit
+        top = None
+        if self.settings.invalid == "max":
+            top = round(self.config.max_range * 1000.0)
+            if top / 1000.0 != self.config.max_range:
+                return None
+        return self._with_policy(raw, raw, top)
+
+    def _apply_policy(self, raw: np.ndarray) -> np.ndarray:
+        return self._with_policy(to_metres(raw, self.spec.unit), raw, self.config.max_range)
+
+    def _with_policy(self, values: np.ndarray, raw: np.ndarray, top: float | None) -> np.ndarray:
+        """``values`` (metres, or raw mm) with the invalid-value policy applied where ``raw``
+        is below the valid range; ``top`` is what ``max`` writes, in the values' unit."""
         policy = self.settings.invalid
         if policy == "raw":
-            return ranges
-        valid = raw >= spec.min_value
+            return values
+        valid = raw >= self.spec.min_value
         if policy == "zero":
-            return np.where(valid, ranges, 0.0)
+            return np.where(valid, values, 0)
         if policy == "max":
-            return np.where(valid, ranges, self.config.max_range)
-        return fill_invalid(ranges, valid)
+            return np.where(valid, values, top)
+        return fill_invalid(values, valid)

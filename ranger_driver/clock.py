@@ -16,7 +16,7 @@ and :meth:`DeviceClock.to_host` return
 transfer, OS). A passive filter cannot observe it - every arrival is at least ``L_min`` late and
 arrivals are all it sees - so it maps a device time to its *earliest possible arrival*.
 ``latency`` is a constant the caller sets to remove what it knows of ``L_min``: a measured value,
-the TM estimate :attr:`DeviceClock.calibrated_latency`, or for a Hokuyo at least the revolution
+the TM estimate :attr:`DeviceClock.path_latency`, or for a Hokuyo at least the revolution
 time from step 0 to the last measured step (a scan is only sent once complete):
 ``step_time_offset(last_step + 1, ares, rps)``.
 
@@ -83,8 +83,12 @@ passed in, nothing here reads a clock.
 TM calibration (optional): an adapter that runs TM0/TM1/TM2 may feed each TM1 answer to
 :meth:`DeviceClock.add_calibration` with the host times the request was sent and the answer
 received. Such samples bound the *true* host time of a device time: they map device times before
-the first scan, and once scans arrive give :attr:`DeviceClock.calibrated_latency`, an estimate of
-``L_min``. Without them nothing changes.
+the first scan, and once scans arrive give :attr:`DeviceClock.path_latency` (from the scans of
+the following seconds, measured against the burst directly) and
+:attr:`DeviceClock.calibrated_latency` (the envelope against the burst, current segment only),
+estimates of ``L_min``. ``L_min`` belongs to the path, not to the clock epoch:
+:attr:`DeviceClock.path_latency` is kept when the filter re-anchors. Without samples nothing
+changes; the filter never subtracts them by itself.
 """
 
 from __future__ import annotations
@@ -105,6 +109,10 @@ _RESIDUAL_MEDIANS = 15
 # Fewest per-segment-demeaned block minima and least sum of squares (s^2) for a drift fit.
 _MIN_FIT_BLOCKS = 3
 _MIN_FIT_SXX = 1.5
+# Device seconds the scans after calibration_skip must span to measure the latency alone.
+# path_latency is recomputed at most this often (device seconds)
+_PATH_REFRESH = 0.5
+_CAL_LATE_SPAN = 1.0
 # Blocks of the current segment from which its own lower hull gives the drift.
 _HULL_MIN_BLOCKS = 8
 # Arrivals later than this many thresholds, at the device's pace, are a step after
@@ -145,6 +153,7 @@ class _PhaseTracker:
 
     def __init__(self, window_ticks: float) -> None:
         self._window = window_ticks
+        self.window_ticks = window_ticks
         self.epoch = 0
         self._items: deque[tuple[int, int]] = deque()  # (k, x - x0)
         self.origin = 0
@@ -289,6 +298,9 @@ class DeviceClock:
     * ``max_gap``: longest gap across a counter wrap still taken as a wrap (else a reset).
     * ``max_backward``: largest backward counter step taken as jitter (else a reset).
     * ``phase_window``: device time over which the event line is fitted.
+    * ``calibration_skip`` / ``calibration_span``: the scans between these device times after
+      the latest TM burst measure :attr:`path_latency` (earlier ones only until later ones
+      come).
     """
 
     def __init__(
@@ -311,6 +323,8 @@ class DeviceClock:
         max_gap: float = 60.0,
         max_backward: float = 1.0,
         phase_window: float = 20.0,
+        calibration_skip: float = 2.0,
+        calibration_span: float = 10.0,
     ) -> None:
         self.tick = _check_positive("tick", tick)
         if not (isinstance(wrap_bits, int) and 2 <= wrap_bits <= 64):
@@ -398,6 +412,25 @@ class DeviceClock:
         self._thr = self._step_min  # "clearly" off the envelope; follows the latency spread
         # TM samples: (segment, device seconds incl. phase, midpoint, half round trip).
         self._cal: deque[tuple[int, float, float, float]] = deque(maxlen=_MAX_CALIBRATION)
+        self._cal_span = _check_positive("calibration_span", calibration_span)
+        self._cal_skip = float(calibration_skip)
+        if not 0.0 <= self._cal_skip < self._cal_span:
+            raise ValueError(
+                f"calibration_skip must be in [0, calibration_span), got {calibration_skip}"
+            )
+        self._path_latency: float | None = None
+        # the latest TM burst: (ticks read, sent, received), and the device resets before it
+        self._burst: list[tuple[int, float, float]] = []
+        self._burst_resets = 0
+        # scans within calibration_span after it: [ticks, phase key, arrival, device s after
+        # the burst, sub-tick phase last estimated]
+        self._cal_scans: list[list] = []
+        self._path_inputs: tuple | None = None  # what path_latency was last computed from
+        # device time (s) before which it is not computed again: the drift and phase estimates
+        # move a little with every scan, and each computation walks every recorded scan
+        self._path_next = -math.inf
+        self._last_key: tuple | None = None
+        self._arrival = 0.0
 
     # ---------------------------------------------------------------- reporting
 
@@ -496,6 +529,27 @@ class DeviceClock:
             self._envelope(t) - mid for _, t, mid, half in usable if half <= 1.5 * narrowest + 1e-4
         )
         return diffs[len(diffs) // 2]
+
+    @property
+    def path_latency(self) -> float | None:
+        """``L_min`` measured by the latest TM burst; None before the burst has met a scan.
+
+        The least delay, over the scans from ``calibration_skip`` to ``calibration_span``
+        device seconds after the burst, from a scan's device time to its arrival, the device
+        times mapped to true host time by the burst (:meth:`_burst_zero`) and the current
+        drift estimate. It does not go through the envelope: extrapolating the envelope back
+        to the burst would carry the whole drift error of that distance into it (early drift
+        estimates are tens of ppm off). It is recomputed as the drift and the sub-tick phase
+        estimates change, from the same scans.
+
+        The latency floor is a property of the path (device, link, host), not of the clock
+        epoch, so the value outlives the segment it was measured in: after a host clock step
+        (or a device reset) the re-anchored envelope still lies ``L_min`` above the true
+        times. A later burst (a restarted stream) measures it afresh. Pure bookkeeping:
+        :attr:`latency` is not changed; :attr:`calibrated_latency` is the envelope-based
+        estimate of the current segment.
+        """
+        return self._path_latency
 
     # ---------------------------------------------------------------- counter
 
@@ -830,6 +884,104 @@ class DeviceClock:
         timestamp arrived. Raises ValueError for a non-integer or out-of-range timestamp and for a
         non-finite or implausible arrival time; never for any other input.
         """
+        host = self._update(raw_device_time, arrival)
+        self._follow_calibration()
+        return host
+
+    def _follow_calibration(self) -> None:
+        """Record the scans after the latest TM burst and keep :attr:`path_latency` current."""
+        burst = self._burst
+        if not burst or self._resets != self._burst_resets:
+            return  # no calibration, or the counter was renumbered since: the value stands
+        since = self._last_t - burst[-1][0] * self.tick
+        if 0.0 <= since <= self._cal_span:
+            self._cal_scans.append([self._last_x, self._last_key, self._arrival, since, None])
+        if not self._cal_scans:
+            return
+        phase = self._phase
+        model = None if phase is None else (phase.epoch, phase.model)
+        inputs = (self._s, model, len(self._cal_scans), self.tick_phase)
+        if inputs == self._path_inputs or self._last_t < self._path_next:
+            return
+        self._path_inputs = inputs
+        self._path_next = self._last_t + _PATH_REFRESH
+        self._path_latency = self._measure_path_latency()
+
+    def _burst_zero(self, rate: float) -> float:
+        """Host time of unwrapped device time 0 by the latest TM burst, at ``rate``.
+
+        Each answer says the clock read ``x`` at some instant between request and answer.
+        A unit handles TM1 on its 1 ms tick (a UXM-30LX-E answers in 0.9-1.0 ms, scip.md
+        section 5.7), when its counter has just become ``x``: then the zero lies in
+        ``[sent - rate*x*tick, received - rate*x*tick]``, and the answers together bound it
+        from both sides (the quickest requests from below, the quickest answers from above);
+        the middle of what they leave is the estimate. A unit that reads its clock anywhere
+        in the tick contradicts that sooner or later; then the reading is only known to lie
+        within tick ``x`` (a bound one tick lower) and the middle of those bounds is taken.
+        Should even they contradict each other (a drift far off the estimate, a misread),
+        the median of the midpoints of the narrowest round trips, read half a tick into
+        ``x``, is used.
+        """
+        tick = self.tick
+        hi = min(received - rate * x * tick for x, _, received in self._burst)
+        lo = max(sent - rate * x * tick for x, sent, _ in self._burst)
+        if lo <= hi:
+            return 0.5 * (lo + hi)
+        lo -= rate * tick
+        if lo <= hi:
+            return 0.5 * (lo + hi)
+        narrowest = min(received - sent for _, sent, received in self._burst)
+        zeros = sorted(
+            0.5 * (sent + received) - rate * (x + 0.5) * tick
+            for x, sent, received in self._burst
+            if received - sent <= 1.5 * narrowest + 2e-4
+        )
+        return zeros[len(zeros) // 2]
+
+    def _measure_path_latency(self) -> float | None:
+        """The least delay from a scan's device time to its arrival, after the latest burst.
+
+        Each recorded scan's arrival less the true host time of its device time: the burst's
+        zero (:meth:`_burst_zero`) plus the device time at the current drift estimate. The
+        scans lie within ``calibration_span`` of the burst, so once the drift is known (a few
+        ppm, after some 20-30 s) what is left of its error costs little; earlier estimates
+        are tens of ppm off and the value moves with them. (A support line through the points
+        would take the drift error out as well, but extrapolated back to the burst it tilts
+        with every change of the host's own speed in those seconds, which is worse.) Device
+        times get the sub-tick phase model of their own time, as the envelope's points do;
+        the scans of the first ``calibration_skip`` seconds count only while there are too
+        few later ones: a host that has just started the run is slower than it will be.
+        """
+        rate = 1.0 + self._s
+        zero = self._burst_zero(rate)
+        phase = self._phase
+        # the phase model of the scans' own time: once past, extrapolating it back would err
+        refresh = phase is not None and self._last_t - self._burst[-1][0] * self.tick <= (
+            phase.window_ticks * self.tick
+        )
+        scans = self._cal_scans
+        for point in scans:
+            x, key, arrival, since, psi = point
+            if refresh and key is not None and key[0] == phase.epoch:
+                fitted = phase.phase(key[1], key[2])
+                if fitted is not None:
+                    point[4] = fitted
+        # A scan without an estimated phase may be off by half a tick either way, and the
+        # least of many such would be off by all of it: they count only if no scan has one.
+        if any(p[4] is not None for p in scans):
+            scans = [p for p in scans if p[4] is not None]
+        late: list[tuple[float, float]] = []
+        early: list[tuple[float, float]] = []
+        for x, _, arrival, since, psi in scans:
+            te = (x + (self.tick_phase if psi is None else psi)) * self.tick
+            (late if since >= self._cal_skip else early).append((since, arrival - zero - rate * te))
+        points = late if late and late[-1][0] - late[0][0] >= _CAL_LATE_SPAN else early + late
+        if not points:
+            return None
+        value = min(y for _, y in points)
+        return value if math.isfinite(value) else None
+
+    def _update(self, raw_device_time: int, arrival: float) -> float:
         raw = self._check_raw(raw_device_time)
         arrival = self._check_arrival(arrival)
         x, _ = self._unwrap_commit(raw)
@@ -845,6 +997,7 @@ class DeviceClock:
             key = (self._phase.epoch, k, x)
             psi = self._phase.phase(k, x)
         self._cur_phase = psi
+        self._last_key, self._arrival = key, arrival
         # Untracked points are stored at the start of their tick, the phase added on output, so
         # that they only ever lie above the envelope of tracked points (which sit at their
         # events): mixed in a window, the tracked points set the envelope.
@@ -989,5 +1142,14 @@ class DeviceClock:
         x, _ = self._unwrap_commit(raw)
         t = x * self.tick
         mid = 0.5 * (t_sent + t_received)
+        if self._cal_scans or self._resets != self._burst_resets:
+            # the first answer of a new burst (scans came since the last one, or the device
+            # clock was reset): measure after it afresh
+            self._burst.clear()
+            self._cal_scans.clear()
+            self._path_inputs = None
+            self._path_next = -math.inf
+        self._burst_resets = self._resets
+        self._burst.append((x, t_sent, t_received))
         # A TM1 answer is not tied to any mirror position: its phase within the tick is unknown.
         self._cal.append((self._seg, t + 0.5 * self.tick, mid, 0.5 * (t_received - t_sent)))

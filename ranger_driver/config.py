@@ -3,7 +3,8 @@
 Sections and keys (flags override the file; unknown keys and wrong types are
 errors naming the key, e.g. ``scan.cluster: expected an integer, got "two"``):
 
-    [device]   url, adapter ("hokuyo"|"rangefinder"|"sick"), model, preset, baud, variant, units
+    [device]   url, adapter ("hokuyo"|"rangefinder"|"sick"), model, preset, baud, variant, units,
+               calibrate (Hokuyo TM clock calibration before scanning, default true)
     [scan]     min_angle, max_angle (radians), cluster, skip, intensities, invert,
                invalid ("raw"|"zero"|"max"|"last-valid"), timestamps ("device"|"host"),
                mode ("stream"|"poll"), min_range, max_range (metres), frequency (Hz)
@@ -87,6 +88,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "baud": _integer(300, 12_000_000),
         "variant": _string,
         "units": _choice(("mm", "cm")),
+        "calibrate": _boolean,
     },
     "scan": {
         "min_angle": _number,
@@ -157,6 +159,9 @@ class RunConfig:
         for key in ("min_range", "max_range"):
             if f"scan.{key}" in self.values:
                 settings[key] = self.values[f"scan.{key}"]
+        # a Hokuyo option (TM clock calibration); the other adapters have no such step
+        if "device.calibrate" in self.values and self.get("device.adapter", "hokuyo") == "hokuyo":
+            settings["calibrate"] = self.values["device.calibrate"]
         if self.rangefinder is not None:
             settings["rangefinder"] = self.rangefinder
         return settings

@@ -131,6 +131,21 @@ def format_values_naive(values: np.ndarray) -> bytes:
     return b"".join([b"%.3f " % v for v in np.asarray(values, dtype=np.float64).tolist()])
 
 
+# Up to this many values, formatting each in Python beats the table's dozen numpy calls
+# (a single-beam rangefinder's line has one).
+SMALL_LINE: Final = 8
+
+
+def format_values_small(values: np.ndarray) -> bytes:
+    """``'%.3f '`` per value, as the table formats them (a few values only); ValueError for
+    NaN or infinite values."""
+    items = values.tolist()
+    for i, v in enumerate(items):
+        if not math.isfinite(v):
+            raise ValueError(f"value {i} is {v!r}; log values must be finite")
+    return b"".join([b"%.3f " % v for v in items])
+
+
 def _format_with_table(values: np.ndarray, scale: float, table: np.ndarray) -> bytes:
     values = np.asarray(values, dtype=np.float64).reshape(-1)
     if values.size == 0:
@@ -167,6 +182,25 @@ def _format_with_table(values: np.ndarray, scale: float, table: np.ndarray) -> b
         start = i + 1
     chunks.append(gathered[start:].tobytes())
     return b"".join(chunks).translate(None, b"\0")
+
+
+def format_table_indexes(indexes: np.ndarray, table: np.ndarray) -> bytes | None:
+    """Entries ``indexes`` (int64, exact table keys: whole millimetres for ``MM_TABLE``,
+    integers for ``INT_TABLE``) joined; None when one is negative or past the table.
+
+    The live path's formatter: the assembler knows the integers a scan was made from, so
+    there is nothing to round or check but the range, and a woken process touches four
+    numpy routines per line instead of a dozen (each costs ~10 us with cold caches).
+    """
+    if indexes.size == 0:
+        return b""
+    # as uint64, negative values are huge: one max checks both ends
+    top = int(indexes.view(np.uint64).max())
+    if top > TABLE_MAX:
+        return None
+    if top <= _NARROW_MAX and table is MM_TABLE:
+        return _MM6_TABLE.take(indexes).tobytes()
+    return table.take(indexes).tobytes().translate(None, b"\0")
 
 
 def format_ranges(values: np.ndarray) -> bytes:

@@ -195,6 +195,8 @@ class LogWriter:
         # identity, not equality: Pose(-0.0) == Pose(0.0) but they print differently.
         self._tail: tuple[object, object, bytes] = (None, None, fmt.format_stamped_tail(None, None))
         self._header_rest: dict[tuple[int, ...], bytes] = {}
+        self._held: list[bytes] | None = None  # see hold()
+        self._held_lines = 0
         self._sink: _FdSink | _StreamSink = self._open(target, flush_lines)
         try:
             self._emit(fmt.HEADER, 0)
@@ -230,10 +232,31 @@ class LogWriter:
 
     # -- output -------------------------------------------------------------------------
 
+    def hold(self) -> None:
+        """Gather the lines of the writes that follow and hand them to the OS together, at
+        :meth:`release` (a batch of a fast sensor's scans: one write instead of one each)."""
+        if self._held is None:
+            self._held = []
+            self._held_lines = 0
+
+    def release(self) -> None:
+        """Write what was gathered since :meth:`hold` (whole lines, in one write)."""
+        held, self._held = self._held, None
+        if held:
+            self._emit(held, self._held_lines)
+
     def _emit(self, data: bytes | list[bytes], lines: int) -> None:
         """Hand whole lines (bytes, or a list of pieces that make them) to the sink."""
         if self._closed:
             raise LogWriteError(self.path, "write to a closed log writer")
+        held = self._held
+        if held is not None:
+            if type(data) is list:
+                held += data
+            else:
+                held.append(data)
+            self._held_lines += lines
+            return
         try:
             if type(data) is list:
                 self._sink.write_parts(data)
@@ -256,21 +279,35 @@ class LogWriter:
     def _header(self, timestamp: float, mtype: int, subtype: int) -> bytes:
         if not math.isfinite(timestamp):
             raise ValueError(f"timestamp must be finite, got {timestamp!r}")
+        return b"%014.3f" % timestamp + self._header_after_time(mtype, subtype)
+
+    def _header_after_time(self, mtype: int, subtype: int) -> bytes:
         # Only the time changes from line to line: the rest of the header is formatted once
         # per record type, the time alone as fmt.line_header formats it.
-        key = (self.host, self.robot, self.index, mtype, subtype)
-        rest = self._header_rest.get(key)
+        rest = self._header_rest.get((mtype, subtype))
         if rest is None:
-            rest = fmt.line_header(0.0, *key)
-            rest = self._header_rest[key] = rest[rest.index(b" ") :]
-        return b"%014.3f" % timestamp + rest
+            rest = fmt.line_header(0.0, self.host, self.robot, self.index, mtype, subtype)
+            rest = self._header_rest[(mtype, subtype)] = rest[rest.index(b" ") :]
+        return rest
 
     def _values_line(
-        self, timestamp: float, subtype: int, values: np.ndarray, intensities: bool
+        self,
+        timestamp: float,
+        subtype: int,
+        values: np.ndarray,
+        intensities: bool,
+        exact: np.ndarray | None = None,
     ) -> list[bytes]:
-        """A data line's pieces up to the values: header, count, values."""
+        """A data line's pieces up to the values: header, count, values (from ``exact``, the
+        integers they were made from, when given: see ``Scan.exact``)."""
         values = np.asarray(values, dtype=np.float64).reshape(-1)
-        body = fmt.format_intensities(values) if intensities else fmt.format_ranges(values)
+        body = None
+        if values.size <= fmt.SMALL_LINE:
+            body = fmt.format_values_small(values)
+        elif exact is not None and exact.dtype == np.int64 and exact.size == values.size:
+            body = fmt.format_table_indexes(exact, fmt.INT_TABLE if intensities else fmt.MM_TABLE)
+        if body is None:
+            body = fmt.format_intensities(values) if intensities else fmt.format_ranges(values)
         return [
             self._header(timestamp, fmt.TYPE_DATA, subtype),
             fmt.format_count(values.size),
@@ -335,9 +372,10 @@ class LogWriter:
         intensities: bool,
         geometry: Geometry | None,
         config: RangerConfig | None,
+        exact: np.ndarray | None = None,
     ) -> list[bytes]:
         subtype = fmt.DATA_INTNSSTAMPED if intensities else fmt.DATA_RANGESTAMPED
-        parts = self._values_line(timestamp, subtype, values, intensities)
+        parts = self._values_line(timestamp, subtype, values, intensities, exact)
         parts += (self._stamped_tail(geometry, config), b"\n")
         return parts
 
@@ -362,21 +400,54 @@ class LogWriter:
         (pieces, so the buffered sink copies each byte once instead of joining first)."""
         if records not in ("plain", "stamped", "both"):
             raise ValueError(f"records must be plain, stamped or both, got {records!r}")
+        if scan.ranges.size <= fmt.SMALL_LINE:
+            tail = self._stamped_tail(geometry, config) if records != "plain" else None
+            return self._small_scan_parts(scan, records, tail)
         t = scan.timestamp
         intens = scan.intensities
+        mm, counts = scan.exact or (None, None)
         parts: list[bytes] = []
         if records in ("plain", "both"):
-            parts += self._values_line(t, fmt.DATA_RANGE, scan.ranges, False)
+            parts += self._values_line(t, fmt.DATA_RANGE, scan.ranges, False, mm)
             parts.append(b"\n")
             if intens is not None:
-                parts += self._values_line(t, fmt.DATA_INTNS, intens, True)
+                parts += self._values_line(t, fmt.DATA_INTNS, intens, True, counts)
                 parts.append(b"\n")
         if records in ("stamped", "both"):
-            parts += self._stamped_line(t, scan.ranges, False, geometry, config)
+            parts += self._stamped_line(t, scan.ranges, False, geometry, config, mm)
             if intens is not None:
-                parts += self._stamped_line(t, intens, True, geometry, config)
+                parts += self._stamped_line(t, intens, True, geometry, config, counts)
         lines = (1 + (intens is not None)) * (2 if records == "both" else 1)
         return parts, lines
+
+    def _small_scan_parts(
+        self, scan: Scan, records: Records, stamped_tail: bytes | None
+    ) -> tuple[list[bytes], int]:
+        """``_scan_parts`` for a scan of a few values (a single-beam sensor's, hundreds a
+        second): the same lines, with the time formatted once and each line one piece;
+        ``stamped_tail`` is the geometry and config of 1:2/1:4 lines."""
+        t = scan.timestamp
+        if not math.isfinite(t):
+            raise ValueError(f"timestamp must be finite, got {t!r}")
+        stamp = b"%014.3f" % t
+        count = fmt.format_count(scan.ranges.size)
+        ranges = count + fmt.format_values_small(scan.ranges)
+        intens = None
+        if scan.intensities is not None:
+            intens = count + fmt.format_values_small(scan.intensities)
+        rest = self._header_after_time
+        data = fmt.TYPE_DATA
+        parts: list[bytes] = []
+        if records != "stamped":
+            parts.append(stamp + rest(data, fmt.DATA_RANGE) + ranges + b"\n")
+            if intens is not None:
+                parts.append(stamp + rest(data, fmt.DATA_INTNS) + intens + b"\n")
+        if stamped_tail is not None:
+            tail = stamped_tail + b"\n"
+            parts.append(stamp + rest(data, fmt.DATA_RANGESTAMPED) + ranges + tail)
+            if intens is not None:
+                parts.append(stamp + rest(data, fmt.DATA_INTNSSTAMPED) + intens + tail)
+        return parts, len(parts)
 
     def write_geometry(self, timestamp: float, geometry: Geometry) -> None:
         self._emit(self.format_geometry(timestamp, geometry), 1)
@@ -439,6 +510,7 @@ class LogWriter:
     def flush(self) -> None:
         if self._closed:
             return
+        self.release()
         try:
             self._sink.flush()
         except (OSError, ValueError) as exc:
@@ -450,6 +522,11 @@ class LogWriter:
         """Flush (and fsync when periodic fsync is on) and close; idempotent."""
         if self._closed:
             return
+        failed: LogWriteError | None = None
+        try:
+            self.release()
+        except LogWriteError as exc:
+            failed = exc  # reported once the file is closed
         self._closed = True
         try:
             if self._fsync_interval is not None:
@@ -460,6 +537,8 @@ class LogWriter:
             raise LogWriteError(
                 self.path, f"close failed: {exc}", getattr(exc, "errno", None)
             ) from exc
+        if failed is not None:
+            raise failed
 
     def __enter__(self) -> LogWriter:
         return self

@@ -93,6 +93,13 @@ class Scan:
     line carries); ``ranges`` are metres as float64; ``intensities`` are the
     device's own units (or None); ``device_timestamp`` is the device's raw
     clock value (ms for a Hokuyo) when it has one; ``seq`` counts scans from 0.
+
+    ``exact`` (set by the assembler only, never by the constructor) holds the
+    integers the values were made from when they are known exactly: ranges in
+    whole millimetres (``ranges == exact[0] / 1000``) and intensities as
+    integers (``intensities == exact[1]``), each a non-negative int64 array or
+    None. The log writer formats those through its tables without checking
+    the floats again; None means "format the floats".
     """
 
     timestamp: float
@@ -100,6 +107,9 @@ class Scan:
     intensities: np.ndarray | None = None
     device_timestamp: int | None = None
     seq: int = 0
+    exact: tuple[np.ndarray | None, np.ndarray | None] | None = field(
+        default=None, init=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ranges", _frozen_array(self.ranges, np.float64))
@@ -121,23 +131,32 @@ class Scan:
         intensities: np.ndarray | None,
         device_timestamp: int | None,
         seq: int,
+        exact: tuple[np.ndarray | None, np.ndarray | None] | None = None,
     ) -> Scan:
         """A Scan over arrays the caller made for it and hands over (the assembler's fresh
         float64 results): they are frozen in place instead of copied. Same checks and the
         same resulting Scan as the constructor; for per-scan hot paths only."""
-        owned = (ranges,) if intensities is None else (ranges, intensities)
-        if any(type(a) is not np.ndarray or a.dtype != np.float64 for a in owned):
+        f64 = np.float64
+        if type(ranges) is not np.ndarray or ranges.dtype != f64:
+            return cls(timestamp, ranges, intensities, device_timestamp, seq)
+        if intensities is not None and (
+            type(intensities) is not np.ndarray or intensities.dtype != f64
+        ):
             return cls(timestamp, ranges, intensities, device_timestamp, seq)
         scan = object.__new__(cls)
-        ranges = ranges.reshape(-1)
+        if ranges.ndim != 1:
+            ranges = ranges.reshape(-1)
         ranges.flags.writeable = False
-        object.__setattr__(scan, "timestamp", timestamp)
-        object.__setattr__(scan, "ranges", ranges)
-        object.__setattr__(scan, "intensities", None)
-        object.__setattr__(scan, "device_timestamp", device_timestamp)
-        object.__setattr__(scan, "seq", seq)
+        setattr_ = object.__setattr__
+        setattr_(scan, "timestamp", timestamp)
+        setattr_(scan, "ranges", ranges)
+        setattr_(scan, "intensities", None)
+        setattr_(scan, "device_timestamp", device_timestamp)
+        setattr_(scan, "seq", seq)
+        setattr_(scan, "exact", exact)
         if intensities is not None:
-            intensities = intensities.reshape(-1)
+            if intensities.ndim != 1:
+                intensities = intensities.reshape(-1)
             intensities.flags.writeable = False
             scan._set_intensities(intensities)
         return scan

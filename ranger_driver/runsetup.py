@@ -82,6 +82,7 @@ FLAG_KEYS = {
     "size": "geometry.size",
     "baud": "device.baud",
     "url": "device.url",
+    "calibrate": "device.calibrate",
 }
 
 

@@ -26,6 +26,7 @@ from typing import Protocol
 from ranger_driver.assembler import ScanAssembler
 from ranger_driver.devices.adapter import Adapter
 from ranger_driver.devices.events import (
+    ClockSample,
     DeviceFailure,
     DeviceFrame,
     DeviceInfo,
@@ -121,6 +122,9 @@ class ScanPipeline:
         #: benchmarks only (bench/bench_live.py): called with each written frame's arrival
         #: time right after its lines were handed to the OS
         self.latency_probe: Callable[[float], None] | None = None
+        # writers that can gather several scans' lines into one write (LogWriter.hold)
+        self._hold: Callable[[], None] | None = getattr(writer, "hold", None)
+        self._held_arrivals: list[float] | None = None
 
     @property
     def done(self) -> bool:
@@ -134,7 +138,25 @@ class ScanPipeline:
             return False
         return self.stop_time is None or frame.arrival < self.stop_time
 
-    def handle(self, events: Iterable) -> None:
+    def handle(self, events: list) -> None:
+        """Dispatch a batch of adapter events. The lines of several frames go out in one
+        write (a batched fast sensor's read brings dozens); a single frame is written at once.
+        """
+        if len(events) < 2 or self._hold is None:
+            self._dispatch(events)
+            return
+        self._held_arrivals = []
+        self._hold()
+        try:
+            self._dispatch(events)
+        finally:
+            held, self._held_arrivals = self._held_arrivals, None
+            self.writer.release()
+        if self.latency_probe is not None:
+            for arrival in held:
+                self.latency_probe(arrival)
+
+    def _dispatch(self, events: Iterable) -> None:
         for event in events:
             if isinstance(event, DeviceFrame):
                 self.report.frames += 1
@@ -152,6 +174,8 @@ class ScanPipeline:
                 self.report.info.update(event.fields)
             elif isinstance(event, DeviceFailure):
                 self.failure = event.message
+            elif isinstance(event, ClockSample):
+                self.assembler.add_clock_sample(event)
             elif isinstance(event, Stopped):
                 self.stopped = True
 
@@ -165,7 +189,9 @@ class ScanPipeline:
             writer.write_config(scan.timestamp, config)
             self._config_written = self.assembler.config_version
         self.report.lines += writer.write_scan(scan, self.records, geometry, config)
-        if self.latency_probe is not None:
+        if self._held_arrivals is not None:
+            self._held_arrivals.append(frame.arrival)  # probed once really written
+        elif self.latency_probe is not None:
             self.latency_probe(frame.arrival)
         rep = self.report
         if rep.last_time is not None:
@@ -181,12 +207,16 @@ class ScanPipeline:
 def send_pending(
     adapter: Adapter, transport: Transport, capture: CaptureSink | None = None
 ) -> None:
-    """Write what the adapter queued; then follow its ``wanted_baud`` (SICK rate hunting)."""
+    """Write what the adapter queued (and tell it when: ``Adapter.sent``); then follow its
+    ``wanted_baud`` (SICK rate hunting)."""
     data = adapter.data_to_send()
     if data:
         transport.write(data)
+        written_ns = getattr(transport, "last_write_ns", 0)
         if capture is not None:
-            capture.write_chunk("w", getattr(transport, "last_write_ns", 0), data)
+            capture.write_chunk("w", written_ns, data)
+        # the very time the capture records, so that a replay times requests the same way
+        adapter.sent(data, written_ns / 1e9)
     baud = getattr(adapter, "wanted_baud", None)
     if baud and hasattr(transport, "set_baud") and transport.baud != baud:
         transport.set_baud(baud)
@@ -273,6 +303,21 @@ class LiveSession:
             return self.idle_timeout
         return min(max(when - self._now(), 0.001), self.idle_timeout)
 
+    def _pace(self) -> None:
+        """For an adapter that batches (``read_interval``): let data collect until that long
+        after the last read that brought some, or until the adapter's next deadline."""
+        interval = getattr(self.adapter, "read_interval", 0.0)
+        if not interval or self._last_data is None:
+            return
+        wake = self._last_data + interval
+        deadline = getattr(self.adapter, "next_deadline", None)
+        when = deadline() if deadline is not None else None
+        if when is not None:
+            wake = min(wake, when)
+        delay = wake - self._now()
+        if delay > 0:
+            time.sleep(delay)  # pacing the reads, not waiting for a condition
+
     def _known_rate(self) -> dict:
         """Restarting on a link that worked: stay at its bit rate, do not hunt for another."""
         baud = getattr(self.transport, "baud", None)
@@ -280,6 +325,7 @@ class LiveSession:
 
     def _restart_adapter(self, **extra) -> None:
         self.adapter = self.make_adapter(**extra)
+        self._last_data: float | None = None
         now = self._now()
         self.adapter.start(now)
         self._last_frame = now
@@ -368,8 +414,11 @@ class LiveSession:
                         self.adapter.stop(now)
                         stopping_since = now
                     self._send_pending()
+                    if stopping_since is None:
+                        self._pace()
                     data, t = self.transport.read(self._read_timeout())
                     if data:
+                        self._last_data = t
                         pipeline.report.bytes_in += len(data)
                         if self.capture is not None:
                             self.capture.write_chunk("r", self.transport.last_read_ns, data)
@@ -434,7 +483,8 @@ def _is_stop(data: bytes) -> bool:
 def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> RunReport:
     """Feed recorded device->host chunks (objects with .direction, .time_ns, .data).
 
-    Host->device chunks are skipped (the adapter is passive); a recorded stop
+    Host->device chunks are not fed as data (the adapter is passive) but reported through
+    ``Adapter.sent`` with their recorded times, as the live run did; a recorded stop
     event fixes the stop time as it was in the live run.
     """
     started = False
@@ -442,6 +492,10 @@ def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> Ru
         if chunk.direction == "e":
             if _is_stop(chunk.data) and pipeline.stop_time is None:
                 pipeline.stop_time = chunk.time_ns / 1e9
+            continue
+        if chunk.direction == "w":
+            # the live run's request times (Hokuyo TM1 calibration pairs answers with them)
+            adapter.sent(chunk.data, chunk.time_ns / 1e9)
             continue
         if chunk.direction != "r":
             continue

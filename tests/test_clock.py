@@ -373,6 +373,7 @@ def test_garbage_with_calibration_and_resets(pairs: list[tuple[int, float, float
             assert math.isfinite(clock.update(raw, arrival))
         latency = clock.calibrated_latency
         assert latency is None or math.isfinite(latency)
+        assert clock.path_latency is None or math.isfinite(clock.path_latency)
         assert clock.offset is None or math.isfinite(clock.offset)
 
 
@@ -448,6 +449,114 @@ def test_calibration_input_checks() -> None:
         clock.add_calibration(WRAP, T0, T0)
 
 
+def tm_burst(
+    clock: DeviceClock,
+    *,
+    start_ms: float = 500_000.25,
+    ppm: float = 100.0,
+    n: int = 16,
+    seed: int = 0,
+    on_tick: bool = True,
+    answer: tuple[float, float] = (0.0002, 0.002),
+    at: float = T0,
+) -> None:
+    """TM1 round trips ending 0.2 s before ``at`` (the first scan), fed as calibration.
+
+    The unit's clock reads ``start_ms + (h - at) * 1000 * (1 + ppm)`` at host time ``h``. A
+    request arrives 0.05-0.2 ms after it was sent; ``on_tick``: the unit answers on its next
+    1 ms tick (its counter just incremented), else at once (its clock anywhere in the tick);
+    the answer takes ``answer`` (uniform) to arrive.
+    """
+    rng = np.random.default_rng(seed)
+    scale = 1000.0 * (1 + ppm * 1e-6)
+    t = at - 0.2 - n * 0.006
+    for _ in range(n):
+        arrived = t + rng.uniform(0.00005, 0.0002)
+        dev = start_ms + (arrived - at) * scale
+        if on_tick:
+            dev = math.ceil(dev)
+        read = at + (dev - start_ms) / scale
+        received = read + rng.uniform(*answer)
+        clock.add_calibration(math.floor(dev + 1e-9) % WRAP, t, received)
+        t = received + rng.uniform(0.0, 0.004)
+
+
+@pytest.mark.parametrize("on_tick", [True, False], ids=["read-on-tick", "read-anywhere"])
+def test_tm_burst_measures_the_path_latency(on_tick: bool) -> None:
+    clock = DeviceClock()
+    # A unit that reads its clock anywhere in the tick is told from one that reads it on the
+    # tick only by answers quicker than a tick (otherwise both fit the answers equally well).
+    tm_burst(clock, on_tick=on_tick, seed=21, answer=(0.0002, 0.002) if on_tick else (0, 3e-4))
+    assert clock.path_latency is None  # no scan yet
+    run = simulate(seconds=40.0, latency=(0.004, 0.012), seed=22)
+    feed(clock, run)
+    # the path's least delay is 4 ms; the TM bounds pin the true time to a fraction of a tick
+    assert clock.path_latency == pytest.approx(0.004, abs=0.0004 if on_tick else 0.0006)
+
+
+def test_path_latency_removes_the_floor_from_the_stamps() -> None:
+    run = simulate(seconds=60.0, latency=(0.004, 0.012), seed=23)
+    calibrated = DeviceClock()
+    tm_burst(calibrated, seed=24)
+    stamps = []
+    for raw, arrival in zip(run.raw.tolist(), run.arrival.tolist(), strict=True):
+        host = calibrated.update(raw, arrival)
+        stamps.append(host - calibrated.path_latency)
+    event = run.truth - 0.004  # the host time of the event itself
+    err = abs_ms(np.array(stamps) - event)[run.rel >= 10.0]
+    assert np.percentile(err, 99) <= 1.5
+    assert err.mean() <= 0.6
+    # without calibration the whole 4 ms floor stays in the stamps
+    plain = abs_ms(feed(DeviceClock(), run) - event)[run.rel >= 10.0]
+    assert plain.mean() > 3.0
+
+
+def test_path_latency_outlives_a_host_clock_step() -> None:
+    run = simulate(seconds=60.0, latency=(0.004, 0.012), step_at=30.0, step=0.07, seed=25)
+    clock = DeviceClock()
+    tm_burst(clock, seed=26)
+    before = None
+    stamps = []
+    for rel, raw, arrival in zip(run.rel, run.raw.tolist(), run.arrival.tolist(), strict=True):
+        host = clock.update(raw, arrival)
+        stamps.append(host - clock.path_latency)
+        if before is None and rel >= 29.0:
+            before = clock.path_latency
+    after = clock.path_latency
+    assert clock.reanchors >= 1
+    assert clock.calibrated_latency is None  # the envelope-based one belongs to its segment
+    assert before == pytest.approx(0.004, abs=0.0004)
+    assert after == pytest.approx(before, abs=0.0002)
+    # and the stamps are as good after the step (once it is detected) as before it (from
+    # 20 s: until the sub-tick phase model has a window of scans the estimate moves)
+    err = abs_ms(np.array(stamps) - (run.truth - 0.004))
+    for window in ((run.rel >= 20.0) & (run.rel < 30.0), run.rel >= 33.0):
+        assert np.percentile(err[window], 99) <= 1.5
+        assert err[window].mean() <= 0.6
+
+
+def test_a_new_burst_measures_afresh_and_a_reset_keeps_the_value() -> None:
+    clock = DeviceClock()
+    tm_burst(clock, seed=27)
+    feed(clock, simulate(seconds=40.0, latency=(0.004, 0.012), seed=28))
+    first = clock.path_latency
+    assert first == pytest.approx(0.004, abs=0.0004)
+    clock.reset()  # the device clock restarts: the path is the same
+    assert clock.path_latency == first
+    later = DeviceClock()
+    tm_burst(later, seed=29)
+    feed(later, simulate(seconds=40.0, latency=(0.002, 0.010), seed=30))
+    assert later.path_latency == pytest.approx(0.002, abs=0.0004)
+    # a restarted stream: a new burst 45 s on, then scans over a slower path
+    restart_ms = 500_000.25 + 45_000.0 * (1 + 100e-6)
+    tm_burst(later, start_ms=restart_ms, seed=31, at=T0 + 45.0)
+    assert later.path_latency == pytest.approx(0.002, abs=0.0004)  # the old value stands
+    run = simulate(seconds=40.0, latency=(0.006, 0.014), start_ms=restart_ms, seed=32)
+    run.arrival += 45.0
+    feed(later, run)
+    assert later.path_latency == pytest.approx(0.006, abs=0.0004)
+
+
 # ------------------------------------------------------------------------- helpers, config
 
 
@@ -472,6 +581,8 @@ def test_step_time_offset() -> None:
         {"latency": math.nan},
         {"detect_samples": 0},
         {"max_gap": 1e9},
+        {"calibration_span": 0.0},
+        {"calibration_skip": 20.0},
     ],
 )
 def test_bad_configuration(kwargs: dict) -> None:
@@ -557,3 +668,52 @@ def test_small_forward_step_is_absorbed_within_the_recent_window() -> None:
     err = abs_ms(feed(clock, run) - run.truth)
     assert clock.reanchors == 0
     assert err[run.rel >= 60.0 + 10.5].max() <= 1.0
+
+
+# ------------------------------------------------------------------------- the assembler's use
+
+
+def assemble_run(settings, samples: bool, run: Run):
+    from ranger_driver.assembler import ScanAssembler
+    from ranger_driver.devices.events import ClockSample, DeviceFrame, SensorSpec
+
+    spec = SensorSpec(
+        model="UTM-30LX", steps_per_rev=1440, front_step=540, first_step=0, last_step=1080,
+        scan_rate=40.0,
+    )  # fmt: skip
+    assembler = ScanAssembler(settings)
+    assembler.set_spec(spec)
+    if samples:
+        probe = DeviceClock()
+        tm_burst(probe, seed=41)
+        for x, sent, received in probe._burst:
+            assembler.add_clock_sample(ClockSample(x % WRAP, sent, received))
+    values = np.full(1081, 1000, dtype=np.int64)
+    stamps = []
+    for raw, arrival in zip(run.raw.tolist(), run.arrival.tolist(), strict=True):
+        frame = DeviceFrame(values, None, arrival, device_time=raw, first_step=100)
+        stamps.append(assembler.assemble(frame).timestamp)
+    return assembler, np.array(stamps)
+
+
+def test_assembler_uses_the_calibrated_latency_and_an_explicit_one_wins() -> None:
+    from ranger_driver.assembler import AssemblySettings
+
+    run = simulate(seconds=30.0, latency=(0.004, 0.012), seed=42)
+    offset = step_time_offset(100, 1440, 40.0)
+    finish = step_time_offset(1081, 1440, 40.0)
+    calibrated, with_tm = assemble_run(AssemblySettings(), True, run)
+    _, without = assemble_run(AssemblySettings(), False, run)
+    latency = calibrated.clock.path_latency
+    assert latency == pytest.approx(0.004, abs=0.0004)
+    # same filter, only the latency differs: the revolution time without calibration
+    assert with_tm[-1] - without[-1] == pytest.approx(finish - latency, abs=1e-6)
+    # the calibrated stamps are the event's time (+ the first step's offset in the scan)
+    err = abs_ms(with_tm - (run.truth - 0.004 + offset))[run.rel >= 10.0]
+    assert err.mean() <= 0.6 and np.percentile(err, 99) <= 1.5
+    _, explicit = assemble_run(AssemblySettings(latency=0.003), True, run)
+    _, explicit_plain = assemble_run(AssemblySettings(latency=0.003), False, run)
+    np.testing.assert_array_equal(explicit, explicit_plain)
+    host, host_stamps = assemble_run(AssemblySettings(timestamps="host"), True, run)
+    np.testing.assert_array_equal(host_stamps, run.arrival)
+    assert host.clock.path_latency is None  # host mode does not calibrate

@@ -28,10 +28,12 @@ from e2e_util import (
     log_from,
     ranges_records,
     read_records,
+    run_ok,
     stamped_intensities,
     stamped_ranges,
 )
 
+from ranger_driver.capture import CaptureReader
 from ranger_driver.devices.frame_spec import FrameSpec, load_frame_spec, with_range
 from ranger_driver.devices.frames import invalid_reason
 from ranger_driver.devices.rangefinder import list_presets, load_preset
@@ -324,3 +326,31 @@ def test_fake_url_logs_the_profile(tmp_path: Path) -> None:
     url = f"fake://rangefinder?preset=maxbotix-hr&frequency={FAST_HZ}"
     log_from(url, out, "--scans", str(scans), "--records", "both")
     assert_log_matches_profile(spec, out, scans)
+
+
+def test_batched_reads_stamp_every_frame_and_replay_the_same(
+    fakes: FakeProcesses, tmp_path: Path
+) -> None:
+    """A 250 Hz TF-Luna is read every 0.1 s (its default ``read_interval``): each frame still
+    gets its own stamp a frame period apart, and the capture replays to the same log."""
+    spec = load_preset("tf-luna")
+    fake = fakes.start("rangefinder", "--preset", "tf-luna", "--frequency", "250")
+    out, cap = tmp_path / "luna.log", tmp_path / "luna.cap"
+    scans = 500
+    preset_args = ("--preset", "tf-luna", "--scans", str(scans), "--records", "both")
+    log_from(fake.path, out, *preset_args, "--capture", cap)
+    assert_log_matches_profile(spec, out, scans)
+    times = np.array([r.timestamp for r in ranges_records(read_records(out))])
+    steps = np.diff(times)
+    assert (steps >= 0).all()
+    # 4 ms apart (the log keeps ms): not 25 frames at one read time and then a jump
+    assert np.median(steps) == pytest.approx(0.004, abs=0.0011)
+    assert np.mean(steps == 0.0) < 0.05, "frames of one read share a stamp"
+
+    reads = [c.time_ns / 1e9 for c in CaptureReader(str(cap)) if c.direction == "r"]
+    gaps = np.diff(reads)
+    assert np.median(gaps) > 0.05, f"reads were not batched: median gap {np.median(gaps):.4f} s"
+
+    again = tmp_path / "again.log"
+    run_ok("replay", cap, "-o", again, "-q")
+    assert again.read_bytes() == out.read_bytes()

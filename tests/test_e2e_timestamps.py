@@ -8,12 +8,19 @@ fast, as real units are: the stamps' sub-ms phase moves and the filter must trac
 motor on the clock's crystal across a 24-bit wrap. A motor at exactly its nominal host-time
 speed (motor_ppm 0) is left to the bench: all its true times share one sub-ms fraction, so
 the log's rounding error is one constant per run and a mean bound would test luck.
-Bounds are the issue-7 acceptance (p99 1.5 ms, mean 0.6 ms), not tighter, applied to the error
-beyond the path floor: the least latency from a complete scan to its arrival over the run
-(fake host, pty and logger, 0.4-0.6 ms here, see the bench). A passive filter maps a device
-time to its earliest possible arrival, so that floor is in every stamp whatever the filter
-does; on a busy machine it alone would take the raw mean (about 0.25 ms rounding + floor^2)
-to the bound. The raw figures are in the failure message.
+The passive filter (``--no-calibrate``): bounds are the issue-7 acceptance (p99 1.5 ms, mean
+0.6 ms), not tighter, applied to the error beyond the path floor: the least latency from a
+complete scan to its arrival over the run (fake host, pty and logger, 0.4-0.9 ms here, see
+the bench). A passive filter maps a device time to its earliest possible arrival, so that
+floor is in every stamp whatever the filter does; on a busy machine it alone would take the
+raw mean (about 0.25 ms rounding + floor^2) to the bound. The raw figures are in the failure
+message.
+
+With the TM calibration (the default) the floor is measured at start-up and taken out, so the
+raw error is what counts. It is bounded loosely here: the floor of this path moves by a few
+tenths of a ms over a run (a busy host), a calibration measures it once, and in 22 s the
+drift and sub-tick phase estimates are young. The issue's own figures over two minutes are
+the ``slow`` test and the bench. A live run whose capture is replayed gives the same log.
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ def test_device_stamps_are_within_the_acceptance_bounds(motor_ppm, clock_start):
         motor_ppm=motor_ppm,
         latency="0,8",
         clock_start=clock_start,
+        calibrate=False,
     )
     ms = run.beyond_floor() * 1000
     report = f"raw {bench.describe(run.errors)}; floor {run.floor * 1000:.3f} ms"
@@ -55,3 +63,77 @@ def test_device_stamps_are_within_the_acceptance_bounds(motor_ppm, clock_start):
     assert 0.0 <= run.floor < 0.005, report  # the stamps are after the scans, and not by much
     assert np.percentile(ms, 99) <= 1.5, report
     assert ms.mean() <= 0.6, report
+
+
+def test_calibrated_stamps_take_the_path_floor_out():
+    run = bench.stamp_run("device", SECONDS, WARMUP, ppm=100.0, motor_ppm=1200.0, latency="0,8")
+    ms = run.errors * 1000
+    report = f"raw {bench.describe(run.errors)}; signed mean {run.signed.mean() * 1000:+.3f} ms"
+    assert ms.size > 300
+    # Not the floor (0.4-0.9 ms here) nor the revolution time (18.8 ms) off, either way.
+    assert abs(run.signed.mean()) < 1.2e-3, report
+    assert np.percentile(ms, 99) <= 2.5, report
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("motor_ppm", "clock_start", "p99", "mean"),
+    [(1200.0, 0, 1.5, 0.6), (None, (1 << 24) - 5000, 2.0, 1.1)],
+    ids=["unlocked-motor", "locked-motor-24-bit-wrap-5s-in"],
+)
+def test_two_minutes_calibrated(motor_ppm, clock_start, p99, mean):
+    """The issue's figures for a mirror not locked to the clock. A locked mirror passes step 0
+    at one fraction of a tick in every revolution, which no stamp shows: the filter takes
+    the middle of the tick, the fake's is its start, so half a tick more is allowed."""
+    run = bench.stamp_run(
+        "device", 130.0, WARMUP, ppm=100.0, motor_ppm=motor_ppm, latency="0,8",
+        clock_start=clock_start,
+    )  # fmt: skip
+    ms = run.errors * 1000
+    report = f"raw {bench.describe(run.errors)}; signed mean {run.signed.mean() * 1000:+.3f} ms"
+    assert np.percentile(ms, 99) <= p99, report
+    assert ms.mean() <= mean, report
+
+
+def test_calibrated_live_run_replays_to_the_same_stamps(tmp_path):
+    from e2e_util import FakeProcesses, run_ok
+
+    from ranger_driver.assembler import ScanAssembler
+    from ranger_driver.capture import CaptureReader
+    from ranger_driver.devices.hokuyo import TM_SAMPLES, create
+    from ranger_driver.session import ScanPipeline, run_replay
+
+    fakes = FakeProcesses(tmp_path)
+    try:
+        fake = fakes.start(
+            "hokuyo", "--model", "UTM-30LX", "--clock-ppm", "100", "--latency-ms", "0,8"
+        )
+        live, cap, again = tmp_path / "live.log", tmp_path / "live.cap", tmp_path / "again.log"
+        run_ok("log", fake.path, "--duration", "3", "-o", live, "--capture", cap, "-q")
+        fake.stop()
+    finally:
+        fakes.close()
+    chunks = list(CaptureReader(str(cap)))
+    sent = b"".join(c.data for c in chunks if c.direction == "w")
+    assert sent.count(b"TM1\n") == TM_SAMPLES and b"TM0\n" in sent and b"TM2\n" in sent
+    run_ok("replay", cap, "-o", again)
+    assert live.read_bytes() == again.read_bytes()
+
+    # the replay calibrated as the live run did: TM1 answers paired with the recorded sends
+    class Discard:
+        def write_geometry(self, *args):
+            pass
+
+        def write_config(self, *args):
+            pass
+
+        def write_scan(self, *args):
+            return 1
+
+    assembler = ScanAssembler()
+    run_replay(chunks, create({}, passive=True), ScanPipeline(assembler, Discard(), warn=print))
+    latency = assembler.clock.path_latency
+    # A UTM-30LX finishes its revolution 18.8 ms after step 0 and the path adds under 5 ms;
+    # in 3 s the drift is not known yet (100 ppm: up to 0.3 ms) and where in its tick the
+    # locked mirror passes step 0 is unobservable (half a tick either way).
+    assert latency is not None and 0.017 < latency < 0.024

@@ -13,8 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ranger_driver.devices.events import (
+    ClockSample,
     DeviceFailure,
     DeviceFrame,
     DeviceInfo,
@@ -23,11 +26,12 @@ from ranger_driver.devices.events import (
     SensorSpec,
     Stopped,
 )
-from ranger_driver.devices.hokuyo import DRAIN_MAX, HUNT_RATES, create, step_range
+from ranger_driver.devices.hokuyo import DRAIN_MAX, HUNT_RATES, TM_SAMPLES, create, step_range
 from ranger_driver.devices.hokuyo_models import MODELS
 from ranger_driver.devices.registry import create_adapter
 from ranger_driver.devices.scip import (
     CommandParser,
+    checksum,
     encode_info_reply,
     encode_interleaved,
     encode_reply,
@@ -63,6 +67,9 @@ class Scripted:
     stream_kind: str = "MD"
     next_scan: float = 0.0
     rev: int = 0
+    tm0_status: bytes = b"00"
+    tm1_outside_adjust: bool = False
+    mute_tm1: bool = False
 
     def __post_init__(self) -> None:
         self.parser = CommandParser()
@@ -135,8 +142,7 @@ class Scripted:
             self.laser = False
             self.reply(now, encode_reply(echo, b"00"))
         elif name == "TM":
-            self.tm_mode = cmd.params == "0"
-            self.reply(now, encode_reply(echo, b"00"))
+            self.handle_tm(echo, cmd.params, now)
         elif name == "VV":
             self.reply(now, encode_info_reply(echo, list(self.m.vv.items())))
         elif name == "PP":
@@ -174,6 +180,31 @@ class Scripted:
         else:
             self.reply(now, encode_reply(echo, b"0E"))
 
+    def clock_ms(self, now: float) -> int:
+        return int(now * 1000) & 0xFFFFFF
+
+    def handle_tm(self, echo: bytes, params: str, now: float) -> None:
+        """TM0/TM1/TM2 as scip.md 5.7 says; in adjust mode answered within 1 ms."""
+        if params == "0":
+            status = b"02" if self.tm_mode else self.tm0_status
+            self.tm_mode = self.tm_mode or status == b"00"
+            self.reply(now, encode_reply(echo, status))
+        elif params == "1":
+            if self.mute_tm1:
+                return
+            if not (self.tm_mode or self.tm1_outside_adjust):
+                self.reply(now, encode_reply(echo, b"04"))
+                return
+            ts = encode_values([self.clock_ms(now)], 4)
+            body = ts + bytes([checksum(ts)]) + b"\n"
+            self.queue.append((now + 0.001, encode_reply(echo, b"00", body)))
+        elif params == "2":
+            status = b"00" if self.tm_mode else b"03"
+            self.tm_mode = False
+            self.queue.append((now + 0.001, encode_reply(echo, status)))
+        else:
+            self.reply(now, encode_reply(echo, b"01"))
+
     def output(self, now: float) -> bytes:
         out = b""
         while self.streaming and self.next_scan <= now:
@@ -195,6 +226,7 @@ class Run:
     device: Scripted
     events: list
     chunks: list  # (time, bytes) device -> host
+    writes: list  # (time, bytes) host -> device
 
 
 def drive(device: Scripted, settings: dict | None = None, *, until: float = 2.0,
@@ -202,18 +234,29 @@ def drive(device: Scripted, settings: dict | None = None, *, until: float = 2.0,
           on_step=None) -> Run:  # fmt: skip
     """Run adapter and device on a simulated clock; ``split`` > 0 delivers bytes in pieces.
 
-    ``on_step`` is called with the adapter's ``wanted_baud`` after every step.
+    ``on_step`` is called with the adapter's ``wanted_baud`` after every step. The TM clock
+    calibration is off unless ``settings`` say (the tests of it below do); writes are
+    reported to the adapter (``sent``) as the session runner does.
     """
-    adapter = create(settings or {}, passive=False)
+    adapter = create({"calibrate": False, **(settings or {})}, passive=False)
     events: list = []
     chunks: list = []
+    writes: list = []
     t = 0.0
     adapter.start(t)
     if device.streaming:
         device.next_scan = 0.0
     stopped = False
+
+    def write(t: float) -> None:
+        out = adapter.data_to_send()
+        if out:
+            writes.append((t, out))
+            adapter.sent(out, t)
+        device.receive(out, t)
+
     while t < until:
-        device.receive(adapter.data_to_send(), t)
+        write(t)
         data = device.output(t)
         if data:
             pieces = (
@@ -233,8 +276,8 @@ def drive(device: Scripted, settings: dict | None = None, *, until: float = 2.0,
         if adapter.state in ("stopped", "failed"):
             break
         t = round(t + dt, 6)
-    device.receive(adapter.data_to_send(), t)
-    return Run(adapter, device, events, chunks)
+    write(t)
+    return Run(adapter, device, events, chunks, writes)
 
 
 def of(events, kind):
@@ -585,3 +628,260 @@ def test_poll_keeps_asking_through_a_stall():
         events += adapter.next_events()
         t = round(t + 0.01, 6)
     assert of(events, DeviceFrame)
+
+
+# ----------------------------------------------------------------- TM clock calibration
+
+
+def tm_commands(received: list[str]) -> list[str]:
+    return [c for c in received if c.startswith("TM")]
+
+
+def calibration_warnings(events) -> list[str]:
+    return [
+        w.message
+        for w in of(events, DeviceWarning)
+        if "calibration" in w.message or w.message.startswith(("no reply to TM", "TM "))
+    ]
+
+
+def test_calibration_runs_tm0_tm1s_tm2_between_ii_and_the_stream():
+    dev = Scripted("UTM-30LX")
+    run = drive(dev, {"calibrate": True}, until=1.5)
+    n = TM_SAMPLES
+    assert dev.received[: 7 + n] == ["QT", "VV", "PP", "II", "TM0", *["TM1"] * n, "TM2",
+                                      "MD0000108001000"]  # fmt: skip
+    samples = of(run.events, ClockSample)
+    assert len(samples) == n
+    for s in samples:
+        # the scripted unit reads its clock when the request arrives (the send time)
+        assert s.t_sent < s.t_received
+        assert s.device_time == dev.clock_ms(s.t_sent)
+    assert [s.t_sent for s in samples] == sorted(s.t_sent for s in samples)
+    assert not calibration_warnings(run.events)
+    assert of(run.events, DeviceFrame) and run.adapter.state == "streaming"
+    # the samples come before any frame: the assembler has them when scans start
+    kinds = [type(e) for e in run.events if isinstance(e, (ClockSample, DeviceFrame))]
+    assert kinds[:n] == [ClockSample] * n and kinds[n] is DeviceFrame
+
+
+def test_calibration_is_on_by_default_and_off_with_the_setting():
+    assert create({}, passive=False).settings.calibrate is True
+    dev = Scripted("UTM-30LX")
+    run = drive(dev, {"calibrate": False}, until=1.0)
+    assert tm_commands(dev.received) == [] and not of(run.events, ClockSample)
+    with pytest.raises(ValueError, match="'calibrate'"):
+        create({"calibrate": "no"}, passive=False)
+
+
+def test_calibration_skipped_on_scip1():
+    dev = Scripted("URG-04LX", scip1=True, can_switch=False)
+    run = drive(dev, {"calibrate": True}, until=1.5)
+    assert tm_commands(dev.received) == []
+    assert not of(run.events, ClockSample) and not calibration_warnings(run.events)
+    assert of(run.events, DeviceFrame)
+
+
+def test_refused_tm0_and_tm1_give_one_warning_and_the_stream_starts():
+    dev = Scripted("UTM-30LX", tm0_status=b"0E")
+    run = drive(dev, {"calibrate": True}, until=1.5)
+    assert tm_commands(dev.received) == ["TM0", "TM1"]  # no TM2: never in adjust mode
+    (warning,) = calibration_warnings(run.events)
+    assert "no clock calibration" in warning and "TM status 04" in warning
+    assert not of(run.events, ClockSample)
+    assert of(run.events, DeviceFrame) and run.adapter.state == "streaming"
+
+
+def test_refused_tm0_still_calibrates_where_tm1_works_outside_adjust_mode():
+    dev = Scripted("UTM-30LX", tm0_status=b"0E", tm1_outside_adjust=True)
+    run = drive(dev, {"calibrate": True}, until=1.5)
+    assert tm_commands(dev.received) == ["TM0", *["TM1"] * TM_SAMPLES]
+    assert len(of(run.events, ClockSample)) == TM_SAMPLES
+    assert not calibration_warnings(run.events)
+    assert of(run.events, DeviceFrame)
+
+
+def test_tm1_timeout_gives_one_warning_leaves_adjust_mode_and_streams():
+    dev = Scripted("UTM-30LX", mute_tm1=True)
+    run = drive(dev, {"calibrate": True}, until=2.0)
+    assert tm_commands(dev.received) == ["TM0", "TM1", "TM2"]  # one send, no retry
+    (warning,) = calibration_warnings(run.events)
+    assert warning.startswith("no reply to TM1") and "skipped" in warning
+    assert not dev.tm_mode
+    assert of(run.events, DeviceFrame) and run.adapter.state == "streaming"
+
+
+def test_tm0_timeout_gives_one_warning_and_streams():
+    dev = Scripted("UTM-30LX")
+    original = dev.handle_tm
+
+    def mute_tm0(echo, params, now):
+        if params != "0":
+            original(echo, params, now)
+
+    dev.handle_tm = mute_tm0
+    run = drive(dev, {"calibrate": True}, until=2.5)
+    assert tm_commands(dev.received) == ["TM0", "TM2"]
+    assert "no reply to TM0: no clock calibration" in calibration_warnings(run.events)
+    assert not of(run.events, ClockSample)
+    assert of(run.events, DeviceFrame) and run.adapter.state == "streaming"
+
+
+def test_a_unit_left_in_adjust_mode_is_recovered_then_calibrated():
+    dev = Scripted("UTM-30LX", tm_mode=True)
+    run = drive(dev, {"calibrate": True}, until=1.5)
+    assert dev.received[:4] == ["QT", "TM2", "QT", "VV"]
+    assert tm_commands(dev.received)[1:3] == ["TM0", "TM1"]
+    assert len(of(run.events, ClockSample)) == TM_SAMPLES
+
+
+def merged(run: Run) -> list[tuple[str, float, bytes]]:
+    """Host->device and device->host chunks in the order the live run saw them."""
+    chunks = [("w", t, d) for t, d in run.writes] + [("r", t, d) for t, d in run.chunks]
+    return sorted(chunks, key=lambda c: (c[1], c[0] == "r"))
+
+
+@pytest.mark.parametrize("split", [0, 7])
+def test_passive_pairs_tm1_answers_with_recorded_sends_like_the_live_run(split):
+    dev = Scripted("UTM-30LX")
+    live = drive(dev, {"calibrate": True}, until=1.5, split=split)
+    passive = create({}, passive=True)
+    replay: list = []
+    started = False
+    for direction, t, data in merged(live):
+        if direction == "w":
+            passive.sent(data, t)
+            continue
+        if not started:
+            passive.start(t)
+            started = True
+        passive.receive_data(data, t)
+        replay += passive.next_events()
+    assert of(replay, ClockSample) == of(live.events, ClockSample)
+    assert len(of(replay, ClockSample)) == TM_SAMPLES
+    # without the sends nothing is paired (and nothing breaks)
+    bare = create({}, passive=True)
+    bare.start(0.0)
+    for _, t, data in merged(live):
+        if _ == "r":
+            bare.receive_data(data, t)
+    assert not of(bare.next_events(), ClockSample)
+
+
+def test_sends_are_paired_first_in_first_out_and_a_burst_end_drops_the_rest():
+    adapter = create({}, passive=True)
+    adapter.start(0.0)
+    ts = encode_values([1234], 4)
+    answer = encode_reply(b"TM1", b"00", ts + bytes([checksum(ts)]) + b"\n")
+    adapter.sent(b"TM1\nTM1\n", 1.0)
+    adapter.receive_data(answer, 1.5)
+    adapter.receive_data(answer, 1.6)
+    adapter.receive_data(answer, 1.7)  # no request left for it
+    assert of(adapter.next_events(), ClockSample) == [
+        ClockSample(1234, 1.0, 1.5),
+        ClockSample(1234, 1.0, 1.6),
+    ]
+    adapter.sent(b"TM1\n", 2.0)
+    adapter.sent(b"TM2\n", 2.1)  # the burst ended: the outstanding TM1 is not paired
+    adapter.receive_data(answer, 2.2)
+    refused = encode_reply(b"TM1", b"04")
+    adapter.sent(b"TM1\n", 3.0)
+    adapter.receive_data(refused, 3.1)  # consumes its request, gives no sample
+    adapter.receive_data(answer, 3.2)
+    assert not of(adapter.next_events(), ClockSample)
+
+
+def drive_fake(fake, settings: dict, until: float, dt: float = 0.0002) -> Run:
+    """The adapter against the in-process fake on a virtual clock (fine steps)."""
+    adapter = create(settings, passive=False)
+    events, chunks, writes = [], [], []
+    t = 0.0
+    adapter.start(t)
+    while t < until:
+        out = adapter.data_to_send()
+        if out:
+            writes.append((t, out))
+            adapter.sent(out, t)
+            fake.receive(out, t)
+        data = fake.output(t)
+        if data:
+            chunks.append((t, data))
+            adapter.receive_data(data, t)
+        else:
+            adapter.tick(t)
+        events += adapter.next_events()
+        t = round(t + dt, 7)
+    return Run(adapter, None, events, chunks, writes)
+
+
+@pytest.mark.parametrize("model", ["UTM-30LX", "UST-10LX"])
+def test_calibration_against_the_fake_bounds_its_clock(model):
+    from ranger_driver.fakes.hokuyo import HokuyoFake
+
+    fake = HokuyoFake(model, seed=3, clock_ppm=100.0, latency_ms=(0.0, 8.0), start_time=0.0)
+    run = drive_fake(fake, {}, until=1.2)
+    samples = of(run.events, ClockSample)
+    assert len(samples) == TM_SAMPLES
+    for s in samples:
+        # the fake's clock read between request and answer
+        assert fake.device_ts(s.t_sent) <= s.device_time <= fake.device_ts(s.t_received)
+    assert of(run.events, DeviceFrame)
+    assert not calibration_warnings(run.events)
+
+
+def test_calibrate_setting_from_config_file_and_flag():
+    import argparse
+
+    from ranger_driver.commands import log as log_command
+    from ranger_driver.config import ConfigError, parse_config
+    from ranger_driver.runsetup import make_adapter_factory, resolve_config
+
+    config = parse_config({"device": {"calibrate": False}})
+    assert config.adapter_settings() == {"calibrate": False}
+    with pytest.raises(ConfigError, match=r"device\.calibrate: expected true or false"):
+        parse_config({"device": {"calibrate": "off"}}, "run.toml")
+    parser = argparse.ArgumentParser()
+    log_command.add_arguments(parser)
+    flagged = resolve_config(parser.parse_args(["/dev/null", "--no-calibrate"]))
+    assert make_adapter_factory(flagged)().settings.calibrate is False
+    plain = resolve_config(parser.parse_args(["/dev/null"]))
+    assert "calibrate" not in plain.adapter_settings()
+    assert make_adapter_factory(plain)().settings.calibrate is True
+    # a Hokuyo option: the other adapters are not handed it
+    sick = resolve_config(
+        parser.parse_args(["/dev/null", "--variant", "180,0.5", "--no-calibrate"])
+    )
+    assert "calibrate" not in sick.adapter_settings()
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.booleans(),
+            st.one_of(
+                st.sampled_from([b"TM0\n", b"TM1\n", b"TM2\n", b"TM1\nTM1\n", b"QT\n"]),
+                st.binary(max_size=40),
+            ),
+            st.floats(0.0, 0.01),
+        ),
+        max_size=40,
+    ),
+    st.integers(0, (1 << 24) - 1),
+)
+def test_any_sends_and_answers_pair_only_answers_after_their_request(steps, clock_value):
+    adapter = create({}, passive=True)
+    adapter.start(0.0)
+    ts = encode_values([clock_value], 4)
+    answer = encode_reply(b"TM1", b"00", ts + bytes([checksum(ts)]) + b"\n")
+    t = 0.0
+    samples = []
+    for is_send, data, dt in steps:
+        t += dt
+        if is_send:
+            adapter.sent(data, t)
+        else:
+            adapter.receive_data(data + answer, t)
+        samples += of(adapter.next_events(), ClockSample)
+    for s in samples:
+        assert s.device_time == clock_value and s.t_sent <= s.t_received

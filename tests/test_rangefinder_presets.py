@@ -205,7 +205,8 @@ frequency = 50
 
 def test_custom_ascii_sensor_from_toml():
     doc = tomllib.loads(CUSTOM_ASCII)
-    adapter = create({"rangefinder": doc["rangefinder"]})
+    # read as frames arrive: each frame has its read's time (batched reads: test_live_paths)
+    adapter = create({"rangefinder": {**doc["rangefinder"], "read_interval": 0}})
     adapter.start(0.0)
     adapter.receive_data(b"D=1234mm\r\nnoise\r\nD=7", 1.0)
     adapter.receive_data(b"00mm\r\n", 2.0)
@@ -395,7 +396,7 @@ def test_adapter_keeps_stream_order_and_stops():
     good = encode_frame(spec, 345, 800)
     bad = bytearray(encode_frame(spec, 500, 800))
     bad[8] ^= 0xFF
-    adapter = create({"preset": "tfmini"})
+    adapter = create({"preset": "tfmini", "rangefinder": {"read_interval": 0}})
     assert adapter.state == "opening"
     adapter.start(1.0)
     assert adapter.state == "streaming" and adapter.data_to_send() == b""

@@ -10,6 +10,7 @@ log again.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import signal
@@ -74,6 +75,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fsync", type=float, metavar="S", help="fsync the log every S seconds (default: never)"
     )
+    parser.add_argument(
+        "--no-calibrate",
+        action="store_const",
+        const=False,
+        dest="calibrate",
+        default=None,
+        help="skip the TM clock calibration before scanning (Hokuyo SCIP 2.0)",
+    )
     add_run_arguments(parser)
 
 
@@ -110,11 +119,11 @@ class OutputWatch:
         self._next = time.monotonic() + interval
 
     def check(self) -> None:
-        from ranger_driver.logwriter import LogWriteError
-
         now = time.monotonic()
         if now < self._next:
             return
+        from ranger_driver.logwriter import LogWriteError
+
         self._next = now + self.interval
         try:
             st = os.stat(self.path)
@@ -252,6 +261,9 @@ def run(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = 0
     t0 = time.monotonic()
+    # Everything made so far (modules, tables) lives for the whole run: out of the collector's
+    # sight, a full collection no longer walks it, which kept a scan waiting for milliseconds.
+    gc.freeze()
     try:
         report = session.run()
     except LogWriteError as exc:  # the session already sent the stop command

@@ -1,0 +1,98 @@
+"""Run ``ranger-driver log`` as a subprocess and measure its CPU (for bench_live, bench_rangefinder).
+
+The figure that matters for "live logging is nearly free" is the logging process's own
+CPU, not the fake's and not the benchmark's: utime + stime of that process, over the
+whole run from its rusage (start-up imports included) and in steady state from
+/proc/PID/stat samples taken once a second once it has logged its first scans.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+CLI = [sys.executable, "-m", "ranger_driver"]
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def wait_for(condition, timeout: float, what: str) -> None:
+    """Poll ``condition`` until true; exit the benchmark naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            sys.exit(f"benchmark: timed out waiting for {what}")
+        time.sleep(0.05)  # polling a condition with a deadline
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """utime + stime of ``pid`` from /proc (None once it is gone)."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "
+    return (int(fields[11]) + int(fields[12])) / TICK  # fields 14, 15 of the man page
+
+
+@dataclass
+class LogRun:
+    """What one measured ``ranger-driver log`` run gave."""
+
+    returncode: int
+    wall: float
+    cpu: float  # whole run, from rusage
+    user: float
+    sys: float
+    samples: list[tuple[float, float]] = field(default_factory=list)  # (monotonic, cpu s)
+
+    @property
+    def steady_percent(self) -> float | None:
+        """CPU % of one core between the first and the last steady-state sample."""
+        if len(self.samples) < 2:
+            return None
+        (ta, ca), (tb, cb) = self.samples[0], self.samples[-1]
+        return 100.0 * (cb - ca) / (tb - ta)
+
+    @property
+    def steady_span(self) -> float:
+        return self.samples[-1][0] - self.samples[0][0] if len(self.samples) >= 2 else 0.0
+
+
+def run_log(argv: list[str], out: Path, *, env: dict | None = None, first: int = 4096) -> LogRun:
+    """Run ``ranger-driver log ARGV`` (writing ``out``) to its end; sample its CPU once a
+    second from the moment ``out`` holds more than ``first`` bytes."""
+    t0 = time.monotonic()
+    log = subprocess.Popen([*CLI, "log", *argv], env=env, stdin=subprocess.DEVNULL)
+    ended: list = []  # (status, rusage) once reaped: wait4 keeps the child's rusage
+
+    def running() -> bool:
+        if not ended:
+            pid, status, usage = os.wait4(log.pid, os.WNOHANG)
+            if pid:
+                ended.append((status, usage))
+        return not ended
+
+    wait_for(
+        lambda: (out.exists() and out.stat().st_size > first) or not running(),
+        30.0,
+        "the first scans",
+    )
+    samples: list[tuple[float, float]] = []
+    while running():
+        c = cpu_seconds(log.pid)
+        if c is not None:
+            samples.append((time.monotonic(), c))
+        time.sleep(1.0)
+    status, usage = ended[0]
+    return LogRun(
+        returncode=os.waitstatus_to_exitcode(status),
+        wall=time.monotonic() - t0,
+        cpu=usage.ru_utime + usage.ru_stime,
+        user=usage.ru_utime,
+        sys=usage.ru_stime,
+        samples=samples,
+    )
