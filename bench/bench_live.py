@@ -7,7 +7,7 @@ real 40 Hz, ME with intensities) and, against it,
 
 both as subprocesses. It reports the log process's CPU (not the fake's): over the whole
 run from its rusage (start-up imports included) and in steady state from
-/proc/PID/stat samples taken once a second after the first scan was written; and the
+/proc/PID/task/*/schedstat samples (ns) taken once a second after the first scan was written; and the
 latency from the arrival of the read that completed a reply to the moment its lines
 were written (p50, p99, max). The latency comes from the log process itself: with
 ``RANGER_DRIVER_LATENCY_LOG=FILE`` in its environment it appends "ARRIVAL WRITTEN" per

@@ -18,7 +18,7 @@ Run: /work/venv/bin/python bench/bench_rangefinder.py [--mb 10] [--live-seconds 
 3. The acceptance figure: the whole ``ranger-driver log`` process logging the
    250 Hz fake (1:1 + 1:3 lines per frame), its own CPU in steady state
    (bench/logproc.py), with the default batched reads (``read_interval``
-   0.1 s for a fast streaming sensor) and with a read per arrival
+   0.25 s for a fast streaming sensor), every 0.1 and 0.5 s, and with a read per arrival
    (``read_interval = 0``), side by side. Target: < 1 % of one core.
 """
 
@@ -275,12 +275,13 @@ def bench_luna_log(seconds: float, rate: int = 250) -> None:
         )
         with tempfile.TemporaryDirectory(prefix="bench_rf.") as tmp:
             work = Path(tmp)
-            per_arrival = work / "per-arrival.toml"
-            per_arrival.write_text("[rangefinder]\nread_interval = 0\n")
-            for label, extra in (
-                ("batched reads (default, 0.1 s)", []),
-                ("a read per arrival", ["--config", str(per_arrival)]),
-            ):
+            runs: list[tuple[str, list[str]]] = [("batched reads (default, 0.25 s)", [])]
+            for interval in (0.1, 0.5, 0.0):
+                toml = work / f"read-{interval}.toml"
+                toml.write_text(f"[rangefinder]\nread_interval = {interval}\n")
+                label = f"reads every {interval} s" if interval else "a read per arrival"
+                runs.append((label, ["--config", str(toml)]))
+            for label, extra in runs:
                 out = work / "luna.log"
                 argv = [path, "--adapter", "rangefinder", "--preset", "tf-luna", *extra]
                 argv += ["--duration", str(seconds), "-o", str(out), "-q"]

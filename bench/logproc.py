@@ -3,7 +3,7 @@
 The figure that matters for "live logging is nearly free" is the logging process's own
 CPU, not the fake's and not the benchmark's: utime + stime of that process, over the
 whole run from its rusage (start-up imports included) and in steady state from
-/proc/PID/stat samples taken once a second once it has logged its first scans.
+/proc/PID/task/*/schedstat samples taken once a second once it has logged its first scans.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 CLI = [sys.executable, "-m", "ranger_driver"]
-TICK = os.sysconf("SC_CLK_TCK")
 
 
 def wait_for(condition, timeout: float, what: str) -> None:
@@ -29,13 +28,19 @@ def wait_for(condition, timeout: float, what: str) -> None:
 
 
 def cpu_seconds(pid: int) -> float | None:
-    """utime + stime of ``pid`` from /proc (None once it is gone)."""
+    """CPU time of ``pid`` so far, all its threads (None once it is gone).
+
+    From /proc/PID/task/*/schedstat (the scheduler's own ns count of time on a CPU): utime
+    and stime in /proc/PID/stat come in clock ticks, too coarse for a process that runs a
+    fraction of a millisecond at a time.
+    """
+    total = 0
     try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            total += int(Path(f"/proc/{pid}/task/{tid}/schedstat").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
         return None
-    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "
-    return (int(fields[11]) + int(fields[12])) / TICK  # fields 14, 15 of the man page
+    return total / 1e9
 
 
 @dataclass
@@ -65,6 +70,7 @@ class LogRun:
 def run_log(argv: list[str], out: Path, *, env: dict | None = None, first: int = 4096) -> LogRun:
     """Run ``ranger-driver log ARGV`` (writing ``out``) to its end; sample its CPU once a
     second from the moment ``out`` holds more than ``first`` bytes."""
+    out.unlink(missing_ok=True)  # a previous run's file would look like this run's first scans
     t0 = time.monotonic()
     log = subprocess.Popen([*CLI, "log", *argv], env=env, stdin=subprocess.DEVNULL)
     ended: list = []  # (status, rusage) once reaped: wait4 keeps the child's rusage

@@ -13,7 +13,7 @@ Schema (all ranges in metres, all raw values in device units):
   own name), ``baud``, ``frequency`` (Hz), ``init`` (list of commands),
   ``poll`` (one command), ``poll_interval`` (s), ``read_interval`` (s, how
   long live reads let frames collect: 0 reads each frame as it arrives;
-  default 0.1 for a streaming sensor of 20 Hz or more, else 0). A command is
+  default 0.25 for a streaming sensor of 20 Hz or more, else 0). A command is
   a text string or a table ``{hex = "00 52 02 01 DF"}`` / ``{text = "d"}``.
 - invalid markers (raw values the sensor uses for "no reading"):
   ``invalid_values`` (list), ``invalid_at_or_above``, ``invalid_at_or_below``,

@@ -72,8 +72,10 @@ PRESET_PACKAGE = "ranger_driver.devices.presets"
 
 #: streaming sensors at least this fast have their live reads batched by default
 AUTO_BATCH_HZ = 20.0
-#: the default time between live reads for those (s)
-AUTO_READ_INTERVAL = 0.1
+#: the default time between live reads for those (s): a 250 Hz TF-Luna's log process costs
+#: ~0.9 % of a core read every 0.25 s, ~1.2 % every 0.1 s, ~7 % a read per frame
+#: (bench/bench_rangefinder.py); its lines reach the log at most this late
+AUTO_READ_INTERVAL = 0.25
 #: reads over which the frame period is measured (s)
 PERIOD_WINDOW = 2.0
 
@@ -258,22 +260,31 @@ class RangefinderAdapter(Adapter):
         values, strengths, offsets, rejects = batch
         for r in rejects:
             self.reject_counts[r.reason] = self.reject_counts.get(r.reason, 0) + 1
-        spec, emit, has_strength = self.spec, self._events.append, self._has_strength
-        arrivals = self._arrivals(len(values), now) if values else ()
-        ri = 0
+        spec, emit = self.spec, self._events.append
+        n = len(values)
+        arrivals = self._arrivals(n, now) if n else ()
+        cleaned = []
         for i, raw in enumerate(values):
+            value, reason = clean_value(spec, raw, strengths[i] if strengths is not None else None)
+            if reason is not None:
+                self.invalid_counts[reason] = self.invalid_counts.get(reason, 0) + 1
+            cleaned.append(value)
+        # one array for the batch, a one-value row of it per frame (a view is cheaper to make
+        # than an array, at hundreds of frames a second)
+        rows = np.array(cleaned, dtype=np.int64).reshape(n, 1)
+        strength_rows = None
+        if self._has_strength:
+            strength_rows = np.array(strengths, dtype=np.int64).reshape(n, 1)
+        ri = 0
+        for i in range(n):
             # Keep stream order between frames and rejections.
             while ri < len(rejects) and (rejects[ri].offset or 0) < offsets[i]:
                 emit(rejects[ri])
                 ri += 1
-            strength = strengths[i] if strengths is not None else None
-            value, reason = clean_value(spec, raw, strength)
-            if reason is not None:
-                self.invalid_counts[reason] = self.invalid_counts.get(reason, 0) + 1
             emit(
                 DeviceFrame(
-                    values=np.array([value], dtype=np.int64),
-                    intensities=np.array([strength], dtype=np.int64) if has_strength else None,
+                    values=rows[i],
+                    intensities=strength_rows[i] if strength_rows is not None else None,
                     arrival=arrivals[i],
                 )
             )

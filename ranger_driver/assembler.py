@@ -125,6 +125,8 @@ class ScanAssembler:
         self._layout: tuple[int, int, int, int] | None = None
         self._seq = 0
         self._mm_unit = 0.001  # the last unit found to count whole millimetres
+        self._one_unit = 0.0  # _assemble_one's unit and its divisor (0: multiply instead)
+        self._per_metre = 0.0
         self._device_origin: tuple[int, float] | None = None
 
     @property
@@ -249,11 +251,11 @@ class ScanAssembler:
         everything else a 250 Hz rangefinder's frame needs."""
         spec = self.spec
         unit = spec.unit
-        per_metre = round(1.0 / unit) if unit > 0 else 0
-        if per_metre and abs(1.0 / unit - per_metre) < 1e-9:
-            metres = raw / float(per_metre)
-        else:
-            metres = raw * unit
+        if unit != self._one_unit:
+            per_metre = round(1.0 / unit) if unit > 0 else 0
+            exact = per_metre and abs(1.0 / unit - per_metre) < 1e-9
+            self._one_unit, self._per_metre = unit, float(per_metre) if exact else 0.0
+        metres = raw / self._per_metre if self._per_metre else raw * unit
         policy = self.settings.invalid
         if policy != "raw" and raw < spec.min_value:
             # "last-valid" has no valid value in a one-value scan to take: 0, as fill_invalid
@@ -262,7 +264,7 @@ class ScanAssembler:
         if intens is not None:
             intens = np.array(intens, dtype=np.float64).reshape(-1)
         scan = Scan._from_owned(
-            self._timestamp(frame),
+            frame.arrival if frame.device_time is None else self._timestamp(frame),
             np.array([metres], dtype=np.float64),
             intens,
             frame.device_time,

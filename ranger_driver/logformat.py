@@ -139,6 +139,11 @@ SMALL_LINE: Final = 8
 def format_values_small(values: np.ndarray) -> bytes:
     """``'%.3f '`` per value, as the table formats them (a few values only); ValueError for
     NaN or infinite values."""
+    if values.size == 1:  # a single-beam sensor's line
+        v = float(values[0])
+        if not math.isfinite(v):
+            raise ValueError(f"value 0 is {v!r}; log values must be finite")
+        return b"%.3f " % v
     items = values.tolist()
     for i, v in enumerate(items):
         if not math.isfinite(v):

@@ -354,6 +354,8 @@ class LiveSession:
         rate = spec.scan_rate if spec is not None and spec.scan_rate > 0 else 10.0
         # a floor, so that a busy host's scheduling hiccup is not taken for a hung device
         limit = max(self.watchdog_periods / rate, self.watchdog_floor)
+        # frames of an adapter that batches its reads come that far apart
+        limit = max(limit, self.watchdog_periods * getattr(self.adapter, "read_interval", 0.0))
         if self._awaiting_first:
             limit = max(limit, self.first_scan_grace)
         if t - self._last_frame <= limit:

@@ -331,7 +331,7 @@ def test_fake_url_logs_the_profile(tmp_path: Path) -> None:
 def test_batched_reads_stamp_every_frame_and_replay_the_same(
     fakes: FakeProcesses, tmp_path: Path
 ) -> None:
-    """A 250 Hz TF-Luna is read every 0.1 s (its default ``read_interval``): each frame still
+    """A 250 Hz TF-Luna is read every 0.25 s (its default ``read_interval``): each frame still
     gets its own stamp a frame period apart, and the capture replays to the same log."""
     spec = load_preset("tf-luna")
     fake = fakes.start("rangefinder", "--preset", "tf-luna", "--frequency", "250")
