@@ -28,6 +28,8 @@ last ``PERIOD_WINDOW`` seconds of reads (frames received / time), until then
 the description's ``frequency``: within half a period of its arrival, and
 never before the stamp of the frame before it (the read after a sensor
 stops sending is the exception: its frames may be older than a period).
+Chunks that bring no new time (a raw dump replayed: every chunk at the start
+time) continue from the last stamp at the frame period.
 Live and replay compute this
 from the same chunks and times, so they agree. With ``read_interval = 0``
 every frame is stamped with the time of the read that brought it.
@@ -35,6 +37,7 @@ every frame is stamped with the time of the read that brought it.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from collections import deque
 from importlib import resources
@@ -160,6 +163,7 @@ class RangefinderAdapter(Adapter):
             self.read_interval = 0.0
         self._reads: deque[tuple[float, int]] = deque()  # (read time, frames so far)
         self._last_stamp: float | None = None
+        self._last_read = -math.inf
         #: frames decoded, and counts of invalid markers by reason / rejects by reason
         self.frames = 0
         self.invalid_counts: dict[str, int] = {}
@@ -246,8 +250,14 @@ class RangefinderAdapter(Adapter):
         if not self.read_interval:
             return [now] * n
         period = self.frame_period(now, n)
-        end = now - 0.5 * period
         prev = self._last_stamp
+        if prev is not None and now <= self._last_read:
+            # no time passed since the last read (a recording without host times, such as a
+            # raw dump): the frames follow at the frame period
+            self._last_stamp = prev + n * period
+            return [prev + (i + 1) * period for i in range(n)]
+        self._last_read = now
+        end = now - 0.5 * period
         if prev is not None:
             end = max(end, prev)
             # fewer periods fit since the last stamp than frames came (a burst, a slower

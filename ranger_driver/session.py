@@ -138,10 +138,12 @@ class ScanPipeline:
             return False
         return self.stop_time is None or frame.arrival < self.stop_time
 
-    def handle(self, events: list) -> None:
+    def handle(self, events: Iterable) -> None:
         """Dispatch a batch of adapter events. The lines of several frames go out in one
         write (a batched fast sensor's read brings dozens); a single frame is written at once.
         """
+        if not isinstance(events, list):
+            events = list(events)
         if len(events) < 2 or self._hold is None:
             self._dispatch(events)
             return

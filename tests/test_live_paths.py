@@ -297,3 +297,17 @@ def test_replayed_batches_give_the_same_stamps() -> None:
             adapter.receive_data(data, t)
         runs.append([e.arrival for e in adapter.next_events() if isinstance(e, DeviceFrame)])
     assert runs[0] == runs[1] and len(runs[0]) == 750
+
+
+def test_chunks_without_new_times_follow_at_the_frame_period() -> None:
+    """A raw dump replayed has one time for every chunk: the frames get the frame period."""
+    spec = load_preset("tf-luna")
+    adapter = create({"preset": "tf-luna"})
+    adapter.start(5.0)
+    adapter.next_events()
+    for _ in range(3):
+        adapter.receive_data(b"".join(encode_frame(spec, 400, 900) for _ in range(10)), 5.0)
+    stamps = [e.arrival for e in adapter.next_events() if isinstance(e, DeviceFrame)]
+    steps = np.diff(stamps)
+    assert len(stamps) == 30 and (steps > 0).all()
+    assert np.allclose(steps[10:], 1.0 / spec.frequency)
