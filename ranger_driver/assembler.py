@@ -91,16 +91,20 @@ def fill_invalid(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return values[idx]
 
 
-def to_metres(raw: np.ndarray, unit: float) -> np.ndarray:
-    """Raw values times ``unit``; divides by 1000 (or 100...) when unit is 1/integer.
+def metres_divisor(unit: float) -> float:
+    """Raw values per metre when ``unit`` is 1/integer (1000 for mm), else 0.0 (multiply).
 
     ``k / 1000`` is the double nearest to k mm, which the writer's millimetre
     table recognises; ``k * 0.001`` is sometimes one ulp off.
     """
     per_metre = round(1.0 / unit) if unit > 0 else 0
-    if per_metre and abs(1.0 / unit - per_metre) < 1e-9:
-        return raw / float(per_metre)
-    return raw * unit
+    return float(per_metre) if per_metre and abs(1.0 / unit - per_metre) < 1e-9 else 0.0
+
+
+def to_metres(raw: np.ndarray, unit: float) -> np.ndarray:
+    """Raw values times ``unit``; divides by 1000 (or 100...) when unit is 1/integer."""
+    divisor = metres_divisor(unit)
+    return raw / divisor if divisor else raw * unit
 
 
 class ScanAssembler:
@@ -124,9 +128,7 @@ class ScanAssembler:
         self.config_version = 0
         self._layout: tuple[int, int, int, int] | None = None
         self._seq = 0
-        self._mm_unit = 0.001  # the last unit found to count whole millimetres
-        self._one_unit = 0.0  # _assemble_one's unit and its divisor (0: multiply instead)
-        self._per_metre = 0.0
+        self._divisor = 0.0  # metres_divisor of the spec's unit
         self._device_origin: tuple[int, float] | None = None
 
     @property
@@ -137,6 +139,7 @@ class ScanAssembler:
         """A (new) description of the sensor: the next frame recomputes the config."""
         if spec != self.spec:
             self.spec = spec
+            self._divisor = metres_divisor(spec.unit)
             self._layout = None
             if self.clock is None:
                 self.clock = self._clock_factory()
@@ -250,12 +253,7 @@ class ScanAssembler:
         Python float, which gives the same double; a dozen numpy calls would cost more than
         everything else a 250 Hz rangefinder's frame needs."""
         spec = self.spec
-        unit = spec.unit
-        if unit != self._one_unit:
-            per_metre = round(1.0 / unit) if unit > 0 else 0
-            exact = per_metre and abs(1.0 / unit - per_metre) < 1e-9
-            self._one_unit, self._per_metre = unit, float(per_metre) if exact else 0.0
-        metres = raw / self._per_metre if self._per_metre else raw * unit
+        metres = self._metres(raw)
         policy = self.settings.invalid
         if policy != "raw" and raw < spec.min_value:
             # "last-valid" has no valid value in a one-value scan to take: 0, as fill_invalid
@@ -277,12 +275,8 @@ class ScanAssembler:
         """The policy applied to whole millimetres (kept as ``Scan.exact`` so the writer can
         format them without rounding); None unless the device counts in mm and the policy
         yields whole millimetres (``max`` with a max_range that is not)."""
-        spec = self.spec
-        if spec.unit != self._mm_unit:
-            # the same test as to_metres: then raw / 1000 is what it computes
-            if not (spec.unit > 0 and abs(1.0 / spec.unit - 1000.0) < 1e-9):
-                return None
-            self._mm_unit = spec.unit
+        if self._divisor != 1000.0:
+            return None
         top = None
         if self.settings.invalid == "max":
             top = round(self.config.max_range * 1000.0)
@@ -291,7 +285,11 @@ class ScanAssembler:
         return self._with_policy(raw, raw, top)
 
     def _apply_policy(self, raw: np.ndarray) -> np.ndarray:
-        return self._with_policy(to_metres(raw, self.spec.unit), raw, self.config.max_range)
+        return self._with_policy(self._metres(raw), raw, self.config.max_range)
+
+    def _metres(self, raw: np.ndarray | int) -> np.ndarray | float:
+        """``to_metres`` with the spec's divisor (an array, or one value as a Python float)."""
+        return raw / self._divisor if self._divisor else raw * self.spec.unit
 
     def _with_policy(self, values: np.ndarray, raw: np.ndarray, top: float | None) -> np.ndarray:
         """``values`` (metres, or raw mm) with the invalid-value policy applied where ``raw``

@@ -153,8 +153,8 @@ def format_values_small(values: np.ndarray) -> bytes:
 
 def _format_with_table(values: np.ndarray, scale: float, table: np.ndarray) -> bytes:
     values = np.asarray(values, dtype=np.float64).reshape(-1)
-    if values.size == 0:
-        return b""
+    if values.size <= SMALL_LINE:
+        return format_values_small(values)
     if scale != 1.0:
         # Clipped first so that huge values do not overflow (and warn); they miss the
         # table either way. Cheaper than an np.errstate block per line.

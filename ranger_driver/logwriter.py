@@ -159,6 +159,13 @@ def _target_name(target: object) -> str:
     return str(getattr(target, "name", "<stream>"))
 
 
+def _time_field(timestamp: float) -> bytes:
+    """A line's time, as ``fmt.line_header`` formats it (ValueError unless finite)."""
+    if not math.isfinite(timestamp):
+        raise ValueError(f"timestamp must be finite, got {timestamp!r}")
+    return b"%014.3f" % timestamp
+
+
 class LogWriter:
     """Writes a Player ranger log (header, 4:1, 4:5, 1:1..1:4, comments).
 
@@ -277,9 +284,7 @@ class LogWriter:
         self.lines_written += lines
 
     def _header(self, timestamp: float, mtype: int, subtype: int) -> bytes:
-        if not math.isfinite(timestamp):
-            raise ValueError(f"timestamp must be finite, got {timestamp!r}")
-        return b"%014.3f" % timestamp + self._header_after_time(mtype, subtype)
+        return _time_field(timestamp) + self._header_after_time(mtype, subtype)
 
     def _header_after_time(self, mtype: int, subtype: int) -> bytes:
         # Only the time changes from line to line: the rest of the header is formatted once
@@ -302,9 +307,7 @@ class LogWriter:
         integers they were made from, when given: see ``Scan.exact``)."""
         values = np.asarray(values, dtype=np.float64).reshape(-1)
         body = None
-        if values.size <= fmt.SMALL_LINE:
-            body = fmt.format_values_small(values)
-        elif exact is not None and exact.dtype == np.int64 and exact.size == values.size:
+        if exact is not None and exact.dtype == np.int64 and exact.size == values.size:
             body = fmt.format_table_indexes(exact, fmt.INT_TABLE if intensities else fmt.MM_TABLE)
         if body is None:
             body = fmt.format_intensities(values) if intensities else fmt.format_ranges(values)
@@ -426,10 +429,7 @@ class LogWriter:
         """``_scan_parts`` for a scan of a few values (a single-beam sensor's, hundreds a
         second): the same lines, with the time formatted once and each line one piece;
         ``stamped_tail`` is the geometry and config of 1:2/1:4 lines."""
-        t = scan.timestamp
-        if not math.isfinite(t):
-            raise ValueError(f"timestamp must be finite, got {t!r}")
-        stamp = b"%014.3f" % t
+        stamp = _time_field(scan.timestamp)
         count = fmt.format_count(scan.ranges.size)
         ranges = count + fmt.format_values_small(scan.ranges)
         intens = None

@@ -19,6 +19,7 @@ import time
 from ranger_driver import __version__
 from ranger_driver.assembler import ScanAssembler
 from ranger_driver.config import ConfigError
+from ranger_driver.logwriter import LogWriteError
 from ranger_driver.runsetup import (
     add_run_arguments,
     default_baud,
@@ -122,8 +123,6 @@ class OutputWatch:
         now = time.monotonic()
         if now < self._next:
             return
-        from ranger_driver.logwriter import LogWriteError
-
         self._next = now + self.interval
         try:
             st = os.stat(self.path)
@@ -157,8 +156,6 @@ def _latency_probe(path: str, session):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ranger_driver.logwriter import LogWriteError
-
     fake = None
     try:
         config = resolve_config(args)
