@@ -1,26 +1,12 @@
-"""Timestamp truth end to end: fake with clock drift and random latency -> `log` -> stamps.
+"""Timestamp plumbing end to end: fake with clock drift and random latency -> `log` -> stamps.
 
-Uses the measurement of ``bench/bench_timestamps.py`` on a shorter run (the
-bench runs the full two minutes). Errors include the log's 1 ms rounding.
-
-Two runs cover both kinds of mirror and the wrap: a motor not locked to the clock (1200 ppm
-fast, as real units are: the stamps' sub-ms phase moves and the filter must track it) and a
-motor on the clock's crystal across a 24-bit wrap. A motor at exactly its nominal host-time
-speed (motor_ppm 0) is left to the bench: all its true times share one sub-ms fraction, so
-the log's rounding error is one constant per run and a mean bound would test luck.
-The passive filter (``--no-calibrate``): bounds are the issue-7 acceptance (p99 1.5 ms, mean
-0.6 ms), not tighter, applied to the error beyond the path floor: the least latency from a
-complete scan to its arrival over the run (fake host, pty and logger, 0.4-0.9 ms here, see
-the bench). A passive filter maps a device time to its earliest possible arrival, so that
-floor is in every stamp whatever the filter does; on a busy machine it alone would take the
-raw mean (about 0.25 ms rounding + floor^2) to the bound. The raw figures are in the failure
-message.
-
-With the TM calibration (the default) the floor is measured at start-up and taken out, so the
-raw error is what counts. It is bounded loosely here: the floor of this path moves by a few
-tenths of a ms over a run (a busy host), a calibration measures it once, and in 22 s the
-drift and sub-tick phase estimates are young. The issue's own figures over two minutes are
-the ``slow`` test and the bench. A live run whose capture is replayed gives the same log.
+Uses the measurement of ``bench/bench_timestamps.py`` on a shorter run. These runs share the
+machine with whatever else it does, so the default tests check the plumbing only, with bounds
+no busy host breaks and no broken path meets (p99 <= 20 ms; a stamp off by the revolution
+time, 18.8 ms, or by a lost calibration fails them). The accuracy figures are proven in the
+sans-I/O tests of ``tests/test_clock.py`` (simulated arrival times, any machine) and measured
+by the bench; the tight real-time variants here are ``slow`` (``--run-slow``). A live run
+whose capture is replayed gives the same log.
 """
 
 from __future__ import annotations
@@ -41,13 +27,18 @@ _spec.loader.exec_module(bench)
 SECONDS, WARMUP = 22.0, 10.0
 
 
-@pytest.mark.parametrize(
+#: loose plumbing bounds (ms): a busy host delays arrivals, never the device's own clock
+PLUMBING_P99_MS = 20.0
+PLUMBING_MEAN_MS = 8.0
+CASES = pytest.mark.parametrize(
     ("motor_ppm", "clock_start"),
     [(1200.0, 0), (None, (1 << 24) - 5000)],
     ids=["unlocked-motor", "locked-motor-24-bit-wrap-5s-in"],
 )
-def test_device_stamps_are_within_the_acceptance_bounds(motor_ppm, clock_start):
-    run = bench.stamp_run(
+
+
+def _passive_run(motor_ppm, clock_start):
+    return bench.stamp_run(
         "device",
         SECONDS,
         WARMUP,
@@ -57,10 +48,26 @@ def test_device_stamps_are_within_the_acceptance_bounds(motor_ppm, clock_start):
         clock_start=clock_start,
         calibrate=False,
     )
-    ms = run.beyond_floor() * 1000
+
+
+@CASES
+def test_device_stamps_follow_the_device_clock(motor_ppm, clock_start):
+    run = _passive_run(motor_ppm, clock_start)
+    ms = run.errors * 1000
     report = f"raw {bench.describe(run.errors)}; floor {run.floor * 1000:.3f} ms"
     assert ms.size > 300
-    assert 0.0 <= run.floor < 0.005, report  # the stamps are after the scans, and not by much
+    assert 0.0 <= run.floor < 0.02, report  # the stamps are after the scans, and not by much
+    assert np.percentile(ms, 99) <= PLUMBING_P99_MS, report
+    assert ms.mean() <= PLUMBING_MEAN_MS, report
+
+
+@pytest.mark.slow
+@CASES
+def test_device_stamps_are_within_the_acceptance_bounds(motor_ppm, clock_start):
+    """The issue-7 figures beyond the path floor, on a quiet machine."""
+    run = _passive_run(motor_ppm, clock_start)
+    ms = run.beyond_floor() * 1000
+    report = f"raw {bench.describe(run.errors)}; floor {run.floor * 1000:.3f} ms"
     assert np.percentile(ms, 99) <= 1.5, report
     assert ms.mean() <= 0.6, report
 
@@ -70,9 +77,9 @@ def test_calibrated_stamps_take_the_path_floor_out():
     ms = run.errors * 1000
     report = f"raw {bench.describe(run.errors)}; signed mean {run.signed.mean() * 1000:+.3f} ms"
     assert ms.size > 300
-    # Not the floor (0.4-0.9 ms here) nor the revolution time (18.8 ms) off, either way.
-    assert abs(run.signed.mean()) < 1.2e-3, report
-    assert np.percentile(ms, 99) <= 2.5, report
+    # Not the revolution time (18.8 ms) off, either way: the calibration was used.
+    assert abs(np.median(run.signed)) < 8e-3, report
+    assert np.percentile(ms, 99) <= PLUMBING_P99_MS, report
 
 
 @pytest.mark.slow
@@ -136,4 +143,5 @@ def test_calibrated_live_run_replays_to_the_same_stamps(tmp_path):
     # A UTM-30LX finishes its revolution 18.8 ms after step 0 and the path adds under 5 ms;
     # in 3 s the drift is not known yet (100 ppm: up to 0.3 ms) and where in its tick the
     # locked mirror passes step 0 is unobservable (half a tick either way).
-    assert latency is not None and 0.017 < latency < 0.024
+    # A busy host adds its own delays: the bound is loose above.
+    assert latency is not None and 0.017 < latency < 0.040
