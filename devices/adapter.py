@@ -10,13 +10,22 @@ same events as the live run did.
 An adapter in ``passive`` mode (replay of a device->host stream) sends
 nothing and decodes whatever replies arrive; decoding is reply-driven in
 both modes, which is what makes live and replay agree.
+
+Optional capabilities have working defaults here (as python-can's ``BusABC``
+does), so the runner calls them on any adapter without probing:
+``tick(now)`` (nothing), ``sent(data, t)`` (nothing), ``next_deadline()``
+(None: only data matters), ``wanted_baud`` (None: leave the port's rate),
+``read_interval`` (0: read as data arrives). Clock samples travel as
+``ClockSample`` events; an adapter that pairs them with its requests' send
+times does so in ``sent``.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from ranger_driver.devices.events import Event
+from ranger_driver.devices.events import Event, Stopped
+from ranger_driver.devices.exchange import Once
 
 
 class Adapter(ABC):
@@ -28,11 +37,15 @@ class Adapter(ABC):
     #: A fast single-beam sensor batches its frames this way; the adapter then estimates
     #: each frame's arrival itself.
     read_interval: float = 0.0
+    #: the bit rate the host port must be set to (None: leave it). The runner sets the port
+    #: to it after writing ``data_to_send()``; see devices/sick_adapter.py for the contract.
+    wanted_baud: int | None = None
 
     def __init__(self, *, passive: bool = False) -> None:
         self.passive = passive
         self._out = bytearray()
         self._events: list[Event] = []
+        self._stopped = Once()
 
     # --- driven by the session runner -------------------------------------
     @abstractmethod
@@ -45,6 +58,10 @@ class Adapter(ABC):
 
     def tick(self, now: float) -> None:  # noqa: B027 - optional hook
         """Time passed with no data: handle timeouts and retries."""
+
+    def next_deadline(self) -> float | None:
+        """When ``tick`` next has something to do (None: only data matters now)."""
+        return None
 
     def sent(self, data: bytes, t: float) -> None:  # noqa: B027 - optional hook
         """``data`` (taken from ``data_to_send``) was written at host time ``t``.
@@ -81,3 +98,8 @@ class Adapter(ABC):
 
     def _emit(self, event: Event) -> None:
         self._events.append(event)
+
+    def _emit_stopped(self) -> None:
+        """``Stopped`` goes out once, whichever way the adapter got there."""
+        if self._stopped():
+            self._emit(Stopped())

@@ -74,7 +74,6 @@ from ranger_driver.devices.events import (
     DeviceWarning,
     Rejected,
     SensorSpec,
-    Stopped,
 )
 from ranger_driver.devices.hokuyo_models import lookup
 from ranger_driver.devices.scip import (
@@ -242,7 +241,6 @@ class HokuyoAdapter(Adapter):
         self._scip1 = False
         self._kind = ""  # scan command in use
         self._scan_cmd = b""
-        self._stopped_emitted = False
         self._stream_seen = False  # scans arrived while draining: a stream is running
         # bit-rate hunting: the runner sets the port to ``wanted_baud`` whenever it changes
         first = settings.baud or 115200
@@ -319,7 +317,7 @@ class HokuyoAdapter(Adapter):
         if self.passive:
             if self._phase != "stopped":
                 self._phase = "stopped"
-                self._emit(Stopped())
+                self._emit_stopped()
             return
         if self._phase in ("stopping", "stopped"):
             return
@@ -351,7 +349,7 @@ class HokuyoAdapter(Adapter):
                 self._on_tm1(ev, now)
             if self.passive and ev.command == "QT" and self._frames and self._phase != "stopped":
                 self._phase = "stopped"
-                self._emit(Stopped())
+                self._emit_stopped()
 
     def _on_info(self, ev: InfoReply) -> None:
         if ev.scip1:  # SCIP 1.1 V
@@ -541,11 +539,6 @@ class HokuyoAdapter(Adapter):
             self._phase = "stopped"
             self._deadline = None
             self._emit_stopped()
-
-    def _emit_stopped(self) -> None:
-        if not self._stopped_emitted:
-            self._stopped_emitted = True
-            self._emit(Stopped())
 
     def _step(self, ev: ReplyEvent, now: float) -> None:
         """Advance the open sequence / polling loop on a reply we were waiting for."""

@@ -99,7 +99,6 @@ from ranger_driver.devices.events import (
     DeviceWarning,
     Rejected,
     SensorSpec,
-    Stopped,
 )
 from ranger_driver.devices.sick_lms import (
     ACK,
@@ -436,7 +435,6 @@ class SickLmsAdapter(Adapter):
         self._variant = self.settings.variant
         self._units = self.settings.units
         self._mode = self.settings.mode
-        self._stopped_sent = False
         self._reset_done = False
         self._phase = "unknown"  # passive: where the recorded session is (see _follow)
 
@@ -1030,11 +1028,6 @@ class SickLmsAdapter(Adapter):
         self._emit(DeviceWarning("SICK LMS did not acknowledge the stop request"))
         self._state = "stopped"
         self._emit_stopped()
-
-    def _emit_stopped(self) -> None:
-        if not self._stopped_sent:
-            self._stopped_sent = True
-            self._emit(Stopped())
 
     def _fail(self, message: str) -> None:
         self._request = None

@@ -45,8 +45,30 @@ class SessionError(Exception):
     """The run cannot go on: the device failed, or the log cannot be written."""
 
 
+class HostTime(Protocol):
+    """The clock a transport stamps its reads and writes with."""
+
+    def now_ns(self) -> int: ...
+
+
 class Transport(Protocol):
+    """What the runner uses of a port (``transport.SerialTransport`` is one).
+
+    ``read(timeout)`` returns the bytes that came (empty on timeout) and their arrival in
+    seconds; ``write(data)`` returns when it was written. ``last_read_ns``/``last_write_ns``
+    are those same times as the integer nanoseconds a capture records, from ``clock``.
+    ``baud``/``set_baud`` follow an adapter's ``wanted_baud``.
+    """
+
     url: str
+    clock: HostTime
+    last_read_ns: int
+    last_write_ns: int
+
+    @property
+    def baud(self) -> int: ...
+
+    def set_baud(self, baud: int) -> None: ...
 
     def read(self, timeout: float) -> tuple[bytes, float]: ...
 
@@ -214,13 +236,13 @@ def send_pending(
     data = adapter.data_to_send()
     if data:
         transport.write(data)
-        written_ns = getattr(transport, "last_write_ns", 0)
+        written_ns = transport.last_write_ns
         if capture is not None:
             capture.write_chunk("w", written_ns, data)
         # the very time the capture records, so that a replay times requests the same way
         adapter.sent(data, written_ns / 1e9)
-    baud = getattr(adapter, "wanted_baud", None)
-    if baud and hasattr(transport, "set_baud") and transport.baud != baud:
+    baud = adapter.wanted_baud
+    if baud and transport.baud != baud:
         transport.set_baud(baud)
 
 
@@ -242,7 +264,6 @@ class LiveSession:
         reconnect: bool = True,
         backoff: tuple[float, float] = (0.1, 2.0),
         stop_timeout: float = 2.0,
-        read_timeout: float = 0.02,
         idle_timeout: float = 0.1,
         watchdog_periods: float = 3.0,
         first_scan_grace: float = 2.0,
@@ -256,7 +277,6 @@ class LiveSession:
         self.reconnect = reconnect
         self.backoff = backoff
         self.stop_timeout = stop_timeout
-        self.read_timeout = read_timeout
         self.idle_timeout = idle_timeout
         self.watchdog_periods = watchdog_periods
         self.first_scan_grace = first_scan_grace
@@ -275,17 +295,19 @@ class LiveSession:
 
     def _mark_stop(self) -> float:
         """Fix the stop time (frames arriving later are not logged) and record it."""
-        clock = getattr(self.transport, "clock", None)
-        now_ns = clock.now_ns() if clock is not None else time.time_ns()
+        now_ns = self._now_ns()
         if self.pipeline.stop_time is None:
             self.pipeline.stop_time = now_ns / 1e9
             if self.capture is not None:
                 self.capture.write_chunk("e", now_ns, STOP_EVENT)
         return now_ns / 1e9
 
+    def _now_ns(self) -> int:
+        # between a lost port and its reopening there is no transport clock to ask
+        return time.time_ns() if self.transport is None else self.transport.clock.now_ns()
+
     def _now(self) -> float:
-        clock = getattr(self.transport, "clock", None)
-        return clock.now_ns() / 1e9 if clock is not None else time.time()
+        return self._now_ns() / 1e9
 
     def _send_pending(self) -> None:
         send_pending(self.adapter, self.transport, self.capture)
@@ -295,12 +317,9 @@ class LiveSession:
         self._restart_adapter()
 
     def _read_timeout(self) -> float:
-        """How long a read may wait: until the adapter's next deadline when it says (at most
-        ``idle_timeout``: each wake-up costs CPU), else ``read_timeout``."""
-        deadline = getattr(self.adapter, "next_deadline", None)
-        if deadline is None:
-            return self.read_timeout
-        when = deadline()
+        """How long a read may wait: until the adapter's next deadline, at most
+        ``idle_timeout`` (each wake-up costs CPU)."""
+        when = self.adapter.next_deadline()
         if when is None:
             return self.idle_timeout
         return min(max(when - self._now(), 0.001), self.idle_timeout)
@@ -308,12 +327,11 @@ class LiveSession:
     def _pace(self) -> None:
         """For an adapter that batches (``read_interval``): let data collect until that long
         after the last read that brought some, or until the adapter's next deadline."""
-        interval = getattr(self.adapter, "read_interval", 0.0)
+        interval = self.adapter.read_interval
         if not interval or self._last_data is None:
             return
         wake = self._last_data + interval
-        deadline = getattr(self.adapter, "next_deadline", None)
-        when = deadline() if deadline is not None else None
+        when = self.adapter.next_deadline()
         if when is not None:
             wake = min(wake, when)
         delay = wake - self._now()
@@ -322,7 +340,7 @@ class LiveSession:
 
     def _known_rate(self) -> dict:
         """Restarting on a link that worked: stay at its bit rate, do not hunt for another."""
-        baud = getattr(self.transport, "baud", None)
+        baud = self.transport.baud
         return {"hunt": False, "baud": baud} if baud else {"hunt": False}
 
     def _restart_adapter(self, **extra) -> None:
@@ -357,7 +375,7 @@ class LiveSession:
         # a floor, so that a busy host's scheduling hiccup is not taken for a hung device
         limit = max(self.watchdog_periods / rate, self.watchdog_floor)
         # frames of an adapter that batches its reads come that far apart
-        limit = max(limit, self.watchdog_periods * getattr(self.adapter, "read_interval", 0.0))
+        limit = max(limit, self.watchdog_periods * self.adapter.read_interval)
         if self._awaiting_first:
             limit = max(limit, self.first_scan_grace)
         if t - self._last_frame <= limit:
