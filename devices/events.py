@@ -1,7 +1,8 @@
 """Events that device adapters emit, the one vocabulary the layers above understand.
 
 An adapter turns bytes into these. ``DeviceFrame`` carries one measurement in
-raw device units; ``SensorSpec`` tells the scan assembler how to turn raw
+raw device units; ``SampleBatch`` carries samples of a rotating lidar (the revolution
+assembler bins them into scans); ``SensorSpec`` tells the scan assembler how to turn raw
 units and step indices into metres and angles. Both are plain data.
 """
 
@@ -37,6 +38,14 @@ class SensorSpec:
     last_step: int = 0
     scan_rate: float = 0.0
     extra: dict[str, str] = field(default_factory=dict)
+    #: rotating lidars (``SampleBatch``): nominal samples per revolution at the default rate
+    #: (the revolution assembler's default bin count rounds it up to a multiple of 360)
+    samples_per_rev: float = 0.0
+    #: modulus of ``SampleBatch.device_time`` when it is not a power of two (LD06: 30000 ms);
+    #: 0 = the device clock's default counter width
+    clock_modulus: int = 0
+    #: seconds per ``SampleBatch.device_time`` tick
+    clock_tick: float = 0.001
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -58,6 +67,39 @@ class DeviceFrame:
     first_step: int = 0
     cluster: int = 1
     skip: int = 0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SampleBatch:
+    """Samples of a rotating lidar in measurement order (one packet or more).
+
+    ``angles``: float64 degrees in the device's own convention (clockwise seen from above),
+    any value (the revolution assembler wraps them to [0, 360)). ``values``: int64 raw
+    distances in ``SensorSpec.unit``. ``quality``: int64 raw quality/intensity, or None
+    (the adapter sends None unless intensities were asked for). ``valid``: bool per
+    sample, False for an invalid return (never a range); None means ``values > 0``.
+    ``arrival``: host time of the chunk that completed the batch. ``device_time``: the
+    device clock (raw counter) of the first sample, when the protocol has one.
+    ``wire_delay``: seconds from the first sample's measurement to ``arrival`` that the
+    adapter can compute without a clock (the bytes in flight at the baud rate, the samples
+    after the first at the sample period). ``revolution_start``: the protocol marks the
+    first sample as the start of a revolution (RPLIDAR start flag, YDLIDAR zero packet); an
+    adapter splits its batches there. Otherwise the assembler detects the wrap of the angle.
+    ``sample_period``: seconds between consecutive samples as the device reports its speed
+    (0: unknown). ``rev_rate``: revolutions per second the device reports (None: unknown;
+    the assembler then measures it from the stamps).
+    """
+
+    angles: np.ndarray
+    values: np.ndarray
+    quality: np.ndarray | None
+    valid: np.ndarray | None
+    arrival: float
+    device_time: int | None = None
+    wire_delay: float = 0.0
+    revolution_start: bool = False
+    sample_period: float = 0.0
+    rev_rate: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,6 +160,7 @@ class Stopped:
 Event = (
     SensorSpec
     | DeviceFrame
+    | SampleBatch
     | DeviceInfo
     | DeviceWarning
     | Rejected

@@ -61,8 +61,14 @@ class AssemblySettings:
     #: else the time the device needs to finish the revolution (it sends a scan only once
     #: step D is done)
     latency: float | None = None
+    #: rotating lidars (ranger_driver.revolution): bins per scan (None: the model's default)
+    #: and the mounting yaw in radians added to every angle
+    bins: int | None = None
+    zero_offset: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.bins is not None and not (isinstance(self.bins, int) and self.bins >= 1):
+            raise ValueError(f"bins {self.bins!r}: expected a positive integer")
         if self.invalid not in INVALID_POLICIES:
             raise ValueError(
                 f"invalid policy {self.invalid!r}: expected one of {', '.join(INVALID_POLICIES)}"

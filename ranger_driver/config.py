@@ -7,8 +7,10 @@ errors naming the key, e.g. ``scan.cluster: expected an integer, got "two"``):
                calibrate (Hokuyo TM clock calibration before scanning, default true)
     [scan]     min_angle, max_angle (radians), cluster, skip, intensities, invert,
                invalid ("raw"|"zero"|"max"|"last-valid"), timestamps ("device"|"host"),
-               mode ("stream"|"poll"), min_range, max_range (metres), frequency (Hz)
-    [geometry] pose = [x, y, z, roll, pitch, yaw], size = [w, l, h]
+               mode ("stream"|"poll"), min_range, max_range (metres), frequency (Hz),
+               bins (rotating lidars: bins per revolution)
+    [geometry] pose = [x, y, z, roll, pitch, yaw], size = [w, l, h],
+               zero_offset (rotating lidars: mounting yaw, radians)
     [log]      path, records ("plain"|"stamped"|"both"), host, robot, index
     [rangefinder]  a custom frame description, checked by the rangefinder adapter
 """
@@ -103,8 +105,9 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "min_range": _number,
         "max_range": _number,
         "frequency": _number,
+        "bins": _integer(1, 100_000),
     },
-    "geometry": {"pose": _vector(6), "size": _vector(3)},
+    "geometry": {"pose": _vector(6), "size": _vector(3), "zero_offset": _number},
     "log": {
         "path": _string,
         "records": _choice(RECORD_CHOICES),
@@ -143,6 +146,8 @@ class RunConfig:
             min_range=self.get("scan.min_range"),
             max_range=self.get("scan.max_range"),
             frequency=self.get("scan.frequency"),
+            bins=self.get("scan.bins"),
+            zero_offset=self.get("geometry.zero_offset", 0.0),
         )
 
     def adapter_settings(self) -> dict[str, Any]:

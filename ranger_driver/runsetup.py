@@ -38,6 +38,10 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     scan.add_argument("--cluster", type=int, help="steps grouped per value (Hokuyo)")
     scan.add_argument("--skip", type=int, help="revolutions skipped between scans (Hokuyo)")
     scan.add_argument("--invert", action="store_true", default=None, help="upside-down mounting")
+    scan.add_argument("--bins", type=int, metavar="N", help="bins per revolution (rotating lidars)")
+    scan.add_argument(
+        "--zero-offset", type=float, metavar="RAD", help="mounting yaw (rotating lidars)"
+    )
     scan.add_argument("--invalid", choices=INVALID_POLICIES, help="policy for error codes")
     scan.add_argument("--timestamps", choices=TIMESTAMP_MODES, help="device clock or host arrival")
     scan.add_argument(
@@ -80,6 +84,8 @@ FLAG_KEYS = {
     "index": "log.index",
     "pose": "geometry.pose",
     "size": "geometry.size",
+    "bins": "scan.bins",
+    "zero_offset": "geometry.zero_offset",
     "baud": "device.baud",
     "url": "device.url",
     "calibrate": "device.calibrate",

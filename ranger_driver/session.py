@@ -32,10 +32,12 @@ from ranger_driver.devices.events import (
     DeviceInfo,
     DeviceWarning,
     Rejected,
+    SampleBatch,
     SensorSpec,
     Stopped,
 )
 from ranger_driver.model import Scan
+from ranger_driver.revolution import RevolutionAssembler
 from ranger_driver.transport import TransportError
 
 STOP_EVENT = json.dumps({"event": "stop"}).encode()
@@ -97,6 +99,8 @@ class RunReport:
     last_time: float | None = None
     longest_gap: float = 0.0
     info: dict[str, str] = field(default_factory=dict)
+    #: rotating lidars: revolutions written with lost samples (empty bins)
+    incomplete: int = 0
 
     def summary(self) -> str:
         span = (self.last_time - self.first_time) if self.scans > 1 else 0.0
@@ -108,6 +112,8 @@ class RunReport:
             + f", reconnects {self.reconnects}, watchdog restarts {self.watchdog_restarts},"
             f" span {span:.3f} s, longest gap {self.longest_gap:.3f} s"
         )
+        if self.incomplete:
+            text += f", incomplete revolutions {self.incomplete}"
         return text
 
 
@@ -130,6 +136,8 @@ class ScanPipeline:
         warn: Callable[[str], None] = _stderr,
     ) -> None:
         self.assembler = assembler
+        #: rotating lidars' SampleBatches become scans here, one per revolution
+        self.revolutions = RevolutionAssembler(assembler.settings)
         self.writer = writer
         self.records = records
         self.max_scans = max_scans
@@ -154,6 +162,7 @@ class ScanPipeline:
         return self.max_scans is not None and self.report.scans >= self.max_scans
 
     def accepts(self, frame: DeviceFrame) -> bool:
+        """The logging rule for a frame (or a revolution: anything with an ``arrival``)."""
         if self.done:
             return False
         if self.deadline is not None and frame.arrival >= self.deadline:
@@ -186,8 +195,15 @@ class ScanPipeline:
                 self.report.frames += 1
                 if self.accepts(event):
                     self._write(event)
+            elif isinstance(event, SampleBatch):
+                for rev in self.revolutions.add(event):
+                    self.report.frames += 1
+                    if self.accepts(rev):
+                        self._write(rev, self.revolutions)
+                        self.report.incomplete = self.revolutions.incomplete
             elif isinstance(event, SensorSpec):
                 self.assembler.set_spec(event)
+                self.revolutions.set_spec(event)
             elif isinstance(event, Rejected):
                 self.report.rejected[event.reason] += 1
             elif isinstance(event, DeviceWarning):
@@ -203,15 +219,16 @@ class ScanPipeline:
             elif isinstance(event, Stopped):
                 self.stopped = True
 
-    def _write(self, frame: DeviceFrame) -> None:
-        scan = self.assembler.assemble(frame)
-        geometry, config = self.assembler.geometry, self.assembler.config
+    def _write(self, frame, source: ScanAssembler | RevolutionAssembler | None = None) -> None:
+        source = source or self.assembler
+        scan = source.assemble(frame)
+        geometry, config = source.geometry, source.config
         writer = self.writer
-        if self._config_written != self.assembler.config_version:
+        if self._config_written != source.config_version:
             if self._config_written == 0:
                 writer.write_geometry(scan.timestamp, geometry)
             writer.write_config(scan.timestamp, config)
-            self._config_written = self.assembler.config_version
+            self._config_written = source.config_version
         self.report.lines += writer.write_scan(scan, self.records, geometry, config)
         if self._held_arrivals is not None:
             self._held_arrivals.append(frame.arrival)  # probed once really written

@@ -1,0 +1,386 @@
+"""The revolution assembler: samples of a rotating lidar in, one fixed-size Player scan per turn out.
+
+Every rotating-lidar adapter (LDROBOT, LDS-01, XV-11, RPLIDAR, YDLIDAR) emits
+``SampleBatch`` events; this module is the one place that turns them into scans.
+
+Revolutions. A revolution starts where the protocol marks it (``revolution_start``: the
+RPLIDAR start flag, the YDLIDAR zero packet) or, for protocols without a mark, where the
+angle wraps (a step back of more than 180 degrees). Once a mark has been seen, wraps are
+ignored. Samples before the first start are a partial turn and are dropped; so is the turn
+in progress when the first mark arrives after wrap detection had begun. A revolution is
+complete when the next one starts; it is then binned.
+
+Bins. Every scan has the same ``N`` bins: ``--bins N``, else the model's nominal samples
+per revolution (``SensorSpec.samples_per_rev``) rounded up to a multiple of 360.
+``min_angle = -pi``, ``angular_res = 2 pi / N``, ``max_angle = -pi + (N - 1) res``: the
+half-open turn [-pi, pi), never both ends. The devices measure clockwise seen from above,
+Player angles are counter-clockwise, so a device angle ``theta`` maps to
+``phi = zero_offset - theta`` (``+ theta`` when mounted upside down, ``invert``), and to
+the bin ``round((phi + pi) / res) mod N``. Per bin the nearest valid return wins (its
+quality becomes the bin's intensity); a bin with no valid return holds no range and goes
+through the ``invalid`` policy like a Hokuyo error code (``raw`` and ``zero`` write 0,
+``max`` the max range, ``last-valid`` the previous bin's range). An invalid return never
+becomes a range. A revolution with lost packets is still written, with empty bins, and
+counted in :attr:`RevolutionAssembler.incomplete`.
+
+Config (4:5). Angles as above; min/max range from the SensorSpec (the model's datasheet)
+unless the settings override them; ``frequency`` the measured revolution rate (the
+device's own speed report when the adapter passes it, else from the stamps). A new config
+is issued when the rate drifts by more than 5 % from the one last issued.
+
+Timestamps (host time of the revolution's first sample). With a device clock
+(``SampleBatch.device_time``: LDROBOT's ms counter wrapping at 30000, YDLIDAR ``AA 66``),
+every batch feeds a :class:`~ranger_driver.clock.DeviceClock` with its device time and
+``arrival - wire_delay``; the revolution's stamp is the clock's host time of the batch
+holding its first sample, plus that sample's offset at the sample period. Without one
+(and in ``host`` mode) each batch of the revolution gives an upper bound of the first
+sample's time, ``arrival - wire_delay`` less the samples before it at the sample period;
+every arrival is late by at least the path's minimum latency and jitter only adds, so the
+stamp is the smallest of these bounds (a minimum-latency filter over the revolution's
+packets, as the Hokuyo clock's envelope is over scans).
+
+Everything here is a function of the events alone: a replay of a capture gives the same
+scans, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ranger_driver.assembler import DEVICE_ONLY, AssemblySettings, fill_invalid, metres_divisor
+from ranger_driver.clock import DeviceClock
+from ranger_driver.devices.events import SampleBatch, SensorSpec
+from ranger_driver.model import Geometry, RangerConfig, Scan
+
+#: relative change of the revolution rate that makes a new 4:5 config
+RATE_DRIFT = 0.05
+#: a revolution longer than this many nominal turns (a stalled motor, angles stuck) is dropped
+MAX_TURNS = 4.0
+#: a step between consecutive samples this many times the revolution's median step is a loss
+GAP_FACTOR = 4.0
+#: width of the counter fed to the device clock once a non-power-of-two counter is unwrapped
+_UNWRAPPED_BITS = 48
+
+
+def default_bins(samples_per_rev: float) -> int:
+    """The model's nominal samples per revolution rounded up to a multiple of 360 (>= 360)."""
+    return max(1, math.ceil(samples_per_rev / 360.0 - 1e-9)) * 360
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Revolution:
+    """One complete turn in measurement order, as the batches brought it.
+
+    ``arrival`` is the host time of the batch that completed it (the one that began the next
+    turn): the per-frame logging rule judges a revolution by it. ``stamp`` is the host time
+    of its first sample; ``rate`` revolutions per second (measured or reported).
+    """
+
+    angles: np.ndarray
+    values: np.ndarray
+    quality: np.ndarray | None
+    valid: np.ndarray
+    arrival: float
+    stamp: float
+    device_time: int | None
+    rate: float
+
+
+class _Turn:
+    """The revolution being collected."""
+
+    __slots__ = ("parts", "count", "complete", "stamp", "device_time", "rates", "timed")
+
+    def __init__(self, complete: bool) -> None:
+        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]] = []
+        self.count = 0
+        self.complete = complete  # began at a revolution start (else: a partial first turn)
+        self.stamp = math.inf
+        self.device_time: int | None = None
+        self.rates: list[float] = []
+        self.timed = False  # the stamp comes from the device clock (fixed by the first part)
+
+
+class RevolutionAssembler:
+    """SampleBatches -> Revolutions -> Scans of a fixed bin count, and their RangerConfig.
+
+    The session feeds :meth:`add` and writes what :meth:`assemble` makes of each revolution
+    it returns; ``config`` changes when the spec or the bin count changes or the rate drifts,
+    and ``config_version`` counts the changes so the session re-emits a 4:5 record.
+    """
+
+    def __init__(
+        self,
+        settings: AssemblySettings | None = None,
+        clock_factory: Callable[..., DeviceClock] = DeviceClock,
+    ) -> None:
+        self.settings = settings or AssemblySettings()
+        self._clock_factory = clock_factory
+        self.spec: SensorSpec | None = None
+        self.clock: DeviceClock | None = None
+        self.config: RangerConfig | None = None
+        self.config_version = 0
+        self.bins = 0
+        #: revolutions written with lost samples (empty bins where packets went missing)
+        self.incomplete = 0
+        #: turns dropped: the partial first one, and any far longer than a turn
+        self.dropped = 0
+        self._seq = 0
+        self._divisor = 0.0
+        self._turn = _Turn(complete=False)
+        self._last_angle: float | None = None
+        self._marked = False
+        self._config_rate = 0.0
+        # device clock unwrapping (a counter whose modulus is not a power of two)
+        self._raw_last: int | None = None
+        self._unwrapped = 0
+        self._origin: tuple[int, float] | None = None  # DEVICE_ONLY: (ticks, host time)
+
+    @property
+    def geometry(self) -> Geometry:
+        return self.settings.geometry
+
+    def set_spec(self, spec: SensorSpec) -> None:
+        """A (new) description of the sensor: bins, ranges and clock follow it."""
+        if spec == self.spec:
+            return
+        self.spec = spec
+        self._divisor = metres_divisor(spec.unit)
+        bins = self.settings.bins or default_bins(spec.samples_per_rev)
+        if bins != self.bins:
+            self.bins = bins
+        self.config = None  # the next revolution issues a config for the new spec
+
+    # ------------------------------------------------------------ revolutions
+
+    def add(self, batch: SampleBatch) -> list[Revolution]:
+        """Feed one batch; returns the revolutions it completed (usually none, at most a few)."""
+        angles = np.mod(np.asarray(batch.angles, dtype=np.float64), 360.0)
+        n = angles.size
+        if n == 0:
+            return []
+        values = np.asarray(batch.values, dtype=np.int64)
+        valid = values > 0 if batch.valid is None else np.asarray(batch.valid, dtype=bool)
+        quality = None if batch.quality is None else np.asarray(batch.quality, dtype=np.int64)
+        if batch.revolution_start and not self._marked:
+            # the protocol marks its revolutions: from now on only marks count, and the turn
+            # that wrap detection began is not one the device vouches for
+            self._marked = True
+            self._turn.complete = False
+        if self._marked:
+            starts = [0] if batch.revolution_start else []
+        else:
+            step = np.empty(n)
+            step[0] = angles[0] - self._last_angle if self._last_angle is not None else 0.0
+            if n > 1:
+                np.subtract(angles[1:], angles[:-1], out=step[1:])
+            starts = np.flatnonzero(step < -180.0).tolist()
+        self._last_angle = float(angles[-1])
+        base = self._batch_time(batch)
+        done: list[Revolution] = []
+        bounds = [0, *starts, n] if not starts or starts[0] != 0 else [*starts, n]
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+            if lo == hi:
+                continue
+            if lo in starts:
+                t_first = base[0] + lo * batch.sample_period
+                finished = self._finish(batch.arrival, t_first)
+                if finished is not None:
+                    done.append(finished)
+                self._turn = _Turn(complete=True)
+            self._append(batch, base, lo, hi, angles, values, quality, valid)
+        return done
+
+    def _batch_time(self, batch: SampleBatch) -> tuple[float, bool]:
+        """Host time of the batch's first sample, and whether it comes from the device clock."""
+        mode = self.settings.timestamps
+        upper = batch.arrival - batch.wire_delay
+        if batch.device_time is None or mode == "host":
+            return upper, False
+        ticks = self._unwrap(batch.device_time)
+        spec = self.spec
+        tick = spec.clock_tick if spec is not None else 0.001
+        if mode == DEVICE_ONLY:
+            if self._origin is None:
+                self._origin = (ticks, batch.arrival)
+            return self._origin[1] + (ticks - self._origin[0]) * tick, True
+        if self.clock is None:
+            self.clock = self._make_clock(tick)
+        return self.clock.update(ticks, upper), True
+
+    def _make_clock(self, tick: float) -> DeviceClock:
+        modulus = self.spec.clock_modulus if self.spec is not None else 0
+        if modulus and modulus & (modulus - 1) == 0:
+            return self._clock_factory(tick=tick, wrap_bits=modulus.bit_length() - 1)
+        if modulus:
+            return self._clock_factory(tick=tick, wrap_bits=_UNWRAPPED_BITS)
+        return self._clock_factory(tick=tick)
+
+    def _unwrap(self, raw: int) -> int:
+        """A counter with a modulus that is not a power of two, made monotonic (the clock
+        filter unwraps powers of two itself); others pass through."""
+        modulus = self.spec.clock_modulus if self.spec is not None else 0
+        if not modulus or modulus & (modulus - 1) == 0:
+            return raw
+        if self._raw_last is not None:
+            self._unwrapped += (raw - self._raw_last) % modulus
+        else:
+            self._unwrapped = raw
+        self._raw_last = raw
+        return self._unwrapped % (1 << _UNWRAPPED_BITS)
+
+    def _append(
+        self,
+        batch: SampleBatch,
+        base: tuple[float, bool],
+        lo: int,
+        hi: int,
+        angles: np.ndarray,
+        values: np.ndarray,
+        quality: np.ndarray | None,
+        valid: np.ndarray,
+    ) -> None:
+        turn = self._turn
+        t_batch, from_clock = base
+        period = batch.sample_period
+        if turn.count == 0:
+            turn.stamp = t_batch + lo * period
+            turn.timed = from_clock
+            turn.device_time = batch.device_time
+        elif not turn.timed and period > 0:
+            # a later packet bounds the first sample's time too: minimum-latency filter
+            turn.stamp = min(turn.stamp, t_batch + (lo - turn.count) * period)
+        if batch.rev_rate:
+            turn.rates.append(batch.rev_rate)
+        q = quality[lo:hi] if quality is not None else None
+        turn.parts.append((angles[lo:hi], values[lo:hi], q, valid[lo:hi]))
+        turn.count += hi - lo
+        spec = self.spec
+        nominal = spec.samples_per_rev if spec is not None and spec.samples_per_rev else 0.0
+        if nominal and turn.count > MAX_TURNS * nominal:
+            # no revolution start for several turns' worth of samples: not a turn at all
+            self.dropped += turn.complete
+            self._turn = _Turn(complete=False)
+
+    def _finish(self, arrival: float, next_stamp: float) -> Revolution | None:
+        turn = self._turn
+        if not turn.complete or not turn.count:
+            if turn.count:
+                self.dropped += 1
+            return None
+        parts = turn.parts
+        angles = np.concatenate([p[0] for p in parts])
+        values = np.concatenate([p[1] for p in parts])
+        valid = np.concatenate([p[3] for p in parts])
+        quality = None if parts[0][2] is None else np.concatenate([p[2] for p in parts])
+        if turn.rates:
+            rate = sum(turn.rates) / len(turn.rates)
+        elif next_stamp > turn.stamp:
+            rate = 1.0 / (next_stamp - turn.stamp)
+        else:
+            rate = self.spec.scan_rate if self.spec is not None else 0.0
+        return Revolution(
+            angles, values, quality, valid, arrival, turn.stamp, turn.device_time, rate
+        )
+
+    # ------------------------------------------------------------------ scans
+
+    def _make_config(self, rate: float) -> RangerConfig:
+        spec, s = self.spec, self.settings
+        res = 2.0 * math.pi / self.bins
+        if self._divisor:
+            lo, hi = spec.min_value / self._divisor, spec.max_value / self._divisor
+        else:
+            lo, hi = spec.min_value * spec.unit, spec.max_value * spec.unit
+        return RangerConfig(
+            min_angle=-math.pi,
+            max_angle=-math.pi + (self.bins - 1) * res,
+            angular_res=res,
+            min_range=s.min_range if s.min_range is not None else float(lo),
+            max_range=s.max_range if s.max_range is not None else float(hi),
+            range_res=spec.range_res,
+            frequency=s.frequency if s.frequency is not None else rate,
+        )
+
+    def _update_config(self, rate: float) -> None:
+        if self.config is None or (
+            self.settings.frequency is None
+            and rate > 0
+            and abs(rate - self._config_rate) > RATE_DRIFT * self._config_rate
+        ):
+            self.config = self._make_config(rate)
+            self._config_rate = rate
+            self.config_version += 1
+
+    def bin_index(self, angles_deg: np.ndarray) -> np.ndarray:
+        """The bin of each device angle (degrees, clockwise) under the zero offset and mounting."""
+        s = self.settings
+        sign = 1.0 if s.invert else -1.0
+        res = 2.0 * math.pi / self.bins
+        phi = s.zero_offset + sign * np.deg2rad(angles_deg)
+        return np.rint((phi + math.pi) / res).astype(np.int64) % self.bins
+
+    def _has_gap(self, angles: np.ndarray) -> bool:
+        """True when samples are missing: a step between consecutive samples (or across the
+        turn's end) far larger than the turn's typical step."""
+        if angles.size < 3:
+            return True
+        steps = np.mod(np.diff(angles, append=angles[0]), 360.0)
+        typical = float(np.median(steps[:-1]))
+        return bool(steps.max() > max(GAP_FACTOR * typical, 0.5))
+
+    def assemble(self, rev: Revolution) -> Scan:
+        """One revolution -> one Scan of ``bins`` ranges (and intensities when it has quality)."""
+        if self.spec is None:
+            from ranger_driver.assembler import AssemblyError
+
+            raise AssemblyError("samples arrived before the sensor was described (no SensorSpec)")
+        self._update_config(rev.rate)
+        if self._has_gap(rev.angles):
+            self.incomplete += 1
+        n = self.bins
+        keep = np.flatnonzero(rev.valid)
+        bins = self.bin_index(rev.angles[keep])
+        vals = rev.values[keep]
+        # nearest return per bin: sort by (bin, value), take each bin's first
+        order = np.lexsort((vals, bins))
+        sorted_bins = bins[order]
+        first = np.ones(sorted_bins.size, dtype=bool)
+        np.not_equal(sorted_bins[1:], sorted_bins[:-1], out=first[1:])
+        win = order[first]
+        raw = np.zeros(n, dtype=np.int64)
+        raw[bins[win]] = vals[win]
+        filled = np.zeros(n, dtype=bool)
+        filled[bins[win]] = True
+        counts = None
+        if rev.quality is not None:
+            counts = np.zeros(n, dtype=np.int64)
+            counts[bins[win]] = rev.quality[keep][win]
+        mm, ranges = self._ranges(raw, filled)
+        intens = counts.astype(np.float64) if counts is not None else None
+        exact = None if mm is None and counts is None else (mm, counts)
+        scan = Scan._from_owned(rev.stamp, ranges, intens, rev.device_time, self._seq, exact)
+        self._seq += 1
+        return scan
+
+    def _ranges(self, raw: np.ndarray, filled: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+        """(whole millimetres or None, metres) with the invalid policy applied to empty bins."""
+        policy = self.settings.invalid
+        top = self.config.max_range
+        if policy == "last-valid":
+            raw = fill_invalid(raw, filled)
+        exact_mm = self._divisor == 1000.0
+        if policy == "max":
+            top_mm = round(top * 1000.0)
+            if exact_mm and top_mm / 1000.0 == top:
+                raw = np.where(filled, raw, top_mm)
+            else:
+                metres = raw / self._divisor if self._divisor else raw * self.spec.unit
+                return None, np.where(filled, metres, top)
+        if exact_mm:
+            return raw, raw / 1000.0
+        return None, raw / self._divisor if self._divisor else raw * self.spec.unit
