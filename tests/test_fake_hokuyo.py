@@ -27,7 +27,7 @@ def ask(dev: HokuyoFake, cmd: bytes, at: float, until: float, scip1: bool = Fals
 def scip2(model: str, **kw) -> HokuyoFake:
     """A fake of ``model`` already switched to SCIP 2.0, clock at 0 s."""
     dev = HokuyoFake(model, start_time=0.0, **kw)
-    if MODELS[model].boots_scip1:
+    if MODELS[model].scip1_at_boot:
         msgs = ask(dev, b"SCIP2.0\n", 0.001, 0.5, scip1=True)
         assert msgs[0].status == b"0"
     return dev

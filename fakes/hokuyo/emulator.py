@@ -1,64 +1,38 @@
-"""A faithful fake Hokuyo scanner (SCIP 1.1 and SCIP 2.0), sans-I/O, for tests and demos.
+"""The fake Hokuyo's emulator (SCIP 1.1 and SCIP 2.0), sans-I/O: ``HokuyoFake``.
 
-``HokuyoFake`` implements ``fakes.device.FakeDevice``: the host feeds it the
-client's bytes and collects its output at the times they are due. It models
-what real units do (../shared/docs/scip.md sections 5, 6, 11, 13):
+It implements ``fakes.device.FakeDevice``: the host feeds it the client's
+bytes and collects its output at the times they are due.
 
 Timing. The mirror turns continuously; revolution k has its step 0 at
-``t0 + k * P`` (P = 60/SCAN s divided by the motor rate, which by default
-is the clock's: motor and clock run off the same crystal; ``motor_ppm``
-unlocks them). Commands are picked up at the
-next revolution tick (URG-04LX 100 ms, UTM-30LX 25 ms; UST-10LX on a 1 ms
-tick; TM commands inside time-adjust mode on a 1 ms tick) and answered in
-order. A scan is sent when its revolution has measured its last point
-(step D), i.e. at ``T_k + (D+1)/ARES * P``; its 24-bit ms timestamp is the
-device clock at ``T_k`` (step 0). GD/GS/GE and SCIP 1.1 ``G`` get the first
-revolution that starts at or after the tick that picked them up, and later
-commands wait for their reply; MD/MS/ME acknowledge at the tick and then send
-one ``99`` message per (skip+1) revolutions, remaining count N-1..00 (``00``
-forever for count 00). QT at a tick stops the stream after what was already
-sent. With these rules, GDs polled back-to-back return scans exactly one
-revolution apart ~94 ms after each request, as the URG-04LX capture shows.
+``t0 + k * P`` (P = 60/SCAN s divided by the motor rate, by default the
+clock's: motor and clock run off one crystal; ``motor_ppm`` unlocks them).
+Commands are picked up at the next revolution tick (or the model's
+``command_tick``; 1 ms in time-adjust mode) and answered in order. A scan
+leaves when its revolution has measured step D, at ``T_k + (D+1)/ARES * P``,
+stamped with the device clock at ``T_k``. GD/GS/GE and SCIP 1.1 ``G`` get the
+first revolution starting at or after their tick, later commands wait for
+that reply; MD/MS/ME acknowledge at the tick, then send one ``99`` message
+per (skip+1) revolutions. QT stops the stream after what was already sent.
 
 Device clock. ``dev_ms(t) = clock_start + (t - t_ref) * 1000 * (1 + ppm/1e6)``,
-reported mod 2^24; RS/RT set it to 0; a reboot fault restarts it at 0.
-Requests are split with ``devices.scip.CommandParser`` (LF, CR or CRLF).
+mod 2^24; RS/RT set it to 0, a reboot fault restarts it at 0.
 
-Output latency. Every message is delayed by a seeded uniform draw from
-``latency_ms = (lo, hi)``; order is kept (a link is FIFO).
-
-Truth. ``truth`` (a callable, e.g. ``TruthWriter(path)``) receives one
-``ScanTruth`` per scan message the device produced (also those a fault then
-damaged or lost): revolution index (= the scene index:
-``scene_ranges(fake.model, index, fake.seed)``), device timestamp, monotonic
-times of step 0 and of the first returned step, when it was due on the link,
-and whether a fault damaged it (``damaged``) or corrupted one payload
-character (``corrupted``). Lost link bytes (no client, outage) are not faults
-and are not flagged.
-
-Model behaviours (``MODELS``): URG-04LX boots in SCIP 1.1 (``V``, ``G``,
-``L``, ``S``, ``SCIP2.0``; anything else -> status ``E``), has no intensities
-(GE/ME -> ``0E``), answers HS with ``0C`` (fw 3.1.04) and CR00 with ``03``;
-URG-04LX-UG01 boots in SCIP 2.0 and answers ``SCIP2.0`` with ``0E``; UTM-30LX
-has intensities, CR -> ``04``; UST-10LX as UTM plus 1 ms command tick, TM1
-outside adjust mode, II TIME SCIP-encoded and SS -> ``0F`` (Ethernet).
-
-``start_fake(query)`` serves a fake on a pty (or TCP) in-process for the
-``fake://hokuyo?...`` URL; see its docstring for the query keys.
+Output latency: each message is delayed by a seeded uniform draw from
+``latency_ms``, order kept. ``truth`` receives one ``ScanTruth`` per scan
+message produced (``fakes.hokuyo.truth``). Per-model behaviour comes from
+the shared model table (``devices.hokuyo_models``).
 """
 
 from __future__ import annotations
 
-import argparse
 import math
-import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import IO, Any
 
 import numpy as np
 
+from ranger_driver.devices.hokuyo_models import RS232_RATES
 from ranger_driver.devices.scip import (
     CommandParser,
     checksum,
@@ -69,261 +43,13 @@ from ranger_driver.devices.scip import (
     encode_scip1_reply,
     encode_values,
 )
-from ranger_driver.fakes.faults import (
-    FaultConfig,
-    FaultInjector,
-    add_fault_arguments,
-    fault_config_from_args,
-)
+from ranger_driver.fakes.faults import FaultConfig, FaultInjector
+from ranger_driver.fakes.hokuyo.model import FakeModel, find_model
+from ranger_driver.fakes.hokuyo.truth import ScanTruth
 from ranger_driver.fakes.scene import scene_scan
 
 WRAP = 1 << 24
 TAG_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 ._+@")
-SERIAL_RATES = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
-
-
-@dataclass(frozen=True)
-class FakeModel:
-    """Everything model-specific the fake reproduces (values from scip.md sections 3, 5, 8)."""
-
-    name: str
-    dmin: int
-    dmax: int
-    ares: int
-    amin: int
-    amax: int
-    afrt: int
-    scan_rpm: int
-    step_d: int
-    boots_scip1: bool
-    intensities: bool
-    vv: tuple[tuple[str, str], ...]
-    pp_modl: str
-    ii_scsp: str
-    ii_sbps: str
-    ii_stat: str
-    ii_time_hex: bool = True
-    cr_supported: bool = True
-    hs_status: bytes | None = None  # fixed answer to any HS, None = supported
-    tm1_outside_adjust: bool = False
-    command_tick: float | None = None  # seconds; None = once per revolution
-    ethernet: bool = False
-    default_baud: int = 19200
-    scip1_v: tuple[tuple[str, str], ...] = ()
-
-    @property
-    def period(self) -> float:
-        return 60.0 / self.scan_rpm
-
-    def pp_fields(self) -> list[tuple[str, str]]:
-        return [
-            ("MODL", self.pp_modl),
-            ("DMIN", str(self.dmin)),
-            ("DMAX", str(self.dmax)),
-            ("ARES", str(self.ares)),
-            ("AMIN", str(self.amin)),
-            ("AMAX", str(self.amax)),
-            ("AFRT", str(self.afrt)),
-            ("SCAN", str(self.scan_rpm)),
-        ]
-
-    @property
-    def no_return_code(self) -> int:
-        return 1 if self.dmax > 20000 else 0
-
-
-_HOKUYO = "Hokuyo Automatic Co.,Ltd."
-
-MODELS: dict[str, FakeModel] = {
-    "URG-04LX": FakeModel(
-        name="URG-04LX",
-        dmin=20,
-        dmax=5600,
-        ares=1024,
-        amin=44,
-        amax=725,
-        afrt=384,
-        scan_rpm=600,
-        step_d=768,
-        boots_scip1=True,
-        intensities=False,
-        vv=(
-            ("VEND", _HOKUYO),
-            ("PROD", "SOKUIKI Sensor URG-04LX"),
-            ("FIRM", "3.1.04(02/Aug./2007)"),
-            ("PROT", "SCIP 2.0"),
-            ("SERI", "H0706400"),
-        ),
-        pp_modl=f"URG-04LX({_HOKUYO})",
-        ii_scsp="Initial(600[rpm])<-Default setting by user",
-        ii_sbps="19200[bps]<-Default setting by user",
-        ii_stat="Sensor works well.",
-        hs_status=b"0C",
-        scip1_v=(
-            ("VEND", _HOKUYO),
-            ("PROD", "SOKUIKI Sensor URG-04LX"),
-            ("FIRM", "3.1.04,07/08/02(20-4095[mm],240[deg],44-725[step],600[rpm])"),
-            ("PROT", "00003,(SCIP 1.0)"),
-            ("SERI", "H0706400"),
-            ("STAT", "FW Normal[FinalDist with shadow  ]"),
-        ),
-    ),
-    "URG-04LX-UG01": FakeModel(
-        name="URG-04LX-UG01",
-        dmin=20,
-        dmax=5600,
-        ares=1024,
-        amin=44,
-        amax=725,
-        afrt=384,
-        scan_rpm=600,
-        step_d=768,
-        boots_scip1=False,
-        intensities=False,
-        vv=(
-            ("VEND", _HOKUYO),
-            ("PROD", "SOKUIKI Sensor URG-04LX-UG01"),
-            ("FIRM", "3.4.03(17/Dec./2012)"),
-            ("PROT", "SCIP 2.0"),
-            ("SERI", "H1312345"),
-        ),
-        pp_modl=f"URG-04LX-UG01({_HOKUYO})",
-        ii_scsp="Initial(600[rpm])<-Default setting by user",
-        ii_sbps="USB Full Speed",
-        ii_stat="Sensor works well.",
-    ),
-    "UTM-30LX": FakeModel(
-        name="UTM-30LX",
-        dmin=23,
-        dmax=60000,
-        ares=1440,
-        amin=0,
-        amax=1080,
-        afrt=540,
-        scan_rpm=2400,
-        step_d=1080,
-        boots_scip1=False,
-        intensities=True,
-        vv=(
-            ("VEND", _HOKUYO),
-            ("PROD", "SOKUIKI Sensor TOP-URG UTM-30LX"),
-            ("FIRM", "P.1.05(17/Apr./2009)"),
-            ("PROT", "SCIP 2.0"),
-            ("SERI", "00903971"),
-        ),
-        pp_modl=f"UTM-30LX({_HOKUYO})",
-        ii_scsp="Initial(2400[rpm])<-Default setting by user",
-        ii_sbps="USB Full Speed",
-        ii_stat="Sensor works well.",
-        cr_supported=False,
-    ),
-    "UST-10LX": FakeModel(
-        name="UST-10LX",
-        dmin=20,
-        dmax=30000,
-        ares=1440,
-        amin=0,
-        amax=1080,
-        afrt=540,
-        scan_rpm=2400,
-        step_d=1080,
-        boots_scip1=False,
-        intensities=True,
-        vv=(
-            ("VEND", _HOKUYO),
-            ("PROD", "UST-10LX"),
-            ("FIRM", "1.0.1"),
-            ("PROT", "SCIP 2.2"),
-            ("SERI", "H1700001"),
-        ),
-        pp_modl="UST-10LX",
-        ii_scsp="2400",
-        ii_sbps="Ethernet 100 [Mbps]",
-        ii_stat="sensor is working normally",
-        ii_time_hex=False,
-        cr_supported=False,
-        tm1_outside_adjust=True,
-        command_tick=0.001,
-        ethernet=True,
-    ),
-}
-
-
-def find_model(name: str) -> FakeModel:
-    """Model by name (case-insensitive); ValueError listing the choices otherwise."""
-    for key, model in MODELS.items():
-        if key.lower() == name.strip().lower():
-            return model
-    raise ValueError(f"unknown Hokuyo model {name!r}: expected one of {', '.join(MODELS)}")
-
-
-@dataclass(frozen=True)
-class ScanTruth:
-    """What the fake knows about one scan message it emitted."""
-
-    scan_index: int  # revolution index since the fake started = scene index
-    device_ts: int  # the 24-bit timestamp in the message
-    t_step0: float  # monotonic s of step 0
-    t_first: float  # monotonic s of the first returned step
-    first_step: int
-    last_step: int
-    t_sent: float  # monotonic s at which the message is due on the link
-    damaged: bool  # a fault changed or lost bytes of this message
-    corrupted: bool  # the corrupt fault altered one payload character
-
-
-class TruthWriter:
-    """Writes ``ScanTruth`` records as text lines (format in ``TRUTH_HEADER``); flushed per line.
-
-    Wall times are ``monotonic + (time.time() - time.monotonic())`` with the
-    offset sampled once when the writer is created, so they are immune to
-    wall-clock steps during the run.
-    """
-
-    TRUTH_HEADER = (
-        "# ranger_driver fake truth v1\n"
-        "# scan_index device_ts t_step0_wall t_first_wall t_step0_mono t_first_mono "
-        "first_step last_step t_sent_mono damaged corrupted\n"
-    )
-
-    def __init__(self, path: str) -> None:
-        self.path = path
-        self.wall_offset = time.time() - time.monotonic()
-        self._file: IO[str] | None = open(path, "w", encoding="ascii")  # noqa: SIM115
-        self._file.write(self.TRUTH_HEADER)
-        self._file.flush()
-
-    def __call__(self, t: ScanTruth) -> None:
-        if self._file is None:
-            return
-        w = self.wall_offset
-        self._file.write(
-            f"{t.scan_index} {t.device_ts} {t.t_step0 + w:.6f} {t.t_first + w:.6f} "
-            f"{t.t_step0:.6f} {t.t_first:.6f} {t.first_step} {t.last_step} {t.t_sent:.6f} "
-            f"{int(t.damaged)} {int(t.corrupted)}\n"
-        )
-        self._file.flush()
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-
-def read_truth(path: str) -> list[dict[str, float]]:
-    """Parse a truth file back into dicts keyed by the header's field names."""
-    names = TruthWriter.TRUTH_HEADER.splitlines()[1][2:].split()
-    rows = []
-    with open(path, encoding="ascii") as f:
-        for line in f:
-            if line.startswith("#") or not line.strip():
-                continue
-            values = line.split()
-            row = {}
-            for name, value in zip(names, values, strict=True):
-                row[name] = float(value) if "." in value else int(value)
-            rows.append(row)
-    return rows
 
 
 @dataclass
@@ -434,8 +160,8 @@ class HokuyoFake:
         else:
             self._clock_base = 0.0
         self._clock_ref = t
-        self.scip2 = not self.model.boots_scip1
-        self.laser = self.model.boots_scip1  # SCIP 1.1 units measure from power-up
+        self.scip2 = not self.model.scip1_at_boot
+        self.laser = self.model.scip1_at_boot  # SCIP 1.1 units measure from power-up
         self.adjust_mode = False
         self.high_sensitivity = False
         self.motor_level = 0
@@ -789,7 +515,7 @@ class HokuyoFake:
         handler(self, echo, params, tag, t)
 
     def _vv(self, echo: bytes, params: str, tag: str, t: float) -> None:
-        self._send(t, encode_info_reply(echo, list(self.model.vv)))
+        self._send(t, encode_info_reply(echo, list(self.model.vv.items())))
 
     def _pp(self, echo: bytes, params: str, tag: str, t: float) -> None:
         self._send(t, encode_info_reply(echo, self.model.pp_fields()))
@@ -803,13 +529,13 @@ class HokuyoFake:
         else:
             mesm = "IDLE" if m.ii_time_hex else "Idle"
         fields = [
-            ("MODL", m.pp_modl),
+            ("MODL", m.pp.model),
             ("LASR", "ON" if self.laser else "OFF"),
-            ("SCSP", m.ii_scsp),
+            ("SCSP", m.ii["SCSP"]),
             ("MESM", mesm),
-            ("SBPS", m.ii_sbps),
+            ("SBPS", m.ii["SBPS"]),
             ("TIME", time_text),
-            ("STAT", m.ii_stat),
+            ("STAT", m.ii["STAT"]),
         ]
         self._send(t, encode_info_reply(echo, fields))
 
@@ -869,7 +595,7 @@ class HokuyoFake:
             self._reply(t, echo, b"01")
             return
         rate = int(params)
-        if rate not in SERIAL_RATES or (rate == 38400 and self.model.name.startswith("URG-04LX")):
+        if rate not in RS232_RATES or (rate == 38400 and self.model.name.startswith("URG-04LX")):
             self._reply(t, echo, b"02")
             return
         if rate == self.baud_setting:
@@ -1049,137 +775,3 @@ def _cluster_min(
     out_r = np.where(has_valid, r[rows, pick], r[:, 0])
     out_i = np.where(has_valid, inten[rows, pick], inten[:, 0])
     return out_r, out_i
-
-
-# ----- CLI / URL construction ---------------------------------------------------------------------
-
-
-def _latency(text: str) -> tuple[float, float]:
-    parts = [p for p in str(text).split(",") if p.strip()]
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"latency {text!r}: expected LO,HI in ms") from None
-    if len(values) == 1:
-        values = [values[0], values[0]]
-    if len(values) != 2 or not 0 <= values[0] <= values[1]:
-        raise argparse.ArgumentTypeError(f"latency {text!r}: expected LO,HI with 0 <= LO <= HI")
-    return values[0], values[1]
-
-
-def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``ranger-driver fake hokuyo`` (also the ``fake://hokuyo?`` query keys)."""
-    parser.add_argument("--model", default="UTM-30LX", help=f"one of {', '.join(MODELS)}")
-    parser.add_argument("--seed", type=int, default=0, help="scene, latency and fault seed")
-    parser.add_argument(
-        "--clock-ppm",
-        type=float,
-        default=0.0,
-        metavar="X",
-        help="device clock (and motor) rate error in ppm",
-    )
-    parser.add_argument(
-        "--clock-start",
-        type=int,
-        default=0,
-        metavar="MS",
-        help="device clock at power-up, ms (e.g. 16772216 wraps after 5 s)",
-    )
-    parser.add_argument(
-        "--latency-ms",
-        type=_latency,
-        default=(0.0, 0.0),
-        metavar="LO,HI",
-        help="uniform random output delay per message, ms",
-    )
-    parser.add_argument(
-        "--motor-ppm",
-        type=float,
-        default=None,
-        metavar="X",
-        help="motor speed error in ppm when not locked to the clock (default: --clock-ppm)",
-    )
-    parser.add_argument(
-        "--truth",
-        default=None,
-        metavar="FILE",
-        help="write the true acquisition time of every scan to FILE",
-    )
-    parser.add_argument(
-        "--baud",
-        type=int,
-        default=None,
-        help="emulate an RS-232 unit at this bit rate (default: USB, any rate)",
-    )
-    add_fault_arguments(parser)
-
-
-def make_device(args: argparse.Namespace) -> HokuyoFake:
-    """A ``HokuyoFake`` from parsed ``add_fake_arguments`` options."""
-    truth = TruthWriter(args.truth) if args.truth else None
-    return HokuyoFake(
-        find_model(args.model),
-        seed=args.seed,
-        clock_ppm=args.clock_ppm,
-        clock_start=args.clock_start,
-        latency_ms=args.latency_ms,
-        truth=truth,
-        faults=fault_config_from_args(args),
-        serial_baud=args.baud,
-        motor_ppm=args.motor_ppm,
-    )
-
-
-class _QueryParser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise ValueError(f"fake://hokuyo: {message}")
-
-
-_ALIASES = {"ppm": "clock_ppm", "start_clock": "clock_start", "latency": "latency_ms"}
-
-
-def start_fake(url_query: Mapping[str, Any]) -> Any:
-    """Start a fake Hokuyo in this process for ``fake://hokuyo?KEY=VALUE&...``.
-
-    Keys are the ``ranger-driver fake hokuyo`` flags with dashes as
-    underscores: model, seed, clock_ppm (alias ppm), clock_start (alias
-    start_clock), motor_ppm, latency_ms ("LO,HI"), truth, baud, noise, drop, corrupt,
-    stall_every, stall_for, disconnect_every, reappear_after, reboot_after,
-    wrong_baud (1/true/yes), plus host keys link (symlink path) and tcp
-    (port, 0 = any: serve on 127.0.0.1 instead of a pty). Values may be
-    strings or lists of strings (``urllib.parse.parse_qs``). Returns the
-    started host: ``.path`` (pty path, symlink, or ``socket://127.0.0.1:PORT``),
-    ``.device`` and ``.stop()``. Unknown keys raise ValueError naming the key.
-    """
-    from ranger_driver.fakes.pty import PtyHost, TcpHost
-
-    parser = _QueryParser(prog="fake://hokuyo", add_help=False)
-    add_fake_arguments(parser)
-    known = {a.dest for a in parser._actions}
-    argv: list[str] = []
-    link: str | None = None
-    tcp: int | None = None
-    for raw_key, raw_value in url_query.items():
-        key = _ALIASES.get(raw_key, raw_key.replace("-", "_"))
-        value = raw_value[-1] if isinstance(raw_value, list | tuple) else raw_value
-        value = str(value)
-        if key == "link":
-            link = value
-        elif key == "tcp":
-            try:
-                tcp = int(value)
-            except ValueError:
-                raise ValueError(f"fake://hokuyo: tcp={value!r}: expected a port number") from None
-        elif key not in known:
-            raise ValueError(f"fake://hokuyo: unknown query key {raw_key!r}")
-        elif key == "wrong_baud":
-            if value.strip().lower() in ("1", "true", "yes", "on", ""):
-                argv.append("--wrong-baud")
-        else:
-            argv += [f"--{key.replace('_', '-')}", value]
-    args = parser.parse_args(argv)
-    device = make_device(args)
-    if tcp is not None:
-        return TcpHost(device, tcp).start()
-    # With disconnect faults the pty comes back under a new name: give clients a fixed one.
-    return PtyHost(device, link, auto_link=args.disconnect_every is not None).start()
