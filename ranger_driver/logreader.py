@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import gzip
 import io
+import math
 import os
 import re
 import zlib
@@ -24,12 +25,13 @@ from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar, TextIO
+from typing import BinaryIO, ClassVar, TextIO
 
 import numpy as np
 
 from ranger_driver import logformat as fmt
 from ranger_driver.model import Geometry, Pose, RangerConfig, Size
+from ranger_driver.valuedecode import decode_fixed3
 
 
 class LogFormatError(Exception):
@@ -363,14 +365,83 @@ def parse_line(text: str, *, lenient: bool = False, line: int = 0) -> Record | t
         raise _Bad(f"{name}: {exc}") from None
 
 
-def _open(source: str | os.PathLike[str] | TextIO) -> tuple[TextIO, str, bool]:
+_UINT_MAX = 2**32 - 1
+_DATA_SUBTYPES = {
+    b"001": fmt.DATA_RANGE,
+    b"002": fmt.DATA_RANGESTAMPED,
+    b"003": fmt.DATA_INTNS,
+    b"004": fmt.DATA_INTNSSTAMPED,
+}
+
+
+def parse_data_line_fast(raw: bytes, *, lenient: bool = False, line: int = 0) -> Record | None:
+    """A 1:1..1:4 line as writers print it (single spaces, ``'%.3f'`` values) read without
+    a Python object per value; None for any other line, which ``parse_line`` then reads.
+
+    When it returns a record, it is the one ``parse_line`` returns for the same line.
+    """
+    parts = raw.split(b" ", 8)
+    if len(parts) != 9 or parts[3] != b"ranger" or parts[5] != b"001":
+        return None
+    stamp, host, robot, _, index, _, subtype_token, count_token, rest = parts
+    subtype = _DATA_SUBTYPES.get(subtype_token)
+    # bytes.isdigit() is ASCII-only, as _uint requires
+    if subtype is None or not (
+        host.isdigit() and robot.isdigit() and index.isdigit() and count_token.isdigit()
+    ):
+        return None
+    if not stamp or stamp.translate(None, b"0123456789."):
+        return None
+    try:
+        timestamp = float(stamp)
+    except ValueError:
+        return None
+    common = (timestamp, int(host), int(robot), int(index))
+    count = int(count_token)
+    if not math.isfinite(timestamp) or max(*common[1:], count) > _UINT_MAX:
+        return None
+    decoded = decode_fixed3(raw, len(raw) - len(rest), count)
+    if decoded is None:
+        return None
+    values, stop = decoded
+    values.flags.writeable = False
+    if subtype == fmt.DATA_RANGE or subtype == fmt.DATA_INTNS:
+        if stop != len(raw) - 1:
+            return None
+        if subtype == fmt.DATA_RANGE:
+            return RangesRecord(*common, values, line=line)
+        return IntensitiesRecord(*common, values, line=line)
+    tail = raw[stop:].decode("latin-1")
+    if not lenient and _NOT_C.search(tail) is not None:
+        return None
+    try:
+        geometry, config = _stamped_tail(tail.split(), 0, lenient)
+    except _Bad:
+        return None
+    if subtype == fmt.DATA_RANGESTAMPED:
+        return RangesStampedRecord(*common, values, geometry, config, line=line)
+    return IntensitiesStampedRecord(*common, values, geometry, config, line=line)
+
+
+def parse_raw_line(raw: bytes, *, lenient: bool = False, line: int = 0) -> Record | tuple[str, str]:
+    """``parse_line`` for a line as bytes: the fast path when it applies, else the general one."""
+    if raw[:1].isdigit():
+        record = parse_data_line_fast(raw, lenient=lenient, line=line)
+        if record is not None:
+            return record
+    # latin-1 maps every byte to a character, so undecodable bytes reach the
+    # tokenizer and are reported as bad tokens with their line number.
+    return parse_line(raw.decode("latin-1"), lenient=lenient, line=line)
+
+
+def _open(
+    source: str | os.PathLike[str] | TextIO | BinaryIO,
+) -> tuple[TextIO | BinaryIO, str, bool]:
     if isinstance(source, str | os.PathLike):
         path = os.fspath(source)
-        # latin-1 maps every byte to a character, so undecodable bytes reach the
-        # tokenizer and are reported as bad tokens with their line number.
         if path.endswith(".gz"):
-            return gzip.open(path, "rt", encoding="latin-1", newline="\n"), path, True
-        return open(path, encoding="latin-1", newline="\n"), path, True  # noqa: SIM115
+            return gzip.open(path, "rb"), path, True
+        return open(path, "rb", buffering=1 << 20), path, True  # noqa: SIM115
     return source, str(getattr(source, "name", "<stream>")), False
 
 
@@ -383,7 +454,9 @@ class LogReader:
     I/O errors (missing file, unreadable device) propagate as ``OSError``.
     """
 
-    def __init__(self, source: str | os.PathLike[str] | TextIO, *, lenient: bool = False) -> None:
+    def __init__(
+        self, source: str | os.PathLike[str] | TextIO | BinaryIO, *, lenient: bool = False
+    ) -> None:
         self.lenient = lenient
         self.comments = 0
         self.other_interfaces: Counter[str] = Counter()
@@ -397,7 +470,7 @@ class LogReader:
         finally:
             self.close()
 
-    def _readline(self) -> str:
+    def _readline(self) -> str | bytes:
         try:
             return self._stream.readline(fmt.MAX_LINE_BYTES + 1)
         except (EOFError, zlib.error, gzip.BadGzipFile) as exc:
@@ -414,7 +487,7 @@ class LogReader:
                 return
             self.lines += 1
             lineno = self.lines
-            if not text.endswith("\n"):
+            if text[-1:] not in ("\n", b"\n"):
                 if len(text) > fmt.MAX_LINE_BYTES:
                     raise LogFormatError(
                         self.path, lineno, f"line is longer than {fmt.MAX_LINE_BYTES} bytes"
@@ -425,7 +498,10 @@ class LogReader:
                     "last line is cut off (no newline at the end of the file; torn write?)",
                 )
             try:
-                result = parse_line(text, lenient=self.lenient, line=lineno)
+                if isinstance(text, bytes):
+                    result = parse_raw_line(text, lenient=self.lenient, line=lineno)
+                else:
+                    result = parse_line(text, lenient=self.lenient, line=lineno)
             except _Bad as exc:
                 raise LogFormatError(self.path, lineno, str(exc)) from None
             if isinstance(result, tuple):
@@ -451,7 +527,7 @@ class LogReader:
 
 
 def iter_records(
-    source: str | os.PathLike[str] | TextIO, *, lenient: bool = False
+    source: str | os.PathLike[str] | TextIO | BinaryIO, *, lenient: bool = False
 ) -> Iterator[Record]:
     """Stream the records of a log (``.gz`` by suffix); raises LogFormatError on bad lines."""
     return iter(LogReader(source, lenient=lenient))
