@@ -1,0 +1,760 @@
+"""Slamtec RPLIDAR wire protocol (A1/A2/A3, C1, S1/S2): requests, descriptors, replies, scans.
+
+Pure encoders and an incremental decoder (``ReplyDecoder``); no clock, no port.
+
+Requests are ``A5 cmd`` or, for commands with bit 7 set, ``A5 cmd len
+payload xor`` (xor of every byte before it). Every reply starts with a
+7-byte descriptor ``A5 5A`` + u32 (low 30 bits: packet size, top 2 bits:
+0 single / 1 streaming) + answer type. A streaming reply then repeats
+packets of that size until STOP:
+
+- 0x81 standard node, 5 B: quality/start flags, q6 angle with a check bit,
+  q2 distance (1/4 mm). The only integrity checks are the flag bits, so a
+  corrupted distance cannot be detected; the decoder resyncs with the SDK's
+  bit rule and, after a bad node, only accepts an alignment whose next
+  ``RESYNC_NODES`` nodes also pass;
+- 0x82 legacy express capsule, 84 B: 16 cabins of two mm distances with
+  1/8 degree angle offsets; 0x85 dense capsule, 84 B: 40 mm distances;
+  0x84 ultra capsule, 132 B: 32 cabins of three variable-scale distances.
+  Capsules carry an 8-bit XOR checksum split over the sync nibbles, so every
+  one-byte corruption is caught. A capsule's samples are spread between its
+  start angle and the next capsule's, so each is decoded when the next one
+  arrives.
+
+Angles are degrees clockwise (the device's convention), distances raw:
+q2 (0.25 mm) for standard nodes, mm for capsules.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+SYNC = 0xA5
+SYNC2 = 0x5A
+DESCRIPTOR_SIZE = 7
+
+CMD_STOP = 0x25
+CMD_RESET = 0x40
+CMD_SCAN = 0x20
+CMD_FORCE_SCAN = 0x21
+CMD_EXPRESS_SCAN = 0x82
+CMD_GET_INFO = 0x50
+CMD_GET_HEALTH = 0x52
+CMD_GET_SAMPLERATE = 0x59
+CMD_GET_LIDAR_CONF = 0x84
+CMD_SET_MOTOR_PWM = 0xF0
+CMD_SET_MOTOR_RPM = 0xA8
+CMD_GET_ACC_BOARD_FLAG = 0xFF
+
+ANS_INFO = 0x04
+ANS_HEALTH = 0x06
+ANS_SAMPLERATE = 0x15
+ANS_CONF = 0x20
+ANS_ACC_BOARD_FLAG = 0xFF
+ANS_NODE = 0x81
+ANS_CAPSULE = 0x82
+ANS_ULTRA = 0x84
+ANS_DENSE = 0x85
+
+#: packet size of each streaming answer type
+STREAM_SIZES = {ANS_NODE: 5, ANS_CAPSULE: 84, ANS_ULTRA: 132, ANS_DENSE: 84}
+#: packet size of the single answers whose size is fixed
+SINGLE_SIZES = {ANS_INFO: 20, ANS_HEALTH: 3, ANS_SAMPLERATE: 4, ANS_ACC_BOARD_FLAG: 4}
+#: samples per capsule of each capsule type
+CAPSULE_SAMPLES = {ANS_CAPSULE: 32, ANS_DENSE: 40, ANS_ULTRA: 96}
+
+CONF_MODE_COUNT = 0x70
+CONF_US_PER_SAMPLE = 0x71
+CONF_MAX_DISTANCE = 0x74
+CONF_ANSWER_TYPE = 0x75
+CONF_TYPICAL_MODE = 0x7C
+CONF_MODE_NAME = 0x7F
+
+HEALTH_GOOD, HEALTH_WARNING, HEALTH_ERROR = 0, 1, 2
+HEALTH_NAMES = {0: "good", 1: "warning", 2: "error"}
+RESYNC_NODES = 3  # nodes that must pass the bit checks before a new alignment is trusted
+FULL_TURN_Q6 = 360 * 64
+
+
+class RplidarFormatError(ValueError):
+    """A reply payload that does not have the layout its answer type requires."""
+
+
+def _xor(data: bytes) -> int:
+    x = 0
+    for b in data:
+        x ^= b
+    return x
+
+
+def encode_request(cmd: int, payload: bytes = b"") -> bytes:
+    """``A5 cmd`` or, with a payload (or a command with bit 7 set), ``A5 cmd len payload xor``."""
+    if not payload and not cmd & 0x80:
+        return bytes((SYNC, cmd))
+    body = bytes((SYNC, cmd, len(payload))) + payload
+    return body + bytes((_xor(body),))
+
+
+def express_request(mode: int = 0) -> bytes:
+    """EXPRESS_SCAN for scan-mode id ``mode`` (0 = legacy express capsules)."""
+    return encode_request(CMD_EXPRESS_SCAN, struct.pack("<BHH", mode, 0, 0))
+
+
+def conf_request(key: int, mode: int | None = None) -> bytes:
+    """GET_LIDAR_CONF for ``key``; per-mode keys take the scan-mode id."""
+    payload = struct.pack("<I", key) + (b"" if mode is None else struct.pack("<H", mode))
+    return encode_request(CMD_GET_LIDAR_CONF, payload)
+
+
+def pwm_request(duty: int) -> bytes:
+    """SET_MOTOR_PWM, duty 0..1023 (0 stops the motor)."""
+    return encode_request(CMD_SET_MOTOR_PWM, struct.pack("<H", duty))
+
+
+def rpm_request(rpm: int) -> bytes:
+    """Motor speed in rpm for the S series (0 stops the motor)."""
+    return encode_request(CMD_SET_MOTOR_RPM, struct.pack("<H", rpm))
+
+
+def acc_board_request() -> bytes:
+    """GET_ACC_BOARD_FLAG (bit 0 of the reply: the motor takes PWM commands)."""
+    return encode_request(CMD_GET_ACC_BOARD_FLAG, b"\0\0\0\0")
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    """One request parsed back from the host->device stream (fakes, passive replay)."""
+
+    cmd: int
+    payload: bytes = b""
+
+
+def parse_requests(buf: bytearray) -> list[Request]:
+    """Take every complete request from the front of ``buf`` (consumed); junk bytes are dropped.
+
+    A payload request whose xor does not match is dropped (a unit ignores it).
+    """
+    out: list[Request] = []
+    i = 0
+    n = len(buf)
+    while i < n:
+        if buf[i] != SYNC:
+            i += 1
+            continue
+        if i + 1 >= n:
+            break
+        cmd = buf[i + 1]
+        if not cmd & 0x80:
+            out.append(Request(cmd))
+            i += 2
+            continue
+        if i + 2 >= n:
+            break
+        size = buf[i + 2]
+        end = i + 3 + size + 1
+        if end > n:
+            break
+        if _xor(bytes(buf[i : end - 1])) == buf[end - 1]:
+            out.append(Request(cmd, bytes(buf[i + 3 : end - 1])))
+            i = end
+        else:
+            i += 1
+    del buf[:i]
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Descriptor:
+    size: int
+    streaming: bool
+    answer_type: int
+
+
+def encode_descriptor(size: int, answer_type: int, *, streaming: bool = False) -> bytes:
+    word = (size & 0x3FFFFFFF) | ((1 if streaming else 0) << 30)
+    return bytes((SYNC, SYNC2)) + struct.pack("<IB", word, answer_type)
+
+
+def parse_descriptor(data: bytes) -> Descriptor:
+    """The 7-byte descriptor; RplidarFormatError when it does not start ``A5 5A``."""
+    if len(data) != DESCRIPTOR_SIZE or data[0] != SYNC or data[1] != SYNC2:
+        raise RplidarFormatError(f"descriptor {data.hex(' ')}: expected A5 5A + 5 bytes")
+    word, answer_type = struct.unpack_from("<IB", data, 2)
+    return Descriptor(word & 0x3FFFFFFF, bool(word >> 30), answer_type)
+
+
+def descriptor_plausible(d: Descriptor) -> bool:
+    """Whether a descriptor has a size its answer type allows (wrong baud, stray bytes fail)."""
+    if d.answer_type in STREAM_SIZES:
+        return d.streaming and d.size == STREAM_SIZES[d.answer_type]
+    if d.answer_type in SINGLE_SIZES:
+        return not d.streaming and d.size == SINGLE_SIZES[d.answer_type]
+    if d.answer_type == ANS_CONF:
+        return not d.streaming and 4 <= d.size <= 4 + 64
+    return False
+
+
+# --- single replies ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Info:
+    model: int
+    firmware: tuple[int, int]  # (major, minor)
+    hardware: int
+    serial: bytes
+
+    @property
+    def model_name(self) -> str:
+        return model_name(self.model)
+
+    @property
+    def firmware_text(self) -> str:
+        return f"{self.firmware[0]}.{self.firmware[1]:02d}"
+
+
+def model_name(model: int) -> str:
+    """Slamtec's naming of the model byte: A-series ``A{major}M{minor}``, C ``C{major-3}``, S ``S{major-5}``."""
+    major, minor = model >> 4, model & 0xF
+    if major in (4, 5):
+        return f"C{major - 3}"
+    if major >= 6:
+        return f"S{major - 5}"
+    return f"A{major}M{minor}"
+
+
+def encode_info(info: Info) -> bytes:
+    if len(info.serial) != 16:
+        raise ValueError("serial: expected 16 bytes")
+    return bytes((info.model, info.firmware[1], info.firmware[0], info.hardware)) + info.serial
+
+
+def decode_info(payload: bytes) -> Info:
+    if len(payload) != 20:
+        raise RplidarFormatError(f"GET_INFO reply: {len(payload)} bytes, expected 20")
+    return Info(payload[0], (payload[2], payload[1]), payload[3], bytes(payload[4:20]))
+
+
+def encode_health(status: int, error_code: int = 0) -> bytes:
+    return struct.pack("<BH", status, error_code)
+
+
+def decode_health(payload: bytes) -> tuple[int, int]:
+    """(status 0 good / 1 warning / 2 error, error code), the code little-endian as in the SDK."""
+    if len(payload) != 3:
+        raise RplidarFormatError(f"GET_HEALTH reply: {len(payload)} bytes, expected 3")
+    status, code = struct.unpack("<BH", payload)
+    return status, code
+
+
+def encode_samplerate(t_standard_us: int, t_express_us: int) -> bytes:
+    return struct.pack("<HH", t_standard_us, t_express_us)
+
+
+def decode_samplerate(payload: bytes) -> tuple[int, int]:
+    """(µs per sample in standard scan, µs per sample in express scan)."""
+    if len(payload) != 4:
+        raise RplidarFormatError(f"GET_SAMPLERATE reply: {len(payload)} bytes, expected 4")
+    return struct.unpack("<HH", payload)
+
+
+def encode_conf(key: int, value: bytes) -> bytes:
+    return struct.pack("<I", key) + value
+
+
+def decode_conf(payload: bytes) -> tuple[int, bytes]:
+    """(key, value bytes) of a GET_LIDAR_CONF reply."""
+    if len(payload) < 4:
+        raise RplidarFormatError(f"GET_LIDAR_CONF reply: {len(payload)} bytes, expected >= 4")
+    return struct.unpack_from("<I", payload)[0], bytes(payload[4:])
+
+
+def conf_value(key: int, value: bytes) -> int | float | str:
+    """A configuration value in natural units: µs per sample, metres, ids, names."""
+    try:
+        if key in (CONF_MODE_COUNT, CONF_TYPICAL_MODE):
+            return struct.unpack_from("<H", value)[0]
+        if key == CONF_US_PER_SAMPLE:
+            return struct.unpack_from("<I", value)[0] / 256.0
+        if key == CONF_MAX_DISTANCE:
+            return struct.unpack_from("<I", value)[0] / 256.0
+        if key == CONF_ANSWER_TYPE:
+            return value[0]
+    except (struct.error, IndexError):
+        raise RplidarFormatError(f"conf key 0x{key:02X}: value {value.hex()} too short") from None
+    if key == CONF_MODE_NAME:
+        return value.split(b"\0", 1)[0].decode("ascii", "replace")
+    raise RplidarFormatError(f"conf key 0x{key:02X} unknown")
+
+
+# --- scan packets ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Samples:
+    """Decoded samples in measurement order: angles (deg CW), raw distances, quality or None.
+
+    ``starts``: indices where a new revolution starts (start flag or angle wrap).
+    """
+
+    angles: np.ndarray
+    values: np.ndarray
+    quality: np.ndarray | None
+    starts: np.ndarray
+
+
+def encode_nodes(
+    angles_deg: np.ndarray, dist_q2: np.ndarray, quality: np.ndarray, start: np.ndarray
+) -> bytes:
+    """Standard 5-byte nodes; ``start`` marks the first node of each revolution."""
+    q6 = np.round(np.asarray(angles_deg, dtype=np.float64) * 64.0).astype(np.int64) % FULL_TURN_Q6
+    s = np.asarray(start, dtype=np.int64) & 1
+    out = np.empty((q6.size, 5), dtype=np.uint8)
+    out[:, 0] = ((np.asarray(quality, dtype=np.int64) & 0x3F) << 2) | ((1 - s) << 1) | s
+    out[:, 1] = ((q6 & 0x7F) << 1) | 1
+    out[:, 2] = q6 >> 7
+    d = np.asarray(dist_q2, dtype=np.int64)
+    out[:, 3] = d & 0xFF
+    out[:, 4] = (d >> 8) & 0xFF
+    return out.tobytes()
+
+
+def _node_ok(rows: np.ndarray) -> np.ndarray:
+    b0 = rows[:, 0]
+    q6 = (rows[:, 1].astype(np.int64) >> 1) | (rows[:, 2].astype(np.int64) << 7)
+    return (((b0 ^ (b0 >> 1)) & 1) == 1) & ((rows[:, 1] & 1) == 1) & (q6 < FULL_TURN_Q6)
+
+
+def decode_nodes(rows: np.ndarray) -> Samples:
+    """Decode checked node rows (n, 5) uint8."""
+    b = rows.astype(np.int64)
+    q6 = (b[:, 1] >> 1) | (b[:, 2] << 7)
+    return Samples(
+        angles=q6 / 64.0,
+        values=b[:, 3] | (b[:, 4] << 8),
+        quality=b[:, 0] >> 2,
+        starts=np.flatnonzero(b[:, 0] & 1),
+    )
+
+
+def capsule_checksum_ok(rows: np.ndarray) -> np.ndarray:
+    """Sync nibbles 0xA/0x5 and the XOR of bytes 2.. against the split checksum, per row."""
+    sync = ((rows[:, 0] >> 4) == 0xA) & ((rows[:, 1] >> 4) == 0x5)
+    want = (rows[:, 0] & 0xF) | ((rows[:, 1] & 0xF) << 4)
+    return sync & (np.bitwise_xor.reduce(rows[:, 2:], axis=1) == want)
+
+
+def _capsule_header(body: bytes, start_q6: int, new_scan: bool) -> bytes:
+    word = (start_q6 % FULL_TURN_Q6) | (0x8000 if new_scan else 0)
+    rest = struct.pack("<H", word) + body
+    cs = _xor(rest)
+    return bytes((0xA0 | (cs & 0xF), 0x50 | (cs >> 4))) + rest
+
+
+def encode_capsule(
+    start_deg: float, dist_mm: np.ndarray, dtheta_q3: np.ndarray, *, new_scan: bool = False
+) -> bytes:
+    """Legacy express capsule: 32 mm distances (< 16384) and angle offsets 0..63 (1/8 deg)."""
+    d = np.asarray(dist_mm, dtype=np.int64).reshape(16, 2)
+    o = np.asarray(dtheta_q3, dtype=np.int64).reshape(16, 2)
+    w = (d << 2) | ((o >> 4) & 3)
+    cab = np.empty((16, 5), dtype=np.uint8)
+    cab[:, 0] = w[:, 0] & 0xFF
+    cab[:, 1] = w[:, 0] >> 8
+    cab[:, 2] = w[:, 1] & 0xFF
+    cab[:, 3] = w[:, 1] >> 8
+    cab[:, 4] = (o[:, 0] & 0xF) | ((o[:, 1] & 0xF) << 4)
+    return _capsule_header(cab.tobytes(), round(start_deg * 64), new_scan)
+
+
+def encode_dense(start_deg: float, dist_mm: np.ndarray, *, new_scan: bool = False) -> bytes:
+    """Dense capsule: 40 u16 mm distances."""
+    body = np.asarray(dist_mm, dtype="<u2").reshape(40).tobytes()
+    return _capsule_header(body, round(start_deg * 64), new_scan)
+
+
+# Variable-bit-scale of the ultra capsule's 12-bit major distance: (code base, mm base, shift)
+_VBS = ((3328, 16384, 4), (1792, 4096, 3), (1280, 2048, 2), (512, 512, 1), (0, 0, 0))
+ULTRA_MAX_MM = 16384 + (4095 - 3328) * 16
+
+
+def _varbit_tables() -> tuple[np.ndarray, np.ndarray]:
+    code = np.arange(4096, dtype=np.int64)
+    mm = np.zeros_like(code)
+    shift = np.zeros_like(code)
+    for cbase, mbase, s in reversed(_VBS):
+        hit = code >= cbase
+        mm = np.where(hit, mbase + ((code - cbase) << s), mm)
+        shift = np.where(hit, s, shift)
+    return mm, shift
+
+
+_VBS_MM, _VBS_SHIFT = _varbit_tables()
+
+
+def varbit_decode(code: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """12-bit scaled codes -> (mm, scale shift)."""
+    code = np.asarray(code, dtype=np.int64) & 0xFFF
+    return _VBS_MM[code], _VBS_SHIFT[code]
+
+
+def varbit_encode(mm: np.ndarray) -> np.ndarray:
+    """mm -> 12-bit scaled codes (rounded down to the scale's step; capped at ULTRA_MAX_MM)."""
+    mm = np.minimum(np.asarray(mm, dtype=np.int64), ULTRA_MAX_MM)
+    code = mm.copy()
+    done = np.zeros(mm.shape, dtype=bool)
+    for cbase, mbase, s in _VBS:
+        hit = ~done & (mm >= mbase)
+        code = np.where(hit, cbase + ((mm - mbase) >> s), code)
+        done |= hit
+    return code
+
+
+_PRED_INVALID = (0x1FF, -512)
+
+
+def _ultra_offset_exact(dist_mm: np.ndarray) -> np.ndarray:
+    dq2 = np.asarray(dist_mm, dtype=np.int64) * 4
+    k = 98361 // np.maximum(dq2, 1)
+    rad_q16 = np.trunc(math.radians(8.0) * 65536.0 - (k << 6) - (k * k * k) // 98304)
+    near = math.trunc(math.radians(7.5) * 65536.0)
+    return np.degrees(np.where(dq2 >= 200, rad_q16, near) / 65536.0)
+
+
+_ULTRA_OFFSET = _ultra_offset_exact(np.arange(ULTRA_MAX_MM + 1 + (511 << 4)))
+
+
+def ultra_angle_offset(dist_mm: np.ndarray) -> np.ndarray:
+    """The ultra capsule's optical angle offset (deg, subtracted) as the Slamtec SDK computes it.
+
+    In the SDK's fixed point: k = 98361 // dist_q2; offset = 8 deg (as rad·2^16) - 64k -
+    k^3 // 98304, truncated, for distances of at least 50 mm; 7.5 deg below.
+    """
+    d = np.clip(np.asarray(dist_mm, dtype=np.int64), 0, _ULTRA_OFFSET.size - 1)
+    return _ULTRA_OFFSET[d]
+
+
+def _ultra_distances(cab: np.ndarray, next_first: np.ndarray) -> np.ndarray:
+    """(n, 32) cabin words + (n,) next capsule's first cabin -> (n, 96) mm, 0 = invalid."""
+    cab = cab.astype(np.int64)
+    major_code = cab & 0xFFF
+    p1 = ((cab >> 12) & 0x3FF) - (((cab >> 12) & 0x200) << 1)
+    p2 = ((cab >> 22) & 0x3FF) - (((cab >> 22) & 0x200) << 1)
+    nxt = np.concatenate([major_code[:, 1:], (next_first.astype(np.int64) & 0xFFF)[:, None]], 1)
+    major, s1 = varbit_decode(major_code)
+    nmajor, s2 = varbit_decode(nxt)
+    borrow = (major == 0) & (nmajor != 0)
+    base1 = np.where(borrow, nmajor, major)
+    s1 = np.where(borrow, s2, s1)
+    d1 = base1 + (p1 << s1)
+    d2 = nmajor + (p2 << s2)
+    d1 = np.where((p1 == _PRED_INVALID[0]) | (p1 == _PRED_INVALID[1]), 0, d1)
+    d2 = np.where((p2 == _PRED_INVALID[0]) | (p2 == _PRED_INVALID[1]), 0, d2)
+    out = np.stack([major, np.maximum(d1, 0), np.maximum(d2, 0)], axis=2)
+    return out.reshape(cab.shape[0], 96)
+
+
+def encode_ultra(start_deg: float, dist_mm: np.ndarray, next_first_mm: int, *, new_scan=False):
+    """Ultra capsule for 96 mm distances (0 = invalid); ``next_first_mm`` is sample 0 of the next.
+
+    Returns (bytes, the 96 distances a decoder will read). Distances are rounded to what
+    the scale can carry; a prediction that does not fit 10 bits becomes invalid.
+    """
+    d = np.asarray(dist_mm, dtype=np.int64).reshape(32, 3)
+    majors = np.concatenate([d[:, 0], [next_first_mm]])
+    code = varbit_encode(majors)
+    mdec, shift = varbit_decode(code)
+    major, nmajor = mdec[:32], mdec[1:]
+    s1, s2 = shift[:32], shift[1:]
+    borrow = (major == 0) & (nmajor != 0)
+    base1 = np.where(borrow, nmajor, major)
+    s1 = np.where(borrow, s2, s1)
+
+    def predict(want: np.ndarray, base: np.ndarray, s: np.ndarray) -> np.ndarray:
+        p = np.floor_divide(want - base + ((1 << s) >> 1), 1 << s)
+        bad = (want <= 0) | (p < -511) | (p > 510) | (base + (p << s) <= 0)
+        return np.where(bad, 0x1FF, p)
+
+    p1 = predict(d[:, 1], base1, s1)
+    p2 = predict(d[:, 2], nmajor, s2)
+    words = (code[:32] & 0xFFF) | ((p1 & 0x3FF) << 12) | ((p2 & 0x3FF) << 22)
+    body = words.astype("<u4").tobytes()
+    packet = _capsule_header(body, round(start_deg * 64), new_scan)
+    decoded = _ultra_distances(words[None, :], np.array([code[32]]))[0]
+    return packet, decoded
+
+
+def _capsule_start(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    word = rows[:, 2].astype(np.int64) | (rows[:, 3].astype(np.int64) << 8)
+    return (word & 0x7FFF) / 64.0, (word >> 15).astype(bool)
+
+
+def decode_capsules(
+    answer_type: int, rows: np.ndarray, next_rows: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Capsules ``rows`` (n, size) with their successors ``next_rows`` -> (angles, mm), (n, k)."""
+    omega, _ = _capsule_start(rows)
+    omega_next, _ = _capsule_start(next_rows)
+    delta = (omega_next - omega) % 360.0
+    k = CAPSULE_SAMPLES[answer_type]
+    frac = np.arange(k) / k
+    raw = omega[:, None] + delta[:, None] * frac[None, :]
+    if answer_type == ANS_CAPSULE:
+        cab = rows[:, 4:84].reshape(-1, 16, 5).astype(np.int64)
+        w1 = cab[:, :, 0] | (cab[:, :, 1] << 8)
+        w2 = cab[:, :, 2] | (cab[:, :, 3] << 8)
+        o = cab[:, :, 4]
+        dist = np.stack([w1 >> 2, w2 >> 2], axis=2).reshape(-1, 32)
+        dth = np.stack([(o & 0xF) | ((w1 & 3) << 4), (o >> 4) | ((w2 & 3) << 4)], axis=2)
+        angles = raw - dth.reshape(-1, 32) / 8.0
+    elif answer_type == ANS_DENSE:
+        dist = rows[:, 4:84].copy().view("<u2").astype(np.int64)
+        angles = raw
+    elif answer_type == ANS_ULTRA:
+        cab = rows[:, 4:132].copy().view("<u4")
+        first = next_rows[:, 4:8].copy().view("<u4")[:, 0]
+        dist = _ultra_distances(cab, first)
+        angles = raw - ultra_angle_offset(dist)
+    else:
+        raise ValueError(f"answer type 0x{answer_type:02X} is not a capsule type")
+    return np.mod(angles, 360.0), dist
+
+
+# --- the incremental decoder -------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class SingleReply:
+    answer_type: int
+    payload: bytes
+    offset: int
+
+
+@dataclass(frozen=True, slots=True)
+class StreamStarted:
+    answer_type: int
+    offset: int
+
+
+@dataclass(frozen=True, slots=True)
+class Skipped:
+    """Bytes dropped: ``reason`` is ``sync`` (before a descriptor), ``descriptor``, ``node``,
+    ``checksum`` (capsule) or ``gap`` (a capsule whose successor was lost)."""
+
+    reason: str
+    count: int
+    offset: int
+
+
+Item = SingleReply | StreamStarted | Samples | Skipped
+
+
+class ReplyDecoder:
+    """Bytes -> descriptors, single replies, decoded scan samples and skipped-byte reports.
+
+    ``expect_reply()`` tells it a request was sent: the next descriptor begins a new reply
+    (a running stream ends). Until a descriptor is found, bytes are skipped (``sync``).
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._offset = 0  # stream offset of _buf[0]
+        self._type: int | None = None  # current answer type; None: waiting for a descriptor
+        self._size = 0
+        self._streaming = False
+        self._prev: np.ndarray | None = None  # cached capsule row awaiting its successor
+        self._prev_delta: float | None = None
+        self._resyncing = False
+        self._in_resync = False  # bytes dropped since the last good packet: one event
+        self.resync_bytes = 0
+        self._last_angle = -1.0  # for revolution starts of capsule streams (angle wrap)
+
+    @property
+    def answer_type(self) -> int | None:
+        return self._type if self._streaming else None
+
+    def expect_reply(self) -> None:
+        self._type = None
+        self._streaming = False
+        self._prev = None
+        self._prev_delta = None
+        self._resyncing = False
+
+    def discard(self) -> None:
+        """Drop buffered bytes (the host flushed its input)."""
+        self._offset += len(self._buf)
+        self._buf.clear()
+        self.expect_reply()
+
+    def feed(self, data: bytes) -> list[Item]:
+        self._buf += data
+        out: list[Item] = []
+        while True:
+            if self._type is None:
+                if not self._find_descriptor(out):
+                    break
+            elif not self._streaming:
+                if len(self._buf) < self._size:
+                    break
+                out.append(SingleReply(self._type, bytes(self._buf[: self._size]), self._offset))
+                self._consume(self._size)
+                self._type = None
+            else:
+                self._stream(out)
+                break
+        return out
+
+    def _consume(self, n: int) -> None:
+        del self._buf[:n]
+        self._offset += n
+
+    def _skip(self, out: list[Item], reason: str, n: int) -> None:
+        """Drop ``n`` bytes; one report per resync, however many drops it takes."""
+        if not self._in_resync:
+            out.append(Skipped(reason, n, self._offset))
+            self._in_resync = True
+        self.resync_bytes += n
+        self._consume(n)
+
+    def _find_descriptor(self, out: list[Item]) -> bool:
+        buf = self._buf
+        while True:
+            i = buf.find(b"\xa5\x5a")
+            if i < 0:
+                keep = 1 if buf.endswith(b"\xa5") else 0
+                if len(buf) - keep:
+                    out.append(Skipped("sync", len(buf) - keep, self._offset))
+                    self._consume(len(buf) - keep)
+                return False
+            if i:
+                out.append(Skipped("sync", i, self._offset))
+                self._consume(i)
+            if len(buf) < DESCRIPTOR_SIZE:
+                return False
+            d = parse_descriptor(bytes(buf[:DESCRIPTOR_SIZE]))
+            if not descriptor_plausible(d):
+                out.append(Skipped("descriptor", 2, self._offset))
+                self._consume(2)
+                continue
+            self._consume(DESCRIPTOR_SIZE)
+            self._type, self._size, self._streaming = d.answer_type, d.size, d.streaming
+            if d.streaming:
+                out.append(StreamStarted(d.answer_type, self._offset - DESCRIPTOR_SIZE))
+            return True
+
+    def _stream(self, out: list[Item]) -> None:
+        if self._type == ANS_NODE:
+            self._nodes(out)
+        else:
+            self._capsules(out)
+
+    def _nodes(self, out: list[Item]) -> None:
+        while True:
+            buf = self._buf
+            if self._resyncing:
+                need = 5 * RESYNC_NODES
+                if len(buf) < need:
+                    return
+                arr = np.frombuffer(bytes(buf), dtype=np.uint8)
+                found = None
+                for o in range(len(arr) - need + 1):
+                    if _node_ok(arr[o : o + need].reshape(RESYNC_NODES, 5)).all():
+                        found = o
+                        break
+                if found is None:
+                    self._skip(out, "node", len(arr) - need + 1)
+                    return
+                if found:
+                    self._skip(out, "node", found)
+                self._resyncing = False
+            n = len(buf) // 5
+            if n == 0:
+                return
+            rows = np.frombuffer(bytes(buf[: n * 5]), dtype=np.uint8).reshape(n, 5)
+            ok = _node_ok(rows)
+            bad = np.flatnonzero(~ok)
+            good = n if bad.size == 0 else int(bad[0])
+            if good:
+                out.append(decode_nodes(rows[:good]))
+                self._consume(good * 5)
+                self._in_resync = False
+            if bad.size == 0:
+                return
+            self._skip(out, "node", 1)
+            self._resyncing = True
+
+    def _capsules(self, out: list[Item]) -> None:
+        size = self._size
+        while len(self._buf) >= size:
+            n = len(self._buf) // size
+            rows = np.frombuffer(bytes(self._buf[: n * size]), dtype=np.uint8).reshape(n, size)
+            ok = capsule_checksum_ok(rows)
+            bad = np.flatnonzero(~ok)
+            good = n if bad.size == 0 else int(bad[0])
+            if good:
+                self._emit_capsules(rows[:good], out)
+                self._consume(good * size)
+                self._in_resync = False
+            if bad.size == 0:
+                return
+            self._resync_capsule(out)
+
+    def _resync_capsule(self, out: list[Item]) -> None:
+        """Drop bytes up to the next position where a whole capsule checks (or the buffer end)."""
+        size = self._size
+        arr = np.frombuffer(bytes(self._buf), dtype=np.uint8)
+        cand = np.flatnonzero(((arr[1:-1] >> 4) == 0xA) & ((arr[2:] >> 4) == 0x5)) + 1
+        for c in cand:
+            if c + size > arr.size:
+                cut = int(c)
+                break
+            if capsule_checksum_ok(arr[c : c + size][None, :])[0]:
+                cut = int(c)
+                break
+        else:
+            cut = max(1, arr.size - 1)
+        self._skip(out, "checksum", cut)
+        # the capsule after a lost one cannot finish the cached capsule: its span is unknown
+        self._prev = None
+
+    def _emit_capsules(self, rows: np.ndarray, out: list[Item]) -> None:
+        _, new_scan = _capsule_start(rows)
+        first = 0
+        # a capsule flagged "new scan" restarts decoding: the cached one is dropped
+        restart = np.flatnonzero(new_scan)
+        if restart.size:
+            first = int(restart[-1])
+            self._prev = None
+        chain = rows[first:]
+        if self._prev is not None:
+            chain = np.concatenate([self._prev[None, :], chain])
+        self._prev = chain[-1].copy()
+        if chain.shape[0] < 2:
+            return
+        cur, nxt = chain[:-1], chain[1:]
+        omega, _ = _capsule_start(cur)
+        omega_next, _ = _capsule_start(nxt)
+        delta = (omega_next - omega) % 360.0
+        keep = np.ones(delta.size, dtype=bool)
+        ref = self._prev_delta if self._prev_delta is not None else float(np.median(delta))
+        keep &= delta <= 1.8 * ref + 1e-9
+        self._prev_delta = float(delta[keep][-1]) if keep.any() else self._prev_delta
+        if not keep.all():
+            out.append(Skipped("gap", int((~keep).sum()) * self._size, self._offset))
+        if not keep.any():
+            return
+        angles, dist = decode_capsules(self._type, cur[keep], nxt[keep])
+        angles = angles.ravel()
+        starts = _wraps(angles, self._last_angle)
+        self._last_angle = float(angles[-1])
+        out.append(Samples(angles, dist.ravel(), None, starts))
+
+
+def _wraps(angles: np.ndarray, last: float) -> np.ndarray:
+    """Indices where the angle falls back by more than half a turn (a new revolution)."""
+    prev = np.concatenate([[last], angles[:-1]])
+    return np.flatnonzero((prev - angles) > 180.0)

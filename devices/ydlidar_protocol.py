@@ -1,0 +1,397 @@
+"""YDLIDAR wire protocol (X2, X4, G4, TG15/TG30): commands, replies, AA 55 scan packets.
+
+Pure encoders and an incremental decoder (``PacketDecoder``); no clock, no port.
+
+Commands are two bytes ``A5 cmd`` with no checksum. Replies to commands
+start with the RPLIDAR-style descriptor (``rplidar_protocol.parse_descriptor``):
+device info (20 B), health (3 B); the scan reply's descriptor
+``A5 5A 05 00 00 40 81`` is followed by scan packets:
+
+    AA 55 | CT | LSN | FSA u16 | LSA u16 | CS u16 | LSN samples
+
+CT bit 0 marks the zero packet (first of a revolution, LSN 1, CT>>1 = the
+last revolution's frequency in 0.1 Hz). FSA/LSA carry a check bit (bit 0)
+and the angle in 1/64 degree above it. Samples are u16 (mm = S/4 for the
+triangulation models, S for TOF) or, with intensity, u8 + u16. CS is the XOR
+of the header and every sample as 16-bit little-endian words, so any
+corruption of one byte changes it. A timestamp packet ``AA 66 cs u32 ms
+reserved`` (cs = XOR of the other seven bytes) may precede a scan packet.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from ranger_driver.devices.rplidar_protocol import (
+    DESCRIPTOR_SIZE,
+    Descriptor,
+    encode_descriptor,
+    parse_descriptor,
+)
+
+CMD_SCAN = 0x60
+CMD_FORCE_SCAN = 0x61
+CMD_STOP = 0x65
+CMD_FORCE_STOP = 0x00
+CMD_RESET = 0x80
+CMD_INFO = 0x90
+CMD_HEALTH = 0x92  # the SDK's opcode
+CMD_HEALTH_MANUAL = 0x91  # the opcode the X4/G4 manuals give
+CMD_GET_FREQUENCY = 0x0D
+
+ANS_INFO = 0x04
+ANS_HEALTH = 0x06
+ANS_SCAN = 0x81
+
+HEADER = b"\xaa\x55"
+TIME_HEADER = b"\xaa\x66"
+HEADER_SIZE = 10
+TIME_PACKET_SIZE = 8
+MAX_LSN = 80  # G4 sends up to 80 samples; X4 up to 40
+SCAN_DESCRIPTOR = encode_descriptor(5, ANS_SCAN, streaming=True)
+
+# Triangulation angle correction constants (the SDK's): offset 21.8 mm, focal 155.3 mm
+_TRI_B = 21.8
+_TRI_F = 155.3
+
+
+class YdlidarFormatError(ValueError):
+    """A reply payload that does not have the layout its answer type requires."""
+
+
+def command(cmd: int) -> bytes:
+    return bytes((0xA5, cmd))
+
+
+@dataclass(frozen=True, slots=True)
+class Info:
+    model: int
+    firmware: int  # u16 as sent; see firmware_text
+    hardware: int
+    serial: bytes
+
+    @property
+    def firmware_text(self) -> str:
+        # The SDK prints the high byte as the major number (the manual says the low byte).
+        return f"{self.firmware >> 8}.{self.firmware & 0xFF}"
+
+
+def encode_info(info: Info) -> bytes:
+    return struct.pack("<BHB", info.model, info.firmware, info.hardware) + info.serial
+
+
+def decode_info(payload: bytes) -> Info:
+    if len(payload) != 20:
+        raise YdlidarFormatError(f"device info reply: {len(payload)} bytes, expected 20")
+    model, fw, hw = struct.unpack_from("<BHB", payload)
+    return Info(model, fw, hw, bytes(payload[4:20]))
+
+
+def encode_health(status: int, error_code: int = 0) -> bytes:
+    return struct.pack("<BH", status, error_code)
+
+
+def decode_health(payload: bytes) -> tuple[int, int]:
+    if len(payload) != 3:
+        raise YdlidarFormatError(f"health reply: {len(payload)} bytes, expected 3")
+    return struct.unpack("<BH", payload)
+
+
+def triangulation_correction(dist_mm: np.ndarray) -> np.ndarray:
+    """Degrees to add to a triangulation model's raw angle (0 where the distance is 0)."""
+    d = np.asarray(dist_mm, dtype=np.float64)
+    safe = np.where(d > 0, d, _TRI_F)
+    return np.where(d > 0, np.degrees(np.arctan(_TRI_B * (_TRI_F - safe) / (_TRI_F * safe))), 0.0)
+
+
+def _angle_word(deg: float) -> int:
+    return ((round(deg * 64) % (360 * 64)) << 1) | 1
+
+
+def encode_packet(
+    fsa_deg: float,
+    lsa_deg: float,
+    samples: np.ndarray,
+    *,
+    zero: bool = False,
+    frequency: float = 0.0,
+    intensity: np.ndarray | None = None,
+) -> bytes:
+    """One AA 55 packet; ``samples`` raw u16 words (S, not mm); ``intensity`` u8 for 3-byte mode.
+
+    ``frequency`` (Hz) goes in CT of a zero packet.
+    """
+    s = np.asarray(samples, dtype=np.int64)
+    ct = ((round(frequency * 10) & 0x7F) << 1 | 1) if zero else 0
+    fsa, lsa = _angle_word(fsa_deg), _angle_word(lsa_deg)
+    lsn = s.size
+    cs = 0x55AA ^ fsa ^ lsa ^ ((lsn << 8) | ct)
+    if intensity is None:
+        body = s.astype("<u2").tobytes()
+        if lsn:
+            cs ^= int(np.bitwise_xor.reduce(s & 0xFFFF))
+    else:
+        inten = np.asarray(intensity, dtype=np.int64) & 0xFF
+        rec = np.empty((lsn, 3), dtype=np.uint8)
+        rec[:, 0] = inten
+        rec[:, 1] = s & 0xFF
+        rec[:, 2] = (s >> 8) & 0xFF
+        body = rec.tobytes()
+        if lsn:
+            cs ^= int(np.bitwise_xor.reduce(inten)) ^ int(np.bitwise_xor.reduce(s & 0xFFFF))
+    return HEADER + struct.pack("<BBHHH", ct, lsn, fsa, lsa, cs) + body
+
+
+def encode_time_packet(ms: int) -> bytes:
+    body = struct.pack("<IB", ms & 0xFFFFFFFF, 0)
+    cs = 0
+    for b in TIME_HEADER + body:
+        cs ^= b
+    return TIME_HEADER + bytes((cs,)) + body
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Packets:
+    """Decoded samples of consecutive scan packets, in measurement order.
+
+    ``angles`` degrees clockwise (corrected when the decoder was asked to), ``values``
+    raw distance units (mm/4 or mm as the model sends), ``intensity`` or None;
+    ``starts``: sample indices of zero packets; ``frequencies``: Hz of each zero
+    packet; ``device_time``: the AA 66 time in ms that preceded the first packet, if any.
+    """
+
+    angles: np.ndarray
+    values: np.ndarray
+    intensity: np.ndarray | None
+    starts: np.ndarray
+    frequencies: tuple[float, ...]
+    device_time: int | None = None
+    packets: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Reply:
+    descriptor: Descriptor
+    payload: bytes
+    offset: int
+
+
+@dataclass(frozen=True, slots=True)
+class Skipped:
+    """Bytes dropped: ``sync`` (no header), ``checksum``, ``length`` (LSN 0 or too large),
+    ``angle`` (check bit clear), ``timestamp`` (AA 66 with a bad check)."""
+
+    reason: str
+    count: int
+    offset: int
+
+
+Item = Reply | Packets | Skipped
+
+
+class PacketDecoder:
+    """Bytes -> command replies, scan packets and skipped-byte reports.
+
+    ``sample_bytes`` 2 or 3 (with intensity); ``tof``: distances in mm instead of
+    mm/4 — the decoder reports raw words either way (``values`` = S >> 2 for
+    triangulation, S for TOF) and applies ``correct`` (triangulation angle fix).
+    ``expect_reply(sizes)`` arms it for a command reply: the next ``A5 5A``
+    descriptor is taken as one, with its payload.
+    """
+
+    def __init__(self, *, sample_bytes: int = 2, tof: bool = False, correct: bool = True) -> None:
+        if sample_bytes not in (2, 3):
+            raise ValueError("sample_bytes: 2 or 3")
+        self.sample_bytes = sample_bytes
+        self.tof = tof
+        self.correct = correct and not tof
+        self._buf = bytearray()
+        self._offset = 0
+        self._want_reply = False
+        self._pending_time: int | None = None
+        self._reason = "sync"  # what the next skipped run is counted as
+
+    def expect_reply(self) -> None:
+        self._want_reply = True
+
+    def discard(self) -> None:
+        self._offset += len(self._buf)
+        self._buf.clear()
+        self._pending_time = None
+
+    def _consume(self, n: int) -> None:
+        del self._buf[:n]
+        self._offset += n
+
+    def feed(self, data: bytes) -> list[Item]:
+        self._buf += data
+        out: list[Item] = []
+        while True:
+            batch, pos = self._walk(out)
+            if batch:
+                bad = self._decode(batch, out)
+                if bad is not None:
+                    # a packet failed its check: its length may be wrong too, so look for
+                    # the next header from its second byte on (resync within one packet)
+                    self._consume(batch[bad][6] + 1)
+                    self._reason = "checksum"
+                    continue
+            self._consume(pos)
+            return out
+
+    def _walk(self, out: list[Item]) -> tuple[list, int]:
+        """Frame packets from the buffer start: (packets to check, bytes used).
+
+        Replies and skipped runs go to ``out``; the walk ends before a reply or a time
+        packet that follows packets, so a check failure can rewind without repeating them.
+        """
+        batch: list[tuple[int, int, int, int, bytes, int, int]] = []
+        buf = self._buf
+        pos = 0
+        width = self.sample_bytes
+        n = len(buf)
+        skip_from = -1
+        while pos < n:
+            b = buf[pos]
+            if b == 0xAA and pos + 1 < n and buf[pos + 1] in (0x55, 0x66):
+                if buf[pos + 1] == 0x66:
+                    if batch:
+                        break
+                    if pos + TIME_PACKET_SIZE > n:
+                        break
+                    pkt = bytes(buf[pos : pos + TIME_PACKET_SIZE])
+                    cs = 0
+                    for i, x in enumerate(pkt):
+                        if i != 2:
+                            cs ^= x
+                    skip_from = self._flush_skip(out, skip_from, pos)
+                    if cs == pkt[2]:
+                        self._pending_time = struct.unpack_from("<I", pkt, 3)[0]
+                        pos += TIME_PACKET_SIZE
+                    else:
+                        out.append(Skipped("timestamp", 1, self._offset + pos))
+                        pos += 1
+                    continue
+                if pos + HEADER_SIZE > n:
+                    break
+                ct, lsn, fsa, lsa, cs = struct.unpack_from("<BBHHH", buf, pos + 2)
+                if lsn == 0 or lsn > MAX_LSN or (ct & 1 and lsn != 1) or not (fsa & lsa & 1):
+                    if skip_from < 0:
+                        skip_from = pos
+                    pos += 1
+                    continue
+                end = pos + HEADER_SIZE + lsn * width
+                if end > n:
+                    break
+                skip_from = self._flush_skip(out, skip_from, pos)
+                batch.append((ct, lsn, fsa, lsa, bytes(buf[pos + HEADER_SIZE : end]), cs, pos))
+                pos = end
+                continue
+            if b == 0xA5 and pos + 1 < n and buf[pos + 1] == 0x5A:
+                if batch or pos + DESCRIPTOR_SIZE > n:
+                    break
+                d = parse_descriptor(bytes(buf[pos : pos + DESCRIPTOR_SIZE]))
+                if d.streaming:
+                    skip_from = self._flush_skip(out, skip_from, pos)
+                    out.append(Reply(d, b"", self._offset + pos))
+                    pos += DESCRIPTOR_SIZE
+                    continue
+                if self._want_reply and d.size <= 64:
+                    if pos + DESCRIPTOR_SIZE + d.size > n:
+                        break
+                    skip_from = self._flush_skip(out, skip_from, pos)
+                    payload = bytes(buf[pos + DESCRIPTOR_SIZE : pos + DESCRIPTOR_SIZE + d.size])
+                    out.append(Reply(d, payload, self._offset + pos))
+                    self._want_reply = False
+                    pos += DESCRIPTOR_SIZE + d.size
+                    continue
+            if skip_from < 0:
+                skip_from = pos
+            pos += 1
+        if skip_from >= 0:
+            # a header may begin with the very last byte: keep it
+            end = n - 1 if pos >= n and buf[n - 1] in (0xAA, 0xA5) else pos
+            self._flush_skip(out, skip_from, end)
+            pos = max(end, skip_from)
+        return batch, pos
+
+    def _flush_skip(self, out: list[Item], skip_from: int, pos: int) -> int:
+        if 0 <= skip_from < pos:
+            out.append(Skipped(self._reason, pos - skip_from, self._offset + skip_from))
+            self._reason = "sync"
+        elif self._reason != "sync" and skip_from < 0:
+            out.append(Skipped(self._reason, 1, self._offset + pos - 1))
+            self._reason = "sync"
+        return -1
+
+    def _decode(self, batch: list, out: list[Item]) -> int | None:
+        """Check a run of packets at once and decode the good ones before the first bad one
+        (vectorised over all their samples); returns the index of that bad packet or None."""
+        width = self.sample_bytes
+        lsns = np.array([p[1] for p in batch], dtype=np.int64)
+        body = np.frombuffer(b"".join(p[4] for p in batch), dtype=np.uint8)
+        if width == 2:
+            words = body.view("<u2").astype(np.int64)
+            inten = None
+            xor_items = words
+        else:
+            rec = body.reshape(-1, 3).astype(np.int64)
+            inten = rec[:, 0]
+            words = rec[:, 1] | (rec[:, 2] << 8)
+            xor_items = inten ^ words
+        first = np.concatenate([[0], np.cumsum(lsns)[:-1]])
+        sample_xor = np.bitwise_xor.reduceat(xor_items, first)
+        head = np.array([p[0] | p[1] << 8 for p in batch], dtype=np.int64)
+        fsa = np.array([p[2] for p in batch], dtype=np.int64)
+        lsa = np.array([p[3] for p in batch], dtype=np.int64)
+        cs = np.array([p[5] for p in batch], dtype=np.int64)
+        ok = (0x55AA ^ fsa ^ lsa ^ head ^ sample_xor) == cs
+        bad = None if ok.all() else int(np.argmin(ok))
+        good = len(batch) if bad is None else bad
+        if good == 0:
+            return bad
+        n = int(first[good - 1] + lsns[good - 1]) if good < len(batch) else words.size
+        lsns, first, fsa, lsa, head = lsns[:good], first[:good], fsa[:good], lsa[:good], head[:good]
+        words = words[:n]
+        index = np.repeat(np.arange(good), lsns)
+        fsa_deg = (fsa >> 1) / 64.0
+        delta = ((lsa >> 1) / 64.0 - fsa_deg) % 360.0
+        pos_in = np.arange(n) - first[index]
+        angles = fsa_deg[index] + (delta / np.maximum(lsns - 1, 1))[index] * pos_in
+        values = words if self.tof else words >> 2
+        if self.correct:
+            angles = angles + triangulation_correction(values)
+        zero = (head & 1) == 1
+        freq = (head[zero] & 0xFF) >> 1
+        time, self._pending_time = self._pending_time, None
+        out.append(
+            Packets(
+                angles=np.mod(angles, 360.0),
+                values=values,
+                intensity=None if inten is None else inten[:n],
+                starts=first[zero],
+                frequencies=tuple(float(f) / 10.0 for f in freq),
+                device_time=time,
+                packets=good,
+            )
+        )
+        return bad
+
+
+def parse_commands(buf: bytearray) -> list[int]:
+    """Take every ``A5 cmd`` from the front of ``buf`` (consumed); other bytes are dropped."""
+    out: list[int] = []
+    i = 0
+    while i + 1 < len(buf):
+        if buf[i] == 0xA5:
+            out.append(buf[i + 1])
+            i += 2
+        else:
+            i += 1
+    if i < len(buf) and buf[i] != 0xA5:
+        i += 1
+    del buf[:i]
+    return out

@@ -1,0 +1,461 @@
+"""Fake Slamtec RPLIDAR (A1, A2, A3, C1, S1, S2): the request/reply protocol and scan streams.
+
+Byte-exact to the vendor protocol: requests ``A5 cmd [len payload xor]``,
+7-byte descriptors, GET_INFO/GET_HEALTH/GET_SAMPLERATE/GET_LIDAR_CONF/
+GET_ACC_BOARD_FLAG replies, SCAN/FORCE_SCAN standard nodes and EXPRESS_SCAN
+in the model's modes (legacy express, dense and ultra capsules), STOP,
+RESET (with the boot banner a unit prints), motor PWM (accessory board:
+A2/A3) and RPM (S series). While a scan streams, only STOP, RESET, a new
+scan and motor commands are obeyed, as on a unit: a client that does not
+STOP first reads stream bytes where it expects a descriptor.
+
+The head turns at the model's nominal rate with a small speed ripple
+(``fakes.spinning.Spinner``); samples are taken every µs-per-sample of the
+mode, at the angles a decoder will compute for them (capsule
+interpolation, angle offsets), from the room scene the fake Hokuyo uses.
+A1's motor is gated by DTR on a unit; a pty has no modem lines, so the fake
+spins unless ``--motor off``.
+
+Knobs: ``--model``, ``--seed``, ``--motor on|off``, ``--health good|
+warning|error|stuck`` (error clears on RESET, stuck does not) with
+``--error-code``, ``--running MODE`` (a stream left running by an earlier
+program), ``--no-jitter``, and the shared fault knobs of ``fakes.faults``
+(``--corrupt`` damages one checked byte of a packet).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from ranger_driver.devices import rplidar_protocol as rp
+from ranger_driver.devices.rplidar_models import (
+    DEFAULT_PWM,
+    MODELS,
+    RplidarModel,
+    ScanMode,
+    find_model,
+)
+from ranger_driver.fakes.faults import FaultConfig, fault_config_from_args
+from ranger_driver.fakes.spinning import (
+    HEALTH_STATES,
+    FaultPlumbing,
+    SceneSampler,
+    Spinner,
+    add_spinning_arguments,
+)
+
+REPLY_LATENCY = 0.001
+RESET_BUSY = 0.2  # seconds a unit ignores requests after RESET
+BANNER_DELAY = 0.05
+MIN_CHUNK = 0.004  # stream output leaves at most this often (USB-serial style chunks)
+FAST_BATCH = 4096  # at most this many samples generated per step
+
+
+@dataclass
+class _Stream:
+    mode: ScanMode
+    t_next: float  # host time of the next sample (standard) or capsule start
+    last_turns: float = -1.0
+    new_scan: bool = True
+
+
+def _serial(model: RplidarModel, seed: int) -> bytes:
+    rng = np.random.default_rng([seed, model.model_byte, 0x5E7])
+    return rng.integers(0, 256, size=16, dtype=np.uint8).tobytes()
+
+
+class RplidarFake:
+    """Sans-I/O fake RPLIDAR; see the module docstring."""
+
+    def __init__(
+        self,
+        model: RplidarModel | str = "A1",
+        *,
+        seed: int = 0,
+        motor: bool = True,
+        health: str = "good",
+        error_code: int = 0x0005,
+        running: str | None = None,
+        jitter: bool = True,
+        faults: FaultConfig | None = None,
+    ) -> None:
+        self.model = find_model(model) if isinstance(model, str) else model
+        if health not in HEALTH_STATES:
+            raise ValueError(f"health {health!r}: expected one of {', '.join(HEALTH_STATES)}")
+        self.seed = seed
+        self.health = health
+        self.error_code = error_code
+        self.jitter = jitter
+        self.motor_on = motor
+        self.pwm = DEFAULT_PWM
+        self.rpm = round(self.model.scan_rate * 60)
+        self.running = self.model.mode(running) if running else None
+        self.scene = SceneSampler(
+            round(self.model.min_range * 1000), round(self.model.max_range * 1000),
+            self.model.scan_rate, seed,
+        )  # fmt: skip
+        self.faults = FaultPlumbing(faults)
+        self._started = False
+        self._inbuf = bytearray()
+        self._replies: list[tuple[float, bytes]] = []
+        self._stream: _Stream | None = None
+        self._busy_until = 0.0
+        self._last_out = -math.inf
+        self._line_baud: int | None = None
+        self.spinner: Spinner | None = None
+        self.revolutions = 0
+        self.packets = 0
+        self.replies_sent = 0
+        self.resets = 0
+        self.requests_ignored = 0
+
+    # --- helpers -------------------------------------------------------------------------
+    def _ensure(self, now: float) -> None:
+        if self._started:
+            return
+        self._started = True
+        self.faults.start(now)
+        self.spinner = Spinner(self._rate(), now, jitter=self.jitter, seed=self.seed)
+        if self.running is not None:
+            self._start_stream(self.running, now, reply=False)
+
+    def _rate(self) -> float:
+        m = self.model
+        if m.motor == "dtr" or (m.motor == "pwm" and m.model_byte >> 4 >= 4):
+            return m.scan_rate if self.motor_on else 0.0
+        if m.motor == "pwm":
+            return m.scan_rate * min(self.pwm, 1023) / DEFAULT_PWM if self.motor_on else 0.0
+        return self.rpm / 60.0 if self.motor_on else 0.0
+
+    def set_motor(self, on: bool, now: float) -> None:
+        """The fake's own motor switch (a pty cannot carry DTR)."""
+        self._ensure(now)
+        self._advance(now)
+        self.motor_on = on
+        self.spinner.set_rate(now, self._rate())
+
+    def _reply(self, now: float, data: bytes) -> None:
+        self._replies.append((now + REPLY_LATENCY, data))
+        self.replies_sent += 1
+
+    def _health_status(self) -> int:
+        return {"good": 0, "warning": 1}.get(self.health, 2)
+
+    # --- FakeDevice ----------------------------------------------------------------------
+    def receive(self, data: bytes, now: float) -> None:
+        self._ensure(now)
+        if self.faults.injector.force_garbage:
+            return  # at the wrong bit rate the unit reads junk
+        self._advance(now)
+        self._inbuf += data
+        for req in rp.parse_requests(self._inbuf):
+            self._handle(req, now)
+
+    def _handle(self, req: rp.Request, now: float) -> None:
+        cmd = req.cmd
+        if now < self._busy_until:
+            self.requests_ignored += 1
+            return
+        if cmd in (rp.CMD_SET_MOTOR_PWM, rp.CMD_SET_MOTOR_RPM) and len(req.payload) >= 2:
+            value = struct.unpack_from("<H", req.payload)[0]
+            if cmd == rp.CMD_SET_MOTOR_PWM and self.model.motor == "pwm":
+                self.pwm = value
+            elif cmd == rp.CMD_SET_MOTOR_RPM and self.model.motor == "rpm":
+                self.rpm = value
+            else:
+                return
+            self.motor_on = value > 0
+            self.spinner.set_rate(now, self._rate())
+            return
+        if cmd == rp.CMD_STOP:
+            self._stream = None
+            return
+        if cmd == rp.CMD_RESET:
+            self._stream = None
+            self.resets += 1
+            self._busy_until = now + RESET_BUSY
+            if self.health == "error":
+                self.health = "good"
+            banner = (
+                f"RP LIDAR System.\r\nFirmware Ver {self.model.firmware[0]}."
+                f"{self.model.firmware[1]:02d} - rc1, HW Ver {self.model.hardware}\r\n"
+                f"Model: {self.model.model_byte:02X}\r\n"
+            ).encode()
+            self._replies.append((now + BANNER_DELAY, banner))
+            return
+        if cmd in (rp.CMD_SCAN, rp.CMD_FORCE_SCAN):
+            if self._health_status() < 2:
+                self._start_stream(self.model.modes[0], now)
+            return
+        if cmd == rp.CMD_EXPRESS_SCAN and len(req.payload) == 5:
+            mode_id = req.payload[0]
+            modes = {m.id: m for m in self.model.modes}
+            mode = modes.get(mode_id)
+            if mode_id == 0:  # legacy express: the capsule mode, whatever the table says
+                mode = next((m for m in self.model.modes if m.answer_type == rp.ANS_CAPSULE), None)
+            if mode is None or mode.answer_type == rp.ANS_NODE or self._health_status() >= 2:
+                return
+            self._start_stream(mode, now)
+            return
+        if self._stream is not None:
+            self.requests_ignored += 1
+            return
+        if cmd == rp.CMD_GET_INFO:
+            info = rp.Info(
+                self.model.model_byte, self.model.firmware, self.model.hardware,
+                _serial(self.model, self.seed),
+            )  # fmt: skip
+            self._reply(now, rp.encode_descriptor(20, rp.ANS_INFO) + rp.encode_info(info))
+        elif cmd == rp.CMD_GET_HEALTH:
+            code = self.error_code if self._health_status() else 0
+            payload = rp.encode_health(self._health_status(), code)
+            self._reply(now, rp.encode_descriptor(3, rp.ANS_HEALTH) + payload)
+        elif cmd == rp.CMD_GET_SAMPLERATE:
+            std = self.model.modes[0].us_per_sample
+            exp = next(
+                (m.us_per_sample for m in self.model.modes if m.answer_type != rp.ANS_NODE), std
+            )
+            payload = rp.encode_samplerate(round(std), round(exp))
+            self._reply(now, rp.encode_descriptor(4, rp.ANS_SAMPLERATE) + payload)
+        elif cmd == rp.CMD_GET_ACC_BOARD_FLAG:
+            flag = 1 if self.model.motor == "pwm" and self.model.model_byte >> 4 < 4 else 0
+            payload = struct.pack("<I", flag)
+            self._reply(now, rp.encode_descriptor(4, rp.ANS_ACC_BOARD_FLAG) + payload)
+        elif cmd == rp.CMD_GET_LIDAR_CONF and len(req.payload) >= 4:
+            key = struct.unpack_from("<I", req.payload)[0]
+            mode_id = struct.unpack_from("<H", req.payload, 4)[0] if len(req.payload) >= 6 else 0
+            value = self._conf(key, mode_id)
+            payload = rp.encode_conf(key, value)
+            self._reply(now, rp.encode_descriptor(len(payload), rp.ANS_CONF) + payload)
+        else:
+            self.requests_ignored += 1
+
+    def _conf(self, key: int, mode_id: int) -> bytes:
+        modes = {m.id: m for m in self.model.modes}
+        mode = modes.get(mode_id)
+        if key == rp.CONF_MODE_COUNT:
+            return struct.pack("<H", len(self.model.modes))
+        if key == rp.CONF_TYPICAL_MODE:
+            return struct.pack("<H", self.model.typical_mode.id)
+        if mode is None:
+            return b""
+        if key == rp.CONF_US_PER_SAMPLE:
+            return struct.pack("<I", round(mode.us_per_sample * 256))
+        if key == rp.CONF_MAX_DISTANCE:
+            return struct.pack("<I", round(mode.max_distance * 256))
+        if key == rp.CONF_ANSWER_TYPE:
+            return bytes((mode.answer_type,))
+        if key == rp.CONF_MODE_NAME:
+            return mode.name.encode("ascii") + b"\0"
+        return b""
+
+    def _start_stream(self, mode: ScanMode, now: float, *, reply: bool = True) -> None:
+        size = rp.STREAM_SIZES[mode.answer_type]
+        if reply:
+            self._reply(now, rp.encode_descriptor(size, mode.answer_type, streaming=True))
+        self._stream = _Stream(mode, now + REPLY_LATENCY + 0.002)
+
+    # --- the stream --------------------------------------------------------------------------
+    def _advance(self, now: float) -> bytes:
+        """Generate the stream due by ``now`` (returned, before faults)."""
+        s = self._stream
+        if s is None or self.spinner is None:
+            return b""
+        if self.spinner.rate <= 0:
+            s.t_next = max(s.t_next, now)  # a stopped head measures nothing
+            return b""
+        period = s.mode.us_per_sample * 1e-6
+        if s.mode.answer_type == rp.ANS_NODE:
+            n = int((now - s.t_next) / period)
+            if n <= 0:
+                return b""
+            n = min(n, FAST_BATCH)
+            t = s.t_next + period * np.arange(n)
+            s.t_next += period * n
+            return self._nodes(s, t)
+        k = rp.CAPSULE_SAMPLES[s.mode.answer_type]
+        # a capsule leaves when its last sample is measured: k periods after its start
+        m = int((now - s.t_next) / (k * period))
+        if m <= 0:
+            return b""
+        m = min(m, max(1, FAST_BATCH // k))
+        starts = s.t_next + k * period * np.arange(m + 2)
+        s.t_next = float(starts[m])
+        return self._capsules(s, starts, k, period)
+
+    def _revs(self, turns: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        return np.round(turns - angles / 360.0).astype(np.int64)
+
+    def _nodes(self, s: _Stream, t: np.ndarray) -> bytes:
+        turns = self.spinner.turns(t)
+        q6 = np.round((turns % 1.0) * rp.FULL_TURN_Q6).astype(np.int64) % rp.FULL_TURN_Q6
+        angles = q6 / 64.0
+        revs = self._revs(turns, angles)
+        prev = np.concatenate([[s.last_turns], turns[:-1]])
+        start = np.floor(turns) != np.floor(prev)
+        if s.last_turns < 0:
+            start[0] = False
+        s.last_turns = float(turns[-1])
+        self.revolutions += int(start.sum())
+        mm, strength = self.scene.sample(angles, revs)
+        quality = np.where(mm > 0, np.maximum(1, np.round(strength * 63)), 0).astype(np.int64)
+        data = bytearray(rp.encode_nodes(angles, mm * 4, quality, start))
+        self.packets += t.size
+        self._corrupt_nodes(data)
+        return bytes(data)
+
+    def _corrupt_nodes(self, data: bytearray) -> None:
+        # the node's only checks are its flag bits: break the C bit so a client can tell
+        p = self.faults.corrupt
+        if not p:
+            return
+        n = len(data) // 5
+        hit = np.flatnonzero(self.faults._rng.random(n) < p)
+        for k in hit:
+            data[int(k) * 5 + 1] &= 0xFE
+        self.faults.corrupted += int(hit.size)
+
+    def _omega(self, t: np.ndarray) -> np.ndarray:
+        turns = self.spinner.turns(t)
+        q6 = np.round((turns % 1.0) * rp.FULL_TURN_Q6).astype(np.int64) % rp.FULL_TURN_Q6
+        return q6 / 64.0
+
+    def _capsules(self, s: _Stream, starts: np.ndarray, k: int, period: float) -> bytes:
+        """Capsules for the capsule start times ``starts[:-2]`` (the rest is lookahead)."""
+        kind = s.mode.answer_type
+        omega = self._omega(starts)
+        turns0 = self.spinner.turns(starts)
+        m = starts.size - 2
+        rows = m + 1 if kind == rp.ANS_ULTRA else m  # ultra needs the next capsule's sample 0
+        delta = (omega[1 : rows + 1] - omega[:rows]) % 360.0
+        raw = omega[:rows, None] + delta[:, None] * (np.arange(k) / k)[None, :]
+        sample_t = starts[:rows, None] + period * np.arange(k)[None, :]
+        revs = self._revs(self.spinner.turns(sample_t), np.mod(raw, 360.0)).ravel()
+        if kind == rp.ANS_CAPSULE:
+            dth = (3 * np.arange(k)[None, :] + np.arange(rows)[:, None]) % 24
+            mm, _ = self.scene.sample(np.mod(raw - dth / 8.0, 360.0).ravel(), revs)
+            mm = np.minimum(mm, 16383)
+        elif kind == rp.ANS_DENSE:
+            mm, _ = self.scene.sample(np.mod(raw, 360.0).ravel(), revs)
+        else:
+            mm, _ = self.scene.sample_corrected(
+                raw.ravel(), revs, lambda d: -rp.ultra_angle_offset(d)
+            )
+        mm = mm.reshape(rows, k)
+        out = bytearray()
+        for i in range(m):
+            if kind == rp.ANS_CAPSULE:
+                packet = rp.encode_capsule(omega[i], mm[i], dth[i], new_scan=s.new_scan)
+            elif kind == rp.ANS_DENSE:
+                packet = rp.encode_dense(omega[i], mm[i], new_scan=s.new_scan)
+            else:
+                packet, _ = rp.encode_ultra(omega[i], mm[i], int(mm[i + 1, 0]), new_scan=s.new_scan)
+            s.new_scan = False
+            if s.last_turns >= 0 and math.floor(turns0[i]) != math.floor(s.last_turns):
+                self.revolutions += 1
+            s.last_turns = float(turns0[i])
+            out += packet
+            self.packets += 1
+        self.faults.corrupt_packets(out, rp.STREAM_SIZES[kind], 2)
+        return bytes(out)
+
+    def output(self, now: float) -> bytes:
+        self._ensure(now)
+        if self.faults.injector.due_reboot(now):
+            self._power_cycle(now)
+        stream = self._advance(now)
+        out = bytearray()
+        due = [r for r in self._replies if r[0] <= now]
+        self._replies = [r for r in self._replies if r[0] > now]
+        for _, data in due:
+            out += self.faults.apply(data, now)
+        if stream:
+            out += self.faults.apply(stream, now)
+        if out:
+            self._last_out = now
+        return bytes(out)
+
+    def next_deadline(self) -> float | None:
+        times = [r[0] for r in self._replies]
+        s = self._stream
+        if s is not None and self.spinner is not None and self.spinner.rate > 0:
+            period = s.mode.us_per_sample * 1e-6
+            k = 1 if s.mode.answer_type == rp.ANS_NODE else rp.CAPSULE_SAMPLES[s.mode.answer_type]
+            times.append(max(s.t_next + k * period, self._last_out + MIN_CHUNK))
+        for t in (self.faults.injector.next_timer(), self.faults.injector.next_disconnect()):
+            if t is not None:
+                times.append(t)
+        return min(times) if times else None
+
+    def _power_cycle(self, now: float) -> None:
+        self._stream = None
+        self._replies.clear()
+        self._inbuf.clear()
+        self.pwm = DEFAULT_PWM
+        self.rpm = round(self.model.scan_rate * 60)
+        self.spinner.set_rate(now, self._rate())
+        self.resets += 1
+
+    # --- optional host hooks ---------------------------------------------------------------
+    def line_speed(self, baud: int) -> None:
+        self._line_baud = baud
+        self.faults.injector.force_garbage = baud != self.model.baud
+
+    def wants_disconnect(self, now: float) -> float | None:
+        self._ensure(now)
+        return self.faults.injector.due_disconnect(now)
+
+    def link_down(self, now: float) -> None:
+        self._ensure(now)
+        self._advance(now)
+        self._replies.clear()
+        self._inbuf.clear()
+
+    def link_up(self, now: float) -> None:
+        self._ensure(now)
+        self._advance(now)
+
+    def counters(self) -> dict[str, int]:
+        return {
+            "revolutions": self.revolutions,
+            "packets": self.packets,
+            "replies": self.replies_sent,
+            "resets": self.resets,
+            "ignored": self.requests_ignored,
+            **self.faults.counters(),
+        }
+
+
+def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``ranger-driver fake rplidar`` (also the ``fake://rplidar?`` keys)."""
+    add_spinning_arguments(parser, tuple(MODELS), "A1")
+    parser.add_argument(
+        "--running", default=None, metavar="MODE", help="start already streaming in MODE"
+    )
+
+
+def make_device(args: argparse.Namespace) -> RplidarFake:
+    try:
+        model = find_model(args.model)
+    except KeyError as exc:
+        raise ValueError(exc.args[0]) from None
+    if args.running:
+        try:
+            model.mode(args.running)
+        except KeyError as exc:
+            raise ValueError(exc.args[0]) from None
+    return RplidarFake(
+        model,
+        seed=args.seed,
+        motor=args.motor,
+        health=args.health,
+        error_code=args.error_code,
+        running=args.running,
+        jitter=not args.no_jitter,
+        faults=fault_config_from_args(args),
+    )
