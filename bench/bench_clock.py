@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ranger_driver.clock import DeviceClock
+from ranger_driver.clock import DeviceClock, HostSteps, WallMap
 
 WRAP = 1 << 24
 T0 = 1_765_000_000.0
@@ -75,17 +75,29 @@ def simulate(sc: Scenario, seconds: float, seed: int) -> tuple[np.ndarray, ...]:
         after = rel >= event_at
         dev_ms[after] = 30.0 + (rel[after] - event_at) * 1000.0 * (1 + sc.ppm * 1e-6)
     raw = np.floor(dev_ms).astype(np.int64) % WRAP
-    wall = T0 + rel
+    # arrivals on the monotonic clock; the wall clock steps apart (seen by HostSteps)
+    arrival = T0 + rel + rng.uniform(0.0, 0.008, n)
+    wall_step = np.zeros(n)
+    truth = T0 + rel
     if sc.step and sc.event:
-        wall = wall + np.where(rel >= event_at, sc.step, 0.0)
-    arrival = wall + rng.uniform(0.0, 0.008, n)
-    return rel, raw, arrival, wall
+        wall_step = np.where(arrival - T0 >= event_at, sc.step, 0.0)
+        truth = truth + np.where(rel >= event_at, sc.step, 0.0)
+    return rel, raw, arrival, truth, wall_step
 
 
-def run_filter(raw: np.ndarray, arrival: np.ndarray) -> np.ndarray:
-    clock = DeviceClock()
-    update = clock.update
-    return np.array([update(r, a) for r, a in zip(raw.tolist(), arrival.tolist(), strict=True)])
+def run_filter(raw: np.ndarray, arrival: np.ndarray, wall_step: np.ndarray) -> np.ndarray:
+    """Wall-time stamps: the filter on monotonic arrivals plus the sampled host clock steps."""
+    update = DeviceClock().update
+    samples = np.round(wall_step * 1e9).astype(np.int64).tolist()
+    steps, wall = HostSteps(samples[0]), WallMap()
+    out = []
+    for r, a, w in zip(raw.tolist(), arrival.tolist(), samples, strict=True):
+        seen = steps.steps
+        step = steps.observe(w, round(a * 1e9))
+        if steps.steps != seen:
+            wall.set(step / 1e9, steps.since_ns / 1e9)
+        out.append(wall(update(r, a)))
+    return np.array(out)
 
 
 def figures(err_ms: np.ndarray) -> tuple[float, float, float]:
@@ -99,11 +111,11 @@ def accuracy(seconds: float, seeds: int) -> None:
     for sc in SCENARIOS:
         dev_err, host_err, tail_err, recoveries = [], [], [], []
         for seed in range(seeds):
-            rel, raw, arrival, truth = simulate(sc, seconds, seed)
+            rel, raw, arrival, truth, wall_step = simulate(sc, seconds, seed)
             keep = rel >= WARM_UP
-            err = (run_filter(raw, arrival) - truth) * 1e3
+            err = (run_filter(raw, arrival, wall_step) - truth) * 1e3
             dev_err.append(err[keep])
-            host_err.append(((arrival - truth) * 1e3)[keep])
+            host_err.append(((arrival + wall_step - truth) * 1e3)[keep])
             if sc.event:
                 event_at = seconds / 2
                 bad = np.nonzero((np.abs(err) > LIMIT_MS) & (rel >= event_at))[0]
@@ -124,7 +136,7 @@ def accuracy(seconds: float, seeds: int) -> None:
 
 def speed(seconds: float, repeats: int = 5) -> None:
     """Per-call cost of update(): best of ``repeats`` runs, since other load only adds time."""
-    _, raw, arrival, _ = simulate(SCENARIOS[0], seconds, 0)
+    _, raw, arrival, _, _ = simulate(SCENARIOS[0], seconds, 0)
     pairs = list(zip(raw.tolist(), arrival.tolist(), strict=True))
     clock_ns = time.perf_counter_ns
     best: np.ndarray | None = None

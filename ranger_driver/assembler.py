@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ranger_driver.clock import DeviceClock, step_time_offset
+from ranger_driver.clock import DeviceClock, WallMap, step_time_offset
 from ranger_driver.devices.events import ClockSample, DeviceFrame, SensorSpec
 from ranger_driver.model import Geometry, RangerConfig, Scan
 
@@ -136,6 +136,9 @@ class ScanAssembler:
         self._seq = 0
         self._divisor = 0.0  # metres_divisor of the spec's unit
         self._device_origin: tuple[int, float] | None = None
+        #: stamps (on the monotonic arrival clock) to wall time: follows the host clock's
+        #: steps (``ranger_driver.transport.HostClock``; the session sets them)
+        self.wall = WallMap()
 
     @property
     def geometry(self) -> Geometry:
@@ -177,6 +180,9 @@ class ScanAssembler:
         )
 
     def _timestamp(self, frame: DeviceFrame) -> float:
+        return self.wall(self._device_stamp(frame))
+
+    def _device_stamp(self, frame: DeviceFrame) -> float:
         mode = self.settings.timestamps
         if mode == "host" or frame.device_time is None:
             return frame.arrival
@@ -268,7 +274,7 @@ class ScanAssembler:
         if intens is not None:
             intens = np.array(intens, dtype=np.float64).reshape(-1)
         scan = Scan._from_owned(
-            frame.arrival if frame.device_time is None else self._timestamp(frame),
+            self._timestamp(frame),
             np.array([metres], dtype=np.float64),
             intens,
             frame.device_time,

@@ -17,7 +17,9 @@ being written. The layout is specified in ``docs/capture-format.md``; in short
       0   1  direction       b"r" (device -> host), b"w" (host -> device), or
                              b"e" (a host event, JSON: {"event": "stop"} when the
                              run decided to stop, so a replay stops there too)
-      1   8  time_ns         i64, host wall time, ns since the Unix epoch
+      1   8  time_ns         i64, host time, ns since the Unix epoch: monotonic
+                             plus the wall epoch (b"e" {"event": "clock",
+                             "step_ns": N} chunks record wall clock steps)
       9   4  length          u32 = L (at most MAX_CHUNK)
       13  L  data
       13+L 4 CRC32           u32 over bytes 0 .. 13+L of this chunk

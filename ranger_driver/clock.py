@@ -53,28 +53,21 @@ is found from minima, which late arrivals cannot pull:
   has 8 blocks, least squares through the window's block minima with one intercept per
   *segment*, so that re-anchoring keeps the drift;
 * the intercept ``c``: the minimum of ``y - s*t`` over the last ``offset_window`` seconds (the
-  longer, the closer the lowest latency seen comes to the true minimum), but no more than
-  ``rise_tol`` below the minimum of the last ``recent_window`` seconds.
+  longer, the closer the lowest latency seen comes to the true minimum).
 
-A *segment* is a stretch without discontinuities. A new one starts (a new intercept, same drift)
+Arrival times are on a clock that never jumps: the monotonic clock plus an epoch (the
+transport's :class:`~ranger_driver.transport.HostClock`). Steps of the wall clock are measured
+apart from the filter (:class:`HostSteps`, from (wall - monotonic) sampled at each read) and
+added to the stamps when they are written, so the filter has no host clock step to guess at.
+Late arrivals (a loaded host, a process stopped for a while, a backlog) only ever add points
+above the envelope, which its minimum ignores: the filter never re-anchors because of them.
 
-* when the counter jumps back (device reset, RS) or wraps after an implausibly long gap (see
-  :meth:`DeviceClock.unwrap`), or :meth:`DeviceClock.reset` is called;
-* at once when an arrival lies more than ``step_min`` *below* the envelope, or the envelope falls
-  by that much within a block (impossible unless the host clock stepped back or the device clock
-  jumped ahead);
-* when ``detect_samples`` arrivals in a row, spanning ``detect_time`` or more, lie clearly
-  *above* it (the host clock stepped forward, like the +70 ms step of scip.md section 12.2); the
-  segment starts with the later half of them. Arrivals all far later than that (3 x) and at the
-  device's pace, not bunched like a backlog after a stall, make a step after ``detect_time_large``
-  already. "Clearly" is 1.5 x the median residual (at least ``step_min``): steps within the
-  latency spread go undetected and are absorbed to within ``rise_tol`` after ``recent_window``
-  (fully after ``offset_window``) instead, and a latency plateau longer than ``detect_time`` is
-  taken for a step (and undone when it ends).
-
-The arrival times decide which clock the stamps are in: wall time (steps of the wall clock are
-followed as above) or monotonic time plus a fixed epoch (nothing to follow). Take them as close
-as possible to reading the data, always at the same point of a reply.
+A *segment* is a stretch without discontinuities of the device clock. A new one starts (a new
+intercept, same drift) when the counter jumps back (device reset, RS) or wraps after an
+implausibly long gap (see :meth:`DeviceClock.unwrap`), when :meth:`DeviceClock.reset` is
+called, and when an arrival lies more than ``step_min`` (or the latency spread) *below* the
+envelope or the envelope falls by that much within a block: on a monotonic host clock only a
+device clock that jumped ahead does that.
 
 The host clock's own rate is assumed steady over ``window``: an abrupt change (a daemon slewing
 at 500 ppm) costs a few ms for some seconds until the fit catches up. Pure computation: times are
@@ -115,9 +108,8 @@ _PATH_REFRESH = 0.5
 _CAL_LATE_SPAN = 1.0
 # Blocks of the current segment from which its own lower hull gives the drift.
 _HULL_MIN_BLOCKS = 8
-# Arrivals later than this many thresholds, at the device's pace, are a step after
-# detect_time_large already.
-_LARGE_FACTOR = 3.0
+# Points of a segment before an arrival below the envelope can count as a device clock jump.
+_SETTLED_POINTS = 10
 # Forward counter steps seen before a common period of >= 2 ticks counts as phase locking.
 _LOCK_MIN_STEPS = 8
 # Sub-tick phase tracking (see _PhaseTracker): events needed before a fit, fewest ticks per
@@ -254,6 +246,65 @@ class _PhaseTracker:
         self.model = (0.5 * (float(u.max()) + float(u.min()) + 1.0), p)
 
 
+class HostSteps:
+    """Steps of the host's wall clock, from samples of (wall - monotonic) taken at each read.
+
+    Stamps are computed on the monotonic clock (plus the wall epoch of the first sample), which
+    never jumps; the log is in wall time. The difference of the two clocks moves only when
+    the wall clock is set or slewed: a sample more than ``threshold_ns`` away from the
+    difference in use is a step, taken at once; smaller moves (slewing, sampling noise) are
+    not followed until they add up to that. :attr:`step_ns` is what to add to a monotonic
+    stamp to get wall time. Pure: the samples are passed in.
+    """
+
+    def __init__(self, first_ns: int, threshold_ns: int = 1_000_000) -> None:
+        self.epoch_ns = int(first_ns)
+        self.threshold_ns = int(threshold_ns)
+        self._used = self.epoch_ns
+        self.steps = 0
+        #: monotonic ns from which the latest step counts: half-way between the sample that
+        #: saw it and the one before (the step happened somewhere in between)
+        self.since_ns = 0
+        self._last_mono: int | None = None
+
+    def observe(self, wall_minus_mono_ns: int, mono_ns: int | None = None) -> int:
+        """Feed one sample of (wall - monotonic) in ns taken at ``mono_ns``; return
+        :attr:`step_ns`."""
+        if abs(wall_minus_mono_ns - self._used) > self.threshold_ns:
+            self._used = int(wall_minus_mono_ns)
+            self.steps += 1
+            if mono_ns is not None:
+                last = mono_ns if self._last_mono is None else self._last_mono
+                self.since_ns = (last + mono_ns) // 2
+        if mono_ns is not None:
+            self._last_mono = mono_ns
+        return self._used - self.epoch_ns
+
+    @property
+    def step_ns(self) -> int:
+        """Wall time minus (monotonic + epoch), in ns, as of the latest step."""
+        return self._used - self.epoch_ns
+
+
+class WallMap:
+    """Stamps (monotonic seconds plus the epoch) to wall time: the host clock's latest step
+    applies from the time it was seen (``since``), the one before it to earlier stamps."""
+
+    __slots__ = ("step", "since", "before")
+
+    def __init__(self) -> None:
+        self.step = 0.0
+        self.since = -math.inf
+        self.before = 0.0
+
+    def set(self, step: float, since: float) -> None:
+        """A new step: wall minus stamp is ``step`` s for stamps from ``since`` on."""
+        self.before, self.step, self.since = self.step, float(step), float(since)
+
+    def __call__(self, t: float) -> float:
+        return t + (self.step if t >= self.since else self.before)
+
+
 def step_time_offset(first_step: int, steps_per_rev: int, scan_rate: float) -> float:
     """Seconds from step 0 (where a Hokuyo timestamp refers) to ``first_step`` of a revolution.
 
@@ -284,17 +335,14 @@ class DeviceClock:
     * ``expected_rate_ppm_max``: largest drift believed; the fitted drift is clamped to it.
     * ``window``: device time over which block minima feed the drift fit.
     * ``offset_window``: device time over which the lowest point pins the intercept; a forward
-      step of the host clock too small to be detected is absorbed after this long, and to
-      within ``rise_tol`` already after ``recent_window``.
+      rise of the path's least latency is followed after this long.
     * ``block``: device time per block minimum.
     * ``latency``: constant subtracted from every estimate (settable later as an attribute).
     * ``tick_phase``: fraction of a tick added to a stamp; None tracks the sub-tick phase of
       periodic events over ``phase_window`` and, while no line fits, chooses 0.5, or 0 once
       the stamps are seen to be phase locked.
-    * ``step_min``: smallest host clock step (either way) treated as one.
-    * ``detect_samples`` / ``detect_time``: how many late arrivals, spanning at least how much
-      device time, make a forward step of the host clock; ``detect_time_large`` is the span that
-      suffices when they are all more than three thresholds late and not a backlog.
+    * ``step_min``: smallest jump ahead of the device clock (seen as arrivals below the
+      envelope) treated as one.
     * ``max_gap``: longest gap across a counter wrap still taken as a wrap (else a reset).
     * ``max_backward``: largest backward counter step taken as jitter (else a reset).
     * ``phase_window``: device time over which the event line is fitted.
@@ -311,15 +359,10 @@ class DeviceClock:
         expected_rate_ppm_max: float = 2000.0,
         window: float = 30.0,
         offset_window: float = 30.0,
-        recent_window: float = 10.0,
-        rise_tol: float = 0.0005,
         block: float = 1.0,
         latency: float = 0.0,
         tick_phase: float | None = None,
         step_min: float = 0.002,
-        detect_samples: int = 10,
-        detect_time: float = 2.0,
-        detect_time_large: float = 0.25,
         max_gap: float = 60.0,
         max_backward: float = 1.0,
         phase_window: float = 20.0,
@@ -335,20 +378,8 @@ class DeviceClock:
         self._s_max = _check_positive("expected_rate_ppm_max", expected_rate_ppm_max) * 1e-6
         self._window = _check_positive("window", window)
         self._offset_window = _check_positive("offset_window", offset_window)
-        self._recent_window = _check_positive("recent_window", recent_window)
-        self._rise_tol = float(rise_tol)
-        if not (math.isfinite(self._rise_tol) and self._rise_tol >= 0):
-            raise ValueError(f"rise_tol must be >= 0, got {rise_tol}")
         self._block = _check_positive("block", block)
         self._step_min = _check_positive("step_min", step_min)
-        if not (isinstance(detect_samples, int) and detect_samples >= 1):
-            raise ValueError(f"detect_samples must be an int >= 1, got {detect_samples!r}")
-        self._detect_samples = detect_samples
-        self._detect_time = float(detect_time)
-        self._detect_time_large = float(detect_time_large)
-        for name, value in (("detect_time", detect_time), ("detect_time_large", detect_time_large)):
-            if not (math.isfinite(float(value)) and float(value) >= 0):
-                raise ValueError(f"{name} must be >= 0, got {value}")
         if tick_phase is not None:
             tick_phase = float(tick_phase)
             if not 0.0 <= tick_phase <= 1.0:
@@ -398,8 +429,6 @@ class DeviceClock:
         # and the phase key: epoch (-1: none), event index, ticks.
         self._pts = tuple(deque() for _ in range(6))
         self._pin: deque[tuple[float, float]] = deque()  # (tau, v): ascending v, sliding minimum
-        # Consecutive clearly-late points, not yet added: (tau, t, arrival, residual, key).
-        self._run: list[tuple[float, float, float, float, tuple | None]] = []
         self._drop_tau: float | None = None  # start of the latest fall of the envelope, and
         self._drop_c = 0.0  # the intercept before it
         # Current block: start tau, best (v, t, arrival, key), residuals; closed blocks
@@ -498,13 +527,13 @@ class DeviceClock:
 
     @property
     def reanchors(self) -> int:
-        """Segments started because of host clock steps or device jumps seen in arrival times."""
+        """Segments started because the device clock jumped ahead (arrivals below the envelope)."""
         return self._reanchors
 
     @property
     def last_discontinuity(self) -> str:
-        """Why the filter last re-anchored: "", "device reset", "host clock back" (or device clock
-        ahead) or "host clock forward". For warnings; the filter has already dealt with it."""
+        """Why the filter last re-anchored: "", "device reset" or "device clock ahead". For
+        warnings; the filter has already dealt with it."""
         return self._last_reason
 
     @property
@@ -543,7 +572,7 @@ class DeviceClock:
         estimates change, from the same scans.
 
         The latency floor is a property of the path (device, link, host), not of the clock
-        epoch, so the value outlives the segment it was measured in: after a host clock step
+        epoch, so the value outlives the segment it was measured in: after a device clock jump
         (or a device reset) the re-anchored envelope still lies ``L_min`` above the true
         times. A later burst (a restarted stream) measures it afresh. Pure bookkeeping:
         :attr:`latency` is not changed; :attr:`calibrated_latency` is the envelope-based
@@ -629,7 +658,6 @@ class DeviceClock:
         for col in self._pts:
             col.clear()
         self._pin.clear()
-        self._run.clear()
         self._drop_tau = None
         self._drop_c = 0.0
         self._blk_best = None
@@ -839,19 +867,9 @@ class DeviceClock:
         self._c = self._pin_floor()
 
     def _pin_floor(self) -> float:
-        """The intercept: the lowest point of ``offset_window``, but not more than ``rise_tol``
-        below the lowest of the last ``recent_window``, so that a forward step of the host clock
-        too small to be detected costs at most ``rise_tol`` once ``recent_window`` has passed."""
-        pin = self._pin
-        low = pin[0][1]
-        recent = self._tau - self._recent_window
-        if pin[0][0] >= recent:
-            return low
-        # ascending in both tau and v, and the newest point is always in it
-        for tau, v in pin:
-            if tau >= recent:
-                return max(low, v - self._rise_tol)
-        return low
+        """The intercept: the lowest point of ``offset_window``. Late arrivals only add points
+        above it; nothing but an earlier arrival lowers it and nothing but time raises it."""
+        return self._pin[0][1]
 
     def _expire(self) -> None:
         horizon = self._tau - self._offset_window
@@ -1017,13 +1035,13 @@ class DeviceClock:
         self._seg_last_x = x
         self._expire()
         residual = arrival - self._ref - te - self._s * te - self._c
-        # Step rules need a few points in the segment and a first idea of the latency spread.
-        settled = self._seg_points >= self._detect_samples and bool(self._resid_medians)
+        # The jump rule needs a few points in the segment and a first idea of the latency spread.
+        settled = self._seg_points >= _SETTLED_POINTS and bool(self._resid_medians)
         mature = settled and self._rate_known and self._tau - self._seg_tau >= 2.0 * self._block
 
         if mature and residual < 0.0:
-            # The envelope moving down by little steps adds up as well: a small step back of the
-            # host clock shows as a few new minima within a block.
+            # The envelope moving down by little steps adds up as well: a small jump ahead of the
+            # device clock shows as a few new minima within a block.
             if self._drop_tau is None or self._tau - self._drop_tau > self._block:
                 self._drop_tau, self._drop_c = self._tau, self._c
             drop = self._drop_c - (self._c + residual)
@@ -1036,65 +1054,16 @@ class DeviceClock:
             if not self._rate_known and self._pin:
                 drop_limit += self._s_max * (self._tau - self._pin[0][0])
         if settled and drop > drop_limit:
-            self._last_reason = "host clock back"
-            # Earlier than the earliest possible arrival: the host clock went back, or the device
-            # clock jumped ahead. Anchor afresh on this point.
+            self._last_reason = "device clock ahead"
+            # Earlier than the earliest possible arrival: on a monotonic host clock only a
+            # device clock that jumped ahead does that. Anchor afresh on this point.
             self._reanchors += 1
             self._begin_segment()
             self._add_point(self._tau, te, arrival, None, key)
             return self._host(x)
 
-        threshold = self._thr
-        if settled and self._rate_known and residual > threshold:
-            # Held back from the drift and threshold statistics until it is clear whether the
-            # host clock stepped (they belong to a new segment) or they were just late.
-            run = self._run
-            run.append((self._tau, te, arrival, residual, key))
-            seed = self._step_evidence(run, threshold)
-            if seed is not None:
-                # Every recent arrival is late by more than the latency spread explains: the
-                # host clock stepped forward. Anchor afresh on those late points.
-                self._run = []
-                self._last_reason = "host clock forward"
-                self._reanchors += 1
-                self._begin_segment()
-                for tau_i, t_i, a_i, _, key_i in seed:
-                    self._add_point(tau_i, t_i, a_i, None, key_i)
-            return self._host(x)
-        if self._run:
-            run, self._run = self._run, []
-            for tau_i, t_i, a_i, r_i, key_i in run:
-                self._add_point(tau_i, t_i, a_i, r_i, key_i)
-
         self._add_point(self._tau, te, arrival, residual, key)
         return self._host(x)
-
-    def _step_evidence(
-        self, run: list[tuple[float, float, float, float, tuple | None]], threshold: float
-    ) -> list[tuple[float, float, float, float, tuple | None]] | None:
-        """The points to anchor on if the run of late arrivals shows a forward step, else None."""
-        n = self._detect_samples
-        if len(run) < n:
-            return None
-        if run[-1][0] - run[0][0] >= self._detect_time:
-            # The later half only: the first few may be late arrivals from before the step, and
-            # an envelope anchored too low would stay until offset_window has passed.
-            return run[len(run) // 2 :]
-        # the shortest tail of the run with n points that spans detect_time_large
-        last = run[-1][0]
-        i = len(run) - n
-        while i > 0 and last - run[i][0] < self._detect_time_large:
-            i -= 1
-        recent = run[i:]
-        span = last - recent[0][0]
-        if (
-            span >= self._detect_time_large
-            and min(r[3] for r in recent) > _LARGE_FACTOR * threshold
-            # at the device's pace, not bunched like a backlog draining after a stall
-            and recent[-1][2] - recent[0][2] >= 0.5 * span
-        ):
-            return recent
-        return None
 
     def _host(self, x: int) -> float:
         return self._envelope((x + self.current_phase) * self.tick) - self._latency

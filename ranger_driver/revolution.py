@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ranger_driver.assembler import DEVICE_ONLY, AssemblySettings, fill_invalid, metres_divisor
-from ranger_driver.clock import DeviceClock
+from ranger_driver.clock import DeviceClock, WallMap
 from ranger_driver.devices.events import SampleBatch, SensorSpec
 from ranger_driver.model import Geometry, RangerConfig, Scan
 
@@ -139,6 +139,8 @@ class RevolutionAssembler:
         self._raw_last: int | None = None
         self._unwrapped = 0
         self._origin: tuple[int, float] | None = None  # DEVICE_ONLY: (ticks, host time)
+        #: stamps to wall time, the host clock's steps (ScanPipeline shares the assembler's)
+        self.wall = WallMap()
 
     @property
     def geometry(self) -> Geometry:
@@ -363,7 +365,8 @@ class RevolutionAssembler:
         mm, ranges = self._ranges(raw, filled)
         intens = counts.astype(np.float64) if counts is not None else None
         exact = None if mm is None and counts is None else (mm, counts)
-        scan = Scan._from_owned(rev.stamp, ranges, intens, rev.device_time, self._seq, exact)
+        stamp = self.wall(rev.stamp)
+        scan = Scan._from_owned(stamp, ranges, intens, rev.device_time, self._seq, exact)
         self._seq += 1
         return scan
 

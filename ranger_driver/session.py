@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from ranger_driver.assembler import ScanAssembler
+from ranger_driver.clock import WallMap
 from ranger_driver.devices.adapter import Adapter
 from ranger_driver.devices.events import (
     ClockSample,
@@ -41,6 +42,12 @@ from ranger_driver.revolution import RevolutionAssembler
 from ranger_driver.transport import TransportError
 
 STOP_EVENT = json.dumps({"event": "stop"}).encode()
+
+
+def clock_event(step_ns: int, since_ns: int) -> bytes:
+    """The capture event of a host clock step: wall time minus chunk time, for times from
+    ``since_ns`` on."""
+    return json.dumps({"event": "clock", "step_ns": step_ns, "since_ns": since_ns}).encode()
 
 
 class SessionError(Exception):
@@ -138,6 +145,7 @@ class ScanPipeline:
         self.assembler = assembler
         #: rotating lidars' SampleBatches become scans here, one per revolution
         self.revolutions = RevolutionAssembler(assembler.settings)
+        self.revolutions.wall = assembler.wall
         self.writer = writer
         self.records = records
         self.max_scans = max_scans
@@ -155,6 +163,11 @@ class ScanPipeline:
         # writers that can gather several scans' lines into one write (LogWriter.hold)
         self._hold: Callable[[], None] | None = getattr(writer, "hold", None)
         self._held_arrivals: list[float] | None = None
+
+    @property
+    def wall(self) -> WallMap:
+        """Stamps to wall time (the host clock's steps): shared by both assemblers."""
+        return self.assembler.wall
 
     @property
     def done(self) -> bool:
@@ -303,6 +316,7 @@ class LiveSession:
         self._last_frame = 0.0
         self._watchdog_level = 0
         self.stop_requested = False
+        self._host_step = 0
         self.transport: Transport | None = None
         self.adapter: Adapter | None = None
 
@@ -328,6 +342,19 @@ class LiveSession:
 
     def _send_pending(self) -> None:
         send_pending(self.adapter, self.transport, self.capture)
+
+    def _follow_host_clock(self) -> None:
+        """A host clock step seen by the transport's clock: recorded (before the read's data,
+        so a replay applies it at the same point) and added to the stamps from here on."""
+        clock = self.transport.clock
+        step = getattr(clock, "step_ns", 0)
+        if step != self._host_step:
+            self._host_step = step
+            since = getattr(clock, "step_since_ns", self.transport.last_read_ns)
+            if self.capture is not None:
+                event = clock_event(step, since)
+                self.capture.write_chunk("e", self.transport.last_read_ns, event)
+            self.pipeline.wall.set(step / 1e9, since / 1e9)
 
     def _connect(self) -> None:
         self.transport = self.open_transport()
@@ -456,6 +483,7 @@ class LiveSession:
                     if stopping_since is None:
                         self._pace()
                     data, t = self.transport.read(self._read_timeout())
+                    self._follow_host_clock()
                     if data:
                         self._last_data = t
                         pipeline.report.bytes_in += len(data)
@@ -512,11 +540,12 @@ class LiveSession:
             pass
 
 
-def _is_stop(data: bytes) -> bool:
+def _event(data: bytes) -> dict:
     try:
-        return json.loads(data).get("event") == "stop"
-    except (ValueError, AttributeError):
-        return False
+        event = json.loads(data)
+    except ValueError:
+        return {}
+    return event if isinstance(event, dict) else {}
 
 
 def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> RunReport:
@@ -529,8 +558,12 @@ def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> Ru
     started = False
     for chunk in chunks:
         if chunk.direction == "e":
-            if _is_stop(chunk.data) and pipeline.stop_time is None:
+            event = _event(chunk.data)
+            if event.get("event") == "stop" and pipeline.stop_time is None:
                 pipeline.stop_time = chunk.time_ns / 1e9
+            elif event.get("event") == "clock" and isinstance(event.get("step_ns"), int):
+                since = event.get("since_ns", chunk.time_ns)
+                pipeline.wall.set(event["step_ns"] / 1e9, since / 1e9)
             continue
         if chunk.direction == "w":
             # the live run's request times (Hokuyo TM1 calibration pairs answers with them)

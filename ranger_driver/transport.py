@@ -1,10 +1,11 @@
 """Byte transports under the session runner: a pyserial port opened from any URL.
 
 A transport reads and writes bytes and stamps each read with its arrival
-time. Arrival times are wall-clock seconds derived from the monotonic clock
-(the epoch is read once, at open), so intervals never jump when the host
-clock is stepped; ``last_read_ns`` keeps the exact integer nanoseconds that
-a capture records, so a replay reproduces the very same float.
+time. Arrival times are monotonic-clock seconds plus the wall epoch read once per process
+(``HostClock``), so they never jump when the host clock is stepped; the steps themselves are
+measured at every reading (``HostClock.step_ns``) and added to the stamps only when the log
+is written. ``last_read_ns`` keeps the exact integer nanoseconds that a capture records, so
+a replay reproduces the very same float.
 
 Contract shared with ``ranger_driver.replay_source.ReplayTransport``:
 ``read(timeout) -> (bytes, seconds)`` (empty bytes on timeout; EOFError at
@@ -21,6 +22,8 @@ import time
 
 import serial
 
+from ranger_driver.clock import HostSteps
+
 #: bytes asked for per read of a local port (a pty hands over at most ~4 kB at a time)
 READ_SIZE = 1 << 16
 
@@ -35,15 +38,55 @@ class TransportError(Exception):
         self.usage = usage
 
 
+def _sample_clocks() -> tuple[int, int]:
+    """(monotonic ns, wall - monotonic ns), read close together: a pair taken across a
+    preemption is read again (the narrowest of three tries is kept)."""
+    best: tuple[int, int, int] | None = None
+    for _ in range(3):
+        m1 = time.monotonic_ns()
+        wall = time.time_ns()
+        m2 = time.monotonic_ns()
+        if best is None or m2 - m1 < best[0]:
+            best = (m2 - m1, m2, wall - (m1 + m2) // 2)
+        if m2 - m1 < 100_000:
+            break
+    return best[1], best[2]
+
+
 class HostClock:
-    """Wall time from the monotonic clock: epoch taken once, intervals monotonic."""
+    """Host time for arrival stamps: the monotonic clock plus the wall epoch read at start
+    (``now_ns``), and the steps of the wall clock since (``step_ns``, from (wall - monotonic)
+    sampled at every reading: :class:`~ranger_driver.clock.HostSteps`). The filters see the
+    monotonic times, which a host clock step never moves; the log adds ``step_ns``."""
+
+    _shared: HostClock | None = None
 
     def __init__(self) -> None:
-        self._wall0 = time.time_ns()
-        self._mono0 = time.monotonic_ns()
+        _, diff = _sample_clocks()
+        self._steps = HostSteps(diff)
+
+    @classmethod
+    def shared(cls) -> HostClock:
+        """The process's one host clock: every transport of a run (reconnects included)
+        stamps on the same epoch."""
+        if cls._shared is None:
+            cls._shared = cls()
+        return cls._shared
 
     def now_ns(self) -> int:
-        return self._wall0 + (time.monotonic_ns() - self._mono0)
+        mono, diff = _sample_clocks()
+        self._steps.observe(diff, mono)
+        return mono + self._steps.epoch_ns
+
+    @property
+    def step_ns(self) -> int:
+        """Wall time minus ``now_ns`` time as of the latest host clock step (0 if none)."""
+        return self._steps.step_ns
+
+    @property
+    def step_since_ns(self) -> int:
+        """The ``now_ns`` time from which :attr:`step_ns` counts."""
+        return self._steps.since_ns + self._steps.epoch_ns
 
 
 def _describe_open_error(url: str, exc: Exception) -> TransportError:
@@ -70,7 +113,7 @@ class SerialTransport:
 
     def __init__(self, url: str, baud: int = 115200, *, clock: HostClock | None = None) -> None:
         self.url = url
-        self.clock = clock or HostClock()
+        self.clock = clock or HostClock.shared()
         self.last_read_ns = 0
         self.last_write_ns = 0
         try:

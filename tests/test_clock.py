@@ -2,7 +2,9 @@
 
 Scenarios are synthetic and seeded: a device whose millisecond counter runs ``ppm`` fast, scans
 whose step 0 happens at known host times, arrivals delayed by a random latency, and optionally a
-step of the host wall clock, a device clock reset or late outliers.
+step of the host wall clock, a device clock reset, stalls or late outliers. Arrival times are on
+the monotonic clock (plus an epoch), as the transport gives them; a wall clock step is seen only
+in the (wall - monotonic) samples, which :class:`HostSteps` turns into the stamps' correction.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ranger_driver.clock import DeviceClock, step_time_offset
+from ranger_driver.clock import DeviceClock, HostSteps, WallMap, step_time_offset
 
 WRAP = 1 << 24
 T0 = 1_765_000_000.0  # an epoch in December 2025
@@ -25,8 +27,9 @@ T0 = 1_765_000_000.0  # an epoch in December 2025
 class Run:
     rel: np.ndarray  # true seconds since the start
     raw: np.ndarray  # 24-bit device timestamps
-    arrival: np.ndarray  # host wall time of arrival
+    arrival: np.ndarray  # host monotonic time (plus the epoch T0) of arrival
     truth: np.ndarray  # host wall time of the event + minimum latency
+    wall_step: np.ndarray  # wall minus monotonic-plus-epoch at each arrival
 
 
 def simulate(
@@ -55,18 +58,39 @@ def simulate(
         after = rel >= reset_at
         dev_ms[after] = 30.0 + (rel[after] - reset_at) * 1000.0 * (1 + ppm * 1e-6)
     raw = np.floor(dev_ms).astype(np.int64) % WRAP
-    wall = T0 + rel
-    if step_at is not None:
-        wall = wall + np.where(rel >= step_at, step, 0.0)
     lo, hi = latency
-    arrival = wall + rng.uniform(lo, hi, n)
-    return Run(rel=rel, raw=raw, arrival=arrival, truth=wall + lo)
+    arrival = T0 + rel + rng.uniform(lo, hi, n)
+    wall_step = np.zeros(n)
+    if step_at is not None:
+        wall_step = np.where(arrival - T0 >= step_at, step, 0.0)
+    # the truth is in wall time: the step applies to events after it
+    truth = T0 + rel + lo + (np.where(rel >= step_at, step, 0.0) if step_at is not None else 0.0)
+    return Run(rel=rel, raw=raw, arrival=arrival, truth=truth, wall_step=wall_step)
 
 
 def feed(clock: DeviceClock, run: Run) -> np.ndarray:
-    return np.array(
-        [clock.update(r, a) for r, a in zip(run.raw.tolist(), run.arrival.tolist(), strict=True)]
-    )
+    """Stamps in wall time: the filter on monotonic arrivals, plus the host clock's steps as
+    sampled at each arrival (with 20 us of sampling noise)."""
+    stamps = [
+        clock.update(r, a) for r, a in zip(run.raw.tolist(), run.arrival.tolist(), strict=True)
+    ]
+    return to_wall(np.array(stamps), run, seed=99)
+
+
+def to_wall(stamps: np.ndarray, run: Run, seed: int) -> np.ndarray:
+    """Monotonic stamps to wall time as the session does: (wall - monotonic) sampled at each
+    arrival (with 20 us of sampling noise) through HostSteps into a WallMap."""
+    noise = np.random.default_rng(seed).normal(0.0, 20e-6, run.raw.size)
+    samples = np.round((run.wall_step + noise) * 1e9).astype(np.int64).tolist()
+    steps, wall = HostSteps(samples[0]), WallMap()
+    out = []
+    for t, a, w in zip(stamps.tolist(), run.arrival.tolist(), samples, strict=True):
+        seen = steps.steps
+        step = steps.observe(w, round(a * 1e9))
+        if steps.steps != seen:
+            wall.set(step / 1e9, steps.since_ns / 1e9)
+        out.append(wall(t))
+    return np.array(out)
 
 
 def abs_ms(err: np.ndarray) -> np.ndarray:
@@ -173,49 +197,66 @@ def test_wrap_during_warm_up_then_accuracy_holds() -> None:
 
 
 @pytest.mark.parametrize(
-    ("hz", "step", "within"),
-    [
-        (40.0, 0.07, 1.0),
-        (40.0, -0.07, 1.0),
-        (10.0, 0.07, 2.0),
-        (40.0, 0.01, 3.0),  # within the latency spread's reach: the slow rule
-        (40.0, 5.0, 1.0),
-    ],
+    ("hz", "step"),
+    [(40.0, 0.07), (40.0, -0.07), (10.0, 0.07), (40.0, 0.004), (40.0, -0.003), (40.0, 5.0)],
 )
-def test_host_clock_step_is_absorbed_within_seconds(hz: float, step: float, within: float) -> None:
-    run = simulate(hz=hz, step_at=60.0, step=step, seed=10)
+def test_host_clock_step_moves_the_stamps_at_once(hz: float, step: float) -> None:
+    ppm = 1500.0 if hz == 10.0 else 100.0
+    run = simulate(hz=hz, ppm=ppm, step_at=60.0, step=step, seed=10)
     clock = DeviceClock()
     err = abs_ms(feed(clock, run) - run.truth)
-    assert clock.reanchors >= 1
-    assert clock.last_discontinuity == ("host clock forward" if step > 0 else "host clock back")
-    assert err[run.rel >= 60.0 + within].max() <= 1.5  # back under 1.5 ms, and stays
-    assert err[(run.rel >= 10.0) & (run.rel < 60.0)].max() <= 1.5
-    # the drift estimate survives the re-anchoring
-    assert clock.rate == pytest.approx(1 / (1 + 100e-6), abs=30e-6)
+    assert clock.reanchors == 0  # the filter never sees the step: its arrivals are monotonic
+    # every stamp is in the wall time of its event, but for those within a read of the step
+    # (the step is known to lie between two reads: it counts from half-way)
+    near = np.abs(run.rel - 60.0) < 0.03
+    assert err[(run.rel >= 10.0) & ~near].max() <= 1.5
+    assert near.sum() <= 3
+    assert clock.rate == pytest.approx(1 / (1 + ppm * 1e-6), abs=30e-6)
 
 
-def test_late_arrivals_just_before_a_step_do_not_anchor_it() -> None:
-    run = simulate(step_at=60.0, step=0.01, seed=10)
-    before = np.nonzero(run.rel < 60.0)[0][-3:]
-    run.arrival[before] = run.truth[before] + 0.0079  # the run of late points starts early
-    err = abs_ms(feed(DeviceClock(), run) - run.truth)
-    assert err[run.rel >= 63.0].max() <= 1.5
+def test_host_steps_follow_only_jumps_of_more_than_a_millisecond() -> None:
+    steps = HostSteps(5_000_000_000)
+    assert steps.observe(5_000_900_000) == 0  # 0.9 ms: slewing or noise, not followed yet
+    assert steps.observe(5_001_100_000) == 1_100_000 and steps.steps == 1
+    assert steps.observe(5_001_000_000) == 1_100_000
+    assert steps.observe(4_930_000_000) == -70_000_000 and steps.step_ns == -70_000_000
 
 
-def test_latency_plateau_shorter_than_detection_is_not_a_step() -> None:
+@pytest.mark.parametrize(
+    ("start", "length", "delay"), [(40.0, 2.0, 0.3), (40.0, 5.0, 0.010), (40.0, 1.5, 0.010)]
+)
+def test_a_latency_plateau_is_not_a_step(start: float, length: float, delay: float) -> None:
+    """A busy host delays every delivery for a while (the issue's 0.3 s for 2 s): the stamps
+    stay on the device clock; nothing is re-anchored."""
     run = simulate(seed=20)
-    plateau = (run.rel >= 40.0) & (run.rel < 41.5)
-    run.arrival[plateau] += 0.010
+    clean = feed(DeviceClock(), run)
+    plateau = (run.rel >= start) & (run.rel < start + length)
+    run.arrival[plateau] += delay
     clock = DeviceClock()
-    err = abs_ms(feed(clock, run) - run.truth)
+    stamps = feed(clock, run)
     assert clock.reanchors == 0
-    assert err[run.rel >= 10.0].max() <= 1.5
+    assert abs_ms(stamps - clean).max() <= 1.0
+    assert abs_ms(stamps - run.truth)[run.rel >= 10.0].max() <= 1.5
 
 
-def test_small_backward_step_is_absorbed() -> None:
-    run = simulate(step_at=60.0, step=-0.003, seed=11)
-    err = abs_ms(feed(DeviceClock(), run) - run.truth)
-    assert err[run.rel >= 63.0].max() <= 1.5
+def stall_arrivals(arrival: np.ndarray, starts: list[float], length: float) -> np.ndarray:
+    """The logger stopped (SIGSTOP) from each start for ``length`` s: what arrived meanwhile is
+    read when it runs again, back to back."""
+    out = arrival.copy()
+    for t in starts:
+        held = (out >= T0 + t) & (out < T0 + t + length)
+        out[held] = T0 + t + length + np.arange(held.sum()) * 2e-5
+    return out
+
+
+def test_six_stalls_of_the_logger_move_no_stamp() -> None:
+    run = simulate(seed=21)
+    clean = feed(DeviceClock(), run)
+    run.arrival = stall_arrivals(run.arrival, [20.0 + 0.6 * i for i in range(6)], 0.3)
+    clock = DeviceClock()
+    stamps = feed(clock, run)
+    assert clock.reanchors == 0
+    assert abs_ms(stamps - clean).max() <= 1.0
 
 
 def test_device_reset_re_anchors_without_a_jump() -> None:
@@ -511,7 +552,7 @@ def test_path_latency_removes_the_floor_from_the_stamps() -> None:
     assert plain.mean() > 3.0
 
 
-def test_path_latency_outlives_a_host_clock_step() -> None:
+def test_a_host_clock_step_leaves_the_calibration_alone() -> None:
     run = simulate(seconds=60.0, latency=(0.004, 0.012), step_at=30.0, step=0.07, seed=25)
     clock = DeviceClock()
     tm_burst(clock, seed=26)
@@ -522,15 +563,14 @@ def test_path_latency_outlives_a_host_clock_step() -> None:
         stamps.append(host - clock.path_latency)
         if before is None and rel >= 29.0:
             before = clock.path_latency
-    after = clock.path_latency
-    assert clock.reanchors >= 1
-    assert clock.calibrated_latency is None  # the envelope-based one belongs to its segment
+    stamps = to_wall(np.array(stamps), run, seed=98)
+    assert clock.reanchors == 0
     assert before == pytest.approx(0.004, abs=0.0004)
-    assert after == pytest.approx(before, abs=0.0002)
-    # and the stamps are as good after the step (once it is detected) as before it (from
-    # 20 s: until the sub-tick phase model has a window of scans the estimate moves)
+    assert clock.path_latency == pytest.approx(before, abs=0.0002)
+    # the stamps are as good after the step as before it (from 20 s: until the sub-tick
+    # phase model has a window of scans the estimate moves)
     err = abs_ms(np.array(stamps) - (run.truth - 0.004))
-    for window in ((run.rel >= 20.0) & (run.rel < 30.0), run.rel >= 33.0):
+    for window in ((run.rel >= 20.0) & (run.rel < 29.97), run.rel >= 30.03):
         assert np.percentile(err[window], 99) <= 1.5
         assert err[window].mean() <= 0.6
 
@@ -579,7 +619,7 @@ def test_step_time_offset() -> None:
         {"window": -1.0},
         {"tick_phase": 2.0},
         {"latency": math.nan},
-        {"detect_samples": 0},
+        {"offset_window": 0.0},
         {"max_gap": 1e9},
         {"calibration_span": 0.0},
         {"calibration_skip": 20.0},
@@ -658,16 +698,6 @@ def test_configured_phase_disables_tracking() -> None:
     clock = DeviceClock(tick_phase=0.5)
     feed(clock, run)
     assert not clock.phase_tracked and clock.current_phase == 0.5
-
-
-def test_small_forward_step_is_absorbed_within_the_recent_window() -> None:
-    # 4 ms forward: inside the latency spread, so no rule detects it; the intercept may not
-    # stay below the recent arrivals by more than rise_tol once recent_window has passed
-    run = simulate(step_at=60.0, step=0.004, seed=26)
-    clock = DeviceClock()
-    err = abs_ms(feed(clock, run) - run.truth)
-    assert clock.reanchors == 0
-    assert err[run.rel >= 60.0 + 10.5].max() <= 1.0
 
 
 # ------------------------------------------------------------------------- the assembler's use
