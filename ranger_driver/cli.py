@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import traceback
 
 from ranger_driver import __version__
 
@@ -44,7 +46,37 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:
+        _quiet_stdout()  # `ranger-driver check LOG | head`: the reader left, say nothing
         return 1
+    except Exception as exc:  # noqa: BLE001 - a user never gets a traceback, a bug report does
+        _internal_error(args.command, exc)
+        return 1
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so flushing it at exit does not raise again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+#: set to 1 to get the traceback of an internal error on stderr
+DEBUG_ENV = "RANGER_DRIVER_DEBUG"
+
+
+def _internal_error(command: str, exc: Exception) -> None:
+    print(
+        f"ranger-driver {command}: internal error: {type(exc).__name__}: {exc}"
+        f" (please report it; {DEBUG_ENV}=1 shows where)",
+        file=sys.stderr,
+    )
+    if os.environ.get(DEBUG_ENV):
+        print(
+            "".join(traceback.format_exception(exc)).replace("Traceback", "trace"), file=sys.stderr
+        )
 
 
 if __name__ == "__main__":

@@ -113,7 +113,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "records": _choice(RECORD_CHOICES),
         "host": _integer(0, 2**32 - 1),
         "robot": _integer(0, 2**32 - 1),
-        "index": _integer(0, 2**32 - 1),
+        "index": _integer(0, 99),  # the format's 2-digit index field (%02u)
     },
 }
 

@@ -51,6 +51,8 @@ KNOWN_RECORDS: Final = frozenset(
 DEFAULT_HOST: Final = 16777343  # 127.0.0.1 packed the way Player packs it
 DEFAULT_ROBOT: Final = 6665  # Player's default port
 DEFAULT_INDEX: Final = 0
+# writelog prints the index as a 2-digit field (%02u): 0..99 keeps every line's columns
+MAX_INDEX: Final = 99
 
 # The Player release whose writelog output these files reproduce; readlog never reads it.
 PLAYER_VERSION: Final = "3.0.2"

@@ -169,7 +169,8 @@ def _time_field(timestamp: float) -> bytes:
 class LogWriter:
     """Writes a Player ranger log (header, 4:1, 4:5, 1:1..1:4, comments).
 
-    ``target`` is a path (``.gz`` suffix: gzip), ``"-"`` for stdout, or a binary stream.
+    ``target`` is a path (``.gz`` suffix of ``name`` or the path: gzip), ``"-"`` for stdout,
+    or a binary stream.
     ``lines_written`` counts the lines written after the ``##`` header block.
     """
 
@@ -182,18 +183,20 @@ class LogWriter:
         index: int = fmt.DEFAULT_INDEX,
         flush_lines: bool = True,
         fsync_interval: float | None = None,
+        name: str | None = None,
     ) -> None:
-        for name, value, limit in (("host", host, 2**32 - 1), ("robot", robot, 2**32 - 1)):
+        for field_name, value, limit in (("host", host, 2**32 - 1), ("robot", robot, 2**32 - 1)):
             if not isinstance(value, int) or not 0 <= value <= limit:
-                raise ValueError(f"{name} must be an integer 0..{limit}, got {value!r}")
-        if not isinstance(index, int) or not 0 <= index <= 99:
-            raise ValueError(f"index must be an integer 0..99, got {index!r}")
+                raise ValueError(f"{field_name} must be an integer 0..{limit}, got {value!r}")
+        if not isinstance(index, int) or not 0 <= index <= fmt.MAX_INDEX:
+            raise ValueError(f"index must be an integer 0..{fmt.MAX_INDEX}, got {index!r}")
         if fsync_interval is not None and not fsync_interval >= 0:
             raise ValueError(f"fsync_interval must be >= 0 seconds, got {fsync_interval!r}")
         self.host = host
         self.robot = robot
         self.index = index
-        self.path = _target_name(target)
+        #: the name in messages (``name``: the target a partial file will be renamed to)
+        self.path = name or _target_name(target)
         self.lines_written = 0
         self._fsync_interval = fsync_interval
         self._last_fsync = time.monotonic()
@@ -220,9 +223,10 @@ class LogWriter:
             return _StreamSink(sys.stdout.buffer, self.path, flush_lines, owned=False)
         if not isinstance(target, str | os.PathLike):
             return _StreamSink(target, self.path, flush_lines, owned=False)  # type: ignore[arg-type]
+        path = os.fspath(target)
         try:
             if self.path.endswith(".gz"):
-                raw = open(self.path, "wb")  # noqa: SIM115 - closed by the sink
+                raw = open(path, "wb")  # noqa: SIM115 - closed by the sink
                 sink = _StreamSink(
                     gzip.GzipFile(fileobj=raw, mode="wb"),  # type: ignore[arg-type]
                     self.path,
@@ -231,7 +235,7 @@ class LogWriter:
                 )
                 sink._raw = raw
                 return sink
-            return _FdSink(self.path, buffered=not flush_lines)
+            return _FdSink(path, buffered=not flush_lines)
         except OSError as exc:
             raise LogWriteError(
                 self.path, f"cannot open for writing: {exc.strerror or exc}", exc.errno

@@ -14,6 +14,7 @@ import math
 import os
 from collections import Counter
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from typing import Any, Literal
 
 import numpy as np
@@ -141,7 +142,9 @@ def select_scan(
             found = ScanView(rec.timestamp, number, rec.ranges, None, reply_config or config)
     if found is None:
         total = max(counts.values(), default=0)
-        what = f"scan {scan}" if scan is not None else f"a scan at or after t={time}"
+        if not total:
+            raise PlotError(f"{os.fspath(path)}: the log has no scans to draw")
+        what = f"scan {want}" if want is not None else f"scan at or after t={time}"
         raise PlotError(f"{os.fspath(path)}: no {what} (the log has {total} scans)")
     return found
 
@@ -196,9 +199,17 @@ def _figure(size: tuple[int, int], dpi: int) -> Any:
     return fig
 
 
+def when(t: float) -> str:
+    """A log time as a UTC date for titles (times before 1980 are relative, not dates)."""
+    if t < 315_532_800:  # 1980-01-01: earlier stamps are a device clock, not the epoch
+        return f"t={t:.3f} s"
+    stamp = datetime.fromtimestamp(t, tz=UTC)
+    return stamp.strftime("%Y-%m-%d %H:%M:%S.") + f"{stamp.microsecond // 1000:03d} UTC"
+
+
 def _title(view: ScanView, from_config: bool) -> str:
     note = "" if from_config else " (no config in log: angles assumed)"
-    return f"scan {view.index} at t={view.timestamp:.3f} s, {view.ranges.size} beams{note}"
+    return f"scan {view.index} at {when(view.timestamp)}, {view.ranges.size} beams{note}"
 
 
 def draw_xy(view: ScanView, size: tuple[int, int] = (800, 600), dpi: int = 100) -> Any:
@@ -264,6 +275,8 @@ def draw_waterfall(view: LogView, size: tuple[int, int] = (800, 600), dpi: int =
     fig = _figure(size, dpi)
     ax = fig.add_subplot(1, 1, 1)
     width = Counter(row.size for row in view.rows).most_common(1)[0][0]
+    if width == 1:
+        return _range_over_time(fig, view)
     matrix = np.full((len(view.rows), width), np.nan)
     for i, row in enumerate(view.rows):
         n = min(width, row.size)
@@ -282,9 +295,25 @@ def draw_waterfall(view: LogView, size: tuple[int, int] = (800, 600), dpi: int =
     )
     fig.colorbar(image, ax=ax, label="range (m)")
     ax.set_xlabel("beam angle (deg)" + ("" if from_config else ", assumed"))
-    ax.set_ylabel(f"time since {t0:.3f} (s)")
+    ax.set_ylabel(f"time since {when(t0)} (s)")
     every = f", every {view.stride}th" if view.stride > 1 else ""
     ax.set_title(f"{view.scans} scans{every}, {width} beams")
+    return fig
+
+
+def _range_over_time(fig: Any, view: LogView) -> Any:
+    """A single-beam log (a rangefinder): range against time; an angle axis means nothing."""
+    ax = fig.add_subplot(1, 1, 1)
+    t0 = view.times[0]
+    times = np.asarray(view.times) - t0
+    ranges = np.array([row[0] if row.size else np.nan for row in view.rows])
+    ok = valid_mask(np.nan_to_num(ranges, nan=-1.0), view.config)
+    ax.plot(times[ok], ranges[ok], ".", markersize=2, color="tab:blue")
+    ax.set_xlabel(f"time since {when(t0)} (s)")
+    ax.set_ylabel("range (m)")
+    ax.grid(True, lw=0.3)
+    every = f", every {view.stride}th" if view.stride > 1 else ""
+    ax.set_title(f"{view.scans} readings{every}, single beam")
     return fig
 
 
@@ -298,8 +327,10 @@ def render(
     size: tuple[int, int] = (800, 600),
     dpi: int = 100,
     lenient: bool = False,
+    image: str = "png",
 ) -> None:
-    """Draw ``path`` in ``mode`` and save it as a PNG at ``out`` (exactly ``size`` pixels)."""
+    """Draw ``path`` in ``mode`` and save it at ``out`` as ``image`` (a format
+    :func:`image_format` accepts; raster formats are exactly ``size`` pixels)."""
     if mode not in MODES:
         raise PlotError(f"unknown plot mode {mode!r} (expected one of {', '.join(MODES)})")
     _figure((1, 1), 1)  # fail on a missing matplotlib before reading a large log
@@ -308,4 +339,20 @@ def render(
     else:
         view = select_scan(path, scan=scan, time=time, lenient=lenient)
         fig = (draw_xy if mode == "xy" else draw_polar)(view, size, dpi)
-    fig.savefig(os.fspath(out), format="png", dpi=dpi)
+    fig.savefig(os.fspath(out), format=image, dpi=dpi)
+
+
+#: image suffixes and the format each names (matplotlib's Agg and vector back-ends)
+IMAGE_FORMATS = {".png": "png", ".jpg": "jpeg", ".jpeg": "jpeg", ".svg": "svg", ".pdf": "pdf"}
+
+
+def image_format(out: str | os.PathLike[str]) -> str:
+    """The format ``out``'s suffix names; PlotError for a suffix we do not write."""
+    suffix = os.path.splitext(os.fspath(out))[1].lower()
+    image = IMAGE_FORMATS.get(suffix)
+    if image is None:
+        known = ", ".join(IMAGE_FORMATS)
+        raise PlotError(
+            f"{os.fspath(out)}: cannot tell the image format from {suffix or 'no suffix'!r} (use {known})"
+        )
+    return image

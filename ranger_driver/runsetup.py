@@ -15,6 +15,7 @@ from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
 from ranger_driver.assembler import INVALID_POLICIES, TIMESTAMP_MODES
+from ranger_driver.commands.argtypes import finite_float, nonnegative_float
 from ranger_driver.config import RECORD_CHOICES, ConfigError, RunConfig, load_config
 from ranger_driver.devices.registry import ADAPTERS
 
@@ -58,8 +59,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--host", type=int, help="Player host field (default 16777343)")
     out.add_argument("--robot", type=int, help="Player robot/port field (default 6665)")
     out.add_argument("--index", type=int, help="Player device index (default 0)")
-    out.add_argument("--pose", type=float, nargs=6, metavar=("X", "Y", "Z", "R", "P", "YAW"))
-    out.add_argument("--size", type=float, nargs=3, metavar=("W", "L", "H"))
+    out.add_argument(
+        "--force", action="store_true", help="replace existing output files (once data starts)"
+    )
+    out.add_argument("--pose", type=finite_float, nargs=6, metavar=("X", "Y", "Z", "R", "P", "YAW"))
+    out.add_argument("--size", type=nonnegative_float, nargs=3, metavar=("W", "L", "H"))
     out.add_argument("-q", "--quiet", action="store_true", help="no progress or summary on stderr")
 
 
@@ -110,6 +114,8 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         else:
             config.values["device.adapter"] = "hokuyo"
     adapter = config.get("device.adapter")
+    if config.get("device.variant") is not None and adapter != "sick":
+        raise ConfigError(f"--variant: a SICK LMS setting; the {adapter} adapter has none")
     if adapter == "rangefinder" and not (config.get("device.preset") or config.rangefinder):
         raise ConfigError("the rangefinder adapter needs --preset NAME or a [rangefinder] table")
     return config

@@ -108,6 +108,8 @@ class RunReport:
     info: dict[str, str] = field(default_factory=dict)
     #: rotating lidars: revolutions written with lost samples (empty bins)
     incomplete: int = 0
+    #: "device lost at T, not back after S s" when a reconnect never succeeded
+    lost: str | None = None
 
     def summary(self) -> str:
         span = (self.last_time - self.first_time) if self.scans > 1 else 0.0
@@ -121,7 +123,7 @@ class RunReport:
         )
         if self.incomplete:
             text += f", incomplete revolutions {self.incomplete}"
-        return text
+        return text + (f"; {self.lost}" if self.lost else "")
 
 
 def _stderr(message: str) -> None:
@@ -452,8 +454,15 @@ class LiveSession:
         self.transport = None
         delay = self.backoff[0]
         deadline = self.pipeline.deadline
+        lost_at = time.time()
         while not self.stop_requested:
             if deadline is not None and time.time() >= deadline:
+                gone = time.time() - lost_at
+                # an outage shorter than the longest back-off is the run ending, not a loss
+                if gone >= self.backoff[1]:
+                    self.pipeline.report.lost = (
+                        f"device lost at {lost_at:.3f} (log time), not back after {gone:.1f} s"
+                    )
                 return False
             time.sleep(delay)  # back-off between attempts, not a wait for a condition
             try:

@@ -103,6 +103,8 @@ def _describe_open_error(url: str, exc: Exception) -> TransportError:
         return TransportError(
             url, "permission denied (add yourself to the 'dialout' group?)", usage=True
         )
+    if err == errno.ENOTTY or "Errno 25]" in text or "Inappropriate ioctl" in text:
+        return TransportError(url, "not a serial port (a regular file?)", usage=True)
     if "exclusively lock" in text or err == errno.EBUSY or "Errno 11]" in text:
         return TransportError(url, "port already in use by another program", usage=True)
     return TransportError(url, f"cannot open: {text}")
@@ -169,7 +171,9 @@ class SerialTransport:
                     data = b""  # readable, then taken by someone else: nothing for us
                 else:
                     if not data:  # as pyserial: readable but empty means the port is gone
-                        raise OSError(errno.EIO, "the device reports data but returns none")
+                        raise OSError(
+                            errno.EIO, "disconnected (the port reports data but returns none)"
+                        )
         except (OSError, ValueError) as exc:
             raise TransportError(self.url, f"read failed: {exc}") from exc
         self.last_read_ns = self.clock.now_ns()

@@ -110,7 +110,12 @@ def test_cli_plot_and_errors(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     _assert_png(out, (800, 600))
     res = subprocess.run([*cmd, "--scan", "99"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "cli.png: exists" in res.stderr  # never replaced unasked
+    res = subprocess.run(
+        [*cmd, "--scan", "99", "--force"], capture_output=True, text=True, timeout=120
+    )
     assert res.returncode == 2 and "no scan 99" in res.stderr
+    _assert_png(out, (800, 600))  # the failed plot left the old image as it was
     missing = [
         sys.executable,
         "-m",

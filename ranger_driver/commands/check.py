@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ranger_driver.capture import MAGIC, is_capture
 from ranger_driver.logreader import (
     IntensitiesRecord,
     IntensitiesStampedRecord,
@@ -26,7 +28,9 @@ from ranger_driver.logreader import (
     Record,
     iter_records,
     repair_log_report,
+    repaired_path,
 )
+from ranger_driver.safeoutput import OutputError, SafeOutput
 
 HELP = "validate a Player ranger log and summarise it"
 
@@ -45,7 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--repair",
         action="store_true",
-        help="write NAME.repaired.log without a torn or invalid tail",
+        help="write NAME.repaired.log without a torn or invalid tail"
+        " (a capture: NAME.repaired.cap without its damaged chunks)",
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="with --repair: replace an existing repaired file"
     )
 
 
@@ -130,6 +138,43 @@ def _print_summary(path: str, s: Summary, reader: LogReader) -> None:
     print(" (in stamped records)" if s.geometry and not s.records["4:1"] else "")
     print(f"config (4:5) seen: {'yes' if s.records['4:5'] else 'no'}", end="")
     print(" (in stamped records)" if s.config and not s.records["4:5"] else "")
+    ended = _ends_with_run_comment(path)
+    print(
+        "end-of-run comment: "
+        + ("yes (the run finished)" if ended else "no (the run was killed, or not by us)")
+    )
+
+
+END_OF_RUN = b"# end of run:"
+
+
+def _last_line(path: str) -> bytes:
+    """The file's last non-empty line (a compressed log is read to its end)."""
+    if path.endswith(".gz"):
+        import gzip
+        import zlib
+
+        last = b""
+        try:
+            with gzip.open(path, "rb") as fh:
+                for line in fh:
+                    if line.strip():
+                        last = line
+        except (EOFError, zlib.error, OSError):
+            pass
+        return last.strip()
+    with open(path, "rb") as fh:
+        fh.seek(0, 2)
+        fh.seek(max(fh.tell() - 65536, 0))
+        lines = [line for line in fh.read().splitlines() if line.strip()]
+    return lines[-1].strip() if lines else b""
+
+
+def _ends_with_run_comment(path: str) -> bool:
+    try:
+        return _last_line(path).startswith(END_OF_RUN)
+    except OSError:
+        return False
 
 
 def _print_histogram(path: str, lenient: bool, lo: float, hi: float) -> None:
@@ -161,37 +206,127 @@ def _report(path: str, lenient: bool, histogram: bool) -> int:
     _print_summary(path, summary, reader)
     if histogram and summary.range_min <= summary.range_max:
         _print_histogram(path, lenient, summary.range_min, summary.range_max)
+    if not summary.scans():
+        _err(f"{path}: no scan records: a log of a run that logged nothing")
+        return 1
     return 0
+
+
+def _err(message: str) -> None:
+    print(f"ranger-driver check: {message}", file=sys.stderr)
+
+
+def _header_missing(path: str) -> str | None:
+    """Why the file cannot be a log before reading it (None: it starts like one)."""
+    if path.endswith(".gz"):
+        return None  # the reader names a compressed file's first bad line
+    with open(path, "rb") as fh:
+        head = fh.read(len(MAGIC))
+    if not head:
+        return f"{path}: empty file: not a valid log (the ## header is missing)"
+    if head == MAGIC:
+        return (
+            f"{path}: a ranger-driver capture, not a log: `ranger-driver replay {path} -o OUT`"
+            " makes the log (check --repair writes a copy without damaged chunks)"
+        )
+    if not head.startswith(b"##"):
+        return f"{path}: not a valid log: it does not start with the ## header"
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
     path: str = args.log
     if Path(path).is_dir():
-        print(f"ranger-driver check: {path}: is a directory", file=sys.stderr)
+        _err(f"{path}: is a directory")
         return 2
     try:
+        if is_capture(path):
+            return _check_capture(path, args.repair, args.force)
+        missing = _header_missing(path) if Path(path).is_file() or path == "/dev/null" else None
+        if missing is not None:
+            _err(missing)
+            return 1
         return _report(path, args.lenient, args.histogram)
     except LogFormatError as exc:
-        print(f"ranger-driver check: {exc}", file=sys.stderr)
+        _err(str(exc))
         if not args.repair:
             return 1
+    except BrokenPipeError:
+        raise  # the CLI ends quietly: the reader of stdout has gone
     except OSError as exc:
-        print(f"ranger-driver check: {path}: cannot read: {exc.strerror or exc}", file=sys.stderr)
+        _err(f"{path}: cannot read: {exc.strerror or exc}")
         return 2
+    return _repair_log(path, args)
+
+
+def _repair_log(path: str, args: argparse.Namespace) -> int:
+    target = str(repaired_path(path))
     try:
+        SafeOutput(target, force=args.force, label="repaired log").close()  # refuse early
         out, first_bad, dropped = repair_log_report(path, lenient=args.lenient)
+    except OutputError as exc:
+        _err(str(exc))
+        return 2
     except NotRepairable as exc:
-        print(f"ranger-driver check: not repaired: {exc}", file=sys.stderr)
+        _err(f"not repaired: {exc}")
         return 1
     except OSError as exc:
-        print(f"ranger-driver check: cannot write the repaired log: {exc}", file=sys.stderr)
+        _err(f"cannot write the repaired log: {exc}")
         return 2
+    try:
+        kept, _ = _scan(str(out), args.lenient)
+    except LogFormatError as exc:  # pragma: no cover - repair_log keeps only valid lines
+        _err(f"repaired log still invalid: {exc}")
+        return 1
+    if not kept.scans():
+        out.unlink()
+        _err(
+            f"not repaired: {path}: dropping lines {first_bad}.. would leave no scan"
+            " (nothing worth keeping)"
+        )
+        return 1
+    lines = f"line {first_bad}" if dropped == 1 else f"lines {first_bad}..{first_bad + dropped - 1}"
     print(
-        f"repaired: wrote {out} without lines {first_bad}..{first_bad + dropped - 1}"
+        f"repaired: wrote {out} without {lines}"
         f" ({dropped} invalid trailing line{'s' if dropped != 1 else ''} dropped)"
     )
-    try:
-        return _report(str(out), args.lenient, args.histogram)
-    except LogFormatError as exc:  # pragma: no cover - repair_log keeps only valid lines
-        print(f"ranger-driver check: repaired log still invalid: {exc}", file=sys.stderr)
+    return _report(str(out), args.lenient, args.histogram)
+
+
+def _check_capture(path: str, repair: bool, force: bool) -> int:
+    """A capture given to check: say so; with --repair copy it without damaged chunks."""
+    from ranger_driver.capture import CaptureReader, CaptureWriter
+
+    if not repair:
+        _err(_header_missing(path) or f"{path}: a capture, not a log")
         return 1
+    stem, dot, ext = path.rpartition(".")
+    target = f"{stem}.repaired.{ext}" if dot and "/" not in ext else f"{path}.repaired"
+    try:
+        reader = CaptureReader(path, skip_corrupt=True)
+    except (OSError, ValueError) as exc:
+        _err(f"not repaired: {exc}")
+        return 1
+    chunks = 0
+    try:
+        with reader, SafeOutput(target, force=force, label="repaired capture") as out:
+            writer = CaptureWriter(out.path, reader.metadata)
+            with writer:
+                for chunk in reader:
+                    writer.write_chunk(chunk.direction, chunk.time_ns, chunk.data)
+                    chunks += 1
+    except OutputError as exc:
+        _err(str(exc))
+        return 2
+    except (OSError, ValueError) as exc:
+        _err(f"not repaired: {exc}")
+        return 1
+    damage = len(reader.corrupt_at) + (reader.torn_at is not None)
+    for message in reader.warnings:
+        _err(f"warning: {message}")
+    if not damage:
+        os.unlink(target)
+        print(f"{path}: capture is whole ({chunks} chunks); nothing to repair")
+        return 0
+    print(f"repaired: wrote {target} ({chunks} chunks kept, {damage} damaged place(s) skipped)")
+    return 0

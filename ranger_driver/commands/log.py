@@ -12,12 +12,20 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import math
 import os
 import signal
+import sys
 import time
 
 from ranger_driver import __version__
 from ranger_driver.assembler import ScanAssembler
+from ranger_driver.commands.argtypes import (
+    nonnegative_float,
+    positive_float,
+    positive_int,
+    positive_seconds,
+)
 from ranger_driver.config import ConfigError
 from ranger_driver.logwriter import LogWriteError
 from ranger_driver.runsetup import (
@@ -30,6 +38,7 @@ from ranger_driver.runsetup import (
     start_url_fake,
     warn,
 )
+from ranger_driver.safeoutput import OutputError, OutputGroup, check_distinct
 from ranger_driver.session import LiveSession, ScanPipeline, SessionError
 from ranger_driver.transport import SerialTransport, TransportError
 
@@ -41,7 +50,7 @@ def _backoff(text: str) -> tuple[float, float]:
         lo, hi = (float(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected MIN,MAX seconds") from None
-    if not 0 < lo <= hi:
+    if not (math.isfinite(hi) and 0 < lo <= hi):
         raise argparse.ArgumentTypeError(f"{text!r}: expected 0 < MIN <= MAX")
     return lo, hi
 
@@ -51,8 +60,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "url", nargs="?", help="port or URL: /dev/ttyACM0, socket://host:10940, fake://hokuyo?..."
     )
     limits = parser.add_mutually_exclusive_group()
-    limits.add_argument("--scans", type=int, metavar="N", help="stop after N scans")
-    limits.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    limits.add_argument("--scans", type=positive_int, metavar="N", help="stop after N scans")
+    limits.add_argument(
+        "--duration",
+        type=positive_seconds,
+        metavar="S",
+        help="stop S seconds after the port opened (device start-up included)",
+    )
     parser.add_argument("--baud", type=int, help="serial bit rate (ignored over USB/TCP)")
     parser.add_argument("--capture", metavar="FILE", help="record every byte to this capture")
     parser.add_argument(
@@ -68,13 +82,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--watchdog",
-        type=float,
+        type=positive_float,
         default=3.0,
         metavar="PERIODS",
         help="restart the stream after this many scan periods without a scan (default 3)",
     )
     parser.add_argument(
-        "--fsync", type=float, metavar="S", help="fsync the log every S seconds (default: never)"
+        "--fsync",
+        type=nonnegative_float,
+        metavar="S",
+        help="fsync the log every S seconds (default: never)",
     )
     parser.add_argument(
         "--no-calibrate",
@@ -104,36 +121,6 @@ def _open_capture(path: str, config, url: str, start_ns: int, args):
     return CaptureWriter(path, metadata)
 
 
-class OutputWatch:
-    """Notices a log file taken away under the run (its directory removed, the file unlinked).
-
-    Writes to an unlinked file still succeed, so without this a run would go
-    on "logging" into a file nobody can ever read. Checked at most once per
-    ``interval`` seconds, from the scan callback.
-    """
-
-    def __init__(self, path: str, interval: float = 0.5) -> None:
-        st = os.stat(path)
-        self.path = path
-        self.key = (st.st_dev, st.st_ino)
-        self.interval = interval
-        self._next = time.monotonic() + interval
-
-    def check(self) -> None:
-        now = time.monotonic()
-        if now < self._next:
-            return
-        self._next = now + self.interval
-        try:
-            st = os.stat(self.path)
-        except OSError as exc:
-            raise LogWriteError(
-                self.path, f"the log file vanished ({exc.strerror}: was its directory removed?)"
-            ) from None
-        if (st.st_dev, st.st_ino) != self.key:
-            raise LogWriteError(self.path, "the log file was replaced by another file")
-
-
 #: bench/bench_live.py sets this to a file path to measure read-to-written latency
 LATENCY_ENV = "RANGER_DRIVER_LATENCY_LOG"
 
@@ -155,8 +142,60 @@ def _latency_probe(path: str, session):
     return probe
 
 
+class StatusLine:
+    """One self-overwriting line on a terminal's stderr: scans, rate, rejects, reconnects,
+    elapsed (and remaining) time; redrawn at most twice a second. Nothing when stderr is
+    not a terminal (a pipe or file gets the end-of-run summary only)."""
+
+    def __init__(self, enabled: bool, scans: int | None, duration: float | None) -> None:
+        self.enabled = enabled and sys.stderr.isatty()
+        self.scans = scans
+        self.duration = duration
+        self.t0 = time.monotonic()
+        self._next = 0.0
+        self._width = 0
+
+    def update(self, report) -> None:
+        now = time.monotonic()
+        if not self.enabled or now < self._next:
+            return
+        self._next = now + 0.5
+        elapsed = now - self.t0
+        span = (report.last_time - report.first_time) if report.scans > 1 else 0.0
+        rate = (report.scans - 1) / span if span > 0 else 0.0
+        text = (
+            f"scans {report.scans}"
+            + (f"/{self.scans}" if self.scans else "")
+            + f", {rate:.1f} Hz, rejects {sum(report.rejected.values())},"
+            f" reconnects {report.reconnects}, elapsed {elapsed:.0f} s"
+        )
+        if self.duration:
+            text += f", remaining {max(self.duration - elapsed, 0.0):.0f} s"
+        self._width = max(self._width, len(text))
+        sys.stderr.write("\r" + text.ljust(self._width))
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self._width:
+            sys.stderr.write("\r" + " " * self._width + "\r")
+            sys.stderr.flush()
+
+
+def _open_outputs(args: argparse.Namespace, out: str, url: str):
+    """The log's and the capture's safe outputs (refused before anything is changed)."""
+    check_distinct(
+        [("config", getattr(args, "config", None)), ("port", url)],
+        [("log", out), ("capture", args.capture)],
+    )
+    group = OutputGroup(force=args.force)
+    log_out = group.add(out, "log")
+    cap_out = group.add(args.capture, "capture") if args.capture else None
+    return group, log_out, cap_out
+
+
 def run(args: argparse.Namespace) -> int:
     fake = None
+    group = None
     try:
         config = resolve_config(args)
         url = config.get("device.url")
@@ -165,19 +204,23 @@ def run(args: argparse.Namespace) -> int:
         out = config.get("log.path")
         if not out:
             raise ConfigError("no output: give -o OUT or log.path")
-        if args.scans is not None and args.scans < 1:
-            raise ConfigError(f"--scans: expected a positive count, got {args.scans}")
-        if args.duration is not None and args.duration <= 0:
-            raise ConfigError(f"--duration: expected a positive time, got {args.duration}")
         make_adapter = make_adapter_factory(config)
         baud = default_baud(config)
+        group, log_out, cap_out = _open_outputs(args, out, url)
         port = url
         if url.startswith("fake://"):
             fake = start_url_fake(url)
             port = fake.path
-    except ConfigError as exc:
+    except (ConfigError, OutputError) as exc:
         warn(str(exc))
+        if group is not None:
+            group.close()
         return 2
+
+    def cleanup() -> None:
+        group.close()
+        if fake:
+            fake.stop()
 
     def open_transport() -> SerialTransport:
         return SerialTransport(port, baud)
@@ -186,30 +229,27 @@ def run(args: argparse.Namespace) -> int:
         transport = open_transport()
     except TransportError as exc:
         warn(str(exc))
-        if fake:
-            fake.stop()
+        cleanup()
         return 2 if exc.usage else 1
 
     start_wall = transport.clock.now_ns()
     deadline = start_wall / 1e9 + args.duration if args.duration else None
     try:
-        writer = open_writer(config, out, fsync_interval=args.fsync)
+        writer = open_writer(config, log_out.path, fsync_interval=args.fsync, name=out)
     except (OSError, LogWriteError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
         transport.close()
-        if fake:
-            fake.stop()
+        cleanup()
         return 2
     capture = None
     try:
-        if args.capture:
-            capture = _open_capture(args.capture, config, url, start_wall, args)
+        if cap_out is not None:
+            capture = _open_capture(cap_out.path, config, url, start_wall, args)
     except (OSError, TypeError, ValueError) as exc:
         warn(f"{args.capture}: cannot write the capture: {exc}")
         transport.close()
         writer.close()
-        if fake:
-            fake.stop()
+        cleanup()
         return 2
 
     pipeline = ScanPipeline(
@@ -219,18 +259,28 @@ def run(args: argparse.Namespace) -> int:
         max_scans=args.scans,
         deadline=deadline,
     )
-    watch = OutputWatch(out) if out != "-" else None
     view = None
     if args.view:
         from ranger_driver.liveview import LiveView
 
         view = LiveView()
+    status_line = StatusLine(not (args.view or args.quiet), args.scans, args.duration)
+    watch_next = [0.0]
 
     def on_scan(scan) -> None:
-        if watch is not None:
-            watch.check()
+        if not group.committed:
+            # the first scan is in the log: now the new files replace the old ones
+            writer.flush()
+            group.commit()
+        now = time.monotonic()
+        if now >= watch_next[0]:
+            watch_next[0] = now + 0.5
+            why = group.vanished()
+            if why is not None:
+                raise LogWriteError(out, why.split(": ", 1)[1])
         if view is not None:
             view.update(scan, pipeline.report)
+        status_line.update(pipeline.report)
 
     pipeline.on_scan = on_scan
     first = [transport]
@@ -266,6 +316,9 @@ def run(args: argparse.Namespace) -> int:
     except LogWriteError as exc:  # the session already sent the stop command
         warn(f"cannot write the log: {exc}; device stopped")
         report, status = pipeline.report, 1
+    except OutputError as exc:
+        warn(f"{exc}; device stopped")
+        report, status = pipeline.report, 1
     except OSError as exc:  # the capture file (the log's errors are LogWriteError)
         warn(f"{args.capture}: cannot write the capture: {exc.strerror or exc}; device stopped")
         report, status = pipeline.report, 1
@@ -280,17 +333,31 @@ def run(args: argparse.Namespace) -> int:
             warn(str(exc))
             status = 1
     finally:
+        status_line.close()
         for s, handler in old.items():
             signal.signal(s, handler)
         if fake:
             fake.stop()
         if capture is not None:
             capture.close()
+    lost = getattr(report, "lost", None)
+    if lost and status == 0:
+        warn(lost)
+        status = 1
     if not finish_log(writer, report, summary=status == 0 or report.scans > 0):
         status = 1
+    if report.scans == 0:
+        group.close()  # nothing was logged: the partial files go, the targets stay as they were
+        if status == 0:
+            warn("no scans were logged; " + _untouched(args, out))
+            status = 1
+    else:
+        group.close()
     if not args.quiet:
-        warn(f"{report.summary()} ({time.monotonic() - t0:.1f} s)")
-    if status == 0 and report.scans == 0:
-        warn("no scans were logged")
-        status = 1
+        warn(f"{report.summary()} (elapsed {time.monotonic() - t0:.1f} s, start-up included)")
     return status
+
+
+def _untouched(args, out: str) -> str:
+    names = " and ".join(n for n in (out, args.capture) if n and n != "-")
+    return f"{names} left as they were" if names else "nothing written"

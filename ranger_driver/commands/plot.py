@@ -10,6 +10,8 @@ import argparse
 import re
 import sys
 
+from ranger_driver.commands.argtypes import finite_float, int_range
+
 HELP = "draw a scan or a whole log as a PNG (needs the 'plot' extra)"
 
 
@@ -24,10 +26,21 @@ def _size(text: str) -> tuple[int, int]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", metavar="LOG", help="Player ranger log (.gz is read compressed)")
-    parser.add_argument("-o", "--output", required=True, metavar="OUT.png", help="PNG to write")
+    parser.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="OUT.png",
+        help="image to write; its suffix names the format (.png, .jpg, .svg, .pdf)",
+    )
+    parser.add_argument("--force", action="store_true", help="replace an existing image")
     which = parser.add_mutually_exclusive_group()
-    which.add_argument("--scan", type=int, metavar="K", help="scan number, from 0 (default 0)")
-    which.add_argument("--time", type=float, metavar="T", help="first scan at or after log time T")
+    which.add_argument(
+        "--scan", type=int_range(0, 2**63 - 1), metavar="K", help="scan number, from 0 (default 0)"
+    )
+    which.add_argument(
+        "--time", type=finite_float, metavar="T", help="first scan at or after log time T"
+    )
     parser.add_argument(
         "--mode",
         choices=("xy", "polar", "waterfall"),
@@ -48,21 +61,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ranger_driver.logreader import LogFormatError
-    from ranger_driver.plot import MissingMatplotlib, PlotError, render
+    from ranger_driver.plot import MissingMatplotlib, PlotError, image_format, render
+    from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct
 
-    if args.scan is not None and args.scan < 0:
-        print("ranger-driver plot: --scan must be >= 0", file=sys.stderr)
+    try:
+        check_distinct([("log", args.log)], [("plot", args.output)])
+        image = image_format(args.output)
+        out = SafeOutput(args.output, force=args.force, label="plot")
+    except (MissingMatplotlib, PlotError, OutputError) as exc:
+        print(f"ranger-driver plot: {exc}", file=sys.stderr)
         return 2
     try:
-        render(
-            args.log,
-            args.output,
-            mode=args.mode,
-            scan=args.scan,
-            time=args.time,
-            size=args.size,
-            lenient=args.lenient,
-        )
+        with out:
+            render(
+                args.log,
+                out.path,
+                mode=args.mode,
+                scan=args.scan,
+                time=args.time,
+                size=args.size,
+                lenient=args.lenient,
+                image=image,
+            )
     except MissingMatplotlib as exc:
         print(f"ranger-driver plot: {exc}", file=sys.stderr)
         return 2
@@ -72,9 +92,14 @@ def run(args: argparse.Namespace) -> int:
     except PlotError as exc:
         print(f"ranger-driver plot: {exc}", file=sys.stderr)
         return 2
+    except OutputError as exc:
+        print(f"ranger-driver plot: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         name = exc.filename or args.log
+        if name == out.path:
+            name = args.output
         print(f"ranger-driver plot: {name}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    print(f"wrote {args.output} ({args.mode}, {args.size[0]}x{args.size[1]})")
+    print(f"wrote {args.output} ({args.mode}, {image}, {args.size[0]}x{args.size[1]})")
     return 0

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import time
 from collections.abc import Iterable, Iterator
 
 from ranger_driver.assembler import DEVICE_ONLY, ScanAssembler
-from ranger_driver.capture import Chunk
+from ranger_driver.capture import MAGIC, CaptureFormatError, Chunk
+from ranger_driver.commands.argtypes import finite_float, positive_int
 from ranger_driver.config import ConfigError, parse_config
 from ranger_driver.runsetup import (
     add_run_arguments,
@@ -26,6 +28,7 @@ from ranger_driver.runsetup import (
     resolve_config,
     warn,
 )
+from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct
 from ranger_driver.session import ScanPipeline, run_replay
 
 HELP = "replay a captured serial stream into a Player ranger log"
@@ -36,13 +39,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("capture", help="capture file (ours, flexiport .logr, or raw bytes)")
     parser.add_argument("--format", choices=FORMATS, default="auto", help="input format")
     parser.add_argument(
+        "--skip-corrupt",
+        action="store_true",
+        help="step over damaged chunks of a capture (each one named) instead of stopping",
+    )
+    parser.add_argument(
         "--start-time",
-        type=float,
+        type=finite_float,
         default=0.0,
         metavar="T",
         help="epoch seconds added to relative times (flexiport, raw); default 0",
     )
-    parser.add_argument("--scans", type=int, metavar="N", help="stop after N scans")
+    parser.add_argument("--scans", type=positive_int, metavar="N", help="stop after N scans")
     add_run_arguments(parser)
 
 
@@ -118,18 +126,86 @@ class _Progress:
             self.bar.close()
 
 
+def _message(path: str, exc: BaseException) -> str:
+    """``exc`` as a message that names ``path`` once (most of ours already start with it)."""
+    text = str(exc.args[0] if isinstance(exc, OSError) and exc.args else exc)
+    if isinstance(exc, OSError) and exc.strerror:
+        text = exc.strerror
+    return text if text.startswith(f"{path}:") else f"{path}: {text}"
+
+
+#: the first device->host bytes looked at to say what an input that gave no scan holds
+_SAMPLE = 4096
+
+
+def _device_bytes(source) -> bytes:
+    """The first device->host bytes of ``source`` (for the "what is this" message)."""
+    out = bytearray()
+    try:
+        for chunk in source:
+            if chunk.direction == "r":
+                out += chunk.data
+                if len(out) >= _SAMPLE:
+                    break
+    except (OSError, ValueError):
+        pass
+    return bytes(out[:_SAMPLE])
+
+
+def describe_bytes(data: bytes) -> str:
+    """What a sample of device bytes looks like, in words a user can act on."""
+    if not data:
+        return "no device bytes at all (the file is empty)"
+    if data.startswith(MAGIC):
+        return "a ranger-driver capture inside raw bytes"
+    text = data.lstrip()
+    if text.startswith(b"##") or b" ranger " in data[:400]:
+        return "a Player ranger log, not a capture"
+    printable = sum(32 <= b < 127 or b in (9, 10, 13) for b in data) / len(data)
+    head = data[:16].hex(" ")
+    if printable > 0.95:
+        if b"\n\n" in data and data[:2].isalpha():
+            return "Hokuyo SCIP text (commands and replies ending in a blank line): try --adapter hokuyo"
+        return f"text lines (first bytes {head})"
+    if b"\x02\x80" in data:
+        return "SICK LMS telegrams (STX 0x02, address 0x80): try --adapter sick"
+    return f"binary data the adapter does not decode (first bytes {head})"
+
+
+def _nothing_replayed(args, source, adapter: str) -> str:
+    """Why a replay gave no scan: what replay reads and what this input is."""
+    sample = _device_bytes(source)
+    what = describe_bytes(sample)
+    if what.startswith("a Player ranger log"):
+        return (
+            f"{args.capture}: no scan replayed: this is {what}. replay reads captures"
+            " (log --capture), flexiport .logr logs and raw device bytes; a log is"
+            " read by check, plot and export"
+        )
+    return (
+        f"{args.capture}: no scan replayed ({source.format} input, {adapter} adapter):"
+        f" the device bytes look like {what}"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     from ranger_driver.logwriter import LogWriteError
     from ranger_driver.replay_source import open_replay
 
+    if os.path.isdir(args.capture):
+        warn(f"{args.capture}: is a directory; give a capture file")
+        return 2
     try:
-        source = open_replay(args.capture, args.format, start_time=args.start_time)
+        source = open_replay(
+            args.capture, args.format, start_time=args.start_time, skip_corrupt=args.skip_corrupt
+        )
     except FileNotFoundError:
         warn(f"{args.capture}: no such file")
         return 2
     except (OSError, ValueError) as exc:
-        warn(f"{args.capture}: {exc}")
+        warn(_message(args.capture, exc))
         return 2
+    output = None
     try:
         metadata = source.metadata or {}
         config = _config_from_capture(metadata, args) if metadata else resolve_config(args)
@@ -137,7 +213,12 @@ def run(args: argparse.Namespace) -> int:
         if not out:
             raise ConfigError("no output: give -o OUT")
         make_adapter = make_adapter_factory(config, passive=True)
-    except ConfigError as exc:
+        check_distinct(
+            [("capture", str(p)) for p in source.paths] + [("config", args.config)],
+            [("log", out)],
+        )
+        output = SafeOutput(out, force=args.force, label="log")
+    except (ConfigError, OutputError) as exc:
         warn(str(exc))
         return 2
     max_scans = args.scans if args.scans is not None else metadata.get("scans")
@@ -145,9 +226,10 @@ def run(args: argparse.Namespace) -> int:
     if metadata.get("duration") and metadata.get("start_ns"):
         deadline = metadata["start_ns"] / 1e9 + metadata["duration"]
     try:
-        writer = open_writer(config, out, flush_lines=False)
+        writer = open_writer(config, output.path, flush_lines=False, name=out)
     except (OSError, LogWriteError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
+        output.close()
         return 2
     assembly = config.assembly_settings()
     if source.format == "raw" and assembly.timestamps == "device":
@@ -160,6 +242,13 @@ def run(args: argparse.Namespace) -> int:
         max_scans=max_scans,
         deadline=deadline,
     )
+
+    def on_scan(scan) -> None:
+        if not output.committed:
+            writer.flush()  # the first scan is on disk: now it may replace the target
+            output.commit()
+
+    pipeline.on_scan = on_scan
     progress = _Progress(getattr(source, "total_bytes", 0) or 0, not args.quiet)
     t0 = time.monotonic()
     status = 0
@@ -171,8 +260,15 @@ def run(args: argparse.Namespace) -> int:
     except LogWriteError as exc:
         warn(f"cannot write the log: {exc}")
         report, status = pipeline.report, 1
+    except OutputError as exc:
+        warn(str(exc))
+        report, status = pipeline.report, 1
+    except CaptureFormatError as exc:
+        hint = "" if args.skip_corrupt else " (--skip-corrupt steps over damaged chunks)"
+        warn(_message(args.capture, exc) + hint)
+        report, status = pipeline.report, 1
     except (OSError, ValueError) as exc:
-        warn(f"{args.capture}: {exc}")
+        warn(_message(args.capture, exc))
         report, status = pipeline.report, 1
     finally:
         progress.close()
@@ -180,8 +276,12 @@ def run(args: argparse.Namespace) -> int:
         warn(f"warning: {message}")
     if not finish_log(writer, report, summary=status == 0 and report.scans > 0):
         status = 1
+    output.close()  # no scan: the partial goes and the target stays as it was
+    if report.scans == 0 and status == 0:
+        warn(_nothing_replayed(args, source, config.get("device.adapter")))
+        status = 1
     if not args.quiet:
         elapsed = time.monotonic() - t0
         rate = report.scans / elapsed if elapsed > 0 else 0.0
-        warn(f"{report.summary()} ({elapsed:.2f} s, {rate:.0f} scans/s)")
+        warn(f"{report.summary()} (elapsed {elapsed:.2f} s, {rate:.0f} scans/s)")
     return status

@@ -1,0 +1,301 @@
+"""Safe output files: a failed or concurrent command never damages what is already on disk.
+
+Every command that writes a file (``log -o``/``--capture``, ``replay -o``, ``plot -o``,
+``export -o``) goes through :class:`SafeOutput`:
+
+- an existing target is refused unless ``force`` (the message names it and its size);
+- the data goes to ``NAME.partial`` in the target's directory, and is renamed over the
+  target only at :meth:`SafeOutput.commit` (``log``: once the first scan is written), so
+  a run that fails before that leaves the target as it was and removes the partial;
+- an exclusive ``flock`` is held on the file being written for as long as the output is
+  open (the lock follows the file through the rename), so a second writer of the same
+  target stops at once with :class:`OutputBusy`, naming the holder's pid when the system
+  says it (Linux ``/proc/locks``).
+
+:func:`check_distinct` refuses a command whose outputs are one of its inputs, or each
+other (``os.path.samefile`` for files that exist, resolved paths otherwise).
+
+Targets that are not regular files (``-``, ``/dev/null``, a FIFO) are written in place:
+there is nothing to protect and nothing to rename.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import os
+import stat
+import sys
+from collections.abc import Iterable
+from types import TracebackType
+
+PARTIAL_SUFFIX = ".partial"
+
+
+class OutputError(Exception):
+    """An output cannot be used (exists, is busy, is an input, cannot be created): exit 2."""
+
+
+class OutputExists(OutputError):
+    """The target exists and ``force`` was not given."""
+
+
+class OutputBusy(OutputError):
+    """Another process holds the lock on the target (``pid`` when known)."""
+
+    def __init__(self, message: str, pid: int | None = None) -> None:
+        super().__init__(message)
+        self.pid = pid
+
+
+def _size_text(n: int) -> str:
+    if n < 10_000:
+        return f"{n} bytes"
+    scaled = next(f"{n / k:.1f} {u}" for u, k in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)) if n >= k)
+    return f"{n} bytes, {scaled}"
+
+
+def lock_holder(fd: int) -> int | None:
+    """The pid holding a flock on the file behind ``fd``, from /proc/locks (None if unknown)."""
+    try:
+        st = os.fstat(fd)
+        with open("/proc/locks", encoding="ascii", errors="replace") as fh:
+            lines = fh.read().splitlines()
+    except OSError:
+        return None
+    wanted = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in lines:
+        parts = line.split()
+        # "1: FLOCK  ADVISORY  WRITE 1234 08:01:5678 0 EOF"
+        if "FLOCK" in parts and len(parts) >= 6 and "->" not in parts:
+            pid, key = parts[4], parts[5]
+            if key == wanted and pid.isdigit() and int(pid) != os.getpid():
+                return int(pid)
+    return None
+
+
+def _try_lock(fd: int, target: str, label: str) -> None:
+    """Take the exclusive lock on ``fd`` or raise OutputBusy naming the holder."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            return  # a file system without flock: no protection, but no refusal either
+        pid = lock_holder(fd)
+        who = f"process {pid}" if pid is not None else "another process"
+        raise OutputBusy(
+            f"{target}: {label} is being written by {who}; two writers would corrupt it",
+            pid,
+        ) from None
+
+
+def _same(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_distinct(
+    inputs: Iterable[tuple[str, str | None]], outputs: Iterable[tuple[str, str | None]]
+) -> None:
+    """Refuse (OutputError) an output that is an input or another output.
+
+    Each item is ``(what, path)``, e.g. ``("capture", "s.cap")``; ``None`` and ``-`` are
+    skipped. The message names both paths.
+    """
+    ins = [(w, p) for w, p in inputs if p and p != "-"]
+    outs = [(w, p) for w, p in outputs if p and p != "-"]
+    for i, (what, path) in enumerate(outs):
+        for other_what, other in ins + outs[:i]:
+            if _same(path, other) and not _is_device(path):
+                raise OutputError(
+                    f"{what} {path} and {other_what} {other} are the same file;"
+                    " writing one would destroy the other"
+                )
+
+
+def _is_device(path: str) -> bool:
+    try:
+        return not stat.S_ISREG(os.stat(path).st_mode) and not stat.S_ISDIR(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
+class SafeOutput:
+    """One output file, written beside its target and renamed over it at :meth:`commit`.
+
+    ``path`` is the file to write now (``NAME.partial``, or the target itself for ``-``
+    and non-regular targets); ``target`` is the name the user gave. ``label`` names the
+    output in messages ("log", "capture", "plot"). Raises OutputError (exists, busy, is a
+    directory, cannot be created) before anything on disk is changed.
+
+    Use as a context manager for a one-shot output: leaving the block normally commits,
+    an exception aborts. A long run commits itself when its first real data is written
+    and calls :meth:`close` (or :meth:`abort` when it wrote nothing) at the end. Rotated
+    log parts take one SafeOutput each.
+    """
+
+    def __init__(self, target: str, *, force: bool = False, label: str = "output") -> None:
+        self.target = target
+        self.label = label
+        self.committed = False
+        self.closed = False
+        self._fd: int | None = None
+        self.in_place = False
+        try:
+            st = os.stat(target) if target != "-" else None
+        except FileNotFoundError:
+            st = None
+        except OSError as exc:
+            raise OutputError(f"{target}: cannot use as the {label}: {exc.strerror}") from None
+        if target == "-" or (st is not None and not stat.S_ISREG(st.st_mode)):
+            if st is not None and stat.S_ISDIR(st.st_mode):
+                raise OutputError(f"{target}: is a directory; give a file name for the {label}")
+            self.in_place = True  # stdout, /dev/null, a FIFO: nothing to protect
+            self.path = target
+            self.committed = True
+            return
+        if st is not None:
+            if not force:
+                raise OutputExists(
+                    f"{target}: exists ({_size_text(st.st_size)}); not replacing it"
+                    " (--force replaces it once the new data starts)"
+                )
+            self._check_target_free()
+        self.path = target + PARTIAL_SUFFIX
+        try:
+            # not O_TRUNC: the partial may be another run's, which the lock below detects
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise OutputError(
+                f"{target}: cannot write the {label}: {exc.strerror or exc}"
+            ) from None
+        try:
+            _try_lock(fd, target, label)
+            # Checked again under our lock: a run that renamed its partial over the target
+            # just before we opened ours is found here.
+            if os.path.exists(target):
+                if not force:
+                    raise OutputExists(f"{target}: was just created by another process")
+                self._check_target_free()
+            leftover = os.fstat(fd).st_size
+            if leftover:
+                os.ftruncate(fd, 0)
+                _note(f"{self.path}: replacing a leftover partial file ({leftover} bytes)")
+        except BaseException:
+            os.close(fd)
+            raise
+        self._fd = fd
+
+    def _check_target_free(self) -> None:
+        try:
+            fd = os.open(self.target, os.O_RDONLY | os.O_CLOEXEC)
+        except OSError:
+            return
+        try:
+            _try_lock(fd, self.target, self.label)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
+
+    def commit(self) -> None:
+        """Rename the partial over the target (idempotent). The lock stays with the file."""
+        if self.committed:
+            return
+        try:
+            os.replace(self.path, self.target)
+        except OSError as exc:
+            raise OutputError(
+                f"{self.target}: cannot rename {self.path} over it: {exc.strerror or exc}"
+            ) from None
+        self.committed = True
+        self.path = self.target
+
+    def close(self) -> None:
+        """Release the lock; a partial never committed is removed (the target untouched)."""
+        if self.closed:
+            return
+        self.closed = True
+        if not self.committed:
+            try:
+                os.unlink(self.path)
+            except OSError:
+                pass
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def vanished(self) -> str | None:
+        """Why the file being written is no longer at :attr:`path` (None while it is):
+        writes to an unlinked file still succeed, so a run would log into nothing."""
+        if self._fd is None:
+            return None
+        try:
+            st = os.stat(self.path)
+        except OSError as exc:
+            return f"the {self.label} file vanished ({exc.strerror}: was its directory removed?)"
+        mine = os.fstat(self._fd)
+        if (st.st_dev, st.st_ino) != (mine.st_dev, mine.st_ino):
+            return f"the {self.label} file was replaced by another file"
+        return None
+
+    def __enter__(self) -> SafeOutput:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            try:
+                self.commit()
+            finally:
+                self.close()
+        else:
+            self.close()
+
+
+class OutputGroup:
+    """The outputs of one run (a log and its capture): opened together before anything is
+    changed, committed together when the first scan is written, and at the end kept or,
+    when the run wrote nothing, all removed. A failure opening one closes the others."""
+
+    def __init__(self, force: bool = False) -> None:
+        self.force = force
+        self.outputs: list[SafeOutput] = []
+
+    def add(self, target: str, label: str) -> SafeOutput:
+        try:
+            out = SafeOutput(target, force=self.force, label=label)
+        except OutputError:
+            self.close()
+            raise
+        self.outputs.append(out)
+        return out
+
+    @property
+    def committed(self) -> bool:
+        return all(o.committed for o in self.outputs)
+
+    def commit(self) -> None:
+        for out in self.outputs:
+            out.commit()
+
+    def vanished(self) -> str | None:
+        for out in self.outputs:
+            why = out.vanished()
+            if why is not None:
+                return f"{out.target}: {why}"
+        return None
+
+    def close(self) -> None:
+        """Release every lock; outputs never committed are removed."""
+        for out in self.outputs:
+            out.close()
+
+
+def _note(message: str) -> None:
+    print(f"ranger-driver: {message}", file=sys.stderr, flush=True)
