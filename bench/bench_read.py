@@ -2,7 +2,8 @@
 
 Writes a UTM-30LX-like log with the project's writer (4:1, 4:5, then 1081-beam 1:1
 scans of the fake's scene, 40 Hz; ``--intensities`` adds 1:3 lines), then reads it in
-child processes, one after the other, each timed and with its own peak RSS (VmHWM):
+child processes, one after the other, each with its wall time, its CPU time (the fairer
+figure on a loaded machine) and its own peak RSS (VmHWM):
 
 - ``naive``: per line ``str.split()`` and one ``float()`` per token into a numpy array;
 - ``check before``: ``check``'s summary over the general per-line parser (what ``check``
@@ -16,6 +17,7 @@ child processes, one after the other, each timed and with its own peak RSS (VmHW
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -96,7 +98,11 @@ def run(label: str, argv: list[str], size: int, scans: int) -> None:
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     hwm = 0
-    while proc.poll() is None:
+    while True:
+        # wait4 without blocking: the child's CPU time comes with its exit status
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            break
         try:
             with open(f"/proc/{proc.pid}/status") as status:
                 for line in status:
@@ -106,12 +112,14 @@ def run(label: str, argv: list[str], size: int, scans: int) -> None:
             pass
         time.sleep(0.02)  # sampling period of the measurement, not a wait for a condition
     secs = time.perf_counter() - t0
+    cpu = usage.ru_utime + usage.ru_stime
     out = proc.stdout.read() if proc.stdout else ""
-    if proc.returncode != 0:
-        raise SystemExit(f"{label} failed with status {proc.returncode}")
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"{label} failed with status {status}")
     print(
-        f"{label:14s} {secs:7.2f} s {size / 1e6 / secs:8.1f} MB/s {scans / secs:8.0f} scans/s"
-        f"  peak RSS {hwm / 2**20:6.1f} MiB  ({out.strip().splitlines()[-1][:40]})",
+        f"{label:14s} {secs:7.2f} s {size / 1e6 / secs:7.1f} MB/s {scans / secs:7.0f} scans/s"
+        f" | CPU {cpu:6.2f} s {size / 1e6 / cpu:7.1f} MB/s | peak RSS {hwm / 2**20:5.1f} MiB"
+        f"  ({out.strip().splitlines()[-1][:30]})",
         flush=True,
     )
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from ranger_driver import logformat as fmt
 from ranger_driver.model import Geometry, Pose, RangerConfig, Size
-from ranger_driver.valuedecode import decode_fixed3
+from ranger_driver.valuedecode import decode_fixed3, decode_tokens, plain_tokens
 
 
 class LogFormatError(Exception):
@@ -366,6 +366,9 @@ def parse_line(text: str, *, lenient: bool = False, line: int = 0) -> Record | t
 
 
 _UINT_MAX = 2**32 - 1
+# Bytes read at a time from a file; its whole lines are decoded together. Small enough
+# for the decoding arrays to stay in the CPU caches (1 MiB blocks run 4x slower).
+_BLOCK_BYTES = 1 << 16
 _DATA_SUBTYPES = {
     b"001": fmt.DATA_RANGE,
     b"002": fmt.DATA_RANGESTAMPED,
@@ -374,16 +377,12 @@ _DATA_SUBTYPES = {
 }
 
 
-def parse_data_line_fast(raw: bytes, *, lenient: bool = False, line: int = 0) -> Record | None:
-    """A 1:1..1:4 line as writers print it (single spaces, ``'%.3f'`` values) read without
-    a Python object per value; None for any other line, which ``parse_line`` then reads.
-
-    When it returns a record, it is the one ``parse_line`` returns for the same line.
-    """
-    parts = raw.split(b" ", 8)
-    if len(parts) != 9 or parts[3] != b"ranger" or parts[5] != b"001":
+def _fast_header(parts: list[bytes]) -> tuple[tuple[float, int, int, int], int, int] | None:
+    """(time, host, robot, index), subtype, count of a data line split on single spaces
+    when they are the plain digits writers print; None for anything else."""
+    if parts[3] != b"ranger" or parts[5] != b"001":
         return None
-    stamp, host, robot, _, index, _, subtype_token, count_token, rest = parts
+    stamp, host, robot, _, index, _, subtype_token, count_token = parts[:8]
     subtype = _DATA_SUBTYPES.get(subtype_token)
     # bytes.isdigit() is ASCII-only, as _uint requires
     if subtype is None or not (
@@ -400,27 +399,55 @@ def parse_data_line_fast(raw: bytes, *, lenient: bool = False, line: int = 0) ->
     count = int(count_token)
     if not math.isfinite(timestamp) or max(*common[1:], count) > _UINT_MAX:
         return None
-    decoded = decode_fixed3(raw, len(raw) - len(rest), count)
-    if decoded is None:
-        return None
-    values, stop = decoded
+    return common, subtype, count
+
+
+def _fast_record(
+    common: tuple[float, int, int, int],
+    subtype: int,
+    values: np.ndarray,
+    tail: bytes,
+    lenient: bool,
+    line: int,
+) -> Record | None:
+    """The record of a fast-decoded data line; ``tail``: the bytes after its values."""
     values.flags.writeable = False
     if subtype == fmt.DATA_RANGE or subtype == fmt.DATA_INTNS:
-        if stop != len(raw) - 1:
+        if tail != b"\n":
             return None
         if subtype == fmt.DATA_RANGE:
             return RangesRecord(*common, values, line=line)
         return IntensitiesRecord(*common, values, line=line)
-    tail = raw[stop:].decode("latin-1")
-    if not lenient and _NOT_C.search(tail) is not None:
+    text = tail.decode("latin-1")
+    if not lenient and _NOT_C.search(text) is not None:
         return None
     try:
-        geometry, config = _stamped_tail(tail.split(), 0, lenient)
+        geometry, config = _stamped_tail(text.split(), 0, lenient)
     except _Bad:
         return None
     if subtype == fmt.DATA_RANGESTAMPED:
         return RangesStampedRecord(*common, values, geometry, config, line=line)
     return IntensitiesStampedRecord(*common, values, geometry, config, line=line)
+
+
+def parse_data_line_fast(raw: bytes, *, lenient: bool = False, line: int = 0) -> Record | None:
+    """A 1:1..1:4 line as writers print it (single spaces, ``'%.3f'`` values) read without
+    a Python object per value; None for any other line, which ``parse_line`` then reads.
+
+    When it returns a record, it is the one ``parse_line`` returns for the same line.
+    """
+    parts = raw.split(b" ", 8)
+    if len(parts) != 9:
+        return None
+    head = _fast_header(parts)
+    if head is None:
+        return None
+    common, subtype, count = head
+    decoded = decode_fixed3(raw, len(raw) - len(parts[8]), count)
+    if decoded is None:
+        return None
+    values, stop = decoded
+    return _fast_record(common, subtype, values, raw[stop:], lenient, line)
 
 
 def parse_raw_line(raw: bytes, *, lenient: bool = False, line: int = 0) -> Record | tuple[str, str]:
@@ -481,39 +508,156 @@ class LogReader:
             raise LogFormatError(self.path, self.lines + 1, f"undecodable text: {exc}") from None
 
     def _records(self) -> Iterator[Record]:
+        if not isinstance(self._stream, io.TextIOBase):
+            yield from self._block_records()
+            return
         while True:
             text = self._readline()
             if not text:
                 return
             self.lines += 1
-            lineno = self.lines
-            if text[-1:] not in ("\n", b"\n"):
-                if len(text) > fmt.MAX_LINE_BYTES:
-                    raise LogFormatError(
-                        self.path, lineno, f"line is longer than {fmt.MAX_LINE_BYTES} bytes"
-                    )
+            if text[-1:] != "\n":
+                self._bad_end(text)
+            yield from self._line(text)
+
+    def _bad_end(self, text: str | bytes) -> None:
+        """The last line has no newline: too long, or cut off."""
+        if len(text) > fmt.MAX_LINE_BYTES:
+            raise LogFormatError(
+                self.path, self.lines, f"line is longer than {fmt.MAX_LINE_BYTES} bytes"
+            )
+        raise LogFormatError(
+            self.path,
+            self.lines,
+            "last line is cut off (no newline at the end of the file; torn write?)",
+        )
+
+    def _line(self, text: str | bytes) -> Iterator[Record]:
+        """The record of one whole line (``self.lines`` is its number), or nothing."""
+        lineno = self.lines
+        try:
+            if isinstance(text, bytes):
+                result = parse_raw_line(text, lenient=self.lenient, line=lineno)
+            else:
+                result = parse_line(text, lenient=self.lenient, line=lineno)
+        except _Bad as exc:
+            raise LogFormatError(self.path, lineno, str(exc)) from None
+        if isinstance(result, tuple):
+            kind, detail = result
+            if kind == _COMMENT:
+                self.comments += 1
+            elif kind == _OTHER:
+                self.other_interfaces[detail] += 1
+            else:
+                self.unknown_records[detail] += 1
+            return
+        yield result
+
+    def _block_records(self) -> Iterator[Record]:
+        """Binary streams: blocks of whole lines, each decoded at once (``_block``)."""
+        read = getattr(self._stream, "read1", self._stream.read)
+        carry = b""
+        while True:
+            # read1 pieces: a cut-off gzip stream still gives the data before the damage
+            pieces = [carry]
+            fresh = 0
+            damage = None
+            while fresh < _BLOCK_BYTES:
+                try:
+                    piece = read(_BLOCK_BYTES)
+                except (EOFError, zlib.error, gzip.BadGzipFile) as exc:
+                    damage = exc
+                    break
+                if not piece:
+                    break
+                pieces.append(piece)
+                fresh += len(piece)
+            buf = b"".join(pieces)
+            cut = buf.rfind(b"\n") + 1
+            carry = buf[cut:]
+            yield from self._block(buf[:cut])
+            if damage is not None:
                 raise LogFormatError(
-                    self.path,
-                    lineno,
-                    "last line is cut off (no newline at the end of the file; torn write?)",
-                )
-            try:
-                if isinstance(text, bytes):
-                    result = parse_raw_line(text, lenient=self.lenient, line=lineno)
-                else:
-                    result = parse_line(text, lenient=self.lenient, line=lineno)
-            except _Bad as exc:
-                raise LogFormatError(self.path, lineno, str(exc)) from None
-            if isinstance(result, tuple):
-                kind, detail = result
-                if kind == _COMMENT:
-                    self.comments += 1
-                elif kind == _OTHER:
-                    self.other_interfaces[detail] += 1
-                else:
-                    self.unknown_records[detail] += 1
+                    self.path, self.lines + 1, f"compressed data is cut off or corrupt ({damage})"
+                ) from None
+            if len(carry) > fmt.MAX_LINE_BYTES:
+                self.lines += 1
+                self._bad_end(carry)
+            if not fresh:  # the end of the stream
+                break
+        if carry:
+            self.lines += 1
+            self._bad_end(carry)
+
+    def _block(self, buf: bytes) -> Iterator[Record]:
+        """The records of ``buf`` (whole lines) in order. The values of every data line
+        that has the writers' shape are decoded by one ``decode_tokens`` call for the
+        block; any other line (or a block where that fails) goes line by line."""
+        if not buf:
+            return
+        a = np.frombuffer(buf, dtype=np.uint8)
+        ends = np.flatnonzero(a == 10).tolist()
+        spaces = np.flatnonzero(a == 32)
+        starts = [0, *[e + 1 for e in ends[:-1]]]
+        first_np = np.searchsorted(spaces, starts)
+        counts = (np.searchsorted(spaces, ends) - first_np).tolist()
+        # where each line's header ends (the space after its 8th token), for the lines
+        # that have enough spaces
+        if spaces.size:
+            head_end = spaces.take(np.minimum(first_np + 7, spaces.size - 1)).tolist()
+        else:
+            head_end = [0] * len(starts)
+        first = first_np.tolist()
+        fast: dict[int, tuple[tuple[float, int, int, int], int, int, int]] = {}
+        runs: list[int] = []
+        for i, start in enumerate(starts):
+            k = first[i]
+            if counts[i] < 9 or not 48 <= buf[start] <= 57:
                 continue
-            yield result
+            stop = ends[i]
+            if stop - start > fmt.MAX_LINE_BYTES:
+                continue
+            head = _fast_header(buf[start : head_end[i]].split(b" "))
+            if head is None:
+                continue
+            common, subtype, n = head
+            # the line's spaces: 8 in the header, one after each value, then the tail's
+            room = counts[i] - 8 - n
+            if n == 0 or room < 0 or (room == 0 and subtype in (2, 4)):
+                continue
+            last = int(spaces[k + 7 + n])
+            if not plain_tokens(buf[head_end[i] + 1 : last + 1], n):
+                continue
+            fast[i] = (common, subtype, n, last)
+            runs.append(k + 8)
+        values = None
+        if fast:
+            token_ends = np.concatenate(
+                [spaces[k : k + f[2]] for k, f in zip(runs, fast.values(), strict=True)]
+            )
+            before = np.concatenate(
+                [spaces[k - 1 : k - 1 + f[2]] for k, f in zip(runs, fast.values(), strict=True)]
+            )
+            before += 1
+            values = decode_tokens(a, token_ends, token_ends - before)
+        offset = 0
+        for i, start in enumerate(starts):
+            self.lines += 1
+            entry = fast.get(i) if values is not None else None
+            if entry is not None:
+                common, subtype, n, last = entry
+                mine = values[offset : offset + n].copy()
+                offset += n
+                record = _fast_record(
+                    common, subtype, mine, buf[last + 1 : ends[i] + 1], self.lenient, self.lines
+                )
+                if record is not None:
+                    yield record
+                    continue
+            line = buf[start : ends[i] + 1]
+            if len(line) > fmt.MAX_LINE_BYTES + 1:
+                self._bad_end(line)
+            yield from self._line(line)
 
     def close(self) -> None:
         if self._owned:

@@ -55,13 +55,32 @@ def decode_fixed3(buf: bytes, start: int, count: int) -> tuple[np.ndarray, int] 
     ends = ends[:count]
     ends += start
     stop = int(ends[-1]) + 1
-    region = buf[start:stop]
-    if region.translate(None, _TOKEN_BYTES) or region.count(b".") != count:
+    if not plain_tokens(buf[start:stop], count):
         return None
     lens = np.empty_like(ends)
     lens[0] = ends[0] - start
     np.subtract(ends[1:], ends[:-1], out=lens[1:])
     lens[1:] -= 1
+    values = decode_tokens(a, ends, lens)
+    return None if values is None else (values, stop)
+
+
+def plain_tokens(region: bytes, count: int) -> bool:
+    """Whether ``region`` holds only digits, spaces and exactly ``count`` dots (two C
+    passes: the cheap half of the shape check, done per line)."""
+    return not region.translate(None, _TOKEN_BYTES) and region.count(b".") == count
+
+
+def decode_tokens(a: np.ndarray, ends: np.ndarray, lens: np.ndarray) -> np.ndarray | None:
+    """Tokens of the byte array ``a`` that close at the spaces ``ends`` and are ``lens``
+    bytes long, as float64; None unless every one is ``digits.ddd``.
+
+    The caller has checked (``plain_tokens``) that the tokens hold only digits and one
+    dot each; here each dot's place and each token's length are checked. The byte before
+    each token must not be a digit (it is a space in a log line).
+    """
+    if ends.size == 0:
+        return None
     shortest = int(lens.min())
     width = int(lens.max())
     if shortest < 5 or width > _MAX_WIDTH:
@@ -77,4 +96,4 @@ def decode_fixed3(buf: bytes, start: int, count: int) -> tuple[np.ndarray, int] 
         digits *= lens >= places
     values = _WEIGHTS[width] @ digits
     values /= 1000.0
-    return values, stop
+    return values

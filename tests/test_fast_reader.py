@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import io
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -17,7 +18,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from ranger_driver import logformat as fmt
-from ranger_driver.logreader import LogFormatError, iter_records, parse_line, parse_raw_line
+from ranger_driver import logreader
+from ranger_driver.logreader import (
+    LogFormatError,
+    LogReader,
+    iter_records,
+    parse_line,
+    parse_raw_line,
+)
 from ranger_driver.logwriter import LogWriter
 from ranger_driver.model import Geometry, RangerConfig, Scan
 from ranger_driver.valuedecode import decode_fixed3
@@ -160,4 +168,63 @@ def test_errors_from_files_name_file_and_line(tmp_path: Path) -> None:
     with pytest.raises(
         LogFormatError, match=r"bad\.log\.gz:9: 1:1 range: expected range 1 as a number"
     ):
+        list(iter_records(path))
+
+
+def _all(source, lenient: bool):  # type: ignore[no-untyped-def]
+    reader = LogReader(source, lenient=lenient)
+    out = []
+    try:
+        for rec in reader:
+            out.append(rec)
+    except LogFormatError as exc:
+        out.append(str(exc).split(":", 1)[1])
+    return out, reader.lines, reader.comments, dict(reader.other_interfaces)
+
+
+@settings(max_examples=120, deadline=None)
+@given(
+    st.lists(
+        st.tuples(values_mm, st.sampled_from(["plain", "stamped", "both"])), min_size=1, max_size=6
+    ),
+    st.lists(st.tuples(st.integers(0, 10**6), st.sampled_from(b" .-0123456789\t\nx#")), max_size=3),
+    st.booleans(),
+    st.sampled_from([64, 1 << 20]),
+)
+def test_files_read_like_text_streams(
+    tmp_path_factory: pytest.TempPathFactory,
+    scans: list[tuple[np.ndarray, str]],
+    edits: list[tuple[int, int]],
+    lenient: bool,
+    block: int,
+) -> None:
+    """Block decoding (files) against the general parser (text streams), blocks of any size."""
+    data = bytearray(fmt.HEADER + b"# a comment\n")
+    for mm, records in scans:
+        data += b"".join(_lines(mm / 1000.0, (mm % 9).astype(float), records, None))
+        data += b"1.000 0 0 other 00 001 001 x\n"
+    for pos, byte in edits:
+        data[pos % len(data)] = byte
+    path = tmp_path_factory.mktemp("b") / "b.log"
+    path.write_bytes(bytes(data))
+    with mock.patch.object(logreader, "_BLOCK_BYTES", block):
+        got = _all(path, lenient)
+    want = _all(io.StringIO(data.decode("latin-1"), newline="\n"), lenient)
+    assert got[1:] == want[1:]
+    assert len(got[0]) == len(want[0])
+    for a, b in zip(got[0], want[0], strict=True):
+        assert (a == b) if isinstance(a, str) else _same(a, b)
+
+
+def test_lines_longer_than_a_block_and_cut_off_ends(tmp_path: Path) -> None:
+    mm = np.arange(30000) % 60000
+    path = tmp_path / "long.log"
+    with LogWriter(str(path)) as w:
+        for i in range(3):
+            w.write_scan(Scan(float(i), mm / 1000.0))
+    with mock.patch.object(logreader, "_BLOCK_BYTES", 4096):
+        recs = list(iter_records(path))
+    assert len(recs) == 3 and all(np.array_equal(r.ranges, mm / 1000.0) for r in recs)
+    path.write_bytes(path.read_bytes()[:-5])
+    with pytest.raises(LogFormatError, match=r"long\.log:11: last line is cut off"):
         list(iter_records(path))
