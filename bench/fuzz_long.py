@@ -14,8 +14,8 @@ real ones, ``blind_*`` checksum blind spots, ``moved_or_echo_changed`` ...).
 
 Each parser gets ``--cases`` cases, cycling through the modes clean, single
 (one mutation of any kind), substitute (one changed byte), multi (2-6
-mutations) and garbage. The oracles are those of ``bench/fuzzlib.py``; the
-same code runs, bounded, in ``tests/fuzz/``. Case ``i`` of a run with
+mutations) and garbage. The oracles are those of ``ranger_driver.fuzzing``; the
+same code runs, bounded, in ``tests/test_fuzz.py``. Case ``i`` of a run with
 ``--seed S`` uses seed ``S * 2**32 + i``, printed with every finding so it can
 be replayed. Exit status 1 when anything was found.
 """
@@ -28,12 +28,8 @@ import re
 import sys
 import time
 from collections import Counter
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import fuzz_targets  # noqa: E402
-import fuzzlib  # noqa: E402
+from ranger_driver import fuzzing
 
 
 def _select(names: list[str], patterns: list[str] | None) -> list[str]:
@@ -45,12 +41,12 @@ def _select(names: list[str], patterns: list[str] | None) -> list[str]:
     return chosen
 
 
-def _replay(target: fuzzlib.Target, spec: str) -> int:
+def _replay(target: fuzzing.Target, spec: str) -> int:
     seed_text, _, mode = spec.partition(":")
     seed = int(seed_text, 0)
     mode = mode or "single"
     if target.name != "clock":
-        case = fuzzlib.make_case(target, seed, mode)
+        case = fuzzing.make_case(target, seed, mode)
         print(f"{target.name} seed {seed} mode {mode}: ops {case.ops}")
         print(f"clean stream ({case.clean_len} bytes): {case.clean[:400]!r}")
         print(f"fed stream ({len(case.stream)} bytes): {case.stream[:400]!r}")
@@ -66,13 +62,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", type=int, default=20000, help="cases per parser (default 20000)")
     ap.add_argument("--parser", action="append", help="parser name or glob; repeatable")
     ap.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    ap.add_argument("--modes", default=",".join(fuzzlib.MODES), help="comma-separated modes")
+    ap.add_argument("--modes", default=",".join(fuzzing.MODES), help="comma-separated modes")
     ap.add_argument("--show", type=int, default=3, help="findings printed per parser")
     ap.add_argument("--replay", metavar="SEED:MODE", help="run one case of one parser verbosely")
     ap.add_argument("--list", action="store_true", help="list the parsers and exit")
     args = ap.parse_args(argv)
 
-    targets = fuzz_targets.targets()
+    targets = fuzzing.targets()
     names = _select(list(targets), args.parser)
     if args.list:
         print("\n".join(targets))
@@ -83,8 +79,8 @@ def main(argv: list[str] | None = None) -> int:
         return _replay(targets[names[0]], args.replay)
     modes = [m for m in args.modes.split(",") if m]
     for m in modes:
-        if m not in fuzzlib.MODES:
-            raise SystemExit(f"unknown mode {m!r}; choose from {', '.join(fuzzlib.MODES)}")
+        if m not in fuzzing.MODES:
+            raise SystemExit(f"unknown mode {m!r}; choose from {', '.join(fuzzing.MODES)}")
 
     rows = []
     any_finding = False

@@ -1,8 +1,26 @@
-"""Shared pytest options: ``--run-slow`` runs the tests marked ``@pytest.mark.slow``."""
+"""Shared fixtures and options; the helpers tests import are in the ``helpers`` package.
+
+``fakes``: a ``helpers.FakeProcesses`` in the test's ``tmp_path``; every fake it
+started is stopped after the test. ``--run-slow`` runs the tests marked
+``@pytest.mark.slow``.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from pathlib import Path
+
 import pytest
+from helpers import FakeProcesses
+
+
+@pytest.fixture
+def fakes(tmp_path: Path) -> Iterator[FakeProcesses]:
+    procs = FakeProcesses(tmp_path)
+    try:
+        yield procs
+    finally:
+        procs.close()
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:

@@ -20,7 +20,7 @@ import tty
 from pathlib import Path
 
 import pytest
-from _faults_util import Fake, count_scans, run_cli, start_log, wait_for
+from helpers import count_scans, run_cli, start_cli, stop_process, wait_for
 
 NO_PORT = "/nonexistent/ttyACM9"
 
@@ -146,10 +146,12 @@ def test_permission_denied_on_the_port(tmp_path, pty_nothing_behind):
     assert f"{pty_nothing_behind}: permission denied" in proc.stderr, proc.stderr
 
 
-def test_a_port_already_in_use_by_a_running_log(tmp_path):
-    fake = Fake(tmp_path, "--model", "UTM-30LX", truth=False)
+def test_a_port_already_in_use_by_a_running_log(fakes, tmp_path):
+    fake = fakes.start("hokuyo", "--model", "UTM-30LX")
     first_log = tmp_path / "first.log"
-    first, err = start_log(tmp_path, fake.path, "--duration", "60", "-o", str(first_log))
+    first, err = start_cli(
+        "log", fake.path, "--duration", "60", "-o", str(first_log), workdir=tmp_path
+    )
     try:
         wait_for(lambda: count_scans(first_log) >= 3 or first.poll() is not None, 30, "scans")
         assert first.poll() is None, err.read_text()
@@ -162,10 +164,7 @@ def test_a_port_already_in_use_by_a_running_log(tmp_path):
         first.send_signal(signal.SIGINT)
         assert first.wait(timeout=15) == 0, err.read_text()
     finally:
-        if first.poll() is None:
-            first.kill()
-            first.wait()
-        fake.kill()
+        stop_process(first)
 
 
 def _assert_no_reply_diagnosis(proc, took: float, port: str) -> None:
@@ -182,22 +181,16 @@ def test_nothing_behind_the_port_is_diagnosed_not_a_hang(tmp_path, pty_nothing_b
     _assert_no_reply_diagnosis(proc, took, pty_nothing_behind)
 
 
-def test_a_device_at_another_bit_rate_is_diagnosed(tmp_path):
-    fake = Fake(tmp_path, "--model", "UTM-30LX", "--wrong-baud", truth=False)
-    try:
-        proc, took = _log(tmp_path, fake.path)
-        _assert_no_reply_diagnosis(proc, took, fake.path)
-    finally:
-        fake.kill()
+def test_a_device_at_another_bit_rate_is_diagnosed(fakes, tmp_path):
+    fake = fakes.start("hokuyo", "--model", "UTM-30LX", "--wrong-baud")
+    proc, took = _log(tmp_path, fake.path)
+    _assert_no_reply_diagnosis(proc, took, fake.path)
 
 
-def test_an_output_directory_that_does_not_exist(tmp_path):
-    fake = Fake(tmp_path, "--model", "UTM-30LX", truth=False)
-    try:
-        out = tmp_path / "missing" / "x.log"
-        proc = run_cli("log", fake.path, "--scans", "3", "-o", str(out))
-        assert proc.returncode == 2, proc.stderr
-        assert f"{out}: cannot write the log" in proc.stderr, proc.stderr
-        assert "No such file or directory" in proc.stderr
-    finally:
-        fake.kill()
+def test_an_output_directory_that_does_not_exist(fakes, tmp_path):
+    fake = fakes.start("hokuyo", "--model", "UTM-30LX")
+    out = tmp_path / "missing" / "x.log"
+    proc = run_cli("log", fake.path, "--scans", "3", "-o", str(out))
+    assert proc.returncode == 2, proc.stderr
+    assert f"{out}: cannot write the log" in proc.stderr, proc.stderr
+    assert "No such file or directory" in proc.stderr

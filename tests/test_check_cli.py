@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run_cli
 
 from ranger_driver.logwriter import LogWriter
 from ranger_driver.model import Geometry, Pose, RangerConfig, Scan, Size
@@ -17,12 +17,7 @@ CONFIG = RangerConfig(-2.3562, 2.3562, 0.0044, 0.02, 30.0, 0.001, 10.0)
 
 
 def _check(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "ranger_driver", "check", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    return run_cli("check", *args)
 
 
 def _write_log(path: Path, scans: int = 11, records: str = "plain") -> None:

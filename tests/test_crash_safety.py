@@ -25,12 +25,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _faults_util import (
-    Fake,
+from helpers import (
+    FakeProcess,
     count_scans,
     logged,
     match_scene,
-    start_log,
+    start_cli,
+    stop_process,
     wait_for,
 )
 
@@ -43,10 +44,8 @@ SEED = 20261213
 
 
 @pytest.fixture
-def fake(tmp_path):
-    fake = Fake(tmp_path, "--model", MODEL)
-    yield fake
-    fake.kill()
+def fake(fakes):
+    return fakes.start("hokuyo", "--model", MODEL, truth=True)
 
 
 def _check(path: Path, capsys, *extra: str) -> tuple[int, str, str]:
@@ -95,9 +94,9 @@ def test_kill_9_at_random_moments_leaves_checkable_logs_and_captures(fake, tmp_p
     outcomes: list[str] = []
     for run in range(KILL_RUNS):
         log, cap = tmp_path / f"k{run}.log", tmp_path / f"k{run}.cap"
-        proc, err = start_log(
-            tmp_path, fake.path, "--intensities", "--records", "both",
-            "-o", str(log), "--capture", str(cap), name=f"k{run}",
+        proc, err = start_cli(
+            "log", fake.path, "--intensities", "--records", "both",
+            "-o", str(log), "--capture", str(cap), workdir=tmp_path, name=f"k{run}",
         )  # fmt: skip
         try:
             wait_for(lambda p=proc, f=log: f.exists() or p.poll() is not None, 30, "the log")
@@ -108,9 +107,7 @@ def test_kill_9_at_random_moments_leaves_checkable_logs_and_captures(fake, tmp_p
             proc.send_signal(signal.SIGKILL)
             assert proc.wait(timeout=10) == -signal.SIGKILL
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+            stop_process(proc)
         outcome = _assert_checks_up_to_last_whole_line(log, capsys)
         good = log if outcome == "valid" else log.with_name(log.stem + ".repaired.log")
         ranges, intensities, _ = logged(good)
@@ -182,11 +179,14 @@ def test_disk_full_stops_the_device_exits_1_and_keeps_the_log_whole(
     fake, small_disk, tmp_path, capsys
 ):
     log, cap = small_disk / "full.log", tmp_path / "full.cap"  # the capture is elsewhere
-    proc, err = start_log(
-        tmp_path, fake.path, "--intensities", "--duration", "60", "-o", str(log),
-        "--capture", str(cap),
+    proc, err = start_cli(
+        "log", fake.path, "--intensities", "--duration", "60", "-o", str(log),
+        "--capture", str(cap), workdir=tmp_path,
     )  # fmt: skip
-    assert proc.wait(timeout=60) == 1, err.read_text()
+    try:
+        assert proc.wait(timeout=60) == 1, err.read_text()
+    finally:
+        stop_process(proc)
     _assert_stream_stopped(fake, time.monotonic())
     text = err.read_text()
     assert re.search(r"cannot write the log: .*full\.log: write failed: No space left", text)
@@ -202,25 +202,24 @@ def test_output_directory_removed_mid_run_is_an_error_not_silent_loss(fake, tmp_
     outdir = tmp_path / "out"
     outdir.mkdir()
     log, cap = outdir / "gone.log", tmp_path / "gone.cap"
-    proc, err = start_log(
-        tmp_path, fake.path, "--duration", "60", "-o", str(log), "--capture", str(cap)
-    )
+    proc, err = start_cli(
+        "log", fake.path, "--duration", "60", "-o", str(log), "--capture", str(cap),
+        workdir=tmp_path,
+    )  # fmt: skip
     try:
         wait_for(lambda: count_scans(log) >= 5 or proc.poll() is not None, 30, "scans")
         assert proc.poll() is None, err.read_text()
         shutil.rmtree(outdir)
         assert proc.wait(timeout=20) == 1, err.read_text()
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
     text = err.read_text()
     assert "gone.log: the log file vanished" in text and "device stopped" in text, text
     _assert_device_stopped(cap)
     assert not os.path.exists(outdir)
 
 
-def _assert_stream_stopped(fake: Fake, exited_at: float) -> None:
+def _assert_stream_stopped(fake: FakeProcess, exited_at: float) -> None:
     """The fake sent no scan after the log exited (QT reached it): a bounded look."""
     _pause(0.5)  # 20 scan periods: a stream still running would have sent ~20 scans
     late = [r for r in fake.rows() if r["t_sent_mono"] > exited_at + 0.1]
@@ -229,11 +228,14 @@ def _assert_stream_stopped(fake: Fake, exited_at: float) -> None:
 
 def test_full_disk_under_the_capture_stops_the_device_and_exits_1(fake, small_disk, tmp_path):
     log, cap = tmp_path / "cap-full.log", small_disk / "full.cap"
-    proc, err = start_log(
-        tmp_path, fake.path, "--intensities", "--duration", "60", "-o", str(log),
-        "--capture", str(cap),
+    proc, err = start_cli(
+        "log", fake.path, "--intensities", "--duration", "60", "-o", str(log),
+        "--capture", str(cap), workdir=tmp_path,
     )  # fmt: skip
-    assert proc.wait(timeout=60) == 1, err.read_text()
+    try:
+        assert proc.wait(timeout=60) == 1, err.read_text()
+    finally:
+        stop_process(proc)
     exited_at = time.monotonic()
     text = err.read_text()
     assert f"{cap}: cannot write the capture: No space left on device; device stopped" in text

@@ -9,13 +9,21 @@ from __future__ import annotations
 
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from _faults_util import logged, match_scene
-from e2e_util import CLI, FakeProcess, FakeProcesses, check_valid, run_cli, run_ok
+from helpers import (
+    CLI,
+    FakeProcess,
+    FakeProcesses,
+    check_valid,
+    logged,
+    match_scene,
+    run_cli,
+    run_ok,
+    wait_for,
+)
 
 from ranger_driver.capture import CaptureReader
 from ranger_driver.fakes.hokuyo import read_truth
@@ -25,15 +33,12 @@ from ranger_driver.logreader import (
 
 
 @pytest.fixture
-def fake_hokuyo(tmp_path):
-    fakes = FakeProcesses(tmp_path)
-
+def fake_hokuyo(fakes: FakeProcesses):
     def start(model: str, *extra: str) -> tuple[FakeProcess, Path]:
-        truth = tmp_path / f"truth-{len(fakes.started)}.txt"
-        return fakes.start("hokuyo", "--model", model, "--truth", str(truth), *extra), truth
+        fake = fakes.start("hokuyo", "--model", model, *extra, truth=True)
+        return fake, fake.truth
 
-    yield start
-    fakes.close()
+    return start
 
 
 def run_log(*args: str):
@@ -56,7 +61,7 @@ def test_urg04lx_booting_in_scip11_logs_the_scene(fake_hokuyo, tmp_path):
     assert len(ranges) == 15 and not intensities
     assert all(r.size == 682 for r in ranges)  # AMIN..AMAX = 44..725
     assert_scene_matches("URG-04LX", truth, ranges)
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
 
 
 def test_utm30lx_with_intensities_logs_ranges_and_intensities(fake_hokuyo, tmp_path):
@@ -80,14 +85,12 @@ def test_sigint_leaves_a_valid_log_and_a_stopped_device(fake_hokuyo, tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:  # wait until scans are being logged
-        if out.exists() and out.read_bytes().count(b" 001 001 ") >= 5:
-            break
+
+    def logging() -> bool:
         assert proc.poll() is None, proc.stderr.read()
-        time.sleep(0.02)
-    else:
-        pytest.fail("no scans were logged")
+        return out.exists() and out.read_bytes().count(b" 001 001 ") >= 5
+
+    wait_for(logging, 30, "scans to be logged")
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=15) == 0, proc.stderr.read()
     check_valid(out)
@@ -168,7 +171,9 @@ def test_crop_cluster_and_invert_reach_the_log(fake_hokuyo, tmp_path):
     fake.stop()
 
 
-def test_a_recorded_session_served_by_fake_from_logs_the_recorded_scans(fake_hokuyo, tmp_path):
+def test_a_recorded_session_served_by_fake_from_logs_the_recorded_scans(
+    fake_hokuyo, fakes, tmp_path
+):
     fake, _ = fake_hokuyo("UTM-30LX")
     live, cap = tmp_path / "live.log", tmp_path / "live.cap"
     assert (
@@ -177,16 +182,12 @@ def test_a_recorded_session_served_by_fake_from_logs_the_recorded_scans(fake_hok
         ).returncode
         == 0
     )
-    fake.assert_stops_cleanly()
-    fakes = FakeProcesses(tmp_path)
-    try:
-        served = fakes.start("hokuyo", "--from", str(cap))
-        out = tmp_path / "served.log"
-        proc = run_log(served.path, "--scans", "20", "--intensities", "-o", str(out))
-        assert proc.returncode == 0, proc.stderr
-        served.assert_stops_cleanly()
-    finally:
-        fakes.close()
+    fake.stop_cleanly()
+    served = fakes.start("hokuyo", "--from", str(cap))
+    out = tmp_path / "served.log"
+    proc = run_log(served.path, "--scans", "20", "--intensities", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    served.stop_cleanly()
     check_valid(out)
     recorded, recorded_i, _ = logged(live)
     got, got_i, _ = logged(out)
@@ -206,4 +207,4 @@ def test_an_rs232_unit_at_another_rate_is_found_by_hunting(fake_hokuyo, tmp_path
     check_valid(out)
     ranges, _, _ = logged(out)
     assert_scene_matches("UTM-30LX", truth, ranges)
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()

@@ -13,12 +13,11 @@ the invalid-value policies are checked on one preset with markers.
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e_util import (
+from helpers import (
     FakeProcesses,
     as_logged,
     check_valid,
@@ -43,13 +42,6 @@ from ranger_driver.logreader import Record
 FAST_HZ = 250.0  # streaming sensors slower than this are sped up on the fake (--frequency)
 LOCATE_LIMIT = 50_000  # frames the fake may have sent before the logger joined
 SEED = 0
-
-
-@pytest.fixture
-def fakes(tmp_path: Path) -> Iterator[FakeProcesses]:
-    procs = FakeProcesses(tmp_path)
-    yield procs
-    procs.close()
 
 
 def scans_for_all_specials(spec: FrameSpec) -> int:
@@ -151,7 +143,7 @@ def test_preset_logs_the_fakes_profile(preset: str, fakes: FakeProcesses, tmp_pa
         "--records",
         "both",
     )
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     indices = assert_log_matches_profile(spec, out, scans)
 
     # Every marker the sensor has is in the window, and went out as raw 0 (policy "raw").
@@ -200,7 +192,7 @@ def test_invalid_policy(policy: str, fakes: FakeProcesses, tmp_path: Path) -> No
         "--scans",
         str(SWEEP_SCANS),
     )
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     check_valid(out)
     records = read_records(out)
     logged = logged_ranges(records)
@@ -295,7 +287,7 @@ def test_custom_sensor_from_toml_only(
     assert fake.path == str(link)
     out = tmp_path / f"{name}.log"
     log_from(fake.path, out, "--config", path, "--scans", str(scans), "--records", "both")
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     assert not link.exists(), "the fake must remove its --link on exit"
     indices = assert_log_matches_profile(spec, out, scans)
     markers = markers_in(spec, indices)
@@ -314,7 +306,7 @@ def test_header_bytes_inside_frames_do_not_lose_frames(
     fake = fakes.start("rangefinder", "--preset", "tfmini", "--header-in-payload")
     out = tmp_path / "resync.log"
     log_from(fake.path, out, "--preset", "tfmini", "--scans", str(scans), "--records", "both")
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     assert_log_matches_profile(spec, out, scans)
 
 

@@ -17,12 +17,11 @@ every start-up rate with one variant.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e_util import (
+from helpers import (
     FakeProcesses,
     as_logged,
     check_valid,
@@ -51,13 +50,6 @@ UNITS_PER_METRE = {"mm": 1000.0, "cm": 100.0}
 LOCATE_LIMIT = 5000  # scans the fake may have streamed before the first one in the log
 MAX_SKIP = 200  # scans a starved host may make the fake skip between two logged ones
 SCANS = 5
-
-
-@pytest.fixture
-def fakes(tmp_path: Path) -> Iterator[FakeProcesses]:
-    procs = FakeProcesses(tmp_path)
-    yield procs
-    procs.close()
 
 
 def variant_arg(variant: tuple[int, int]) -> str:
@@ -189,7 +181,7 @@ def log_at_500k_and_check(fake, out: Path, variant) -> None:
         fake.path, out, "--adapter", "sick", "--variant", variant_arg(variant),
         "--baud", "500000", "--scans", str(SCANS),
     )  # fmt: skip
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     assert_log_is_scene(out, variant, SCANS, session_baud=500000)
 
 
@@ -238,7 +230,7 @@ def test_error_codes_follow_the_invalid_policy(
         "--scans",
         str(SCANS),
     )
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     records = assert_log_is_scene(out, variant, SCANS, policy=policy, session_baud=500000)
     logged = np.concatenate([r.ranges for r in ranges_records(records)])
     if policy in ("zero", "last-valid"):
@@ -269,7 +261,7 @@ def test_capture_replays_to_the_live_records(fakes: FakeProcesses, tmp_path: Pat
         "--scans",
         str(SCANS),
     )
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     live_records = assert_log_is_scene(live, variant, SCANS, session_baud=500000, intensities=True)
     assert len(stamped_ranges(live_records)) == SCANS
 
@@ -290,7 +282,7 @@ def test_centimetre_units_from_the_config_file(fakes: FakeProcesses, tmp_path: P
     fake = fakes.start("sick", "--variant", variant_arg(variant), "--baud", "500000")
     out = tmp_path / "cm.log"
     log_from(fake.path, out, "--config", config, "--baud", "500000", "--scans", str(SCANS))
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     assert_log_is_scene(out, variant, SCANS, session_baud=500000, units="cm")
 
 
@@ -310,7 +302,7 @@ def test_opens_an_lms_left_streaming_by_a_killed_logger(
     variant = (180, 50)
     fake = fakes.start("sick", "--variant", variant_arg(variant), "--baud", "500000")
     first = tmp_path / "killed.log"
-    proc = start_cli(
+    proc, _ = start_cli(
         "log", fake.path, "-o", first, "--adapter", "sick", "--variant", variant_arg(variant),
         "--baud", "500000", "--scans", "100000", "--quiet", workdir=tmp_path,
     )  # fmt: skip

@@ -103,7 +103,7 @@ def test_two_minutes_calibrated(motor_ppm, clock_start, p99, mean):
 
 
 def test_calibrated_live_run_replays_to_the_same_stamps(tmp_path):
-    from e2e_util import FakeProcesses, run_ok
+    from helpers import FakeProcesses, run_ok
 
     from ranger_driver.assembler import ScanAssembler
     from ranger_driver.capture import CaptureReader

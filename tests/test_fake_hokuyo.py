@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _fake_hokuyo_helpers import decode, drive, info, messages, scan_of
-from _fake_hokuyo_helpers import parse as parse_msg
+from helpers.scip_messages import decode, drive, info, messages, scan_of
+from helpers.scip_messages import parse as parse_msg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import serial
-from _fake_hokuyo_helpers import Msg, info, parse, scan_of, split_messages
+from helpers import real_data, run_cli, wait_for
+from helpers.scip_messages import Msg, info, parse, scan_of, split_messages
 
 from ranger_driver.fakes.hokuyo import HokuyoFake, read_truth, start_fake
 from ranger_driver.fakes.pty import PtyHost, TcpHost
@@ -36,13 +35,6 @@ def read_messages(port: serial.SerialBase, n: int, timeout: float = 3.0) -> list
             m.t = now
             out.append(m)
     return out
-
-
-def wait_for(cond, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
 
 
 def test_pty_vv_and_md_stream_cadence(tmp_path: Path) -> None:
@@ -205,105 +197,45 @@ def test_start_fake_rejects_unknown_keys() -> None:
         start_fake({"model": "UTM-99"})
 
 
-def test_cli_prints_the_path_and_exits_0_on_sigterm(tmp_path: Path) -> None:
+def test_cli_prints_the_path_and_exits_0_on_sigterm(fakes, tmp_path: Path) -> None:
     link = tmp_path / "hokuyo"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "ranger_driver",
-            "fake",
-            "hokuyo",
-            "--model",
-            "UTM-30LX",
-            "--link",
-            str(link),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        line = proc.stdout.readline().strip()
-        assert line == str(link), proc.stderr.read() if proc.poll() is not None else line
-        with serial.Serial(line, timeout=1) as port:
-            port.write(b"VV\n")
-            assert read_messages(port, 1)[0].checks_ok
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=5) == 0
-        assert not os.path.lexists(link)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    fake = fakes.start("hokuyo", "--model", "UTM-30LX", "--link", str(link))
+    assert fake.path == str(link), fake.stderr()
+    with serial.Serial(fake.path, timeout=1) as port:
+        port.write(b"VV\n")
+        assert read_messages(port, 1)[0].checks_ok
+    fake.stop_cleanly()
+    assert not os.path.lexists(link)
 
 
-def test_cli_tcp_prints_a_socket_url_and_exits_0_on_sigint() -> None:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ranger_driver", "fake", "hokuyo", "--model", "UST-10LX",
-         "--tcp", "0", "--corrupt", "1"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        url = proc.stdout.readline().strip()
-        assert url.startswith("socket://127.0.0.1:")
-        with serial.serial_for_url(url, timeout=1) as port:
-            port.write(b"GD0000108001\nBM\nGD0000108001\n")
-            gd_off, bm, gd = read_messages(port, 3)
-            assert (gd_off.status, bm.status, gd.status) == (b"10", b"00", b"00")
-            assert not gd.checks_ok  # --corrupt 1: every scan has one altered character
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=5) == 0
-        assert "corrupted 1," in proc.stderr.read()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+def test_cli_tcp_prints_a_socket_url_and_exits_0_on_sigint(fakes) -> None:
+    fake = fakes.start("hokuyo", "--model", "UST-10LX", "--tcp", "0", "--corrupt", "1")
+    assert fake.path.startswith("socket://127.0.0.1:")
+    with serial.serial_for_url(fake.path, timeout=1) as port:
+        port.write(b"GD0000108001\nBM\nGD0000108001\n")
+        gd_off, bm, gd = read_messages(port, 3)
+        assert (gd_off.status, bm.status, gd.status) == (b"10", b"00", b"00")
+        assert not gd.checks_ok  # --corrupt 1: every scan has one altered character
+    fake.proc.send_signal(signal.SIGINT)
+    assert fake.proc.wait(timeout=5) == 0
+    assert "corrupted 1," in fake.stderr()
 
 
 def test_cli_unknown_model_exits_2() -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "ranger_driver", "fake", "hokuyo", "--model", "UTM-99"],
-        capture_output=True,
-        text=True,
-        timeout=20,
-    )
+    proc = run_cli("fake", "hokuyo", "--model", "UTM-99", timeout=20)
     assert proc.returncode == 2 and "unknown Hokuyo model" in proc.stderr
 
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
-
-
-def test_cli_from_capture_replays_through_the_replay_fake() -> None:
-    capture = REAL / "hokuyoaist-example_urg_04lx.logr"
-    if not capture.exists():
-        pytest.skip(f"real captures not available at {REAL}")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ranger_driver", "fake", "hokuyo", "--from", str(capture)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        path = proc.stdout.readline().strip()
-        assert path, proc.stderr.read() if proc.poll() is not None else "no path printed"
-        with serial.Serial(path, timeout=1) as port:
-            port.write(b"PP\n")
-            (pp,) = read_messages(port, 1)
-            assert pp.checks_ok and info(pp)["AMAX"] == "725"
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=5) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+def test_cli_from_capture_replays_through_the_replay_fake(fakes) -> None:
+    capture = real_data("hokuyoaist-example_urg_04lx.logr")
+    fake = fakes.start("hokuyo", "--from", str(capture))
+    with serial.Serial(fake.path, timeout=1) as port:
+        port.write(b"PP\n")
+        (pp,) = read_messages(port, 1)
+        assert pp.checks_ok and info(pp)["AMAX"] == "725"
+    fake.stop_cleanly()
 
 
 def test_cli_from_is_refused_for_kinds_that_cannot_replay() -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "ranger_driver", "fake", "sick", "--from", "x.logr"],
-        capture_output=True,
-        text=True,
-        timeout=20,
-    )
+    proc = run_cli("fake", "sick", "--from", "x.logr", timeout=20)
     assert proc.returncode == 2 and "--from is not supported" in proc.stderr

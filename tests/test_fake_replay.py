@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import real_data
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -28,17 +29,8 @@ from ranger_driver.fakes.replay import (
 )
 from ranger_driver.replay_source import open_replay
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
-URG = REAL / "hokuyoaist-example_urg_04lx"
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS
-
-
-def real_logr() -> Path:
-    logr = Path(f"{URG}.logr")
-    if not logr.exists():
-        pytest.skip(f"real capture {logr} not present (../shared/data/real is absent)")
-    return logr
 
 
 def recorded_replies(logr: Path) -> list[bytes]:
@@ -85,7 +77,7 @@ def test_is_a_fake_device():
 
 
 def test_real_capture_commands_get_their_recorded_replies_in_any_order():
-    logr = real_logr()
+    logr = real_data("hokuyoaist-example_urg_04lx.logr")
     replies = recorded_replies(logr)
     by_echo: dict[bytes, list[bytes]] = {}
     for r in replies:
@@ -105,7 +97,7 @@ def test_real_capture_commands_get_their_recorded_replies_in_any_order():
 
 
 def test_byte_at_a_time_and_crlf_commands():
-    logr = real_logr()
+    logr = real_data("hokuyoaist-example_urg_04lx.logr")
     fake = ReplayFake(open_replay(logr))
     expected = next(r for r in recorded_replies(logr) if r.startswith(b"PP\n"))
     out = b""
@@ -116,7 +108,7 @@ def test_byte_at_a_time_and_crlf_commands():
 
 
 def test_tag_is_echoed_as_sent():
-    logr = real_logr()
+    logr = real_data("hokuyoaist-example_urg_04lx.logr")
     fake = ReplayFake(open_replay(logr))
     expected = next(r for r in recorded_replies(logr) if r.startswith(b"VV\n"))
     fake.receive(b"VV;tag01\n", 0.0)
@@ -280,7 +272,7 @@ def test_cli_arguments_and_make_device(tmp_path):
 def test_served_on_a_pty_with_pyserial():
     pty_host = pytest.importorskip("ranger_driver.fakes.pty")
     serial = pytest.importorskip("serial")
-    logr = real_logr()
+    logr = real_data("hokuyoaist-example_urg_04lx.logr")
     replies = recorded_replies(logr)
     gd = next(r for r in replies if r.startswith(b"GD0044072501\n"))
     ii = next(r for r in replies if r.startswith(b"II\n"))

@@ -17,15 +17,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _faults_util import (
-    Fake,
-    check_log,
+from helpers import (
+    FakeProcess,
+    FakeProcesses,
     count_scans,
     logged,
     match_scene,
     run_cli,
     run_summary,
-    start_log,
+    start_cli,
+    stop_process,
     wait_for,
 )
 
@@ -43,18 +44,8 @@ from ranger_driver.transport import SerialTransport
 MODEL = "UTM-30LX"  # 40 scans/s, intensities (ME)
 
 
-@pytest.fixture
-def fakes(tmp_path):
-    started: list[Fake] = []
-
-    def start(*args: str) -> Fake:
-        fake = Fake(tmp_path, "--model", MODEL, *args)
-        started.append(fake)
-        return fake
-
-    yield start
-    for fake in started:
-        fake.kill()
+def _hokuyo(fakes: FakeProcesses, *args: str) -> FakeProcess:
+    return fakes.start("hokuyo", "--model", MODEL, *args, truth=True)
 
 
 def _written(cap: Path) -> list[bytes]:
@@ -62,7 +53,7 @@ def _written(cap: Path) -> list[bytes]:
 
 
 def _assert_intact(log: Path) -> None:
-    proc = check_log(log)
+    proc = run_cli("check", str(log))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert log.read_bytes().endswith(b"\n")  # no partial line
 
@@ -74,9 +65,9 @@ def _unplug_cycles(tmp_path: Path, cycles: int, outage: float) -> None:
     host.start()
     out, cap = tmp_path / "out.log", tmp_path / "out.cap"
     try:
-        proc, err = start_log(
-            tmp_path, str(link), "--duration", "300", "--intensities",
-            "-o", str(out), "--capture", str(cap),
+        proc, err = start_cli(
+            "log", str(link), "--duration", "300", "--intensities",
+            "-o", str(out), "--capture", str(cap), workdir=tmp_path,
         )  # fmt: skip
         try:
             for cycle in range(cycles + 1):
@@ -100,9 +91,7 @@ def _unplug_cycles(tmp_path: Path, cycles: int, outage: float) -> None:
             proc.send_signal(signal.SIGINT)
             assert proc.wait(timeout=15) == 0, err.read_text()
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+            stop_process(proc)
     finally:
         host.stop()
     assert host.outages == cycles
@@ -129,13 +118,17 @@ def test_twenty_unplugs_in_one_run_keep_logging_the_scene(tmp_path):
 
 
 def _knob_reconnects(fakes, tmp_path: Path, every: float, duration: float) -> None:
-    fake = fakes("--disconnect-every", str(every), "--reappear-after", "0.1")
+    fake = _hokuyo(fakes, "--disconnect-every", str(every), "--reappear-after", "0.1")
     out = tmp_path / "knob.log"
-    proc, err = start_log(
-        tmp_path, fake.path, "--duration", str(duration), "--intensities", "-o", str(out)
-    )
-    assert proc.wait(timeout=duration + 30) == 0, err.read_text()
-    counters = fake.stop()
+    proc, err = start_cli(
+        "log", fake.path, "--duration", str(duration), "--intensities", "-o", str(out),
+        workdir=tmp_path,
+    )  # fmt: skip
+    try:
+        assert proc.wait(timeout=duration + 30) == 0, err.read_text()
+    finally:
+        stop_process(proc)
+    counters = fake.stop_cleanly()
     _assert_intact(out)
     summary = run_summary(out)
     lost = err.read_text().count("; reconnecting")
@@ -179,7 +172,7 @@ def _bad_replies(cap: Path) -> tuple[int, int]:
 
 
 def test_five_percent_corrupted_replies_are_all_rejected_and_counted(fakes, tmp_path):
-    fake = fakes("--corrupt", "0.05", "--seed", "3")
+    fake = _hokuyo(fakes, "--corrupt", "0.05", "--seed", "3")
     out, cap = tmp_path / "noise.log", tmp_path / "noise.cap"
     # a 1 rad window keeps messages small (1.4 kB), so a busy host does not overflow the pty
     proc = run_cli(
@@ -187,7 +180,7 @@ def test_five_percent_corrupted_replies_are_all_rejected_and_counted(fakes, tmp_
         "--max-angle", "0.5", "-o", str(out), "--capture", str(cap),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    counters = fake.stop()
+    counters = fake.stop_cleanly()
     rows = fake.rows()
     _assert_intact(out)
     summary = run_summary(out)
@@ -214,14 +207,14 @@ def test_five_percent_corrupted_replies_are_all_rejected_and_counted(fakes, tmp_
 
 def test_a_stalled_stream_is_restarted_by_the_watchdog(fakes, tmp_path):
     # stalls at 1.6-2.2 and 3.2-3.8 s of fake time; the run (from ~0.5 s) ends before the next
-    fake = fakes("--stall-every", "1.6", "--stall-for", "0.6")
+    fake = _hokuyo(fakes, "--stall-every", "1.6", "--stall-for", "0.6")
     out, cap = tmp_path / "stall.log", tmp_path / "stall.cap"
     proc = run_cli(
         "log", fake.path, "--duration", "3.6", "--intensities", "-o", str(out),
         "--capture", str(cap),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    counters = fake.stop()
+    counters = fake.stop_cleanly()
     assert counters["stalled_messages"] > 0
     _assert_intact(out)
     summary = run_summary(out)
@@ -242,13 +235,13 @@ def test_a_stalled_stream_is_restarted_by_the_watchdog(fakes, tmp_path):
 def test_a_long_stall_escalates_to_a_device_reset(fakes, tmp_path):
     # Silent 6..10 s: the first restart's QT goes unanswered (3 sends, 1 s apart), so the
     # watchdog escalates to a restart with RS, which the device answers once it wakes.
-    fake = fakes("--stall-every", "6", "--stall-for", "4")
+    fake = _hokuyo(fakes, "--stall-every", "6", "--stall-for", "4")
     out, cap = tmp_path / "long.log", tmp_path / "long.cap"
     proc = run_cli(
         "log", fake.path, "--duration", "11", "-o", str(out), "--capture", str(cap), timeout=60
     )
     assert proc.returncode == 0, proc.stderr
-    fake.stop()
+    fake.stop_cleanly()
     summary = run_summary(out)
     assert summary["watchdog_restarts"] == 2, proc.stderr
     assert "with a device reset" in proc.stderr

@@ -7,6 +7,7 @@ import tracemalloc
 from pathlib import Path
 
 import pytest
+from helpers import real_data
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -21,17 +22,14 @@ from ranger_driver.flexiport import (
     looks_like_flexiport,
 )
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
-URG = REAL / "hokuyoaist-example_urg_04lx"
-GEARBOX = REAL / "gearbox-submitted-hokuyo_aist-example.oldfmt"
-LOOPBACK = REAL / "flexiport-example-loopback.oldfmt"
+URG = "hokuyoaist-example_urg_04lx"  # stems of real recordings (helpers.real_data)
+GEARBOX = "gearbox-submitted-hokuyo_aist-example.oldfmt"
+LOOPBACK = "flexiport-example-loopback.oldfmt"
 
 
-def real(stem: Path) -> Path:
-    logr = Path(f"{stem}.logr")
-    if not logr.exists():
-        pytest.skip(f"real capture {logr} not present (../shared/data/real is absent)")
-    return logr
+def real(stem: str) -> Path:
+    """The .logr of a real recording (the test skips without it)."""
+    return real_data(f"{stem}.logr")
 
 
 def encode(records, layout) -> bytes:
@@ -45,7 +43,7 @@ def commands(chunks) -> list[bytes]:
 
 def test_real_current_layout_read_completely():
     logr = real(URG)
-    logw = Path(f"{URG}.logw")
+    logw = real_data(f"{URG}.logw")
     assert detect_layout(logr) is CURRENT and detect_layout(logw) is CURRENT
     log = FlexiportLog(logr)
     chunks = list(log)
@@ -82,7 +80,7 @@ def test_real_replies_follow_their_commands():
 
 def test_real_old_layout_read():
     logr = real(GEARBOX)
-    assert detect_layout(logr) is OLD and detect_layout(Path(f"{GEARBOX}.logw")) is OLD
+    assert detect_layout(logr) is OLD and detect_layout(real_data(f"{GEARBOX}.logw")) is OLD
     log = FlexiportLog(logr)
     chunks = list(log)
     assert log.warnings == []
@@ -106,8 +104,8 @@ def test_real_loopback_read_without_error():
 def test_logw_or_stem_names_the_same_log():
     logr = real(URG)
     a = [(c.direction, c.time_ns, c.data) for c in FlexiportLog(logr)]
-    assert [(c.direction, c.time_ns, c.data) for c in FlexiportLog(f"{URG}.logw")] == a
-    assert [(c.direction, c.time_ns, c.data) for c in FlexiportLog(URG)] == a
+    assert [(c.direction, c.time_ns, c.data) for c in FlexiportLog(real_data(f"{URG}.logw"))] == a
+    assert [(c.direction, c.time_ns, c.data) for c in FlexiportLog(real(URG).with_suffix(""))] == a
 
 
 record_st = st.tuples(

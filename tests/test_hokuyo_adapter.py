@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from helpers import real_data
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -531,12 +532,8 @@ def test_settings_are_validated_and_registry_builds_the_adapter():
 
 def test_real_capture_in_passive_mode():
     import struct
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
-    path = path / "hokuyoaist-example_urg_04lx.logr"
-    if not path.exists():
-        pytest.skip(f"real capture {path} not available")
+    path = real_data("hokuyoaist-example_urg_04lx.logr")
     raw = path.read_bytes()
     adapter = create({}, passive=True)
     events, pos, started = [], 0, False

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run_cli
 
 from ranger_driver.logwriter import LogWriter
 from ranger_driver.model import Geometry, Pose, RangerConfig, Scan, Size
@@ -105,27 +106,16 @@ def test_cli_plot_and_errors(tmp_path: Path) -> None:
     log = tmp_path / "fake.log"
     _make_log(log, scans=5)
     out = tmp_path / "cli.png"
-    cmd = [sys.executable, "-m", "ranger_driver", "plot", str(log), "-o", str(out)]
-    res = subprocess.run([*cmd, "--mode", "waterfall"], capture_output=True, text=True, timeout=120)
+    cmd = ("plot", log, "-o", out)
+    res = run_cli(*cmd, "--mode", "waterfall", timeout=120)
     assert res.returncode == 0, res.stderr
     _assert_png(out, (800, 600))
-    res = subprocess.run([*cmd, "--scan", "99"], capture_output=True, text=True, timeout=120)
+    res = run_cli(*cmd, "--scan", "99", timeout=120)
     assert res.returncode == 2 and "cli.png: exists" in res.stderr  # never replaced unasked
-    res = subprocess.run(
-        [*cmd, "--scan", "99", "--force"], capture_output=True, text=True, timeout=120
-    )
+    res = run_cli(*cmd, "--scan", "99", "--force", timeout=120)
     assert res.returncode == 2 and "no scan 99" in res.stderr
     _assert_png(out, (800, 600))  # the failed plot left the old image as it was
-    missing = [
-        sys.executable,
-        "-m",
-        "ranger_driver",
-        "plot",
-        str(tmp_path / "no.log"),
-        "-o",
-        "x.png",
-    ]
-    res = subprocess.run(missing, capture_output=True, text=True, timeout=120)
+    res = run_cli("plot", tmp_path / "no.log", "-o", "x.png", timeout=120)
     assert res.returncode == 2 and "no.log" in res.stderr
 
 

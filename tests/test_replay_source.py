@@ -6,6 +6,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from helpers import real_data
 
 from ranger_driver.capture import CHUNK_OVERHEAD, CaptureFormatError, CaptureWriter
 from ranger_driver.flexiport import CURRENT, OLD
@@ -17,9 +18,8 @@ from ranger_driver.replay_source import (
     seconds_to_ns,
 )
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
-URG = REAL / "hokuyoaist-example_urg_04lx"
-RAW = REAL / "urg04lx-ug01-fw3.4.03-gd0044072501.raw"
+URG = "hokuyoaist-example_urg_04lx"  # real recordings (helpers.real_data)
+RAW = "urg04lx-ug01-fw3.4.03-gd0044072501.raw"
 
 CHUNKS = [
     ("w", 1_700_000_000_000_000_000, b"GD0000076801\n"),
@@ -28,12 +28,6 @@ CHUNKS = [
     ("w", 1_700_000_000_100_000_000, b"QT\n"),
     ("r", 1_700_000_000_120_000_000, b"QT\n00P\n\n"),
 ]
-
-
-def need(path: Path) -> Path:
-    if not path.exists():
-        pytest.skip(f"real capture {path} not present (../shared/data/real is absent)")
-    return path
 
 
 @pytest.fixture
@@ -79,7 +73,7 @@ def test_bad_capture_header_fails_at_open(tmp_path):
 
 
 def test_flexiport_source_with_start_time():
-    logr = need(Path(f"{URG}.logr"))
+    logr = real_data(f"{URG}.logr")
     base = list(open_replay(logr))
     src = open_replay(logr, start_time=1_700_000_000.25)
     assert src.format == "flexiport" and src.metadata == {}
@@ -88,7 +82,7 @@ def test_flexiport_source_with_start_time():
     assert (
         src.bytes_done
         == src.total_bytes
-        == logr.stat().st_size + Path(f"{URG}.logw").stat().st_size
+        == logr.stat().st_size + real_data(f"{URG}.logw").stat().st_size
     )
 
 
@@ -109,7 +103,7 @@ def test_raw_source(tmp_path):
 
 
 def test_real_raw_file():
-    path = need(RAW)
+    path = real_data(RAW)
     src = open_replay(path)
     assert src.format == "raw"
     assert b"".join(c.data for c in src) == path.read_bytes()
@@ -209,7 +203,7 @@ def test_transport_after_close(capture_file):
 
 
 def test_transport_over_real_flexiport_log():
-    logr = need(Path(f"{URG}.logr"))
+    logr = real_data(f"{URG}.logr")
     t = ReplayTransport(open_replay(logr))
     stream = b""
     times = []

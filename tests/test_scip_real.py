@@ -1,4 +1,4 @@
-"""The SCIP parser on bytes recorded from real Hokuyo scanners (../shared/data/real/).
+"""The SCIP parser on bytes recorded from real Hokuyo scanners (optional: ``helpers.real_data``).
 
 The URG-04LX capture must decode to exactly the values Hokuyo's own C
 library produced from it; the raw single-scan files must decode with every
@@ -11,6 +11,7 @@ import struct
 from pathlib import Path
 
 import pytest
+from helpers import real_data
 
 from ranger_driver.devices.scip import (
     BadReply,
@@ -24,17 +25,9 @@ from ranger_driver.devices.scip import (
     parse_vv,
 )
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 CAPTURE = "hokuyoaist-example_urg_04lx.logr"
 EXPECTED = "expected/hokuyoaist-example_urg_04lx.urg_library-decoded.txt"
 RAWS = ["urg04lx-ug01-fw3.4.03-gd0044072501.raw", "urg04lx-gd0044072501-cpp-literal.raw"]
-
-
-def need(name: str) -> Path:
-    path = REAL / name
-    if not path.exists():
-        pytest.skip(f"real capture {path} not available")
-    return path
 
 
 def read_flexiport(path: Path, old: bool = False) -> list[tuple[float, bytes]]:
@@ -62,10 +55,10 @@ def decode_records(records) -> list:
 
 
 def test_capture_decodes_to_urg_library_values():
-    records = read_flexiport(need(CAPTURE))
+    records = read_flexiport(real_data(CAPTURE))
     expected_lines = [
         line.split()
-        for line in need(EXPECTED).read_text().splitlines()
+        for line in real_data(EXPECTED).read_text().splitlines()
         if line.strip() and not line.startswith("#")
     ]
     events = decode_records(records)
@@ -81,7 +74,7 @@ def test_capture_decodes_to_urg_library_values():
 
 
 def test_capture_replies_and_soft_statuses():
-    events = decode_records(read_flexiport(need(CAPTURE)))
+    events = decode_records(read_flexiport(real_data(CAPTURE)))
     kinds = [(type(e).__name__, getattr(e, "command", "")) for e in events]
     assert kinds == [
         ("InfoReply", "VV"), ("InfoReply", "VV"), ("InfoReply", "PP"), ("InfoReply", "II"),
@@ -99,7 +92,7 @@ def test_capture_replies_and_soft_statuses():
 
 
 def test_capture_decodes_the_same_one_byte_at_a_time():
-    records = read_flexiport(need(CAPTURE))
+    records = read_flexiport(real_data(CAPTURE))
     data = b"".join(chunk for _, chunk in records)
     whole = ScipParser().feed(data)
     parser = ScipParser()
@@ -116,7 +109,7 @@ def test_capture_decodes_the_same_one_byte_at_a_time():
 
 @pytest.mark.parametrize("name", RAWS)
 def test_raw_scans_decode_with_all_checksums_good(name):
-    data = need(name).read_bytes()
+    data = real_data(name).read_bytes()
     events = ScipParser().feed(data)
     assert len(events) == 1 and isinstance(events[0], ScanReply), events
     scan = events[0]
@@ -131,7 +124,7 @@ def test_raw_scans_decode_with_all_checksums_good(name):
 
 
 def test_old_gearbox_capture_with_scip1_start():
-    path = need("gearbox-submitted-hokuyo_aist-example.oldfmt.logr")
+    path = real_data("gearbox-submitted-hokuyo_aist-example.oldfmt.logr")
     events = decode_records(read_flexiport(path, old=True))
     assert not [e for e in events if isinstance(e, BadReply)]
     assert isinstance(events[0], InfoReply) and events[0].scip1 and events[0].command == "V"

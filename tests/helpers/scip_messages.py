@@ -2,8 +2,8 @@
 
 The checking here is deliberately independent of the project's decoder: it
 splits at empty lines, verifies every checksum with ``devices.scip.checksum``
-and decodes values the slow, obvious way, so the fake is tested against the
-protocol rules themselves.
+and decodes values the slow, obvious way (``fuzzing.scip.decode_6bit``), so the
+fake is tested against the protocol rules themselves.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ranger_driver.devices.scip import checksum
+from ranger_driver.fuzzing.scip import decode_6bit
 
 
 @dataclass
@@ -53,12 +54,9 @@ def parse(raw: bytes, scip1: bool = False) -> Msg:
 
 
 def decode(chars: bytes, width: int) -> list[int]:
-    values = []
-    for i in range(0, len(chars), width):
-        v = 0
-        for c in chars[i : i + width]:
-            v = (v << 6) | (c - 0x30)
-        values.append(v)
+    """``width``-character SCIP values (AssertionError on characters outside the encoding)."""
+    values = decode_6bit(chars, width)
+    assert values is not None, f"not {width}-character SCIP values: {chars[:40]!r}"
     return values
 
 

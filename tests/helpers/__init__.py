@@ -1,0 +1,80 @@
+"""Helpers the tests import (``from helpers import ...``); fixtures are in ``conftest.py``.
+
+- CLI subprocesses (``cli``): ``CLI``, ``run_cli``, ``run_ok``, ``log_from``,
+  ``check_valid``, ``start_cli`` (background) and ``stop_process``.
+- Fake devices as subprocesses (``fake_processes``): ``FakeProcesses.start(kind,
+  *args, truth=False)`` -> ``FakeProcess`` (``path``, ``stop_cleanly()`` -> the
+  fake's counters, ``rows()`` of its truth file, ``kill()``); the ``fakes``
+  fixture is a ``FakeProcesses`` that stops them all after the test.
+- ``wait_for(condition, timeout, what)``: poll with a deadline.
+- Logs (``logs``): ``read_records`` and the per-type filters, ``logged``,
+  ``count_scans``, ``as_logged``, ``record_key``, ``run_summary``.
+- ``match_scene`` (``scene``): logged Hokuyo scans against the fake's truth rows.
+- ``real_data(name)`` (``real_data``): a real recording, or skip.
+- SCIP messages checked independently of the decoder: ``helpers.scip_messages``.
+"""
+
+from .cli import (
+    CLI,
+    RUN_TIMEOUT,
+    check_valid,
+    cli_env,
+    log_from,
+    run_cli,
+    run_ok,
+    start_cli,
+    stop_process,
+)
+from .fake_processes import START_TIMEOUT, STOP_TIMEOUT, FakeProcess, FakeProcesses
+from .logs import (
+    RANGES_LINE,
+    as_logged,
+    config_records,
+    count_scans,
+    geometry_records,
+    intensities_records,
+    logged,
+    ranges_records,
+    read_records,
+    record_key,
+    run_summary,
+    stamped_intensities,
+    stamped_ranges,
+)
+from .real_data import REAL_DATA_ENV, real_data, real_data_dir
+from .scene import match_scene
+from .waiting import wait_for
+
+__all__ = [
+    "CLI",
+    "RANGES_LINE",
+    "REAL_DATA_ENV",
+    "RUN_TIMEOUT",
+    "START_TIMEOUT",
+    "STOP_TIMEOUT",
+    "FakeProcess",
+    "FakeProcesses",
+    "as_logged",
+    "check_valid",
+    "cli_env",
+    "config_records",
+    "count_scans",
+    "geometry_records",
+    "intensities_records",
+    "log_from",
+    "logged",
+    "match_scene",
+    "ranges_records",
+    "read_records",
+    "real_data",
+    "real_data_dir",
+    "record_key",
+    "run_cli",
+    "run_ok",
+    "run_summary",
+    "stamped_intensities",
+    "stamped_ranges",
+    "start_cli",
+    "stop_process",
+    "wait_for",
+]
