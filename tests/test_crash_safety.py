@@ -99,7 +99,13 @@ def test_kill_9_at_random_moments_leaves_checkable_logs_and_captures(fake, tmp_p
             "-o", str(log), "--capture", str(cap), workdir=tmp_path, name=f"k{run}",
         )  # fmt: skip
         try:
-            wait_for(lambda p=proc, f=log: f.exists() or p.poll() is not None, 30, "the log")
+            # the log is opened before the capture: wait for both, or a kill in between
+            # leaves no capture to check
+            wait_for(
+                lambda p=proc, f=log, c=cap: (f.exists() and c.exists()) or p.poll() is not None,
+                30,
+                "the log and the capture",
+            )
             assert proc.poll() is None, err.read_text()
             # the moment: anywhere from the opening sequence to 1.5 s into the run
             moment = rng.uniform(0.0, 1.5)
