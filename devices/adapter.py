@@ -15,6 +15,7 @@ Optional capabilities have working defaults here (as python-can's ``BusABC``
 does), so the runner calls them on any adapter without probing:
 ``tick(now)`` (nothing), ``sent(data, t)`` (nothing), ``next_deadline()``
 (None: only data matters), ``wanted_baud`` (None: leave the port's rate),
+``wanted_dtr`` (None: leave the DTR line),
 ``read_interval`` (0: read as data arrives). Clock samples travel as
 ``ClockSample`` events; an adapter that pairs them with its requests' send
 times does so in ``sent``.
@@ -40,6 +41,10 @@ class Adapter(ABC):
     #: the bit rate the host port must be set to (None: leave it). The runner sets the port
     #: to it after writing ``data_to_send()``; see devices/sick_adapter.py for the contract.
     wanted_baud: int | None = None
+    #: the level the host port's DTR line must be driven to (None: leave it). Some spinning
+    #: lidars gate their motor with it (RPLIDAR A1: asserted = stopped). The runner sets the
+    #: line after writing ``data_to_send()``; a port without modem lines makes that a no-op.
+    wanted_dtr: bool | None = None
 
     def __init__(self, *, passive: bool = False) -> None:
         self.passive = passive

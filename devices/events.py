@@ -132,9 +132,15 @@ class Rejected:
 
 @dataclass(frozen=True, slots=True)
 class DeviceFailure:
-    """The adapter cannot go on (open sequence failed, device refuses to stream)."""
+    """The adapter cannot go on (open sequence failed, device refuses to stream).
+
+    ``runtime``: the device answered and reported a fault (e.g. an RPLIDAR health error
+    that RESET did not clear): exit status 1, not the set-up diagnosis (2) that a run
+    without any reply gets.
+    """
 
     message: str
+    runtime: bool = False
 
 
 @dataclass(frozen=True, slots=True)

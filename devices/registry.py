@@ -15,6 +15,8 @@ ADAPTERS = {
     "hokuyo": "ranger_driver.devices.hokuyo",
     "rangefinder": "ranger_driver.devices.rangefinder",
     "sick": "ranger_driver.devices.sick_lms",
+    "rplidar": "ranger_driver.devices.rplidar",
+    "ydlidar": "ranger_driver.devices.ydlidar",
 }
 
 

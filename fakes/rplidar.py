@@ -102,6 +102,7 @@ class RplidarFake:
         self.faults = FaultPlumbing(faults)
         self._started = False
         self._inbuf = bytearray()
+        self._backlog = bytearray()  # stream measured before a command changed the state
         self._replies: list[tuple[float, bytes]] = []
         self._stream: _Stream | None = None
         self._busy_until = 0.0
@@ -135,7 +136,7 @@ class RplidarFake:
     def set_motor(self, on: bool, now: float) -> None:
         """The fake's own motor switch (a pty cannot carry DTR)."""
         self._ensure(now)
-        self._advance(now)
+        self._backlog += self._advance(now)
         self.motor_on = on
         self.spinner.set_rate(now, self._rate())
 
@@ -151,7 +152,7 @@ class RplidarFake:
         self._ensure(now)
         if self.faults.injector.force_garbage:
             return  # at the wrong bit rate the unit reads junk
-        self._advance(now)
+        self._backlog += self._advance(now)
         self._inbuf += data
         for req in rp.parse_requests(self._inbuf):
             self._handle(req, now)
@@ -368,8 +369,11 @@ class RplidarFake:
         self._ensure(now)
         if self.faults.injector.due_reboot(now):
             self._power_cycle(now)
-        stream = self._advance(now)
         out = bytearray()
+        if self._backlog:  # measured before the command that came since: it left first
+            out += self.faults.apply(bytes(self._backlog), now)
+            self._backlog.clear()
+        stream = self._advance(now)
         due = [r for r in self._replies if r[0] <= now]
         self._replies = [r for r in self._replies if r[0] > now]
         for _, data in due:
@@ -382,6 +386,8 @@ class RplidarFake:
 
     def next_deadline(self) -> float | None:
         times = [r[0] for r in self._replies]
+        if self._backlog:
+            times.append(self._last_out + MIN_CHUNK)
         s = self._stream
         if s is not None and self.spinner is not None and self.spinner.rate > 0:
             period = s.mode.us_per_sample * 1e-6
@@ -415,10 +421,11 @@ class RplidarFake:
         self._advance(now)
         self._replies.clear()
         self._inbuf.clear()
+        self._backlog.clear()
 
     def link_up(self, now: float) -> None:
         self._ensure(now)
-        self._advance(now)
+        self._advance(now)  # measured while the link was down: lost
 
     def counters(self) -> dict[str, int]:
         return {

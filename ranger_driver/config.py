@@ -27,7 +27,7 @@ from ranger_driver.assembler import INVALID_POLICIES, TIMESTAMP_MODES, AssemblyS
 from ranger_driver.model import Geometry, Pose, Size
 
 RECORD_CHOICES = ("plain", "stamped", "both")
-ADAPTER_CHOICES = ("hokuyo", "rangefinder", "sick")
+ADAPTER_CHOICES = ("hokuyo", "rangefinder", "sick", "rplidar", "ydlidar")
 
 
 class ConfigError(Exception):
@@ -91,6 +91,9 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "variant": _string,
         "units": _choice(("mm", "cm")),
         "calibrate": _boolean,
+        "scan_mode": _string,
+        "motor_pwm": _integer(0, 1023),
+        "motor_rpm": _integer(0, 65535),
     },
     "scan": {
         "min_angle": _number,
@@ -156,6 +159,7 @@ class RunConfig:
             name: self.values[f"{section}.{name}"]
             for section, names in (
                 ("device", ("model", "preset", "baud", "variant", "units")),
+                ("device", ("scan_mode", "motor_pwm", "motor_rpm")),
                 ("scan", ("min_angle", "max_angle", "cluster", "skip", "intensities", "mode")),
             )
             for name in names

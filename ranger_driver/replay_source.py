@@ -227,6 +227,13 @@ class ReplayTransport:
         self._chunks = None
         raise EOFError(f"{self.url}: end of recorded session")
 
+    @property
+    def dtr(self) -> bool | None:
+        return None
+
+    def set_dtr(self, asserted: bool) -> None:
+        """A recorded session has no modem lines."""
+
     def write(self, data: bytes) -> float:
         self.bytes_written += len(data)
         self.last_write_ns = self._now_ns

@@ -29,6 +29,9 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     dev.add_argument("--model", help="sensor model (Hokuyo; fallback when PP is missing)")
     dev.add_argument("--preset", help="rangefinder preset (e.g. tfmini)")
     dev.add_argument("--variant", help="SICK LMS variant, e.g. 180,0.5")
+    dev.add_argument("--scan-mode", metavar="NAME", help="RPLIDAR scan mode (default: typical)")
+    dev.add_argument("--motor-pwm", type=int, metavar="DUTY", help="RPLIDAR A2/A3 motor PWM")
+    dev.add_argument("--motor-rpm", type=int, metavar="RPM", help="RPLIDAR S-series motor speed")
     dev.add_argument("--config", metavar="FILE.toml", help="configuration file")
     scan = parser.add_argument_group("scan")
     scan.add_argument(
@@ -93,6 +96,9 @@ FLAG_KEYS = {
     "baud": "device.baud",
     "url": "device.url",
     "calibrate": "device.calibrate",
+    "scan_mode": "device.scan_mode",
+    "motor_pwm": "device.motor_pwm",
+    "motor_rpm": "device.motor_rpm",
 }
 
 
@@ -131,7 +137,7 @@ def _defaults_from_fake_url(config: RunConfig) -> None:
     query = dict(parse_qsl(parts.query))
     if kind in ADAPTERS:
         config.values.setdefault("device.adapter", kind)
-    for key in ("preset", "variant"):
+    for key in ("preset", "variant", "model"):
         if key in query:
             config.values.setdefault(f"device.{key}", query[key])
 
@@ -170,6 +176,12 @@ def default_baud(config: RunConfig) -> int:
             return int(getattr(load_preset(config.get("device.preset")), "baud", 115200))
         except Exception:  # noqa: BLE001 - the adapter factory reports a bad preset
             return 115200
+    if adapter in ADAPTERS and adapter not in DEFAULT_BAUD:
+        # a family whose rate depends on the model (RPLIDAR A1 115200, A3 256000...)
+        module = importlib.import_module(ADAPTERS[adapter])
+        model_baud = getattr(module, "default_baud", None)
+        if model_baud is not None:
+            return model_baud(config.get("device.model"))
     return DEFAULT_BAUD.get(adapter, 115200)
 
 
@@ -192,7 +204,9 @@ def start_url_fake(url: str) -> FakeHandle:
     try:
         module = importlib.import_module(f"ranger_driver.fakes.{kind}")
     except ImportError:
-        raise ConfigError(f"{url}: unknown fake {kind!r} (hokuyo, rangefinder, sick)") from None
+        raise ConfigError(
+            f"{url}: unknown fake {kind!r} (hokuyo, rangefinder, sick, rplidar, ydlidar)"
+        ) from None
     try:
         if hasattr(module, "start_fake"):
             return FakeHandle(module.start_fake(query))

@@ -51,7 +51,14 @@ def clock_event(step_ns: int, since_ns: int) -> bytes:
 
 
 class SessionError(Exception):
-    """The run cannot go on: the device failed, or the log cannot be written."""
+    """The run cannot go on: the device failed, or the log cannot be written.
+
+    ``runtime``: the device itself reported the fault (``DeviceFailure.runtime``).
+    """
+
+    def __init__(self, message: str, *, runtime: bool = False) -> None:
+        super().__init__(message)
+        self.runtime = runtime
 
 
 class HostTime(Protocol):
@@ -66,7 +73,8 @@ class Transport(Protocol):
     ``read(timeout)`` returns the bytes that came (empty on timeout) and their arrival in
     seconds; ``write(data)`` returns when it was written. ``last_read_ns``/``last_write_ns``
     are those same times as the integer nanoseconds a capture records, from ``clock``.
-    ``baud``/``set_baud`` follow an adapter's ``wanted_baud``.
+    ``baud``/``set_baud`` follow an adapter's ``wanted_baud``, ``dtr``/``set_dtr`` its
+    ``wanted_dtr`` (a port without modem lines ignores it).
     """
 
     url: str
@@ -78,6 +86,11 @@ class Transport(Protocol):
     def baud(self) -> int: ...
 
     def set_baud(self, baud: int) -> None: ...
+
+    @property
+    def dtr(self) -> bool | None: ...
+
+    def set_dtr(self, asserted: bool) -> None: ...
 
     def read(self, timeout: float) -> tuple[bytes, float]: ...
 
@@ -157,6 +170,7 @@ class ScanPipeline:
         self.warn = warn
         self.report = RunReport()
         self.failure: str | None = None
+        self.failure_runtime = False
         self.stopped = False
         self._config_written = 0
         #: benchmarks only (bench/bench_live.py): called with each written frame's arrival
@@ -229,6 +243,7 @@ class ScanPipeline:
                 self.report.info.update(event.fields)
             elif isinstance(event, DeviceFailure):
                 self.failure = event.message
+                self.failure_runtime = event.runtime
             elif isinstance(event, ClockSample):
                 self.assembler.add_clock_sample(event)
             elif isinstance(event, Stopped):
@@ -276,6 +291,9 @@ def send_pending(
     baud = adapter.wanted_baud
     if baud and transport.baud != baud:
         transport.set_baud(baud)
+    dtr = adapter.wanted_dtr
+    if dtr is not None and transport.dtr != dtr:
+        transport.set_dtr(dtr)
 
 
 class LiveSession:
@@ -536,7 +554,7 @@ class LiveSession:
             if self.transport is not None:
                 self.transport.close()
         if pipeline.failure:
-            raise SessionError(pipeline.failure)
+            raise SessionError(pipeline.failure, runtime=pipeline.failure_runtime)
         return pipeline.report
 
     def emergency_stop(self) -> None:

@@ -16,6 +16,7 @@ the end of a recording; TransportError when the port vanishes),
 from __future__ import annotations
 
 import errno
+import logging
 import os
 import select
 import time
@@ -23,6 +24,8 @@ import time
 import serial
 
 from ranger_driver.clock import HostSteps
+
+_log = logging.getLogger(__name__)
 
 #: bytes asked for per read of a local port (a pty hands over at most ~4 kB at a time)
 READ_SIZE = 1 << 16
@@ -126,6 +129,7 @@ class SerialTransport:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise _describe_open_error(url, exc) from exc
         self.port = port
+        self._dtr: bool | None = None
         # A local port (tty, pty) is read straight from its descriptor: pyserial's read costs
         # ~0.1 ms of CPU per call, which at 2-3 reads per scan was most of live logging's CPU
         self._fd: int | None = (
@@ -141,6 +145,20 @@ class SerialTransport:
             self.port.baudrate = baud
         except (serial.SerialException, OSError, ValueError) as exc:
             raise TransportError(self.url, f"cannot set {baud} bit/s: {exc}") from exc
+
+    @property
+    def dtr(self) -> bool | None:
+        """The DTR level last asked for (None: never set by the adapter)."""
+        return self._dtr
+
+    def set_dtr(self, asserted: bool) -> None:
+        """Drive DTR (a motor gate on some lidars). A port without modem lines (a pty, a
+        socket) refuses with ENOTTY/EINVAL: noted at debug level, never an error."""
+        self._dtr = asserted
+        try:
+            self.port.dtr = asserted
+        except (serial.SerialException, OSError, ValueError) as exc:
+            _log.debug("%s: cannot drive DTR (%s); a port without modem lines", self.url, exc)
 
     def read(self, timeout: float) -> tuple[bytes, float]:
         if self._fd is not None:

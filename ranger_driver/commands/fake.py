@@ -23,8 +23,8 @@ import sys
 import threading
 from types import ModuleType
 
-HELP = "serve a fake device (hokuyo, rangefinder, sick) on a pty or TCP port"
-KINDS = ("hokuyo", "rangefinder", "sick")
+HELP = "serve a fake device (hokuyo, rangefinder, sick, rplidar, ydlidar) on a pty or TCP port"
+KINDS = ("hokuyo", "rangefinder", "sick", "rplidar", "ydlidar")
 SCIP_KINDS = ("hokuyo",)  # kinds whose captures fakes.replay can serve
 
 

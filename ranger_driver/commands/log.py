@@ -324,7 +324,7 @@ def run(args: argparse.Namespace) -> int:
         report, status = pipeline.report, 1
     except SessionError as exc:
         report = pipeline.report
-        if report.frames == 0 and not isinstance(exc.__cause__, TransportError):
+        if report.frames == 0 and not (isinstance(exc.__cause__, TransportError) or exc.runtime):
             # The device never gave a scan: a wrong port, bit rate or device kind, which
             # retrying cannot fix (exit 2, like a port that does not exist).
             warn(f"{exc} (port {port}; --baud sets the first rate tried)")
