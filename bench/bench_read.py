@@ -104,8 +104,8 @@ def run(label: str, argv: list[str], size: int, scans: int) -> None:
         if pid:
             break
         try:
-            with open(f"/proc/{proc.pid}/status") as status:
-                for line in status:
+            with open(f"/proc/{proc.pid}/status") as proc_status:
+                for line in proc_status:
                     if line.startswith("VmHWM:"):
                         hwm = max(hwm, int(line.split()[1]) * 1024)
         except OSError:

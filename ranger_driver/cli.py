@@ -14,7 +14,7 @@ import traceback
 
 from ranger_driver import __version__
 
-COMMANDS = ("log", "replay", "fake", "check", "info", "plot")
+COMMANDS = ("log", "replay", "fake", "check", "info", "plot", "export", "import")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

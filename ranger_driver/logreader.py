@@ -659,6 +659,15 @@ class LogReader:
                 self._bad_end(line)
             yield from self._line(line)
 
+    def position(self) -> int:
+        """Bytes of the file read so far (of the compressed file for ``.gz``), for
+        progress bars; 0 when the stream cannot tell."""
+        stream = getattr(self._stream, "fileobj", None) or self._stream
+        try:
+            return int(stream.tell())
+        except (OSError, ValueError, AttributeError):
+            return 0
+
     def close(self) -> None:
         if self._owned:
             self._stream.close()

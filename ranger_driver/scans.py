@@ -173,7 +173,12 @@ def read_scans(
     ``LogFormatError``; ``lenient=True`` reads writelog's own layout and skips such
     intensities.
     """
-    reader = LogReader(path, lenient=lenient)
+    return scans_of(LogReader(path, lenient=lenient), index)
+
+
+def scans_of(reader: LogReader, index: int | None = None) -> Iterator[LogScan]:
+    """``read_scans`` over a reader the caller holds (for its counters and position)."""
+    lenient = reader.lenient
     states: dict[int, _IndexState] = {}
     pending: _Pending | None = None
     for rec in reader:

@@ -1,0 +1,299 @@
+"""Scans of a log to other formats: ROS 2 ``sensor_msgs/msg/LaserScan`` in MCAP, CSV, NPZ.
+
+Each exporter takes :class:`~ranger_driver.scans.LogScan` objects one at a time and
+writes to an open binary file, so memory stays flat whatever the log size (NPZ keeps its
+columns in memory-mapped scratch files beside the output until it packs them).
+
+LaserScan fields come from the scan's config: angle_min/angle_max, angle_increment
+(``LogScan.angle_increment``), range_min/range_max, ``scan_time = 1 / frequency`` and
+``time_increment = angle_increment / (2*pi*frequency)``: the time the head takes to turn
+from one beam to the next, when it turns once per scan (0 when the frequency or the
+increment is unknown). MCAP needs the optional ``ros`` extra.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import tempfile
+import zipfile
+from collections.abc import Iterable
+from typing import IO, Any, Protocol
+
+import numpy as np
+
+from ranger_driver.scans import LogScan
+
+ROS_EXTRA_HINT = "pip install 'ranger-driver[ros]'"
+
+# The ROS 2 message definitions MCAP readers need to decode the CDR payload: the message
+# itself, then each type it uses, separated the way ROS 2 concatenates them.
+_SEPARATOR = "=" * 80
+LASER_SCAN_MSGDEF = "\n".join(
+    [
+        "std_msgs/Header header",
+        "float32 angle_min",
+        "float32 angle_max",
+        "float32 angle_increment",
+        "float32 time_increment",
+        "float32 scan_time",
+        "float32 range_min",
+        "float32 range_max",
+        "float32[] ranges",
+        "float32[] intensities",
+        _SEPARATOR,
+        "MSG: std_msgs/Header",
+        "builtin_interfaces/Time stamp",
+        "string frame_id",
+        _SEPARATOR,
+        "MSG: builtin_interfaces/Time",
+        "int32 sec",
+        "uint32 nanosec",
+    ]
+)
+LASER_SCAN_TYPE = "sensor_msgs/msg/LaserScan"
+
+
+class MissingExtra(Exception):
+    """An optional dependency is not installed; the message says which extra brings it."""
+
+
+class ExportError(Exception):
+    """A scan cannot be exported as asked (no config, a shape the format cannot hold)."""
+
+
+def topic_for(index: int) -> str:
+    """``/scan`` for device 0, ``/scan_N`` for device N."""
+    return "/scan" if index == 0 else f"/scan_{index}"
+
+
+def frame_for(index: int, frame_id: str = "laser") -> str:
+    """``frame_id`` for device 0, ``frame_id_N`` for device N."""
+    return frame_id if index == 0 else f"{frame_id}_{index}"
+
+
+def stamp_ns(time: float) -> int:
+    """Log time (s) in whole nanoseconds; the log holds milliseconds, so nothing is lost."""
+    return round(time * 1e9)
+
+
+def _config(scan: LogScan) -> Any:
+    if scan.config is None:
+        raise ExportError(
+            f"line {scan.line}: scan of index {scan.index} has no config (no 4:5 record"
+            " before it): its angles are unknown"
+        )
+    return scan.config
+
+
+def laser_scan_fields(scan: LogScan, frame_id: str) -> dict[str, Any]:
+    """The LaserScan message of one scan, as the dict the CDR encoder takes."""
+    cfg = _config(scan)
+    increment = scan.angle_increment()
+    rate = cfg.frequency
+    ns = stamp_ns(scan.time)
+    turn = 2.0 * math.pi * rate
+    return {
+        "header": {
+            "stamp": {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000},
+            "frame_id": frame_id,
+        },
+        "angle_min": cfg.min_angle,
+        "angle_max": cfg.max_angle,
+        "angle_increment": increment,
+        "time_increment": abs(increment) / turn if turn > 0 else 0.0,
+        "scan_time": 1.0 / rate if rate > 0 else 0.0,
+        "range_min": cfg.min_range,
+        "range_max": cfg.max_range,
+        "ranges": scan.ranges.astype(np.float32),
+        "intensities": (
+            scan.intensities.astype(np.float32)
+            if scan.intensities is not None
+            else np.zeros(0, np.float32)
+        ),
+    }
+
+
+class Exporter(Protocol):
+    def add(self, scan: LogScan) -> None: ...
+
+    def finish(self) -> None: ...
+
+
+class McapExporter:
+    """LaserScan messages on ``/scan``/``/scan_N``, stamped and logged at the scan's time."""
+
+    def __init__(self, out: IO[bytes], frame_id: str = "laser") -> None:
+        try:
+            from mcap_ros2.writer import Writer
+        except ImportError:
+            raise MissingExtra(
+                f"export to MCAP needs the optional 'ros' extra (mcap, mcap-ros2-support):"
+                f" {ROS_EXTRA_HINT}"
+            ) from None
+        self._writer = Writer(out)
+        self._schema = self._writer.register_msgdef(LASER_SCAN_TYPE, LASER_SCAN_MSGDEF)
+        self._frame_id = frame_id
+        self._seq: dict[int, int] = {}
+
+    def add(self, scan: LogScan) -> None:
+        fields = laser_scan_fields(scan, frame_for(scan.index, self._frame_id))
+        # the CDR encoder takes sequences: lists of Python floats
+        fields["ranges"] = fields["ranges"].tolist()
+        fields["intensities"] = fields["intensities"].tolist()
+        seq = self._seq.get(scan.index, 0)
+        self._seq[scan.index] = seq + 1
+        ns = stamp_ns(scan.time)
+        self._writer.write_message(
+            topic_for(scan.index), self._schema, fields, log_time=ns, publish_time=ns, sequence=seq
+        )
+
+    def finish(self) -> None:
+        self._writer.finish()
+
+
+class CsvExporter:
+    """One row per scan: time, index, the angle and range limits, the ranges, then the
+    intensities when the log has them. Columns are set by the first scan; a scan of
+    another size (or with/without intensities) is an ExportError."""
+
+    def __init__(self, out: IO[bytes]) -> None:
+        self._text = io.TextIOWrapper(out, encoding="ascii", newline="\n")
+        self._shape: tuple[int, bool] | None = None
+
+    def add(self, scan: LogScan) -> None:
+        cfg = _config(scan)
+        n = scan.ranges.size
+        shape = (n, scan.intensities is not None)
+        if self._shape is None:
+            self._shape = shape
+            head = ["time", "index", "angle_min", "angle_max", "angle_increment"]
+            head += ["range_min", "range_max"] + [f"range_{i}" for i in range(n)]
+            if shape[1]:
+                head += [f"intensity_{i}" for i in range(n)]
+            self._text.write(",".join(head) + "\n")
+        elif shape != self._shape:
+            raise ExportError(
+                f"line {scan.line}: scan of {n} beams"
+                f"{' with' if shape[1] else ' without'} intensities, but the CSV's columns"
+                f" are for {self._shape[0]}{' with' if self._shape[1] else ' without'}"
+                " (export one device with --index, or use --format npz)"
+            )
+        row = [f"{scan.time:.3f}", str(scan.index)]
+        row += [repr(v) for v in (cfg.min_angle, cfg.max_angle, scan.angle_increment())]
+        row += [repr(cfg.min_range), repr(cfg.max_range)]
+        # the log's values have 3 decimals: '%.3f' gives them back exactly
+        row += [f"{v:.3f}" for v in scan.ranges.tolist()]
+        if scan.intensities is not None:
+            row += [f"{v:.3f}" for v in scan.intensities.tolist()]
+        self._text.write(",".join(row) + "\n")
+
+    def finish(self) -> None:
+        self._text.flush()
+        self._text.detach()
+
+
+class NpzExporter:
+    """Arrays ``time``, ``index``, ``count``, ``angle_min``, ``angle_increment``,
+    ``range_min``, ``range_max`` (one per scan) and ``ranges``/``intensities`` (scans x
+    beams, NaN-padded past each scan's count; intensities only if the log has any).
+
+    Rows go to scratch files in ``scratch_dir`` as they come (flat memory); ``finish``
+    packs them into the archive in chunks.
+    """
+
+    _COLUMNS = ("time", "index", "count", "angle_min", "angle_increment", "range_min", "range_max")
+
+    def __init__(self, out: IO[bytes], scratch_dir: str | None = None) -> None:
+        self._out = out
+        self._scratch = tempfile.TemporaryDirectory(dir=scratch_dir, prefix=".export-")
+        self._cols = {name: [] for name in self._COLUMNS}  # type: dict[str, list[float]]
+        self._files: dict[str, IO[bytes]] = {}
+        self._width = 0
+        self._rows = 0
+        self._segments: list[int] = []  # width of the rows written so far, per change
+
+    def _matrix(self, name: str) -> IO[bytes]:
+        f = self._files.get(name)
+        if f is None:
+            f = self._files[name] = open(os.path.join(self._scratch.name, name), "w+b")  # noqa: SIM115
+            if self._rows:  # intensities first seen after some scans: NaN rows before
+                for width in self._segments[: self._rows]:
+                    f.write(np.full(width, np.nan).tobytes())
+        return f
+
+    def add(self, scan: LogScan) -> None:
+        cfg = _config(scan)
+        values = (
+            scan.time,
+            scan.index,
+            scan.ranges.size,
+            cfg.min_angle,
+            scan.angle_increment(),
+            cfg.min_range,
+            cfg.max_range,
+        )
+        for name, v in zip(self._COLUMNS, values, strict=True):
+            self._cols[name].append(v)
+        n = scan.ranges.size
+        self._width = max(self._width, n)
+        self._segments.append(n)
+        self._matrix("ranges").write(scan.ranges.tobytes())
+        if scan.intensities is not None or "intensities" in self._files:
+            row = scan.intensities if scan.intensities is not None else np.full(n, np.nan)
+            self._matrix("intensities").write(np.asarray(row, np.float64).tobytes())
+        self._rows += 1
+
+    def _padded_rows(self, name: str) -> Iterable[bytes]:
+        f = self._files[name]
+        f.seek(0)
+        block: list[bytes] = []
+        for n in self._segments:
+            row = np.full(self._width, np.nan)
+            row[:n] = np.frombuffer(f.read(8 * n), np.float64)
+            block.append(row.tobytes())
+            if len(block) >= 256:
+                yield b"".join(block)
+                block = []
+        if block:
+            yield b"".join(block)
+
+    def finish(self) -> None:
+        with zipfile.ZipFile(self._out, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as z:
+            for name, values in self._cols.items():
+                dtype = np.int64 if name in ("index", "count") else np.float64
+                with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asarray(values, dtype=dtype))
+            for name in ("ranges", "intensities"):
+                if name not in self._files:
+                    continue
+                header = {
+                    "descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
+                    "fortran_order": False,
+                    "shape": (self._rows, self._width),
+                }
+                with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array_header_1_0(member, header)
+                    for chunk in self._padded_rows(name):
+                        member.write(chunk)
+        for f in self._files.values():
+            f.close()
+        self._scratch.cleanup()
+
+
+FORMATS = ("mcap", "csv", "npz")
+
+
+def format_from_suffix(path: str) -> str | None:
+    """``mcap``/``csv``/``npz`` from the output's suffix, None when it says nothing."""
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    return ext if ext in FORMATS else None
+
+
+def make_exporter(fmt: str, out: IO[bytes], frame_id: str, scratch_dir: str | None) -> Exporter:
+    if fmt == "mcap":
+        return McapExporter(out, frame_id)
+    if fmt == "csv":
+        return CsvExporter(out)
+    return NpzExporter(out, scratch_dir)
