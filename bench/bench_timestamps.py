@@ -8,6 +8,12 @@ calibration (the default) and without it (``--no-calibrate``), and for host mode
 
     python bench/bench_timestamps.py [--seconds 130] [--warmup 10] [--ppm 100]
         [--motor-ppm 1200|0|locked] [--latency 0,8] [--model UTM-30LX] [--clock-start MS]
+    python bench/bench_timestamps.py --table [--seconds 130] [--old-clock OLD/clock.py]
+
+``--table`` runs the same path sans-I/O in simulated time (``bench/stamp_sim.py``: the real
+session, adapter, assembler and clock against the fake and its timing model) for every mirror
+relation, with and without the issue's logger stall pattern (six 0.3 s stops from 20 s): no
+machine load reaches those figures. ``--old-clock`` puts another clock.py's figures beside.
 
 The log stores times as %.3f, so every logged stamp carries up to 0.5 ms of
 rounding; the figures include it (that is what a user of the log gets).
@@ -230,6 +236,62 @@ def _motor(text: str) -> float | None:
         raise argparse.ArgumentTypeError(f"{text!r}: expected ppm or 'locked'") from None
 
 
+#: the table's mirror relations (fakes/timing.py), clock 100 ppm unless given
+TABLE_CASES = (
+    ("crystal-locked", {}, 100.0),
+    ("host-locked 100 ppm", {"mirror": "host"}, 100.0),
+    ("host-locked 2000 ppm", {"mirror": "host"}, 2000.0),
+    (
+        "free 1200 ppm, 50 us jitter",
+        {"mirror": "free", "motor_ppm": 1200.0, "jitter_us": 50.0},
+        100.0,
+    ),
+    ("independent model (TM1 at once)", {"mirror": "host", "tm_on_tick": False}, 100.0),
+)
+
+
+def _figures(errors: np.ndarray) -> str:
+    ms = errors * 1000
+    return f"{ms.mean():6.3f} {np.percentile(ms, 99):6.3f} {ms.max():6.3f}"
+
+
+def table(seconds: float, warmup: float, old_clock: str | None) -> None:
+    """Every mirror relation with and without the logger stall pattern, sans-I/O (stamp_sim):
+    mean, p99, max |stamp - truth| in ms as the log keeps the stamps (1 ms), and the largest
+    move of any stamp by the stalls; with ``old_clock`` (a clock.py) its figures beside."""
+    from stamp_sim import STALLS, load_clock, sim_run
+
+    from ranger_driver.fakes.timing import TimingConfig
+
+    versions = [("new", None)] + ([("old", load_clock(old_clock))] if old_clock else [])
+    print(
+        f"sans-I/O, {seconds:g} s per run ({warmup:g} s warm-up), 0-8 ms latency; "
+        "|error| ms: mean p99 max; 'moved': largest stamp change caused by the stalls"
+    )
+    head = "  ".join(f"{name + ' mean/p99/max':>20s}" for name, _ in versions)
+    print(f"{'relation':34s} {'stall':5s} {head}  moved(ms)")
+    for label, knobs, ppm in TABLE_CASES:
+        timing = TimingConfig(**knobs)
+        runs = {}
+        for stalled in (False, True):
+            cells, moved = [], []
+            for name, factory in versions:
+                run = sim_run(
+                    timing, seconds=seconds, warmup=warmup, clock_ppm=ppm,
+                    stalls=STALLS if stalled else (), clock_factory=factory,
+                )  # fmt: skip
+                runs[name, stalled] = run
+                cells.append(f"{_figures(run.errors()):>20s}")
+                if stalled:
+                    base = runs[name, False]
+                    shift = np.abs(run.stamps - base.stamps).max() * 1000
+                    moved.append(f"{name} {shift:.3f}")
+            print(
+                f"{label:34s} {'yes' if stalled else 'no':5s} {'  '.join(cells)}  {', '.join(moved)}",
+                flush=True,
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=130.0)
@@ -244,7 +306,18 @@ def main() -> None:
     parser.add_argument("--latency", default="0,8")
     parser.add_argument("--model", default="UTM-30LX")
     parser.add_argument("--clock-start", type=int, default=0)
+    parser.add_argument(
+        "--table",
+        action="store_true",
+        help="the sans-I/O table over every mirror relation, with and without logger stalls",
+    )
+    parser.add_argument(
+        "--old-clock", default=None, metavar="CLOCK_PY", help="with --table: compare this clock.py"
+    )
     args = parser.parse_args()
+    if args.table:
+        table(args.seconds, args.warmup, args.old_clock)
+        return
     motor = "locked" if args.motor_ppm is None else f"{args.motor_ppm:g} ppm"
     print(
         f"{args.model}, clock {args.ppm:g} ppm, motor {motor}, latency {args.latency} ms,"

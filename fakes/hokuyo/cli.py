@@ -10,6 +10,7 @@ from ranger_driver.fakes.faults import add_fault_arguments, fault_config_from_ar
 from ranger_driver.fakes.hokuyo.emulator import HokuyoFake
 from ranger_driver.fakes.hokuyo.model import MODELS, find_model
 from ranger_driver.fakes.hokuyo.truth import TruthWriter
+from ranger_driver.fakes.timing import add_timing_arguments, timing_from_args
 
 
 def _latency(text: str) -> tuple[float, float]:
@@ -57,6 +58,7 @@ def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="X",
         help="motor speed error in ppm when not locked to the clock (default: --clock-ppm)",
     )
+    add_timing_arguments(parser)
     parser.add_argument(
         "--truth",
         default=None,
@@ -85,6 +87,7 @@ def make_device(args: argparse.Namespace) -> HokuyoFake:
         faults=fault_config_from_args(args),
         serial_baud=args.baud,
         motor_ppm=args.motor_ppm,
+        timing=timing_from_args(args),
     )
 
 

@@ -47,6 +47,7 @@ from ranger_driver.fakes.faults import FaultConfig, FaultInjector
 from ranger_driver.fakes.hokuyo.model import FakeModel, find_model
 from ranger_driver.fakes.hokuyo.truth import ScanTruth
 from ranger_driver.fakes.scene import scene_scan
+from ranger_driver.fakes.timing import MirrorClock, SenderStall, TimingConfig
 
 WRAP = 1 << 24
 TAG_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 ._+@")
@@ -115,6 +116,7 @@ class HokuyoFake:
         reset_on_reconnect: bool | None = None,
         start_time: float | None = None,
         motor_ppm: float | None = None,
+        timing: TimingConfig | None = None,
     ) -> None:
         self.model = model if isinstance(model, FakeModel) else find_model(model)
         self.seed = int(seed)
@@ -132,8 +134,17 @@ class HokuyoFake:
         )
         self._lat_rng = np.random.default_rng([self.seed, 0x1A7])
         # The motor runs off the same crystal as the clock unless told otherwise.
-        self.motor_rate = self.rate if motor_ppm is None else 1.0 + float(motor_ppm) * 1e-6
-        self.period = self.model.period / self.motor_rate
+        if timing is None:
+            timing = (
+                TimingConfig()
+                if motor_ppm is None
+                else TimingConfig(mirror="host", motor_ppm=float(motor_ppm))
+            )
+        self.timing = timing
+        self.mirror = MirrorClock(timing, self.model.period, self.rate, self.seed)
+        self._stall = SenderStall(timing.sender_stall)
+        self.period = self.mirror.period
+        self.motor_rate = self.model.period / self.period
         self.scan_time = (self.model.step_d + 1) / self.model.ares * self.period
         self._t0: float | None = None
         self._parser = CommandParser()  # LF/CR/CRLF; over-long lines are truncated
@@ -180,11 +191,11 @@ class HokuyoFake:
     def rev_time(self, k: int) -> float:
         """Monotonic time of step 0 of revolution ``k``."""
         assert self._t0 is not None
-        return self._t0 + k * self.period
+        return self._t0 + self.mirror.rev_offset(k)
 
     def _first_rev_at(self, t: float) -> int:
         assert self._t0 is not None
-        return max(0, math.ceil((t - self._t0) / self.period - 1e-9))
+        return self.mirror.first_rev_at(t - self._t0)
 
     def device_ms(self, t: float) -> float:
         return self._clock_base + (t - self._clock_ref) * 1000.0 * self.rate
@@ -219,6 +230,10 @@ class HokuyoFake:
         while self._out and self._out[0][0] <= now:
             out += self._out.popleft()[1]
         return bytes(out)
+
+    def next_output_time(self) -> float | None:
+        """When the next queued byte is due on the link (None: nothing queued)."""
+        return self._out[0][0] if self._out else None
 
     def next_deadline(self) -> float | None:
         if self._t0 is None:
@@ -288,7 +303,12 @@ class HokuyoFake:
         assert self._t0 is not None
         step = self.model.command_tick
         if step is None and self.adjust_mode:
-            step = 0.001
+            if not self.timing.tm_on_tick:
+                return t  # the counter is read as soon as the command line is complete
+            # on the unit's own 1 ms tick: when its counter next increments
+            ms = math.floor(self.device_ms(t) + 1e-6) + 1
+            tick = self._clock_ref + (ms - self._clock_base) / (1000.0 * self.rate)
+            return tick if tick - t < 0.001 else t
         if step is None:
             return self.rev_time(self._first_rev_at(t))
         return self._t0 + math.ceil((t - self._t0) / step - 1e-9) * step
@@ -367,6 +387,8 @@ class HokuyoFake:
         lo, hi = self.latency
         delay = lo if hi <= lo else float(self._lat_rng.uniform(lo, hi))
         due = max(self._last_due, t + delay)
+        if self.timing.sender_stall is not None and self._t0 is not None:
+            due = self._t0 + self._stall.release(due - self._t0)
         self._last_due = due
         if data:
             self._out.append((due, data))

@@ -1,0 +1,159 @@
+"""Sans-I/O timestamp runs: the fake Hokuyo and the real live path in simulated time.
+
+The fake (``fakes/hokuyo``, with its timing model ``fakes/timing.py``) is driven by the real
+``LiveSession``, Hokuyo adapter, assembler and device clock through a transport whose clock
+is simulated: every message is read when it is due (plus a 50 us host floor), so the figures
+depend on the clock code alone, not on the load of the machine. A logger stall (SIGSTOP for
+``length`` s) is a stretch in which nothing is read; what came meanwhile is read at its end.
+Used by ``bench/bench_timestamps.py --table``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ranger_driver.assembler import ScanAssembler
+from ranger_driver.devices.hokuyo import create
+from ranger_driver.fakes.hokuyo import HokuyoFake
+from ranger_driver.fakes.timing import TimingConfig
+from ranger_driver.session import LiveSession, ScanPipeline
+
+T0 = 1_765_000_000.0
+HOST_FLOOR = 50e-6
+#: the issue's stall pattern: six 0.3 s stops of the logger, one a second from 20 s
+STALLS = tuple(20.0 + i for i in range(6))
+STALL_FOR = 0.3
+#: the fake powers up this far into a millisecond: a mirror held in host time keeps that
+#: sub-ms fraction in every true time, which the log's 1 ms rounding then sees as a constant
+START_PHASE = 0.37e-3
+
+
+class _SimClock:
+    def __init__(self) -> None:
+        self.t = T0
+
+    def now_ns(self) -> int:
+        return round(self.t * 1e9)
+
+
+class SimTransport:
+    """The fake behind a port; reads happen when data is due, except while stalled."""
+
+    url = "sim://hokuyo"
+    baud = 115200
+
+    def __init__(self, fake: HokuyoFake, stalls: tuple[float, ...], stall_for: float) -> None:
+        self.fake = fake
+        self.clock = _SimClock()
+        self.stalls = [(T0 + s, T0 + s + stall_for) for s in stalls]
+        self.last_read_ns = self.last_write_ns = self.clock.now_ns()
+
+    def set_baud(self, baud: int) -> None:
+        pass
+
+    def _resume(self, t: float) -> float:
+        for lo, hi in self.stalls:
+            if lo <= t < hi:
+                return hi
+        return t
+
+    def read(self, timeout: float) -> tuple[bytes, float]:
+        t = self.clock.t + timeout
+        event = self.fake.next_deadline()  # the fake queues a message when its event is run
+        if event is not None:
+            t = min(t, max(event, self.clock.t))
+        self.fake.output(self.clock.t)  # run what is due so far (queues messages)
+        due = self.fake.next_output_time()
+        if due is not None:
+            t = min(t, max(due + HOST_FLOOR, self.clock.t))
+        self.clock.t = self._resume(max(t, self.clock.t))
+        self.last_read_ns = self.clock.now_ns()
+        return self.fake.output(self.clock.t), self.last_read_ns / 1e9
+
+    def write(self, data: bytes) -> float:
+        self.fake.receive(data, self.clock.t)
+        self.last_write_ns = self.clock.now_ns()
+        return self.last_write_ns / 1e9
+
+    def close(self) -> None:
+        pass
+
+
+class _Discard:
+    def write_geometry(self, *args) -> None:
+        pass
+
+    def write_config(self, *args) -> None:
+        pass
+
+    def write_scan(self, *args) -> int:
+        return 1
+
+
+@dataclass
+class SimRun:
+    """Per logged scan: true host time of its first step, its stamp, after warm-up."""
+
+    truth: np.ndarray
+    stamps: np.ndarray
+    device_ts: np.ndarray
+
+    def errors(self, rounded: bool = True) -> np.ndarray:
+        """|stamp - truth| in s; ``rounded``: the stamp as the log keeps it (%.3f)."""
+        stamps = np.round(self.stamps, 3) if rounded else self.stamps
+        return np.abs(stamps - self.truth)
+
+
+def load_clock(path: str) -> Callable[[], object]:
+    """DeviceClock of another version of clock.py (for the side-by-side table)."""
+    spec = importlib.util.spec_from_file_location("clock_other", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.DeviceClock
+
+
+def sim_run(
+    timing: TimingConfig,
+    *,
+    seconds: float = 130.0,
+    warmup: float = 10.0,
+    clock_ppm: float = 100.0,
+    latency_ms: tuple[float, float] = (0.0, 8.0),
+    stalls: tuple[float, ...] = (),
+    seed: int = 1,
+    clock_factory: Callable[[], object] | None = None,
+    model: str = "UTM-30LX",
+) -> SimRun:
+    truths: dict[int, float] = {}
+    fake = HokuyoFake(
+        model,
+        seed=seed,
+        clock_ppm=clock_ppm,
+        latency_ms=latency_ms,
+        start_time=T0 - 1.0 + START_PHASE,
+        timing=timing,
+        truth=lambda row: truths.setdefault(row.device_ts, row.t_first),
+    )
+    transport = SimTransport(fake, stalls, STALL_FOR)
+    assembler = (
+        ScanAssembler() if clock_factory is None else ScanAssembler(clock_factory=clock_factory)
+    )
+    got: list[tuple[int, float]] = []
+    pipeline = ScanPipeline(assembler, _Discard(), deadline=T0 + seconds, warn=lambda m: None)
+    pipeline.on_scan = lambda scan: got.append((scan.device_timestamp, scan.timestamp))
+    LiveSession(
+        lambda: transport,
+        lambda **extra: create(dict(extra), passive=False),
+        pipeline,
+        reconnect=False,
+        warn=lambda m: None,
+    ).run()
+    ts = np.array([d for d, _ in got], dtype=np.int64)
+    stamps = np.array([s for _, s in got])
+    truth = np.array([truths[d] for d in ts.tolist()])
+    keep = truth - T0 >= warmup
+    return SimRun(truth[keep], stamps[keep], ts[keep])
