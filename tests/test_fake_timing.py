@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _fake_hokuyo_helpers import drive
+from helpers.scip_messages import drive
 
 from ranger_driver.fakes.hokuyo import HokuyoFake, ScanTruth
 from ranger_driver.fakes.timing import MirrorClock, SenderStall, TimingConfig
