@@ -11,6 +11,7 @@ import sys
 
 from ranger_driver.config import ConfigError
 from ranger_driver.devices.events import DeviceFailure, DeviceInfo, DeviceWarning, SensorSpec
+from ranger_driver.devices.registry import ADAPTERS
 from ranger_driver.runsetup import default_baud, make_adapter_factory, start_url_fake, warn
 from ranger_driver.session import send_pending
 from ranger_driver.transport import SerialTransport, TransportError
@@ -20,7 +21,7 @@ HELP = "print a device's model, firmware, serial, parameters and status"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("url", help="port or URL (as for `log`)")
-    parser.add_argument("--adapter", choices=("hokuyo", "rangefinder", "sick"))
+    parser.add_argument("--adapter", choices=tuple(ADAPTERS))
     parser.add_argument("--model")
     parser.add_argument("--preset")
     parser.add_argument("--variant")
@@ -30,9 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _print_info(infos: list[DeviceInfo], spec: SensorSpec | None) -> None:
+    kinds: dict[str, dict[str, str]] = {}  # one section per kind (scan modes come one by one)
     for info in infos:
-        print(f"[{info.kind}]")
-        for key, value in info.fields.items():
+        kinds.setdefault(info.kind, {}).update(info.fields)
+    for kind, fields in kinds.items():
+        print(f"[{kind}]")
+        for key, value in fields.items():
             print(f"  {key:<5} {value}")
     if spec is not None:
         print("[parameters]")
@@ -46,8 +50,15 @@ def _print_info(infos: list[DeviceInfo], spec: SensorSpec | None) -> None:
             "first_step",
             "last_step",
             "scan_rate",
+            "samples_per_rev",
         ):
-            print(f"  {name:<13} {getattr(spec, name)}")
+            value = getattr(spec, name)
+            if name != "samples_per_rev" or value:
+                print(
+                    f"  {name:<13} {value:g}"
+                    if isinstance(value, float)
+                    else f"  {name:<13} {value}"
+                )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,180 @@
+"""End to end on ptys: ``fake rplidar|ydlidar`` -> ``log`` -> ``check``, per family and model.
+
+Every scan must have the model's default bin count and span a full turn
+(-pi .. pi - res). Each bin holding a range is judged against the room
+scene the fake samples (``fakes.spinning``): the scene's ranges over the
+bin's angular width (plus a margin for the angle corrections), over the
+revolutions the fake may have been on, bound the logged range within the
+family's distance resolution. Bins whose window straddles an edge or the
+moving object have wide bounds; the test requires most bins to be judged
+strictly. The device's right (clockwise 90 deg) must be Player -90 deg: the
+mirrored mapping fails the same judgement.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import check_valid, log_from, run_cli
+
+from ranger_driver.devices.rplidar_models import MODELS as RP_MODELS
+from ranger_driver.devices.ydlidar_models import MODELS as YD_MODELS
+from ranger_driver.fakes.spinning import SCENE_STEPS, SceneSampler
+from ranger_driver.logreader import ConfigRecord, RangesRecord, iter_records
+from ranger_driver.revolution import default_bins
+
+REVS = 60  # scene revolutions a logged scan may come from (the fake runs < 6 s at 10 Hz)
+SMOOTH = 0.08  # m: a window whose scene spans less than this is judged strictly
+MARGIN_DEG = 0.4  # angle corrections and 1/64-degree quantisation
+
+
+def scene_bounds(model, bins: int, mirrored: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Per bin, the (min, max) scene range in metres over its window and REVS revolutions."""
+    sampler = SceneSampler(
+        round(model.min_range * 1000), round(model.max_range * 1000), model.scan_rate
+    )
+    lo = np.full(SCENE_STEPS, np.inf)
+    hi = np.full(SCENE_STEPS, -np.inf)
+    for rev in range(REVS):
+        r, _ = sampler.table(rev)
+        r = np.where(r > 0, r / 1000.0, np.nan)
+        lo = np.fmin(lo, r)
+        hi = np.fmax(hi, r)
+    res_deg = 360.0 / bins
+    half = int(math.ceil((res_deg / 2 + MARGIN_DEG) * 64))
+    # Player angle phi of bin j; the device angle is -phi (or +phi, mirrored); the scene's
+    # counter-clockwise step index is minus the device angle
+    phi = -180.0 + res_deg * np.arange(bins)
+    centre = np.round((phi if not mirrored else -phi) * 64).astype(int)
+    offs = np.arange(-half, half + 1)
+    idx = (centre[:, None] + offs[None, :]) % SCENE_STEPS
+    return np.nanmin(lo[idx], axis=1), np.nanmax(hi[idx], axis=1)
+
+
+def judge(model, scans: list[np.ndarray], tol: float, mirrored: bool = False) -> tuple[int, int]:
+    """(bins judged strictly, of them outside the scene's bounds)."""
+    bins = scans[0].size
+    lo, hi = scene_bounds(model, bins, mirrored)
+    strict = np.isfinite(lo) & ((hi - lo) < SMOOTH)
+    judged = bad = 0
+    for ranges in scans:
+        have = (ranges > 0) & strict
+        judged += int(have.sum())
+        bad += int((have & ((ranges < lo - tol) | (ranges > hi + tol))).sum())
+    return judged, bad
+
+
+def logged(log: Path) -> tuple[list[np.ndarray], list[ConfigRecord]]:
+    scans, configs = [], []
+    for rec in iter_records(log):
+        if isinstance(rec, RangesRecord):
+            scans.append(np.asarray(rec.ranges, dtype=float))
+        elif isinstance(rec, ConfigRecord):
+            configs.append(rec)
+    return scans, configs
+
+
+CASES = [("rplidar", m) for m in RP_MODELS] + [("ydlidar", m) for m in YD_MODELS]
+
+
+@pytest.mark.parametrize(("family", "model"), CASES)
+def test_fake_log_check_matches_the_scene(fakes, tmp_path, family, model):
+    table = RP_MODELS if family == "rplidar" else YD_MODELS
+    m = table[model]
+    fake = fakes.start(family, "--model", model)
+    log = tmp_path / f"{family}-{model}.log"
+    log_from(fake.path, log, "--adapter", family, "--model", model, "--scans", "4")
+    fake.stop_cleanly()
+    check_valid(log)
+    scans, configs = logged(log)
+    assert len(scans) == 4
+    if family == "rplidar":
+        mode = m.typical_mode
+        nominal = m.samples_per_rev(mode)
+        tol = 0.0005 if mode.answer_type == 0x81 else 0.0015
+        if mode.answer_type == 0x84:  # ultra capsules: variable-scale distances (<= 8 mm here)
+            tol = 0.0085
+    else:
+        nominal = m.samples_per_rev
+        tol = 0.0015
+    bins = default_bins(nominal)
+    assert {s.size for s in scans} == {bins}  # the same count every scan
+    cfg = configs[0].config
+    res = 2 * math.pi / bins
+    assert cfg.min_angle == pytest.approx(-math.pi, abs=1e-6)
+    assert cfg.max_angle == pytest.approx(-math.pi + (bins - 1) * res, abs=1e-5)
+    assert cfg.max_range == pytest.approx(m.max_range, abs=1e-3)
+    judged, bad = judge(m, scans, tol)
+    filled = sum(int((s > 0).sum()) for s in scans)
+    assert judged > 0.3 * filled, (judged, filled)
+    assert bad == 0, f"{bad} of {judged} judged bins off the scene"
+    # the device's right is Player -90 deg: the mirrored mapping does not fit the room
+    judged_m, bad_m = judge(m, scans, tol, mirrored=True)
+    assert bad_m > 0.2 * judged_m
+
+
+def test_capture_replays_byte_identical(fakes, tmp_path):
+    for family, model in (("rplidar", "A3"), ("ydlidar", "X4")):
+        fake = fakes.start(family, "--model", model, "--corrupt", "0.02")
+        live, again, cap = (tmp_path / f"{family}.{x}" for x in ("log", "replay.log", "cap"))
+        log_from(
+            fake.path, live, "--adapter", family, "--model", model, "--scans", "5",
+            "--capture", cap,
+        )  # fmt: skip
+        fake.stop_cleanly()
+        proc = run_cli("replay", cap, "-o", again, "--adapter", family, "--model", model, "--quiet")
+        assert proc.returncode == 0, proc.stderr
+        assert live.read_bytes() == again.read_bytes()
+
+
+def test_fake_url_runs_in_process(tmp_path):
+    log = tmp_path / "url.log"
+    proc = run_cli("log", "fake://rplidar?model=C1", "--adapter", "rplidar", "--scans", "3",
+                   "-o", log, "--quiet")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert len(logged(log)[0]) == 3
+
+
+def test_info_prints_identity_health_rates_and_modes():
+    proc = run_cli("info", "fake://rplidar?model=A2", "--adapter", "rplidar")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    for text in ("RPLIDAR A2M8", "firmware 1.27", "hardware 5", "serial", "health good",
+                 "sample time standard 500 us", "Boost: 8000 samples/s", "(typical)"):  # fmt: skip
+        assert text in out, out
+
+
+@pytest.mark.parametrize("family", ["rplidar", "ydlidar"])
+def test_unknown_model_exits_2_listing_the_models(tmp_path, family):
+    proc = run_cli("log", "/dev/null", "--adapter", family, "--model", "Q9", "-o",
+                   tmp_path / "x.log")  # fmt: skip
+    assert proc.returncode == 2
+    listed = ", ".join(RP_MODELS if family == "rplidar" else YD_MODELS)
+    assert f"models: {listed}" in proc.stderr, proc.stderr
+
+
+def test_wrong_baud_is_named(fakes, tmp_path):
+    fake = fakes.start("rplidar", "--model", "A1")
+    t0 = time.monotonic()
+    proc = run_cli("log", fake.path, "--adapter", "rplidar", "--model", "A1", "--baud", "230400",
+                   "-o", tmp_path / "x.log")  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert "GET_INFO at 230400 bit/s" in proc.stderr and "--baud" in proc.stderr
+    assert time.monotonic() - t0 < 30
+
+
+def test_stall_goes_through_the_watchdog_then_names_the_baud(tmp_path):
+    """Data stops for good: watchdog restarts (re-open, then with a reset), then a clear
+    error naming the bit rate; the scans before the stall stay logged."""
+    url = "fake://ydlidar?model=G4&stall_every=2&stall_for=60"  # starts with the log
+    log = tmp_path / "stall.log"
+    proc = run_cli("log", url, "--adapter", "ydlidar", "--duration", "9", "-o", log)
+    err = proc.stderr
+    assert "no scan for" in err and "restarting the stream" in err, err
+    assert "with a device reset" in err, err
+    assert "no YDLIDAR reply to device info (0x90) at 230400 bit/s" in err, err
+    assert logged(log)[0], "the scans before the stall are logged"
