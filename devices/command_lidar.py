@@ -74,6 +74,10 @@ class CommandLidarAdapter(Adapter):
     """Base of the RPLIDAR and YDLIDAR adapters: request tracking, health, batches, motor."""
 
     family = ""
+    #: a streaming unit sends a packet every few ms; reading it in 50 ms batches costs a
+    #: tenth of the CPU, and the stamps do not suffer: every batch's ``wire_delay`` dates
+    #: its first sample from the arrival of the read
+    read_interval = 0.05
 
     def __init__(self, baud: int, *, passive: bool = False) -> None:
         super().__init__(passive=passive)

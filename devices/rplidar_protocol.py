@@ -499,24 +499,37 @@ def decode_capsules(
     """Capsules ``rows`` (n, size) with their successors ``next_rows`` -> (angles, mm), (n, k)."""
     omega, _ = _capsule_start(rows)
     omega_next, _ = _capsule_start(next_rows)
-    delta = (omega_next - omega) % 360.0
+    return _decode_capsules(answer_type, rows, next_rows[:, 4:8], omega, omega_next - omega)
+
+
+_FRACTIONS = {k: np.arange(k) / k for k in CAPSULE_SAMPLES.values()}
+
+
+def _decode_capsules(
+    answer_type: int, rows: np.ndarray, next_first: np.ndarray, omega: np.ndarray, delta
+) -> tuple[np.ndarray, np.ndarray]:
+    """The work of ``decode_capsules`` with the start angles known: ``delta`` = next start -
+    this start (any sign), ``next_first`` the successors' first cabin bytes (ultra)."""
+    n = rows.shape[0]
     k = CAPSULE_SAMPLES[answer_type]
-    frac = np.arange(k) / k
-    raw = omega[:, None] + delta[:, None] * frac[None, :]
+    raw = omega[:, None] + (np.asarray(delta) % 360.0)[:, None] * _FRACTIONS[k][None, :]
     if answer_type == ANS_CAPSULE:
-        cab = rows[:, 4:84].reshape(-1, 16, 5).astype(np.int64)
-        w1 = cab[:, :, 0] | (cab[:, :, 1] << 8)
-        w2 = cab[:, :, 2] | (cab[:, :, 3] << 8)
+        cab = rows[:, 4:84].reshape(n, 16, 5).astype(np.int64)
+        w = np.empty((n, 16, 2), dtype=np.int64)
+        w[:, :, 0] = cab[:, :, 0] | (cab[:, :, 1] << 8)
+        w[:, :, 1] = cab[:, :, 2] | (cab[:, :, 3] << 8)
         o = cab[:, :, 4]
-        dist = np.stack([w1 >> 2, w2 >> 2], axis=2).reshape(-1, 32)
-        dth = np.stack([(o & 0xF) | ((w1 & 3) << 4), (o >> 4) | ((w2 & 3) << 4)], axis=2)
-        angles = raw - dth.reshape(-1, 32) / 8.0
+        dth = (w & 3) << 4
+        dth[:, :, 0] |= o & 0xF
+        dth[:, :, 1] |= o >> 4
+        dist = (w >> 2).reshape(n, 32)
+        angles = raw - dth.reshape(n, 32) * 0.125
     elif answer_type == ANS_DENSE:
         dist = rows[:, 4:84].copy().view("<u2").astype(np.int64)
         angles = raw
     elif answer_type == ANS_ULTRA:
         cab = rows[:, 4:132].copy().view("<u4")
-        first = next_rows[:, 4:8].copy().view("<u4")[:, 0]
+        first = np.ascontiguousarray(next_first).view("<u4")[:, 0]
         dist = _ultra_distances(cab, first)
         angles = raw - ultra_angle_offset(dist)
     else:
@@ -722,32 +735,28 @@ class ReplyDecoder:
         self._prev = None
 
     def _emit_capsules(self, rows: np.ndarray, out: list[Item]) -> None:
-        _, new_scan = _capsule_start(rows)
-        first = 0
-        # a capsule flagged "new scan" restarts decoding: the cached one is dropped
-        restart = np.flatnonzero(new_scan)
-        if restart.size:
-            first = int(restart[-1])
-            self._prev = None
-        chain = rows[first:]
         if self._prev is not None:
-            chain = np.concatenate([self._prev[None, :], chain])
-        self._prev = chain[-1].copy()
-        if chain.shape[0] < 2:
+            rows = np.concatenate([self._prev[None, :], rows])
+        omega, new_scan = _capsule_start(rows)
+        # a capsule flagged "new scan" restarts decoding: the cached one before it is dropped
+        if new_scan[1:].any() or (new_scan[0] and self._prev is None):
+            first = int(np.flatnonzero(new_scan)[-1])
+            rows, omega = rows[first:], omega[first:]
+        self._prev = rows[-1].copy()
+        if rows.shape[0] < 2:
             return
-        cur, nxt = chain[:-1], chain[1:]
-        omega, _ = _capsule_start(cur)
-        omega_next, _ = _capsule_start(nxt)
-        delta = (omega_next - omega) % 360.0
-        keep = np.ones(delta.size, dtype=bool)
-        ref = self._prev_delta if self._prev_delta is not None else float(np.median(delta))
-        keep &= delta <= 1.8 * ref + 1e-9
-        self._prev_delta = float(delta[keep][-1]) if keep.any() else self._prev_delta
+        delta = (omega[1:] - omega[:-1]) % 360.0
+        # a capsule whose successor was lost spans two capsules' angles: not decodable
+        ref = self._prev_delta if self._prev_delta is not None else float(delta.min())
+        keep = delta <= 1.8 * ref + 1e-9
+        cur, nxt_first = rows[:-1], rows[1:, 4:8]
         if not keep.all():
             out.append(Skipped("gap", int((~keep).sum()) * self._size, self._offset))
-        if not keep.any():
-            return
-        angles, dist = decode_capsules(self._type, cur[keep], nxt[keep])
+            if not keep.any():
+                return
+            cur, nxt_first, delta, omega = cur[keep], nxt_first[keep], delta[keep], omega[:-1][keep]
+        self._prev_delta = float(delta[-1])
+        angles, dist = _decode_capsules(self._type, cur, nxt_first, omega[: cur.shape[0]], delta)
         angles = angles.ravel()
         starts = _wraps(angles, self._last_angle)
         self._last_angle = float(angles[-1])
@@ -756,5 +765,7 @@ class ReplyDecoder:
 
 def _wraps(angles: np.ndarray, last: float) -> np.ndarray:
     """Indices where the angle falls back by more than half a turn (a new revolution)."""
-    prev = np.concatenate([[last], angles[:-1]])
-    return np.flatnonzero((prev - angles) > 180.0)
+    starts = np.flatnonzero(np.diff(angles) < -180.0) + 1
+    if last - angles[0] > 180.0:
+        starts = np.concatenate([[0], starts])
+    return starts

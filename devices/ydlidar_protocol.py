@@ -230,7 +230,7 @@ class PacketDecoder:
         self._buf += data
         out: list[Item] = []
         while True:
-            batch, pos = self._walk(out)
+            batch, pos, more = self._walk(out)
             if batch:
                 bad = self._decode(batch, out)
                 if bad is not None:
@@ -240,10 +240,12 @@ class PacketDecoder:
                     self._reason = "checksum"
                     continue
             self._consume(pos)
-            return out
+            if not more:
+                return out
 
-    def _walk(self, out: list[Item]) -> tuple[list, int]:
-        """Frame packets from the buffer start: (packets to check, bytes used).
+    def _walk(self, out: list[Item]) -> tuple[list, int, bool]:
+        """Frame packets from the buffer start: (packets to check, bytes used, whether it
+        stopped early with more to frame).
 
         Replies and skipped runs go to ``out``; the walk ends before a reply or a time
         packet that follows packets, so a check failure can rewind without repeating them.
@@ -259,7 +261,8 @@ class PacketDecoder:
             if b == 0xAA and pos + 1 < n and buf[pos + 1] in (0x55, 0x66):
                 if buf[pos + 1] == 0x66:
                     if batch:
-                        break
+                        self._flush_skip(out, skip_from, pos)
+                        return batch, pos, True
                     if pos + TIME_PACKET_SIZE > n:
                         break
                     pkt = bytes(buf[pos : pos + TIME_PACKET_SIZE])
@@ -291,7 +294,10 @@ class PacketDecoder:
                 pos = end
                 continue
             if b == 0xA5 and pos + 1 < n and buf[pos + 1] == 0x5A:
-                if batch or pos + DESCRIPTOR_SIZE > n:
+                if batch:
+                    self._flush_skip(out, skip_from, pos)
+                    return batch, pos, True
+                if pos + DESCRIPTOR_SIZE > n:
                     break
                 d = parse_descriptor(bytes(buf[pos : pos + DESCRIPTOR_SIZE]))
                 if d.streaming:
@@ -316,7 +322,7 @@ class PacketDecoder:
             end = n - 1 if pos >= n and buf[n - 1] in (0xAA, 0xA5) else pos
             self._flush_skip(out, skip_from, end)
             pos = max(end, skip_from)
-        return batch, pos
+        return batch, pos, False
 
     def _flush_skip(self, out: list[Item], skip_from: int, pos: int) -> int:
         if 0 <= skip_from < pos:

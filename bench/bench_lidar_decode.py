@@ -1,0 +1,279 @@
+"""Rotating lidars: decode throughput against a naive per-byte decoder, and live logging CPU.
+
+Part 1 (in-process, no I/O): each family's fake produces a few seconds of its
+stream in its fastest or typical mode; the family's decoder decodes it in
+chunks of ~10 ms of data (as a live read delivers it), and a naive decoder —
+a byte-at-a-time state machine that builds Python values sample by sample,
+written here from the protocol description the way a first client would be
+— decodes the same bytes. Both must yield the same sample count. Reported:
+samples/s each and the ratio (target >= 10x).
+
+Part 2 (live, subprocesses on a pty): ``ranger-driver log`` against the fake
+RPLIDAR A3 in Sensitivity mode (16 000 samples/s, 10 Hz) and, in the same
+run, against the fake Hokuyo UTM-30LX (40 Hz, ME with intensities, the
+project's reference path); the logging process's CPU in steady state (from
+schedstat, see logproc.py) per second of data. Target: A3 <= UTM-30LX.
+
+    python bench/bench_lidar_decode.py [--seconds 4] [--duration 20] [--no-live]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from logproc import CLI, run_log, wait_for  # noqa: E402 - the benchmark's own helper
+
+from ranger_driver.devices import rplidar_protocol as rp  # noqa: E402
+from ranger_driver.devices import ydlidar_protocol as yp  # noqa: E402
+from ranger_driver.fakes.rplidar import RplidarFake  # noqa: E402
+from ranger_driver.fakes.ydlidar import YdlidarFake  # noqa: E402
+
+CHUNK_S = 0.01
+
+
+# --- naive per-byte decoders (the baseline) -----------------------------------------------
+
+
+def naive_rplidar(data: bytes, packet: int, per_capsule: int) -> int:
+    """Byte at a time: find the descriptor, then collect packets; per-sample Python values."""
+    state, window, buf, count = "sync", b"", bytearray(), 0
+    prev: bytes | None = None
+    for b in data:
+        if state == "sync":
+            window = (window + bytes((b,)))[-7:]
+            if len(window) == 7 and window[:2] == b"\xa5\x5a":
+                state = "data"
+            continue
+        buf.append(b)
+        if len(buf) < packet:
+            continue
+        pkt, buf = bytes(buf), bytearray()
+        if packet == 5:
+            if (pkt[0] & 1) == ((pkt[0] >> 1) & 1) or not pkt[1] & 1:
+                continue
+            _angle = ((pkt[1] >> 1) | (pkt[2] << 7)) / 64.0
+            _dist = (pkt[3] | (pkt[4] << 8)) / 4.0
+            count += 1
+            continue
+        cs = 0
+        for x in pkt[2:]:
+            cs ^= x
+        if cs != ((pkt[0] & 0xF) | ((pkt[1] & 0xF) << 4)):
+            continue
+        if prev is not None:
+            start = ((prev[2] | (prev[3] << 8)) & 0x7FFF) / 64.0
+            delta = (((pkt[2] | (pkt[3] << 8)) & 0x7FFF) / 64.0 - start) % 360.0
+            for j in range(per_capsule):
+                _angle = start + delta * j / per_capsule
+                if packet == 132:  # the major of the cabin (scale and predictions omitted)
+                    w = int.from_bytes(prev[4 + 4 * (j // 3) : 8 + 4 * (j // 3)], "little")
+                    _dist = w & 0xFFF
+                elif per_capsule == 40:
+                    _dist = prev[4 + 2 * j] | (prev[5 + 2 * j] << 8)
+                else:
+                    cab = prev[4 + 5 * (j // 2) : 9 + 5 * (j // 2)]
+                    _dist = (cab[2 * (j % 2)] | (cab[2 * (j % 2) + 1] << 8)) >> 2
+                count += 1
+        prev = pkt
+    return count
+
+
+def naive_ydlidar(data: bytes, tof: bool) -> int:
+    """Byte at a time: AA 55 header, 8 header bytes, LSN samples, XOR check, per-sample angle
+    (with the triangulation correction for the models that need it)."""
+    count, i, n = 0, 0, len(data)
+    while i + 10 <= n:
+        if data[i] != 0xAA or data[i + 1] != 0x55:
+            i += 1
+            continue
+        ct, lsn = data[i + 2], data[i + 3]
+        fsa = data[i + 4] | (data[i + 5] << 8)
+        lsa = data[i + 6] | (data[i + 7] << 8)
+        cs = data[i + 8] | (data[i + 9] << 8)
+        end = i + 10 + 2 * lsn
+        if lsn == 0 or end > n:
+            i += 1
+            continue
+        x = 0x55AA ^ fsa ^ lsa ^ (lsn << 8 | ct)
+        for j in range(lsn):
+            x ^= data[i + 10 + 2 * j] | (data[i + 11 + 2 * j] << 8)
+        if x != cs:
+            i += 1
+            continue
+        a0, a1 = (fsa >> 1) / 64.0, (lsa >> 1) / 64.0
+        span = (a1 - a0) % 360.0
+        for j in range(lsn):
+            word = data[i + 10 + 2 * j] | (data[i + 11 + 2 * j] << 8)
+            d = word if tof else word / 4.0
+            angle = a0 + span * j / max(lsn - 1, 1)
+            if d > 0 and not tof:
+                angle += math.degrees(math.atan(21.8 * (155.3 - d) / (155.3 * d)))
+            count += 1
+        i = end
+    return count
+
+
+# --- streams -------------------------------------------------------------------------------
+
+
+def stream(fake, request: bytes, seconds: float) -> list[bytes]:
+    """``seconds`` of the fake's output in ~10 ms chunks after ``request``."""
+    fake.output(0.0)
+    fake.receive(request, 0.001)
+    chunks = []
+    t = 0.001
+    while t < seconds:
+        t += CHUNK_S
+        data = fake.output(t)
+        if data:
+            chunks.append(data)
+    return chunks
+
+
+def time_it(fn: Callable[[], int]) -> tuple[float, int]:
+    t0 = time.process_time()
+    n = fn()
+    return time.process_time() - t0, n
+
+
+def rplidar_fast(chunks: list[bytes]) -> int:
+    dec = rp.ReplyDecoder()
+    n = 0
+    for c in chunks:
+        for item in dec.feed(c):
+            if isinstance(item, rp.Samples):
+                n += item.values.size
+    return n
+
+
+def ydlidar_fast(chunks: list[bytes], tof: bool) -> int:
+    dec = yp.PacketDecoder(tof=tof)
+    n = 0
+    for c in chunks:
+        for item in dec.feed(c):
+            if isinstance(item, yp.Packets):
+                n += item.values.size
+    return n
+
+
+# (name, fake, request, RPLIDAR packet size and samples per packet | None, YDLIDAR tof)
+CASES = [
+    ("RPLIDAR A1 Standard", lambda: RplidarFake("A1"), rp.encode_request(rp.CMD_SCAN), (5, 1), None),
+    ("RPLIDAR A1 Express", lambda: RplidarFake("A1"), rp.express_request(0), (84, 32), None),
+    ("RPLIDAR A3 Sensitivity", lambda: RplidarFake("A3"), rp.express_request(3), (132, 96), None),
+    ("RPLIDAR S2 DenseBoost", lambda: RplidarFake("S2"), rp.express_request(1), (84, 40), None),
+    ("YDLIDAR X4", lambda: YdlidarFake("X4"), yp.command(yp.CMD_SCAN), None, False),
+    ("YDLIDAR TG30", lambda: YdlidarFake("TG30"), yp.command(yp.CMD_SCAN), None, True),
+]  # fmt: skip
+
+
+def blocks(data: bytes, size: int) -> list[bytes]:
+    return [data[i : i + size] for i in range(0, len(data), size)]
+
+
+def decode_part(seconds: float, live_chunk: float) -> None:
+    print(
+        f"decode throughput, Msamples/s of CPU ({seconds:g} s of each stream; bulk = 64 KiB"
+        f" blocks as a replay reads, live = {live_chunk * 1e3:.0f} ms of data per read)"
+    )
+    head = f"  {'stream':<24} {'naive':>8} {'bulk':>8} {'ratio':>6} {'live':>8} {'ratio':>6}"
+    print(head)
+    for name, make, request, packet, tof in CASES:
+        data = b"".join(stream(make(), request, seconds))
+        rate = len(data) / seconds
+        bulk = blocks(data, 1 << 16)
+        live = blocks(data, max(1, int(rate * live_chunk)))
+        if packet is not None:
+            slow_t, slow_n = time_it(lambda d=data, p=packet: naive_rplidar(d, *p))
+            bulk_t, bulk_n = time_it(lambda c=bulk: rplidar_fast(c))
+            live_t, live_n = time_it(lambda c=live: rplidar_fast(c))
+        else:
+            slow_t, slow_n = time_it(lambda d=data, t=tof: naive_ydlidar(d, t))
+            bulk_t, bulk_n = time_it(lambda c=bulk, t=tof: ydlidar_fast(c, t))
+            live_t, live_n = time_it(lambda c=live, t=tof: ydlidar_fast(c, t))
+        if abs(bulk_n - slow_n) > max(200, bulk_n // 50):
+            print(f"  {name}: sample counts differ ({bulk_n} vs {slow_n})")
+        slow = slow_n / max(slow_t, 1e-9) / 1e6
+        b, lv = bulk_n / max(bulk_t, 1e-9) / 1e6, live_n / max(live_t, 1e-9) / 1e6
+        print(
+            f"  {name:<24} {slow:>8.3f} {b:>8.2f} {b / slow:>5.1f}x {lv:>8.2f} {lv / slow:>5.1f}x"
+        )
+
+
+# --- live CPU -------------------------------------------------------------------------------
+
+
+def live_run(work: Path, kind: str, fake_args: list[str], log_args: list[str], duration: float):
+    link, out = work / f"{kind}.pty", work / f"{kind}.log"
+    fake = subprocess.Popen(
+        [*CLI, "fake", kind, *fake_args, "--link", str(link)],
+        stdout=subprocess.DEVNULL,
+        stderr=open(work / f"{kind}.fake.stderr", "wb"),  # noqa: SIM115 - lives with the fake
+        stdin=subprocess.DEVNULL,
+    )
+    try:
+        wait_for(link.exists, 30.0, f"the fake's pty link {link}")
+        run = run_log(
+            [str(link), *log_args, "--duration", str(duration), "-o", str(out), "-q"], out
+        )
+    finally:
+        fake.send_signal(signal.SIGTERM)
+        try:
+            fake.wait(10)
+        except subprocess.TimeoutExpired:
+            fake.kill()
+            fake.wait()
+    return run
+
+
+def live_part(duration: float) -> None:
+    work = Path(tempfile.mkdtemp(prefix="bench_lidar."))
+    try:
+        print(
+            f"live logging CPU (steady state, {duration:g} s runs, same machine, one after the other)"
+        )
+        a3 = live_run(work, "rplidar", ["--model", "A3"], ["--adapter", "rplidar", "--model", "A3"],
+                      duration)  # fmt: skip
+        utm = live_run(work, "hokuyo", ["--model", "UTM-30LX"],
+                       ["--intensities", "--records", "stamped"], duration)  # fmt: skip
+        for name, run, rate in (("RPLIDAR A3 Sensitivity", a3, "16000 samples/s, 10 Hz"),
+                                ("Hokuyo UTM-30LX ME", utm, "1081 steps x 40 Hz")):  # fmt: skip
+            pct = run.steady_percent
+            text = f"{pct:.2f} % of one core" if pct is not None else "n/a"
+            print(f"  {name:<24} {text:>20}  ({rate}; exit {run.returncode})")
+        if a3.steady_percent is not None and utm.steady_percent is not None:
+            ok = "meets" if a3.steady_percent <= utm.steady_percent else "misses"
+            print(
+                f"  A3 / UTM-30LX: {a3.steady_percent / utm.steady_percent:.2f} ({ok} the target <= 1)"
+            )
+        print(f"  (load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=4.0, help="seconds of stream to decode")
+    ap.add_argument("--duration", type=float, default=20.0, help="seconds of each live run")
+    ap.add_argument("--live-chunk", type=float, default=0.05, help="seconds of data per live read")
+    ap.add_argument("--no-live", action="store_true", help="decode throughput only")
+    args = ap.parse_args()
+    decode_part(args.seconds, args.live_chunk)
+    if not args.no_live:
+        live_part(args.duration)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
