@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from ranger_driver.devices import sick_adapter
 from ranger_driver.devices import sick_lms as lms
 from ranger_driver.devices.events import DeviceFrame
 
@@ -55,7 +56,7 @@ def main() -> None:
         lms.TelegramDecoder().feed(blob)
 
     def adapter(each: bool) -> None:
-        a = lms.create({}, passive=True)
+        a = sick_adapter.create({}, passive=True)
         a.start(0.0)
         if each:
             for t in telegrams:

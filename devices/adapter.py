@@ -24,9 +24,44 @@ times does so in ``sent``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Self
 
 from ranger_driver.devices.events import Event, Stopped
 from ranger_driver.devices.exchange import Once
+from ranger_driver.devices.options import Check
+
+
+@dataclass(frozen=True, slots=True)
+class Restart:
+    """How the runner restarts a stream on a link that worked: at the rate it is at
+    (``baud``; no hunting), and with a device reset when ``reset``."""
+
+    baud: int | None = None
+    reset: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class AdapterSettings:
+    """Base of each family's typed settings (a frozen dataclass, built once)."""
+
+    @classmethod
+    def build(cls, values: Mapping[str, Any], checks: Mapping[str, Check], label: str) -> Self:
+        """The settings from ``values`` (short key names; None = not given). A key with a
+        check is checked by it, named ``label 'key'`` in the error; keys that are not
+        fields (meant for other layers) are left out."""
+        names = {f.name for f in fields(cls)}
+        kwargs: dict[str, Any] = {}
+        for key, value in values.items():
+            if key in names and value is not None:
+                check = checks.get(key)
+                kwargs[key] = value if check is None else check(f"{label} {key!r}", value)
+        return cls(**kwargs)
+
+    def restarted(self, restart: Restart) -> Self:
+        """The settings for a restart (a family with a rate hunt or a reset changes them)."""
+        return self
 
 
 class Adapter(ABC):

@@ -63,9 +63,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
+from typing import Any
 
-from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.adapter import Adapter, AdapterSettings, Restart
 from ranger_driver.devices.events import (
     ClockSample,
     DeviceFailure,
@@ -75,7 +77,9 @@ from ranger_driver.devices.events import (
     Rejected,
     SensorSpec,
 )
-from ranger_driver.devices.hokuyo_models import lookup
+from ranger_driver.devices.hokuyo_models import RS232_RATES, lookup
+from ranger_driver.devices.options import Check, boolean, positive
+from ranger_driver.devices.registry import family
 from ranger_driver.devices.scip import (
     BadReply,
     InfoReply,
@@ -103,9 +107,9 @@ from ranger_driver.devices.scip_status import describe, is_ok, is_soft
 DRAIN_QUIET = 0.15  # s of silence that ends the drain (> 1 URG-04LX revolution + margin)
 DRAIN_MAX = 0.6  # s: a running stream never goes quiet; send QT anyway after this
 ATTEMPTS = 3  # sends of one command before giving up on it
-# RS-232 rates tried, after the requested one, when QT gets no reply (urg_library's order
-# plus 38400); over USB or TCP the rate is irrelevant and the first try answers.
-HUNT_RATES = (19200, 38400, 57600, 115200, 250000, 500000, 750000)
+# RS-232 rates tried, after the requested one, when QT gets no reply; over USB or TCP the
+# rate is irrelevant and the first try answers.
+HUNT_RATES = RS232_RATES
 HUNT_TIMEOUT = 0.35  # s for QT at a hunted rate (one send: a unit answers within a revolution)
 TM_SAMPLES = 16  # TM1 round trips of the start-up clock calibration
 TM1_TIMEOUT = 0.3  # s for one TM1 answer (in adjust mode a unit answers within ~1 ms)
@@ -134,8 +138,8 @@ _PHASE_STATE = {
 
 
 @dataclass(frozen=True, slots=True)
-class HokuyoSettings:
-    """Validated adapter options (see ``create``)."""
+class HokuyoSettings(AdapterSettings):
+    """The adapter's options (see ``settings_from`` for the keys)."""
 
     model: str | None = None
     intensities: bool = False
@@ -150,51 +154,39 @@ class HokuyoSettings:
     hunt: bool = True
     calibrate: bool = True
 
+    def __post_init__(self) -> None:
+        for key in ("min_angle", "max_angle"):
+            value = getattr(self, key)
+            if value is not None and not -math.pi <= value <= math.pi:
+                raise ValueError(
+                    f"hokuyo setting {key!r}: expected radians in -pi..pi, got {value}"
+                )
+        lo, hi = self.min_angle, self.max_angle
+        if lo is not None and hi is not None and lo > hi:
+            raise ValueError("hokuyo settings: min_angle is greater than max_angle")
+        if self.model is not None and lookup(self.model) is None:
+            raise ValueError(f"hokuyo setting 'model': unknown model {self.model!r}")
 
-def _setting(settings: dict, key: str, kinds: tuple[type, ...], default):
-    value = settings.get(key, default)
-    if value is None:
-        return default
-    if isinstance(value, bool) and bool not in kinds:
-        raise ValueError(f"hokuyo setting {key!r}: expected {kinds[0].__name__}, got {value!r}")
-    if not isinstance(value, kinds):
-        raise ValueError(f"hokuyo setting {key!r}: expected {kinds[0].__name__}, got {value!r}")
-    return value
+    def restarted(self, restart: Restart) -> HokuyoSettings:
+        # the link's rate is known: stay at it, do not hunt for another
+        return replace(
+            self, hunt=False, baud=restart.baud or self.baud, reset=self.reset or restart.reset
+        )
 
 
-def parse_settings(settings: dict) -> HokuyoSettings:
-    """Check the keys this adapter uses (others, meant for other layers, are ignored)."""
-    s = HokuyoSettings(
-        model=_setting(settings, "model", (str,), None),
-        intensities=_setting(settings, "intensities", (bool,), False),
-        min_angle=_setting(settings, "min_angle", (float, int), None),
-        max_angle=_setting(settings, "max_angle", (float, int), None),
-        cluster=_setting(settings, "cluster", (int,), 1),
-        skip=_setting(settings, "skip", (int,), 0),
-        mode=_setting(settings, "mode", (str,), "stream"),
-        timeout=float(_setting(settings, "timeout", (float, int), 1.0)),
-        reset=_setting(settings, "reset", (bool,), False),
-        baud=_setting(settings, "baud", (int,), None),
-        hunt=_setting(settings, "hunt", (bool,), True),
-        calibrate=_setting(settings, "calibrate", (bool,), True),
-    )
-    if not 1 <= s.cluster <= 99:
-        raise ValueError(f"hokuyo setting 'cluster': expected 1..99, got {s.cluster}")
-    if not 0 <= s.skip <= 9:
-        raise ValueError(f"hokuyo setting 'skip': expected 0..9, got {s.skip}")
-    if s.mode not in ("stream", "poll"):
-        raise ValueError(f"hokuyo setting 'mode': expected 'stream' or 'poll', got {s.mode!r}")
-    if s.timeout <= 0:
-        raise ValueError(f"hokuyo setting 'timeout': expected seconds > 0, got {s.timeout}")
-    for key in ("min_angle", "max_angle"):
-        value = getattr(s, key)
-        if value is not None and not -math.pi <= value <= math.pi:
-            raise ValueError(f"hokuyo setting {key!r}: expected radians in -pi..pi, got {value}")
-    if s.min_angle is not None and s.max_angle is not None and s.min_angle > s.max_angle:
-        raise ValueError("hokuyo settings: min_angle is greater than max_angle")
-    if s.model is not None and lookup(s.model) is None:
-        raise ValueError(f"hokuyo setting 'model': unknown model {s.model!r}")
-    return s
+#: options set by the program rather than the configuration (the runner, tests)
+_OPTIONS: dict[str, Check] = {"timeout": positive, "reset": boolean, "hunt": boolean}
+
+
+def settings_from(values: Mapping[str, Any]) -> HokuyoSettings:
+    """Settings from values. Keys (all optional): ``model`` (fallback table name),
+    ``intensities``, ``min_angle``/``max_angle`` (radians; None = whole AMIN..AMAX),
+    ``cluster`` (1..99), ``skip`` (0..9), ``mode`` (``stream`` MD/ME, or ``poll`` GD/GE),
+    ``timeout`` (s per reply, default 1.0), ``reset`` (send RS while opening), ``baud``,
+    ``hunt`` (hunt the RS-232 rate, default True), ``calibrate`` (TM clock calibration,
+    default True). Other keys are ignored; a bad value raises ValueError naming the key."""
+    checks = {**family("hokuyo").checks(), **_OPTIONS}
+    return HokuyoSettings.build(values, checks, "hokuyo setting")
 
 
 def step_range(pp: PPInfo, min_angle: float | None, max_angle: float | None) -> tuple[int, int]:
@@ -779,11 +771,8 @@ class HokuyoAdapter(Adapter):
         self._poll(now)
 
 
-def create(settings: dict, *, passive: bool) -> HokuyoAdapter:
-    """Build the adapter. Keys (all optional): ``model`` (fallback table name), ``intensities``
-    (bool), ``min_angle``/``max_angle`` (radians; None = whole AMIN..AMAX), ``cluster``
-    (1..99, default 1), ``skip`` (0..9, default 0), ``mode`` (``stream`` MD/ME, default, or
-    ``poll`` GD/GE), ``timeout`` (s per reply, default 1.0), ``reset`` (send RS while opening),
-    ``calibrate`` (TM clock calibration before scanning, default True).
-    Other keys are ignored; a bad value raises ValueError naming the key."""
-    return HokuyoAdapter(parse_settings(settings), passive=passive)
+def create(settings: HokuyoSettings | Mapping[str, Any], *, passive: bool) -> HokuyoAdapter:
+    """Build the adapter from its settings (or from values, see ``settings_from``)."""
+    if not isinstance(settings, HokuyoSettings):
+        settings = settings_from(settings)
+    return HokuyoAdapter(settings, passive=passive)

@@ -1,29 +1,244 @@
-"""Adapter names on the CLI and the modules that build them.
+"""Every adapter family in one place: its module, configuration keys, default bit rate, fake.
 
-Each adapter module exposes ``create(settings: dict, *, passive: bool) -> Adapter``
-where ``settings`` holds that adapter's options (model, preset, angles,
-intensities...) already validated by the config layer.
+An entry (``Family``) says what the rest of the program needs to know:
+
+- ``module``: it defines ``settings_from(values) -> Settings`` (the typed
+  settings, built once from validated values; a ``Mapping`` of short key
+  names) and ``create(settings, *, passive) -> Adapter``;
+- ``keys``: the configuration keys only this family takes (``"section.name"``
+  -> check from ``devices.options``), added to the configuration schema and
+  handed to the family's ``settings_from`` along with ``COMMON_KEYS``;
+  ``tables``: free-form configuration sections it takes whole;
+- ``default_baud`` (or a function of the settings), ``implied_by`` (keys or
+  tables that pick this family when no adapter is named), ``fake`` (the
+  ``ranger_driver.fakes`` module of its fake device, also ``fake://NAME``)
+  and ``url_keys`` (keys such a URL's options set for the adapter too).
+
+A new family adds one ``register(Family(...))`` line here and its module;
+nothing else names it. Modules are imported when first used.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
 
-from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.adapter import Adapter, AdapterSettings, Restart
+from ranger_driver.devices.options import Check, boolean, choice, integer, number, string
 
-ADAPTERS = {
-    "hokuyo": "ranger_driver.devices.hokuyo",
-    "rangefinder": "ranger_driver.devices.rangefinder",
-    "sick": "ranger_driver.devices.sick_lms",
-    "rplidar": "ranger_driver.devices.rplidar",
-    "ydlidar": "ranger_driver.devices.ydlidar",
+#: adapter keys every family may take (each uses those it has a meaning for)
+COMMON_KEYS: dict[str, Check] = {
+    "device.model": string,
+    "device.baud": integer(300, 12_000_000),
+    "scan.min_angle": number,
+    "scan.max_angle": number,
+    "scan.cluster": integer(1, 99),
+    "scan.skip": integer(0, 9),
+    "scan.intensities": boolean,
+    "scan.mode": choice("stream", "poll"),
+    "scan.min_range": number,
+    "scan.max_range": number,
 }
 
+#: the family used when nothing names or implies another
+DEFAULT = "hokuyo"
 
-def create_adapter(name: str, settings: dict, *, passive: bool = False) -> Adapter:
-    """Build the adapter called ``name``; KeyError names the unknown adapter."""
+
+@dataclass(frozen=True)
+class Family:
+    """One adapter family (see the module docstring)."""
+
+    name: str
+    module: str
+    keys: Mapping[str, Check] = field(default_factory=dict)
+    tables: tuple[str, ...] = ()
+    default_baud: int | Callable[[Mapping[str, Any]], int] = 115200
+    implied_by: tuple[str, ...] = ()
+    fake: str | None = None
+    #: options of the fake that configure the adapter too, given in a ``fake://`` URL
+    url_keys: tuple[str, ...] = ()
+    #: keys that are a mistake for another family (not merely left out for it)
+    exclusive_keys: tuple[str, ...] = ()
+    help: str = ""
+
+    def load(self) -> ModuleType:
+        return importlib.import_module(self.module)
+
+    def checks(self) -> dict[str, Check]:
+        """Short key name -> check, for the keys this family's settings take."""
+        keys = {**COMMON_KEYS, **self.keys}
+        return {key.split(".", 1)[1]: check for key, check in keys.items()}
+
+    def settings(self, values: Mapping[str, Any]) -> Any:
+        """The family's typed settings from adapter values; ValueError names a bad key.
+        (A module without ``settings_from`` takes the values as they are, a dict.)"""
+        build = getattr(self.load(), "settings_from", dict)
+        return build(values)
+
+    def create(self, settings: Any, *, passive: bool = False) -> Adapter:
+        return self.load().create(settings, passive=passive)
+
+    def baud(self, values: Mapping[str, Any]) -> int:
+        """The bit rate to open the port at when the configuration gives none."""
+        if callable(self.default_baud):
+            return self.default_baud(values)
+        return self.default_baud
+
+
+FAMILIES: dict[str, Family] = {}
+
+
+def register(family: Family) -> Family:
+    if family.name in FAMILIES:
+        raise ValueError(f"adapter family {family.name!r} registered twice")
+    FAMILIES[family.name] = family
+    return family
+
+
+def family(name: str) -> Family:
+    """The family called ``name``; KeyError names the unknown one and the known ones."""
     try:
-        module_name = ADAPTERS[name]
+        return FAMILIES[name]
     except KeyError:
-        raise KeyError(f"unknown adapter {name!r} (known: {', '.join(ADAPTERS)})") from None
-    return importlib.import_module(module_name).create(settings, passive=passive)
+        raise KeyError(f"unknown adapter {name!r} (known: {', '.join(FAMILIES)})") from None
+
+
+def family_keys() -> dict[str, Check]:
+    """Every family's own configuration keys (the first family to declare a key owns it)."""
+    keys: dict[str, Check] = {}
+    for fam in FAMILIES.values():
+        for key, check in fam.keys.items():
+            keys.setdefault(key, check)
+    return keys
+
+
+def implied(present: Callable[[str], bool]) -> str:
+    """The family a configuration implies: the first whose ``implied_by`` keys or tables are
+    set (``present(key)``), else ``DEFAULT``."""
+    for fam in FAMILIES.values():
+        if any(present(key) for key in fam.implied_by):
+            return fam.name
+    return DEFAULT
+
+
+def create_adapter(name: str, settings: Any, *, passive: bool = False) -> Adapter:
+    """Build the adapter called ``name`` from its typed settings or a mapping of values."""
+    fam = family(name)
+    if isinstance(settings, Mapping):
+        settings = fam.settings(settings)
+    return fam.create(settings, passive=passive)
+
+
+def adapter_factory(
+    name: str, values: Mapping[str, Any], *, passive: bool = False
+) -> Callable[..., Adapter]:
+    """A function building a fresh adapter from settings built once, now (ValueError now).
+
+    The session runner calls it with a ``Restart`` when it restarts a stream on a link that
+    worked; ``AdapterSettings.restarted`` says what that means for the family.
+    """
+    fam = family(name)
+    settings = fam.settings(values)
+
+    def make(restart: Restart | None = None) -> Adapter:
+        chosen = settings
+        if restart is not None:
+            chosen = _restarted(settings, restart)
+        return fam.create(chosen, passive=passive)
+
+    make()  # settings that only the adapter can judge (a frame description) fail here
+    return make
+
+
+def _restarted(settings: Any, restart: Restart) -> Any:
+    if isinstance(settings, AdapterSettings):
+        return settings.restarted(restart)
+    # a family whose settings are still a mapping: the restart as keys it may know
+    extra = {"hunt": False, "baud": restart.baud} if restart.baud else {"hunt": False}
+    return {**settings, **extra, **({"reset": True} if restart.reset else {})}
+
+
+def _model_baud(module: str) -> Callable[[Mapping[str, Any]], int]:
+    """The default rate of a family whose rate depends on the model (``default_baud(model)``
+    in its module: RPLIDAR A1 115200, A3 256000...)."""
+
+    def baud(values: Mapping[str, Any]) -> int:
+        return importlib.import_module(module).default_baud(values.get("model"))
+
+    return baud
+
+
+def _rangefinder_baud(values: Mapping[str, Any]) -> int:
+    from ranger_driver.devices.rangefinder import load_preset
+
+    preset = values.get("preset")
+    if not preset:
+        return 115200
+    try:
+        return int(load_preset(preset).baud or 115200)
+    except Exception:  # noqa: BLE001 - the adapter factory reports a bad preset
+        return 115200
+
+
+register(
+    Family(
+        "hokuyo",
+        "ranger_driver.devices.hokuyo",
+        keys={"device.calibrate": boolean},
+        default_baud=115200,
+        fake="ranger_driver.fakes.hokuyo",
+        help="Hokuyo URG/UTM/UST/UXM laser scanners (SCIP 1.1 and 2.0)",
+    )
+)
+register(
+    Family(
+        "rangefinder",
+        "ranger_driver.devices.rangefinder",
+        keys={"device.preset": string},
+        tables=("rangefinder",),
+        default_baud=_rangefinder_baud,
+        implied_by=("device.preset", "rangefinder"),
+        fake="ranger_driver.fakes.rangefinder",
+        url_keys=("device.preset",),
+        help="single-beam rangefinders described by a preset or a [rangefinder] table",
+    )
+)
+register(
+    Family(
+        "sick",
+        "ranger_driver.devices.sick_adapter",
+        keys={"device.variant": string, "device.units": choice("mm", "cm")},
+        default_baud=9600,
+        implied_by=("device.variant",),
+        fake="ranger_driver.fakes.sick",
+        url_keys=("device.variant",),
+        exclusive_keys=("device.variant",),
+        help="SICK LMS 2xx laser scanners",
+    )
+)
+register(
+    Family(
+        "rplidar",
+        "ranger_driver.devices.rplidar",
+        keys={
+            "device.scan_mode": string,
+            "device.motor_pwm": integer(0, 1023),
+            "device.motor_rpm": integer(0, 65535),
+        },
+        default_baud=_model_baud("ranger_driver.devices.rplidar"),
+        fake="ranger_driver.fakes.rplidar",
+        help="Slamtec RPLIDAR rotating lidars",
+    )
+)
+register(
+    Family(
+        "ydlidar",
+        "ranger_driver.devices.ydlidar",
+        default_baud=_model_baud("ranger_driver.devices.ydlidar"),
+        fake="ranger_driver.fakes.ydlidar",
+        help="YDLIDAR rotating lidars",
+    )
+)

@@ -86,12 +86,13 @@ in passive mode (it cannot know an open sequence follows) but not live.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
-from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.adapter import Adapter, AdapterSettings, Restart
 from ranger_driver.devices.events import (
     DeviceFailure,
     DeviceFrame,
@@ -100,6 +101,9 @@ from ranger_driver.devices.events import (
     Rejected,
     SensorSpec,
 )
+from ranger_driver.devices.exchange import rates
+from ranger_driver.devices.options import Check, boolean, string
+from ranger_driver.devices.registry import family
 from ranger_driver.devices.sick_lms import (
     ACK,
     BAUD_MODES,
@@ -150,7 +154,7 @@ from ranger_driver.devices.sick_lms import (
     telegram_size,
 )
 
-HUNT_ORDER = (9600, 19200, 38400, 500000)
+HUNT_ORDER = rates(*BAUD_MODES)
 HUNT_PASSES = 2
 REPLY_TIMEOUT = 2.0  # seconds per try (Player waits 2 s for type, variant, data)
 MODE_TIMEOUT = 3.0  # mode switches (sicktoolbox: 3 s)
@@ -167,7 +171,7 @@ STALE_GAP = 0.2  # a partial telegram with no byte for this long will never comp
 
 
 @dataclass(frozen=True, slots=True)
-class SickSettings:
+class SickSettings(AdapterSettings):
     """Validated adapter settings. ``resolution`` is in 1/100 degree."""
 
     angle: int = 180
@@ -192,6 +196,10 @@ class SickSettings:
         if self.measuring_mode is not None:
             return self.measuring_mode
         return 0x01 if self.intensities else 0x00
+
+    def restarted(self, restart: Restart) -> SickSettings:
+        # the LMS always hunts; a known rate becomes the rate to run at
+        return replace(self, baud=restart.baud or self.baud, reset=self.reset or restart.reset)
 
 
 def _parse_resolution(value: object) -> int:
@@ -228,8 +236,14 @@ def parse_variant(value: object) -> tuple[int, int]:
     return variant
 
 
-def parse_settings(settings: dict) -> SickSettings:
-    """Check the ``sick`` adapter's settings; ValueError names the bad key.
+#: options set by the program rather than the configuration (the runner, tests)
+_OPTIONS: dict[str, Check] = {"reset": boolean, "password": string}
+#: keys that say which variant, besides ``variant``
+_VARIANT_KEYS = ("angle", "resolution")
+
+
+def settings_from(settings: Mapping[str, Any]) -> SickSettings:
+    """The ``sick`` adapter's settings; ValueError names the bad key.
 
     Keys: ``variant`` ("180,0.5" style, default) or ``angle`` + ``resolution``;
     ``units`` ("mm" | "cm"); ``baud`` (9600, 19200, 38400, 500000);
@@ -243,54 +257,32 @@ def parse_settings(settings: dict) -> SickSettings:
     LMS convention: 0 ahead, counter-clockwise positive) crop each frame to
     the steps inside; ``model`` names the sensor until the LMS's type string
     is known; ``mode`` must be "stream", ``cluster`` 1 and ``skip`` 0 (the
-    LMS has neither); ``min_range``/``max_range``/``preset`` are for other
-    layers and ignored here.
+    LMS has neither); ``min_range``/``max_range`` are for other layers.
     """
-    known = {
-        "variant",
-        "angle",
-        "resolution",
-        "units",
-        "baud",
-        "intensities",
-        "password",
-        "measuring_mode",
-        "reset",
-        "hunt",  # a Hokuyo option the runner passes on restarts; the LMS always hunts
-        "min_angle",
-        "max_angle",
-        "model",
-        "mode",
-        "cluster",
-        "skip",
-        "min_range",
-        "max_range",
-        "preset",
-    }
-    unknown = sorted(set(settings) - known)
+    checks = {**family("sick").checks(), **_OPTIONS}
+    known = {*checks, *_VARIANT_KEYS, "measuring_mode"}
+    unknown = sorted(k for k, v in settings.items() if k not in known and v is not None)
     if unknown:
         raise ValueError(
             f"unknown sick setting(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})"
         )
+    settings = {
+        k: v if k not in checks or v is None else checks[k](f"sick setting {k!r}", v)
+        for k, v in settings.items()
+    }
     if "angle" in settings or "resolution" in settings:
         if "variant" in settings:
             raise ValueError("give either 'variant' or 'angle' + 'resolution', not both")
         variant = parse_variant((settings.get("angle", 180), settings.get("resolution", 0.5)))
     else:
         variant = parse_variant(settings.get("variant", "180,0.5"))
-    units = settings.get("units", "mm")
-    if units not in UNIT_CODES:
-        raise ValueError(f"units {units!r} not supported (mm or cm)")
-    baud = settings.get("baud", 38400)
+    units = settings.get("units") or "mm"
+    baud = settings.get("baud") or 38400
     if baud not in BAUD_MODES:
-        raise ValueError(f"baud {baud!r} not supported ({', '.join(map(str, HUNT_ORDER))})")
-    intensities = settings.get("intensities", False)
-    if not isinstance(intensities, bool):
-        raise ValueError(f"intensities {intensities!r}: expected true or false")
+        raise ValueError(f"baud {baud!r} not supported ({', '.join(map(str, BAUD_MODES))})")
+    intensities = settings.get("intensities") or False
     password = settings.get("password")
-    if password is not None and (
-        not isinstance(password, str) or len(password) != 8 or not password.isascii()
-    ):
+    if password is not None and (len(password) != 8 or not password.isascii()):
         raise ValueError(f"password {password!r}: expected 8 ASCII characters")
     mode = settings.get("measuring_mode")
     if mode is not None:
@@ -304,9 +296,7 @@ def parse_settings(settings: dict) -> SickSettings:
                 f"measuring_mode 0x{mode:02X} carries no reflectivity; "
                 "intensities need 0x01, 0x03 or 0x05"
             )
-    reset = settings.get("reset", False)
-    if not isinstance(reset, bool):
-        raise ValueError(f"reset {reset!r}: expected true or false")
+    reset = settings.get("reset") or False
     if settings.get("mode") not in (None, "stream"):
         raise ValueError(f"mode {settings['mode']!r}: the sick adapter only streams (mode 0x24)")
     if settings.get("cluster") not in (None, 0, 1):
@@ -1046,3 +1036,10 @@ def _describe(reply: Reply) -> str:
     if isinstance(reply, ConfigReply):
         return f"accepted={reply.accepted}"
     return type(reply).__name__
+
+
+def create(settings: SickSettings | Mapping[str, Any], *, passive: bool) -> SickLmsAdapter:
+    """Build the adapter from its settings (or from values, see ``settings_from``)."""
+    if not isinstance(settings, SickSettings):
+        settings = settings_from(settings)
+    return SickLmsAdapter(settings, passive=passive)

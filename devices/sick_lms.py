@@ -17,7 +17,7 @@ Both directions are covered, so the adapter (host side) and the fake LMS
   per measuring mode; ``error_threshold`` gives the first raw range that is
   an error code (0x1FF7.. in 13-bit modes).
 
-``create(settings, *, passive)`` builds the adapter (``sick_adapter.py``).
+The adapter built on this codec is ``sick_adapter.py``.
 Facts: ../shared/docs/sick-lms200.md.
 """
 
@@ -27,8 +27,6 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-
-from ranger_driver.devices.adapter import Adapter
 
 STX = 0x02
 ACK = 0x06
@@ -722,10 +720,3 @@ def scan_rate(variant: tuple[int, int], baud: int) -> float:
     line = baud / 10 / telegram_size(values_per_scan(variant))
     k = max(1, int(np.ceil(full / line - 1e-9)))
     return full / k
-
-
-def create(settings: dict, *, passive: bool) -> Adapter:
-    """Build the SICK LMS adapter (see ``sick_adapter`` for the settings keys)."""
-    from ranger_driver.devices.sick_adapter import SickLmsAdapter, parse_settings
-
-    return SickLmsAdapter(parse_settings(settings), passive=passive)

@@ -3,8 +3,8 @@
 Sections and keys (flags override the file; unknown keys and wrong types are
 errors naming the key, e.g. ``scan.cluster: expected an integer, got "two"``):
 
-    [device]   url, adapter ("hokuyo"|"rangefinder"|"sick"), model, preset, baud, variant, units,
-               calibrate (Hokuyo TM clock calibration before scanning, default true)
+    [device]   url, adapter (a family of devices/registry.py), model, baud, and the keys of
+               the families (hokuyo: calibrate; sick: variant, units; rangefinder: preset)
     [scan]     min_angle, max_angle (radians), cluster, skip, intensities, invert,
                invalid ("raw"|"zero"|"max"|"last-valid"), timestamps ("device"|"host"),
                mode ("stream"|"poll"), min_range, max_range (metres), frequency (Hz),
@@ -12,7 +12,8 @@ errors naming the key, e.g. ``scan.cluster: expected an integer, got "two"``):
     [geometry] pose = [x, y, z, roll, pitch, yaw], size = [w, l, h],
                zero_offset (rotating lidars: mounting yaw, radians)
     [log]      path, records ("plain"|"stamped"|"both"), host, robot, index
-    [rangefinder]  a custom frame description, checked by the rangefinder adapter
+    [rangefinder]  a custom frame description, checked by the rangefinder adapter (a family's
+               free-form table)
 """
 
 from __future__ import annotations
@@ -24,101 +25,64 @@ from pathlib import Path
 from typing import Any
 
 from ranger_driver.assembler import INVALID_POLICIES, TIMESTAMP_MODES, AssemblySettings
+from ranger_driver.devices import registry
+from ranger_driver.devices.options import (
+    Check,
+    OptionError,
+    boolean,
+    choice,
+    integer,
+    number,
+    string,
+    vector,
+)
 from ranger_driver.model import Geometry, Pose, Size
 
 RECORD_CHOICES = ("plain", "stamped", "both")
-ADAPTER_CHOICES = ("hokuyo", "rangefinder", "sick", "rplidar", "ydlidar")
 
 
 class ConfigError(Exception):
     """A configuration value is missing, unknown or of the wrong type; names the key."""
 
 
-def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"{key}: expected a finite number, got {value!r}")
-    return float(value)
+def _schema() -> dict[str, dict[str, Check]]:
+    """The run's keys: its own, the adapter keys common to every family, each family's."""
+    keys: dict[str, Check] = {
+        "device.url": string,
+        "device.adapter": choice(*registry.FAMILIES),
+        **registry.COMMON_KEYS,
+        **registry.family_keys(),
+        "scan.invert": boolean,
+        "scan.invalid": choice(*INVALID_POLICIES),
+        "scan.timestamps": choice(*TIMESTAMP_MODES),
+        "scan.frequency": number,
+        "scan.bins": integer(1, 100_000),
+        "geometry.pose": vector(6),
+        "geometry.size": vector(3),
+        "geometry.zero_offset": number,
+        "log.path": string,
+        "log.records": choice(*RECORD_CHOICES),
+        "log.host": integer(0, 2**32 - 1),
+        "log.robot": integer(0, 2**32 - 1),
+        "log.index": integer(0, 99),  # the format's 2-digit index field (%02u)
+    }
+    schema: dict[str, dict[str, Check]] = {}
+    for key, check in keys.items():
+        section, name = key.split(".")
+        schema.setdefault(section, {})[name] = check
+    return schema
 
 
-def _integer(lo: int, hi: int):
-    def check(key: str, value: Any) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
-        if not lo <= value <= hi:
-            raise ConfigError(f"{key}: expected an integer in {lo}..{hi}, got {value}")
-        return value
-
-    return check
+SCHEMA = _schema()
+#: free-form sections an adapter family takes whole (``[rangefinder]``)
+TABLES = tuple(t for fam in registry.FAMILIES.values() for t in fam.tables)
 
 
-def _string(key: str, value: Any) -> str:
-    if not isinstance(value, str):
-        raise ConfigError(f"{key}: expected a string, got {value!r}")
-    return value
-
-
-def _boolean(key: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise ConfigError(f"{key}: expected true or false, got {value!r}")
-    return value
-
-
-def _choice(choices: tuple[str, ...]):
-    def check(key: str, value: Any) -> str:
-        if value not in choices:
-            raise ConfigError(f"{key}: expected one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    return check
-
-
-def _vector(n: int):
-    def check(key: str, value: Any) -> tuple[float, ...]:
-        if not isinstance(value, list | tuple) or len(value) != n:
-            raise ConfigError(f"{key}: expected a list of {n} numbers, got {value!r}")
-        return tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value))
-
-    return check
-
-
-SCHEMA: dict[str, dict[str, Any]] = {
-    "device": {
-        "url": _string,
-        "adapter": _choice(ADAPTER_CHOICES),
-        "model": _string,
-        "preset": _string,
-        "baud": _integer(300, 12_000_000),
-        "variant": _string,
-        "units": _choice(("mm", "cm")),
-        "calibrate": _boolean,
-        "scan_mode": _string,
-        "motor_pwm": _integer(0, 1023),
-        "motor_rpm": _integer(0, 65535),
-    },
-    "scan": {
-        "min_angle": _number,
-        "max_angle": _number,
-        "cluster": _integer(1, 99),
-        "skip": _integer(0, 9),
-        "intensities": _boolean,
-        "invert": _boolean,
-        "invalid": _choice(INVALID_POLICIES),
-        "timestamps": _choice(TIMESTAMP_MODES),
-        "mode": _choice(("stream", "poll")),
-        "min_range": _number,
-        "max_range": _number,
-        "frequency": _number,
-        "bins": _integer(1, 100_000),
-    },
-    "geometry": {"pose": _vector(6), "size": _vector(3), "zero_offset": _number},
-    "log": {
-        "path": _string,
-        "records": _choice(RECORD_CHOICES),
-        "host": _integer(0, 2**32 - 1),
-        "robot": _integer(0, 2**32 - 1),
-        "index": _integer(0, 99),  # the format's 2-digit index field (%02u)
-    },
-}
+def _checked(check: Check, key: str, value: Any) -> Any:
+    try:
+        return check(key, value)
+    except OptionError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 @dataclass
@@ -126,7 +90,12 @@ class RunConfig:
     """Everything a run needs, validated. ``values`` maps "section.key" to its value."""
 
     values: dict[str, Any] = field(default_factory=dict)
-    rangefinder: dict[str, Any] | None = None
+    #: the free-form sections (``TABLES``) given
+    tables: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def rangefinder(self) -> dict[str, Any] | None:
+        return self.tables.get("rangefinder")
 
     def get(self, key: str, default: Any = None) -> Any:
         return self.values.get(key, default)
@@ -136,7 +105,7 @@ class RunConfig:
         if value is None:
             return
         section, name = key.split(".")
-        self.values[key] = SCHEMA[section][name](f"--{name.replace('_', '-')}", value)
+        self.values[key] = _checked(SCHEMA[section][name], f"--{name.replace('_', '-')}", value)
 
     def assembly_settings(self) -> AssemblySettings:
         pose = Pose(*self.get("geometry.pose", (0.0,) * 6))
@@ -153,26 +122,24 @@ class RunConfig:
             zero_offset=self.get("geometry.zero_offset", 0.0),
         )
 
+    def family(self) -> registry.Family:
+        """The adapter family: the one named, else the one the keys imply."""
+        name = self.get("device.adapter")
+        if name is None:
+            name = registry.implied(lambda key: key in self.values or key in self.tables)
+        return registry.family(name)
+
     def adapter_settings(self) -> dict[str, Any]:
-        """The options the device adapter takes (see devices/registry.py)."""
+        """The values the adapter family takes (short key names; see devices/registry.py)."""
+        fam = self.family()
         settings = {
-            name: self.values[f"{section}.{name}"]
-            for section, names in (
-                ("device", ("model", "preset", "baud", "variant", "units")),
-                ("device", ("scan_mode", "motor_pwm", "motor_rpm")),
-                ("scan", ("min_angle", "max_angle", "cluster", "skip", "intensities", "mode")),
-            )
-            for name in names
-            if f"{section}.{name}" in self.values
+            key.split(".", 1)[1]: self.values[key]
+            for key in (*registry.COMMON_KEYS, *fam.keys)
+            if key in self.values
         }
-        for key in ("min_range", "max_range"):
-            if f"scan.{key}" in self.values:
-                settings[key] = self.values[f"scan.{key}"]
-        # a Hokuyo option (TM clock calibration); the other adapters have no such step
-        if "device.calibrate" in self.values and self.get("device.adapter", "hokuyo") == "hokuyo":
-            settings["calibrate"] = self.values["device.calibrate"]
-        if self.rangefinder is not None:
-            settings["rangefinder"] = self.rangefinder
+        for table in fam.tables:
+            if table in self.tables:
+                settings[table] = self.tables[table]
         return settings
 
     def check_angles(self) -> None:
@@ -188,14 +155,14 @@ def parse_config(table: dict[str, Any], source: str = "config") -> RunConfig:
     """Validate a TOML table; ConfigError messages start with ``source``."""
     config = RunConfig()
     for section, body in table.items():
-        if section == "rangefinder":
+        if section in TABLES:
             if not isinstance(body, dict):
-                raise ConfigError(f"{source}: [rangefinder] must be a table")
-            config.rangefinder = body
+                raise ConfigError(f"{source}: [{section}] must be a table")
+            config.tables[section] = body
             continue
         keys = SCHEMA.get(section)
         if keys is None:
-            known = ", ".join([*SCHEMA, "rangefinder"])
+            known = ", ".join([*SCHEMA, *TABLES])
             raise ConfigError(f"{source}: unknown section [{section}] (known: {known})")
         if not isinstance(body, dict):
             raise ConfigError(f"{source}: [{section}] must be a table")
@@ -206,7 +173,7 @@ def parse_config(table: dict[str, Any], source: str = "config") -> RunConfig:
                     f"{source}: unknown key {section}.{name} (known: {', '.join(keys)})"
                 )
             try:
-                config.values[f"{section}.{name}"] = check(f"{section}.{name}", value)
+                config.values[f"{section}.{name}"] = _checked(check, f"{section}.{name}", value)
             except ConfigError as exc:
                 raise ConfigError(f"{source}: {exc}") from None
     try:

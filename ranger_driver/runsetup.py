@@ -8,24 +8,25 @@ any other port.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Callable
 from typing import Any
-from urllib.parse import parse_qsl, urlsplit
 
 from ranger_driver.assembler import INVALID_POLICIES, TIMESTAMP_MODES
 from ranger_driver.commands.argtypes import finite_float, nonnegative_float
 from ranger_driver.config import RECORD_CHOICES, ConfigError, RunConfig, load_config
-from ranger_driver.devices.registry import ADAPTERS
-
-DEFAULT_BAUD = {"hokuyo": 115200, "sick": 9600}
+from ranger_driver.devices import registry
+from ranger_driver.fakes import serve
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags shared by `log` and `replay` (each maps onto a config key)."""
     dev = parser.add_argument_group("device")
-    dev.add_argument("--adapter", choices=tuple(ADAPTERS), help="device adapter (default hokuyo)")
+    dev.add_argument(
+        "--adapter",
+        choices=tuple(registry.FAMILIES),
+        help=f"device adapter (default {registry.DEFAULT})",
+    )
     dev.add_argument("--model", help="sensor model (Hokuyo; fallback when PP is missing)")
     dev.add_argument("--preset", help="rangefinder preset (e.g. tfmini)")
     dev.add_argument("--variant", help="SICK LMS variant, e.g. 180,0.5")
@@ -111,49 +112,29 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
             value = list(value)
         config.set(key, value)
     config.check_angles()
-    _defaults_from_fake_url(config)
-    if config.get("device.adapter") is None:
-        if config.get("device.preset") is not None or config.rangefinder is not None:
-            config.values["device.adapter"] = "rangefinder"
-        elif config.get("device.variant") is not None:
-            config.values["device.adapter"] = "sick"
-        else:
-            config.values["device.adapter"] = "hokuyo"
-    adapter = config.get("device.adapter")
-    if config.get("device.variant") is not None and adapter != "sick":
-        raise ConfigError(f"--variant: a SICK LMS setting; the {adapter} adapter has none")
-    if adapter == "rangefinder" and not (config.get("device.preset") or config.rangefinder):
-        raise ConfigError("the rangefinder adapter needs --preset NAME or a [rangefinder] table")
+    url = config.get("device.url") or ""
+    if url.startswith(serve.SCHEME):
+        # fake://rangefinder?preset=tfmini implies the adapter and preset the fake speaks
+        for key, value in serve.url_settings(url).items():
+            config.values.setdefault(key, value)
+    fam = config.family()
+    config.values.setdefault("device.adapter", fam.name)
+    for other in registry.FAMILIES.values():
+        for key in other.exclusive_keys:
+            if key in config.values and key not in fam.keys:
+                name = key.split(".", 1)[1].replace("_", "-")
+                raise ConfigError(
+                    f"--{name}: a {other.name} setting; the {fam.name} adapter has none"
+                )
     return config
 
 
-def _defaults_from_fake_url(config: RunConfig) -> None:
-    """``fake://rangefinder?preset=tfmini`` implies the adapter and preset the fake speaks."""
-    url = config.get("device.url") or ""
-    if not url.startswith("fake://"):
-        return
-    parts = urlsplit(url)
-    kind = parts.netloc or parts.path.strip("/")
-    query = dict(parse_qsl(parts.query))
-    if kind in ADAPTERS:
-        config.values.setdefault("device.adapter", kind)
-    for key in ("preset", "variant", "model"):
-        if key in query:
-            config.values.setdefault(f"device.{key}", query[key])
-
-
-def make_adapter_factory(config: RunConfig, *, passive: bool = False) -> Callable[[], Any]:
-    """A function that builds a fresh adapter; raises ConfigError for bad settings now."""
-    from ranger_driver.devices.registry import create_adapter
-
+def make_adapter_factory(config: RunConfig, *, passive: bool = False) -> Callable[..., Any]:
+    """A function that builds a fresh adapter (see ``registry.adapter_factory``); the
+    settings are built now, so bad ones raise ConfigError now."""
     name = config.get("device.adapter")
-    settings = config.adapter_settings()
-
-    def make(**extra: Any) -> Any:
-        return create_adapter(name, {**settings, **extra}, passive=passive)
-
     try:
-        make()
+        return registry.adapter_factory(name, config.adapter_settings(), passive=passive)
     except (KeyError, ValueError) as exc:
         message = exc.args[0] if exc.args else str(exc)
         raise ConfigError(f"{name}: {message}") from None
@@ -161,68 +142,20 @@ def make_adapter_factory(config: RunConfig, *, passive: bool = False) -> Callabl
         if type(exc).__name__.endswith("Error") and not isinstance(exc, RuntimeError):
             raise ConfigError(f"{name}: {exc}") from None
         raise
-    return make
 
 
 def default_baud(config: RunConfig) -> int:
-    baud = config.get("device.baud")
-    if baud:
-        return baud
-    adapter = config.get("device.adapter")
-    if adapter == "rangefinder" and config.get("device.preset"):
-        try:
-            from ranger_driver.devices.rangefinder import load_preset
-
-            return int(getattr(load_preset(config.get("device.preset")), "baud", 115200))
-        except Exception:  # noqa: BLE001 - the adapter factory reports a bad preset
-            return 115200
-    if adapter in ADAPTERS and adapter not in DEFAULT_BAUD:
-        # a family whose rate depends on the model (RPLIDAR A1 115200, A3 256000...)
-        module = importlib.import_module(ADAPTERS[adapter])
-        model_baud = getattr(module, "default_baud", None)
-        if model_baud is not None:
-            return model_baud(config.get("device.model"))
-    return DEFAULT_BAUD.get(adapter, 115200)
+    """The configured bit rate, else the adapter family's default."""
+    return config.get("device.baud") or config.family().baud(config.adapter_settings())
 
 
-class FakeHandle:
-    """A built-in fake started for a ``fake://`` URL; ``path`` is its pty."""
-
-    def __init__(self, host: Any) -> None:
-        self.host = host
-        self.path: str = host.path
-
-    def stop(self) -> None:
-        self.host.stop()
-
-
-def start_url_fake(url: str) -> FakeHandle:
-    """Start the fake a ``fake://KIND?key=value&...`` URL names and return its pty path."""
-    parts = urlsplit(url)
-    kind = parts.netloc or parts.path.strip("/")
-    query = dict(parse_qsl(parts.query))
+def start_url_fake(url: str) -> Any:
+    """Start the fake a ``fake://KIND?key=value&...`` URL names; ``.path`` is what to open."""
     try:
-        module = importlib.import_module(f"ranger_driver.fakes.{kind}")
-    except ImportError:
-        raise ConfigError(
-            f"{url}: unknown fake {kind!r} (hokuyo, rangefinder, sick, rplidar, ydlidar)"
-        ) from None
-    try:
-        if hasattr(module, "start_fake"):
-            return FakeHandle(module.start_fake(query))
-        from ranger_driver.fakes.pty import PtyHost
-
-        parser = argparse.ArgumentParser(prog=f"fake://{kind}", add_help=False)
-        module.add_fake_arguments(parser)
-        flags = [f"--{k.replace('_', '-')}={v}" for k, v in query.items()]
-        ns, extra = parser.parse_known_args(flags)
-        if extra:
-            raise ConfigError(f"{url}: unknown fake option(s) {', '.join(extra)}")
-        host = PtyHost(module.make_device(ns))
-        host.start()
-        return FakeHandle(host)
+        return serve.start_url(url)
     except (ValueError, KeyError, SystemExit) as exc:
-        raise ConfigError(f"{url}: {exc}") from None
+        message = exc.args[0] if exc.args else str(exc)
+        raise ConfigError(f"{url}: {message}") from None
 
 
 def warn(message: str) -> None:

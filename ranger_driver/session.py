@@ -25,7 +25,7 @@ from typing import Protocol
 
 from ranger_driver.assembler import ScanAssembler
 from ranger_driver.clock import WallMap
-from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.adapter import Adapter, Restart
 from ranger_driver.devices.events import (
     ClockSample,
     DeviceFailure,
@@ -301,13 +301,14 @@ class LiveSession:
 
     ``open_transport`` is called to (re)open the port; ``make_adapter`` to get
     a fresh adapter for each connection (the open sequence re-runs with the
-    same settings, so capabilities such as intensities are kept).
+    same settings, so capabilities such as intensities are kept), and with a
+    ``Restart`` when the watchdog restarts the stream on the same link.
     """
 
     def __init__(
         self,
         open_transport: Callable[[], Transport],
-        make_adapter: Callable[[], Adapter],
+        make_adapter: Callable[..., Adapter],
         pipeline: ScanPipeline,
         *,
         capture: CaptureSink | None = None,
@@ -402,13 +403,8 @@ class LiveSession:
         if delay > 0:
             time.sleep(delay)  # pacing the reads, not waiting for a condition
 
-    def _known_rate(self) -> dict:
-        """Restarting on a link that worked: stay at its bit rate, do not hunt for another."""
-        baud = self.transport.baud
-        return {"hunt": False, "baud": baud} if baud else {"hunt": False}
-
-    def _restart_adapter(self, **extra) -> None:
-        self.adapter = self.make_adapter(**extra)
+    def _restart_adapter(self, restart: Restart | None = None) -> None:
+        self.adapter = self.make_adapter() if restart is None else self.make_adapter(restart)
         self._last_data: float | None = None
         now = self._now()
         self.adapter.start(now)
@@ -460,9 +456,10 @@ class LiveSession:
         self.adapter.stop(t)
         self._send_pending()
         if self._watchdog_level == 2:
-            self._restart_adapter(reset=True, **self._known_rate())
+            self._restart_adapter(Restart(self.transport.baud, reset=True))
         else:
-            self._restart_adapter(**self._known_rate())
+            # restarting on a link that worked: stay at its bit rate, do not hunt for another
+            self._restart_adapter(Restart(self.transport.baud))
 
     def _reconnect(self, exc: TransportError) -> bool:
         """Back off and reopen until it works or the run's deadline passes."""

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+from ranger_driver.devices import sick_adapter
 from ranger_driver.devices import sick_lms as lms
 from ranger_driver.devices.events import DeviceFrame, SensorSpec
 from ranger_driver.devices.sick_lms import ControlByte, Skipped, Telegram, TelegramDecoder
@@ -280,7 +281,7 @@ def test_adapter_over_a_real_pty_with_pyserial() -> None:
     fake = FakeSickLms(variant=(180, 100), seed=6)  # powers up at 9600
     host = pty_mod.PtyHost(fake, link=None)
     host.start()
-    adapter = lms.create({"variant": "180,1"}, passive=False)
+    adapter = sick_adapter.create({"variant": "180,1"}, passive=False)
     events = []
     try:
         with serial.Serial(host.path, baudrate=9600, timeout=0.02) as port:

@@ -32,7 +32,7 @@ from helpers import (
 
 from ranger_driver.assembler import AssemblySettings, ScanAssembler
 from ranger_driver.capture import CaptureReader
-from ranger_driver.devices.registry import create_adapter
+from ranger_driver.devices.registry import adapter_factory
 from ranger_driver.devices.scip import BadReply, ScanReply, ScipParser
 from ranger_driver.fakes.faults import FaultConfig
 from ranger_driver.fakes.hokuyo import HokuyoFake, TruthWriter, read_truth
@@ -282,7 +282,7 @@ def test_watchdog_escalates_to_a_reset_when_the_restart_gets_no_reply(tmp_path):
     recorder = _Recorder()
     session = LiveSession(
         lambda: SerialTransport(host.path),
-        lambda **extra: create_adapter("hokuyo", {"timeout": 0.25, **extra}),
+        adapter_factory("hokuyo", {"timeout": 0.25}),
         pipeline,
         capture=recorder,
         warn=warnings.append,

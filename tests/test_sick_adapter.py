@@ -26,11 +26,11 @@ from ranger_driver.devices.events import (
     Stopped,
 )
 from ranger_driver.devices.registry import create_adapter
-from ranger_driver.devices.sick_adapter import HUNT_ORDER, parse_settings, parse_variant
+from ranger_driver.devices.sick_adapter import HUNT_ORDER, create, parse_variant
+from ranger_driver.devices.sick_adapter import settings_from as parse_settings
 from ranger_driver.devices.sick_lms import (
     RANGE_BITS,
     VARIANTS,
-    create,
     error_threshold,
     request_start_stream,
     scan_rate,

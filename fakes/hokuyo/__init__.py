@@ -5,13 +5,19 @@
 scan measured), ``cli`` (options, ``make_device``, ``start_fake``).
 """
 
-from ranger_driver.fakes.hokuyo.cli import add_fake_arguments, make_device, start_fake
+from ranger_driver.fakes.hokuyo.cli import (
+    QUERY_ALIASES,
+    add_fake_arguments,
+    make_device,
+    start_fake,
+)
 from ranger_driver.fakes.hokuyo.emulator import HokuyoFake
 from ranger_driver.fakes.hokuyo.model import MODELS, FakeModel, find_model
 from ranger_driver.fakes.hokuyo.truth import ScanTruth, TruthWriter, read_truth
 
 __all__ = [
     "MODELS",
+    "QUERY_ALIASES",
     "FakeModel",
     "HokuyoFake",
     "ScanTruth",

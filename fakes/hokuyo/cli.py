@@ -91,56 +91,18 @@ def make_device(args: argparse.Namespace) -> HokuyoFake:
     )
 
 
-class _QueryParser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise ValueError(f"fake://hokuyo: {message}")
-
-
-_ALIASES = {"ppm": "clock_ppm", "start_clock": "clock_start", "latency": "latency_ms"}
+#: short names for options in ``fake://hokuyo?...`` URLs
+QUERY_ALIASES = {"ppm": "clock_ppm", "start_clock": "clock_start", "latency": "latency_ms"}
 
 
 def start_fake(url_query: Mapping[str, Any]) -> Any:
     """Start a fake Hokuyo in this process for ``fake://hokuyo?KEY=VALUE&...``.
 
     Keys are the ``ranger-driver fake hokuyo`` flags with dashes as
-    underscores: model, seed, clock_ppm (alias ppm), clock_start (alias
-    start_clock), motor_ppm, latency_ms ("LO,HI"), truth, baud, noise, drop, corrupt,
-    stall_every, stall_for, disconnect_every, reappear_after, reboot_after,
-    wrong_baud (1/true/yes), plus host keys link (symlink path) and tcp
-    (port, 0 = any: serve on 127.0.0.1 instead of a pty). Values may be
-    strings or lists of strings (``urllib.parse.parse_qs``). Returns the
-    started host: ``.path`` (pty path, symlink, or ``socket://127.0.0.1:PORT``),
-    ``.device`` and ``.stop()``. Unknown keys raise ValueError naming the key.
+    underscores (aliases in ``QUERY_ALIASES``), plus the host keys ``link``
+    and ``tcp`` (see ``fakes.serve``). Returns the started host (``.path``,
+    ``.device``, ``.stop()``); a bad key or value raises ValueError naming it.
     """
-    from ranger_driver.fakes.pty import PtyHost, TcpHost
+    from ranger_driver.fakes import serve
 
-    parser = _QueryParser(prog="fake://hokuyo", add_help=False)
-    add_fake_arguments(parser)
-    known = {a.dest for a in parser._actions}
-    argv: list[str] = []
-    link: str | None = None
-    tcp: int | None = None
-    for raw_key, raw_value in url_query.items():
-        key = _ALIASES.get(raw_key, raw_key.replace("-", "_"))
-        value = raw_value[-1] if isinstance(raw_value, list | tuple) else raw_value
-        value = str(value)
-        if key == "link":
-            link = value
-        elif key == "tcp":
-            try:
-                tcp = int(value)
-            except ValueError:
-                raise ValueError(f"fake://hokuyo: tcp={value!r}: expected a port number") from None
-        elif key not in known:
-            raise ValueError(f"fake://hokuyo: unknown query key {raw_key!r}")
-        elif key == "wrong_baud":
-            if value.strip().lower() in ("1", "true", "yes", "on", ""):
-                argv.append("--wrong-baud")
-        else:
-            argv += [f"--{key.replace('_', '-')}", value]
-    args = parser.parse_args(argv)
-    device = make_device(args)
-    if tcp is not None:
-        return TcpHost(device, tcp).start()
-    # With disconnect faults the pty comes back under a new name: give clients a fixed one.
-    return PtyHost(device, link, auto_link=args.disconnect_every is not None).start()
+    return serve.start("hokuyo", url_query)

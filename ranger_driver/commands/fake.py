@@ -5,10 +5,10 @@ Prints the path clients open (pty slave, ``--link`` symlink, or
 On exit it prints the device's ``counters()`` (if it has them) on stderr,
 e.g. how many replies the corrupt fault altered.
 
-Kinds plug in by module: ``ranger_driver.fakes.<kind>`` exposes
-``add_fake_arguments(parser)`` (its own options, on its own subparser) and
-``make_device(args) -> FakeDevice``. The host options (``--link``, ``--tcp``)
-are added here for every kind. ``--from CAPTURE`` is the kind's own option if
+Kinds are the adapter families with a fake (``devices.registry``): the
+fake's module exposes ``add_fake_arguments(parser)`` (its own options, on its
+own subparser) and ``make_device(args) -> FakeDevice``; ``fakes.serve``
+serves it. The host options (``--link``, ``--tcp``) are added here for every kind. ``--from CAPTURE`` is the kind's own option if
 it defines one; for SCIP kinds (hokuyo) it comes from ``fakes.replay``, which
 then builds the device. A kind whose module is missing or incomplete still
 parses, and exits 2 naming what is missing.
@@ -23,18 +23,19 @@ import sys
 import threading
 from types import ModuleType
 
-HELP = "serve a fake device (hokuyo, rangefinder, sick, rplidar, ydlidar) on a pty or TCP port"
-KINDS = ("hokuyo", "rangefinder", "sick", "rplidar", "ydlidar")
+from ranger_driver.fakes import serve
+
+HELP = "serve a fake device (hokuyo, rangefinder, sick...) on a pty or TCP port"
 SCIP_KINDS = ("hokuyo",)  # kinds whose captures fakes.replay can serve
 
 
 def _load(kind: str) -> tuple[ModuleType | None, str | None]:
     """The kind's module, or None and why it cannot be used."""
-    name = f"ranger_driver.fakes.{kind}"
+    name = "ranger_driver.fakes.replay" if kind == "replay" else kind
     try:
-        module = importlib.import_module(name)
+        module = importlib.import_module(name) if kind == "replay" else serve.fake_module(kind)
     except Exception as exc:  # noqa: BLE001 - a broken or absent fake must not break the CLI
-        return None, f"cannot import {name}: {exc}"
+        return None, f"cannot import the {name} fake: {exc}"
     missing = [f for f in ("add_fake_arguments", "make_device") if not hasattr(module, f)]
     if missing:
         return None, f"{name} does not define {' and '.join(missing)}"
@@ -65,7 +66,7 @@ def _has_dest(parser: argparse.ArgumentParser, dest: str) -> bool:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
     replay, _ = _load("replay")
-    for kind in KINDS:
+    for kind in serve.kinds():
         module, why = _load(kind)
         p = sub.add_parser(kind, help=f"fake {kind}" + ("" if module else " (unavailable)"))
         _add_host_arguments(p)
@@ -112,19 +113,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"ranger-driver fake {args.kind}: {exc}", file=sys.stderr)
         return 2
 
-    from ranger_driver.fakes.pty import PtyHost, TcpHost
-
     stop = threading.Event()
 
     def on_signal(signum: int, frame: object) -> None:
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    if args.tcp is not None:
-        host = TcpHost(device, args.tcp)
-    else:  # a fixed path for clients when disconnect faults will recreate the pty
-        auto = getattr(args, "disconnect_every", None) is not None
-        host = PtyHost(device, args.link, auto_link=auto)
+    # a fixed path for clients when disconnect faults will recreate the pty
+    auto = getattr(args, "disconnect_every", None) is not None
+    host = serve.host_for(device, link=args.link, tcp=args.tcp, auto_link=auto)
     try:
         try:
             host.start()

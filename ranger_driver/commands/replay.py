@@ -67,8 +67,7 @@ def _config_from_capture(metadata: dict, args: argparse.Namespace):
         explicit["device.adapter"] = args.adapter
     recorded.values.update(explicit)
     recorded.values.setdefault("device.adapter", flagged.get("device.adapter"))
-    if flagged.rangefinder is not None:
-        recorded.rangefinder = flagged.rangefinder
+    recorded.tables.update(flagged.tables)
     return recorded
 
 
