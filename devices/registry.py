@@ -230,6 +230,7 @@ register(
         },
         default_baud=_model_baud("ranger_driver.devices.rplidar"),
         fake="ranger_driver.fakes.rplidar",
+        url_keys=("device.model",),  # the fake's model sets the default bit rate
         help="Slamtec RPLIDAR rotating lidars",
     )
 )
@@ -239,6 +240,7 @@ register(
         "ranger_driver.devices.ydlidar",
         default_baud=_model_baud("ranger_driver.devices.ydlidar"),
         fake="ranger_driver.fakes.ydlidar",
+        url_keys=("device.model",),  # the fake's model sets the default bit rate
         help="YDLIDAR rotating lidars",
     )
 )

@@ -47,13 +47,13 @@ def parse_url(url: str) -> tuple[str, dict[str, str]]:
 
 def url_settings(url: str) -> dict[str, str]:
     """What a ``fake://`` URL implies for the run, as config keys: the adapter, and the
-    model and the family's ``url_keys`` among the fake's options (``fake://sick?variant=...``)."""
+    family's ``url_keys`` among the fake's options (``fake://sick?variant=100,1``)."""
     kind, query = parse_url(url)
     fam = registry.FAMILIES.get(kind)
     if fam is None:
         return {}
     implied = {"device.adapter": kind}
-    for key in ("device.model", *fam.url_keys):
+    for key in fam.url_keys:
         name = key.split(".", 1)[1]
         if name in query:
             implied[key] = query[name]
