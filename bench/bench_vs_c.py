@@ -1,19 +1,23 @@
-"""Replay speed against the C reference pipeline (../shared/bench/cref.c), side by side.
+"""Replay speed against a C baseline (``bench/writelog_baseline.c``), side by side.
 
-Generates a raw UTM-30LX ME capture (device->host bytes only) with the fake's encoder
-and scene, builds ``cref`` with ``gcc -O2``, then runs, alternating for several rounds,
+The baseline does what Player's writelog pipeline would: checks and decodes SCIP
+MD/ME replies and writes each value with its own fprintf, flushing every line.
+This script generates a raw UTM-30LX ME capture (device->host bytes only) with
+the fake's encoder and scene, builds the baseline with the system ``cc -O2``,
+then runs, alternating for several rounds,
 
     ranger-driver replay FILE --format raw --model UTM-30LX --records plain -o OUT -q
-    cref FILE OUT2
+    writelog_baseline FILE OUT2
 
 and prints scans/s and MB/s of each per round, the medians and the median ratio
-(ours / cref; also the ratio of their CPU times, which a busy machine disturbs less).
-One untimed warm-up run of each comes first; ours runs with bytecode caching on (in the
-work directory), as an installed program does. Both logs must hold the same values: every 1:1 and 1:3 line's tokens
-after the 7 header fields (count, ranges, intensities) are compared; timestamps differ
-by design (ours follow the device clock, cref counts 25 ms steps) and are not compared.
+(ours / C; also the ratio of their CPU times, which a busy machine disturbs less).
+One untimed warm-up run of each comes first; ours runs with bytecode caching on
+(in the work directory), as an installed program does. Both logs must hold the
+same values: every 1:1 and 1:3 line's tokens after the 7 header fields (count,
+ranges, intensities) are compared; timestamps differ by design (ours follow the
+device clock, the baseline counts 25 ms steps) and are not compared.
 
-    /work/venv/bin/python bench/bench_vs_c.py [--scans 20000] [--rounds 5] [--keep DIR]
+    python bench/bench_vs_c.py [--scans 20000] [--rounds 5] [--keep DIR]
 
 Exit status 1 when the logs disagree or a run fails.
 """
@@ -38,7 +42,7 @@ from ranger_driver.devices.scip import encode_interleaved, encode_scan_reply
 from ranger_driver.fakes.hokuyo import find_model
 from ranger_driver.fakes.scene import scene_scan
 
-CREF_SOURCE = Path(__file__).resolve().parents[1].parent / "shared" / "bench" / "cref.c"
+C_SOURCE = Path(__file__).resolve().with_name("writelog_baseline.c")
 ME_LIMIT = (1 << 18) - 1  # 3 characters of 6 bits
 PERIOD_MS = 25  # UTM-30LX: 2400 rpm
 
@@ -66,13 +70,13 @@ def make_capture(path: Path, scans: int, distinct: int, seed: int = 7) -> int:
     return path.stat().st_size
 
 
-def build_cref(build_dir: Path) -> Path:
-    if not CREF_SOURCE.is_file():
-        sys.exit(f"bench_vs_c: the C baseline {CREF_SOURCE} is missing (../shared/bench/cref.c)")
-    if shutil.which("gcc") is None:
-        sys.exit("bench_vs_c: gcc not found on PATH; it is needed to build the C baseline")
-    exe = build_dir / "cref"
-    subprocess.run(["gcc", "-O2", "-o", str(exe), str(CREF_SOURCE)], check=True)
+def build_baseline(build_dir: Path) -> Path:
+    """Compile the C baseline with the system C compiler (``$CC``, else ``cc``)."""
+    compiler = os.environ.get("CC", "cc")
+    if shutil.which(compiler) is None:
+        sys.exit(f"bench_vs_c: no C compiler {compiler!r} on PATH (set CC); it builds {C_SOURCE}")
+    exe = build_dir / "writelog_baseline"
+    subprocess.run([compiler, "-O2", "-o", str(exe), str(C_SOURCE)], check=True)
     return exe
 
 
@@ -134,7 +138,7 @@ def main() -> int:
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_vs_c."))
     work.mkdir(parents=True, exist_ok=True)
     try:
-        cref = build_cref(work)
+        baseline = build_baseline(work)
         raw = work / "utm.raw"
         t0 = time.perf_counter()
         size = make_capture(raw, args.scans, args.distinct)
@@ -142,54 +146,54 @@ def main() -> int:
             f"capture: {args.scans} UTM-30LX ME scans (1081 steps, range+intensity), "
             f"{size / 1e6:.1f} MB, made in {time.perf_counter() - t0:.1f} s"
         )
-        ours_log, cref_log = work / "ours.log", work / "cref.log"
+        ours_log, c_log = work / "ours.log", work / "c.log"
         ours_cmd = [
             sys.executable, "-m", "ranger_driver", "replay", str(raw), "--format", "raw",
-            "--model", "UTM-30LX", "--records", "plain", "-o", str(ours_log), "-q",
+            "--model", "UTM-30LX", "--records", "plain", "-o", str(ours_log), "-q", "--force",
         ]  # fmt: skip
-        cref_cmd = [str(cref), str(raw), str(cref_log)]
+        c_cmd = [str(baseline), str(raw), str(c_log)]
         # As an installed program runs: bytecode cached (here in the work directory, so the
         # tree stays clean) even where PYTHONDONTWRITEBYTECODE is set
         env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
         env["PYTHONPYCACHEPREFIX"] = str(work / "pycache")
         run_timed(ours_cmd, env)  # warm-up, not timed: bytecode, page cache of the input
-        run_timed(cref_cmd)
-        ours_rates, cref_rates, cpu_ratios = [], [], []
+        run_timed(c_cmd)
+        ours_rates, c_rates, cpu_ratios = [], [], []
         for r in range(1, args.rounds + 1):
             t_ours, cpu_ours, _ = run_timed(ours_cmd, env)
-            t_cref, cpu_cref, out = run_timed(cref_cmd)
+            t_c, cpu_c, out = run_timed(c_cmd)
             if out.split()[:2] != ["scans", str(args.scans)]:
-                print(f"cref did not decode every scan: {out.strip()}")
+                print(f"the C baseline did not decode every scan: {out.strip()}")
                 return 1
             ours_rates.append(args.scans / t_ours)
-            cref_rates.append(args.scans / t_cref)
-            cpu_ratios.append(cpu_cref / cpu_ours)
+            c_rates.append(args.scans / t_c)
+            cpu_ratios.append(cpu_c / cpu_ours)
             print(
                 f"round {r}: ours {ours_rates[-1]:6.0f} scans/s {size / t_ours / 1e6:5.1f} MB/s"
-                f" (cpu {cpu_ours:5.2f} s) | cref {cref_rates[-1]:6.0f} scans/s "
-                f"{size / t_cref / 1e6:5.1f} MB/s (cpu {cpu_cref:5.2f} s)"
-                f" | ratio {ours_rates[-1] / cref_rates[-1]:.2f}"
+                f" (cpu {cpu_ours:5.2f} s) | C {c_rates[-1]:6.0f} scans/s "
+                f"{size / t_c / 1e6:5.1f} MB/s (cpu {cpu_c:5.2f} s)"
+                f" | ratio {ours_rates[-1] / c_rates[-1]:.2f}"
             )
         print(
-            f"log size: ours {os.path.getsize(ours_log) / 1e6:.1f} MB, cref "
-            f"{os.path.getsize(cref_log) / 1e6:.1f} MB"
+            f"log size: ours {os.path.getsize(ours_log) / 1e6:.1f} MB, C "
+            f"{os.path.getsize(c_log) / 1e6:.1f} MB"
         )
-        problem = compare_logs(ours_log, cref_log)
+        problem = compare_logs(ours_log, c_log)
         print(
             "logs: same values in every 1:1 and 1:3 line"
             if problem is None
             else f"logs DIFFER: {problem}"
         )
-        mo, mc = statistics.median(ours_rates), statistics.median(cref_rates)
-        ratios = [o / c for o, c in zip(ours_rates, cref_rates, strict=True)]
+        mo, mc = statistics.median(ours_rates), statistics.median(c_rates)
+        ratios = [o / c for o, c in zip(ours_rates, c_rates, strict=True)]
         mbo, mbc = mo * size / args.scans / 1e6, mc * size / args.scans / 1e6
         print(
-            f"median: ours {mo:.0f} scans/s ({mbo:.1f} MB/s in), cref {mc:.0f} scans/s "
+            f"median: ours {mo:.0f} scans/s ({mbo:.1f} MB/s in), C {mc:.0f} scans/s "
             f"({mbc:.1f} MB/s in); median ratio {statistics.median(ratios):.2f}"
             f" (by CPU time: {statistics.median(cpu_ratios):.2f})"
         )
         out_mb = os.path.getsize(ours_log) / 1e6 / args.scans  # per scan
-        print(f"log written: ours {mo * out_mb:.0f} MB/s, cref {mc * out_mb:.0f} MB/s")
+        print(f"log written: ours {mo * out_mb:.0f} MB/s, C {mc * out_mb:.0f} MB/s")
         print(f"(load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
         return 0 if problem is None else 1
     finally:

@@ -9,8 +9,7 @@ the stream is chunked:
   frame could start here (header bytes / a byte with the MSB set) and the
   whole frame is in, check it; a good frame is taken whole, a bad one is
   rejected and the scan moves on by ONE byte, so a real header that sat
-  inside the bad candidate is still found (../shared/docs/serial-rangefinders.md
-  section 0). Anything else is skipped a byte at a time.
+  inside the bad candidate is still found. Anything else is skipped a byte at a time.
 - ASCII: split at the terminator; each line keeps at most ``max_line`` bytes
   (its tail), ``strip`` bytes are removed, and ``pattern`` is searched.
 

@@ -4,7 +4,7 @@ Encoding side (commands for the adapter, replies for the fakes) and
 decoding side: ``ScipParser`` turns a device->host byte stream into typed
 reply events, ``CommandParser`` turns a host->device stream into commands.
 Both are sans-I/O and give the same events however the bytes are chunked.
-Facts: ../shared/docs/scip.md (sections 2-5).
+Facts: Hokuyo's SCIP 2.0 specification.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """SCIP status codes: what each means, per command where commands differ, and which are soft.
 
-Facts from ../shared/docs/scip.md sections 5 and 6. ``00`` (ok) and ``99``
+Facts from Hokuyo's SCIP 2.0 specification. ``00`` (ok) and ``99``
 (a streamed scan) are the only real successes; a few per-command codes mean
 "nothing to do" (laser already on, already at that speed...) and drivers
 treat them as success with a warning. Lookups never raise.

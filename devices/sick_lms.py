@@ -18,7 +18,7 @@ Both directions are covered, so the adapter (host side) and the fake LMS
   an error code (0x1FF7.. in 13-bit modes).
 
 The adapter built on this codec is ``sick_adapter.py``.
-Facts: ../shared/docs/sick-lms200.md.
+Facts: SICK's telegram listing for the LMS 2xx family.
 """
 
 from __future__ import annotations

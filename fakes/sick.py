@@ -1,8 +1,8 @@
 """A fake SICK LMS 2xx: the telegram protocol, baud-rate behaviour and a deterministic scene.
 
 ``FakeSickLms`` implements ``fakes.device.FakeDevice`` (sans-I/O; served on a
-pty by ``fakes.pty`` or driven in-process by tests). What it does, per
-../shared/docs/sick-lms200.md section 11:
+pty by ``fakes.pty`` or driven in-process by tests). What it does, as SICK's
+telegram listing for the LMS 2xx describes the device:
 
 - powers up at 9600 baud (``baud=`` to start elsewhere), in mode 0x25;
 - a valid request gets ACK 0x06 then its reply telegram; a request with a

@@ -3,7 +3,7 @@
 Shared by the writer (``logwriter``) and the reader (``logreader``) so both agree on the
 codes and the format strings. Everything here is pure: values in, bytes out.
 
-Format facts (Player's ``writelog``, see ../shared/docs/anchors-framework.md section 5):
+Format facts (Player's ``writelog``; the whole contract is docs/log-format.md):
 each line is ``%014.3f %u %u ranger %02u %03u %03u `` followed by payload tokens, each
 followed by one space, then ``\\n``. Counts ``%04d``, ranges and intensities ``%.3f``,
 flags ``%d``, pose/size values ``%+07.3f``, config inside 1:2/1:4 ``%.4f``, the 4:5
