@@ -141,10 +141,15 @@ def stream(fake, request: bytes, seconds: float) -> list[bytes]:
     return chunks
 
 
-def time_it(fn: Callable[[], int]) -> tuple[float, int]:
-    t0 = time.process_time()
-    n = fn()
-    return time.process_time() - t0, n
+def time_it(fn: Callable[[], int], repeat: int = 5) -> tuple[float, int]:
+    """(best CPU seconds of ``repeat`` runs, what the run returned): the best run is the one
+    least disturbed by the other processes of a shared machine."""
+    best, n = float("inf"), 0
+    for _ in range(repeat):
+        t0 = time.process_time()
+        n = fn()
+        best = min(best, time.process_time() - t0)
+    return best, n
 
 
 def rplidar_fast(chunks: list[bytes]) -> int:
@@ -195,11 +200,11 @@ def decode_part(seconds: float, live_chunk: float) -> None:
         bulk = blocks(data, 1 << 16)
         live = blocks(data, max(1, int(rate * live_chunk)))
         if packet is not None:
-            slow_t, slow_n = time_it(lambda d=data, p=packet: naive_rplidar(d, *p))
+            slow_t, slow_n = time_it(lambda d=data, p=packet: naive_rplidar(d, *p), 2)
             bulk_t, bulk_n = time_it(lambda c=bulk: rplidar_fast(c))
             live_t, live_n = time_it(lambda c=live: rplidar_fast(c))
         else:
-            slow_t, slow_n = time_it(lambda d=data, t=tof: naive_ydlidar(d, t))
+            slow_t, slow_n = time_it(lambda d=data, t=tof: naive_ydlidar(d, t), 2)
             bulk_t, bulk_n = time_it(lambda c=bulk, t=tof: ydlidar_fast(c, t))
             live_t, live_n = time_it(lambda c=live, t=tof: ydlidar_fast(c, t))
         if abs(bulk_n - slow_n) > max(200, bulk_n // 50):

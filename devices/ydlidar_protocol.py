@@ -100,11 +100,22 @@ def decode_health(payload: bytes) -> tuple[int, int]:
     return struct.unpack("<BH", payload)
 
 
-def triangulation_correction(dist_mm: np.ndarray) -> np.ndarray:
-    """Degrees to add to a triangulation model's raw angle (0 where the distance is 0)."""
+def _correction_exact(dist_mm: np.ndarray) -> np.ndarray:
     d = np.asarray(dist_mm, dtype=np.float64)
     safe = np.where(d > 0, d, _TRI_F)
     return np.where(d > 0, np.degrees(np.arctan(_TRI_B * (_TRI_F - safe) / (_TRI_F * safe))), 0.0)
+
+
+_CORRECTION = _correction_exact(np.arange(1 << 14))  # every distance a u16 >> 2 can carry
+
+
+def triangulation_correction(dist_mm: np.ndarray) -> np.ndarray:
+    """Degrees to add to a triangulation model's raw angle (0 where the distance is 0):
+    atan(21.8 (155.3 - D) / (155.3 D)), as the SDK computes it."""
+    d = np.asarray(dist_mm)
+    if d.dtype.kind in "iu" and (d.size == 0 or (d.min() >= 0 and d.max() < _CORRECTION.size)):
+        return _CORRECTION[d]
+    return _correction_exact(d)
 
 
 def _angle_word(deg: float) -> int:
@@ -213,6 +224,7 @@ class PacketDecoder:
         self._want_reply = False
         self._pending_time: int | None = None
         self._reason = "sync"  # what the next skipped run is counted as
+        self._times: list[tuple[int, int]] = []
 
     def expect_reply(self) -> None:
         self._want_reply = True
@@ -236,10 +248,14 @@ class PacketDecoder:
                 if bad is not None:
                     # a packet failed its check: its length may be wrong too, so look for
                     # the next header from its second byte on (resync within one packet)
-                    self._consume(batch[bad][6] + 1)
+                    self._consume(batch[bad] + 1)
                     self._reason = "checksum"
                     continue
             self._consume(pos)
+            # a time packet after the last packet framed goes with the next one
+            late = [ms for k, ms in self._times if k >= len(batch)]
+            if late:
+                self._pending_time = late[-1]
             if not more:
                 return out
 
@@ -250,7 +266,10 @@ class PacketDecoder:
         Replies and skipped runs go to ``out``; the walk ends before a reply or a time
         packet that follows packets, so a check failure can rewind without repeating them.
         """
-        batch: list[tuple[int, int, int, int, bytes, int, int]] = []
+        batch: list[int] = []  # start offsets of framed packets
+        # (index of the packet it precedes, ms) of the time packets framed, oldest first
+        self._times = [] if self._pending_time is None else [(0, self._pending_time)]
+        self._pending_time = None
         buf = self._buf
         pos = 0
         width = self.sample_bytes
@@ -260,9 +279,6 @@ class PacketDecoder:
             b = buf[pos]
             if b == 0xAA and pos + 1 < n and buf[pos + 1] in (0x55, 0x66):
                 if buf[pos + 1] == 0x66:
-                    if batch:
-                        self._flush_skip(out, skip_from, pos)
-                        return batch, pos, True
                     if pos + TIME_PACKET_SIZE > n:
                         break
                     pkt = bytes(buf[pos : pos + TIME_PACKET_SIZE])
@@ -272,7 +288,8 @@ class PacketDecoder:
                             cs ^= x
                     skip_from = self._flush_skip(out, skip_from, pos)
                     if cs == pkt[2]:
-                        self._pending_time = struct.unpack_from("<I", pkt, 3)[0]
+                        # the time of the next scan packet's first sample
+                        self._times.append((len(batch), struct.unpack_from("<I", pkt, 3)[0]))
                         pos += TIME_PACKET_SIZE
                     else:
                         out.append(Skipped("timestamp", 1, self._offset + pos))
@@ -280,8 +297,13 @@ class PacketDecoder:
                     continue
                 if pos + HEADER_SIZE > n:
                     break
-                ct, lsn, fsa, lsa, cs = struct.unpack_from("<BBHHH", buf, pos + 2)
-                if lsn == 0 or lsn > MAX_LSN or (ct & 1 and lsn != 1) or not (fsa & lsa & 1):
+                ct, lsn = buf[pos + 2], buf[pos + 3]
+                if (
+                    lsn == 0
+                    or lsn > MAX_LSN
+                    or (ct & 1 and lsn != 1)
+                    or not (buf[pos + 4] & buf[pos + 6] & 1)
+                ):
                     if skip_from < 0:
                         skip_from = pos
                     pos += 1
@@ -289,8 +311,9 @@ class PacketDecoder:
                 end = pos + HEADER_SIZE + lsn * width
                 if end > n:
                     break
-                skip_from = self._flush_skip(out, skip_from, pos)
-                batch.append((ct, lsn, fsa, lsa, bytes(buf[pos + HEADER_SIZE : end]), cs, pos))
+                if skip_from >= 0 or self._reason != "sync":
+                    skip_from = self._flush_skip(out, skip_from, pos)
+                batch.append(pos)
                 pos = end
                 continue
             if b == 0xA5 and pos + 1 < n and buf[pos + 1] == 0x5A:
@@ -333,27 +356,32 @@ class PacketDecoder:
             self._reason = "sync"
         return -1
 
-    def _decode(self, batch: list, out: list[Item]) -> int | None:
-        """Check a run of packets at once and decode the good ones before the first bad one
-        (vectorised over all their samples); returns the index of that bad packet or None."""
+    def _decode(self, batch: list[int], out: list[Item]) -> int | None:
+        """Check a run of packets (their start offsets) at once and decode the good ones
+        before the first bad one, vectorised over all their samples; returns the index of
+        that bad packet or None."""
         width = self.sample_bytes
-        lsns = np.array([p[1] for p in batch], dtype=np.int64)
-        body = np.frombuffer(b"".join(p[4] for p in batch), dtype=np.uint8)
+        arr = np.frombuffer(bytes(self._buf[: batch[-1] + HEADER_SIZE + MAX_LSN * width]), np.uint8)
+        pos = np.asarray(batch, dtype=np.int64)
+        hdr = arr[pos[:, None] + np.arange(2, HEADER_SIZE)].astype(np.int64)
+        head = hdr[:, 0] | (hdr[:, 1] << 8)  # CT | LSN << 8
+        lsns = hdr[:, 1]
+        fsa = hdr[:, 2] | (hdr[:, 3] << 8)
+        lsa = hdr[:, 4] | (hdr[:, 5] << 8)
+        cs = hdr[:, 6] | (hdr[:, 7] << 8)
+        first = np.cumsum(lsns) - lsns
+        total = int(first[-1] + lsns[-1])
+        index = np.repeat(np.arange(pos.size), lsns)
+        at = pos[index] + HEADER_SIZE + width * (np.arange(total) - first[index])
         if width == 2:
-            words = body.view("<u2").astype(np.int64)
+            words = arr[at].astype(np.int64) | (arr[at + 1].astype(np.int64) << 8)
             inten = None
             xor_items = words
         else:
-            rec = body.reshape(-1, 3).astype(np.int64)
-            inten = rec[:, 0]
-            words = rec[:, 1] | (rec[:, 2] << 8)
+            inten = arr[at].astype(np.int64)
+            words = arr[at + 1].astype(np.int64) | (arr[at + 2].astype(np.int64) << 8)
             xor_items = inten ^ words
-        first = np.concatenate([[0], np.cumsum(lsns)[:-1]])
         sample_xor = np.bitwise_xor.reduceat(xor_items, first)
-        head = np.array([p[0] | p[1] << 8 for p in batch], dtype=np.int64)
-        fsa = np.array([p[2] for p in batch], dtype=np.int64)
-        lsa = np.array([p[3] for p in batch], dtype=np.int64)
-        cs = np.array([p[5] for p in batch], dtype=np.int64)
         ok = (0x55AA ^ fsa ^ lsa ^ head ^ sample_xor) == cs
         bad = None if ok.all() else int(np.argmin(ok))
         good = len(batch) if bad is None else bad
@@ -362,7 +390,7 @@ class PacketDecoder:
         n = int(first[good - 1] + lsns[good - 1]) if good < len(batch) else words.size
         lsns, first, fsa, lsa, head = lsns[:good], first[:good], fsa[:good], lsa[:good], head[:good]
         words = words[:n]
-        index = np.repeat(np.arange(good), lsns)
+        index = index[:n]
         fsa_deg = (fsa >> 1) / 64.0
         delta = ((lsa >> 1) / 64.0 - fsa_deg) % 360.0
         pos_in = np.arange(n) - first[index]
@@ -371,19 +399,27 @@ class PacketDecoder:
         if self.correct:
             angles = angles + triangulation_correction(values)
         zero = (head & 1) == 1
-        freq = (head[zero] & 0xFF) >> 1
-        time, self._pending_time = self._pending_time, None
-        out.append(
-            Packets(
-                angles=np.mod(angles, 360.0),
-                values=values,
-                intensity=None if inten is None else inten[:n],
-                starts=first[zero],
-                frequencies=tuple(float(f) / 10.0 for f in freq),
-                device_time=time,
-                packets=good,
+        angles = np.mod(angles, 360.0)
+        inten = None if inten is None else inten[:n]
+        times = dict(self._times)
+        cuts = sorted({0, *(k for k in times if 0 < k < good), good})
+        ends = np.append(first, n)
+        for a, b in zip(cuts, cuts[1:], strict=False):
+            lo, hi = int(ends[a]), int(ends[b])
+            z = np.flatnonzero(zero[a:b]) + a
+            out.append(
+                Packets(
+                    angles=angles[lo:hi],
+                    values=values[lo:hi],
+                    intensity=None if inten is None else inten[lo:hi],
+                    starts=first[z] - lo,
+                    frequencies=tuple(float(f) / 10.0 for f in (head[z] & 0xFF) >> 1),
+                    device_time=times.get(a),
+                    packets=b - a,
+                )
             )
-        )
+        if bad is not None and bad in times:
+            self._pending_time = times[bad]  # its packet was bad: the time waits for the next
         return bad
 
 

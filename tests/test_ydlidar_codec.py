@@ -202,3 +202,13 @@ def test_garbage_never_crashes(blob):
 def test_command_parser(blob):
     buf = bytearray(blob.replace(b"\xa5", b"") + b"\xa5\x60\xa5\x65")
     assert yp.parse_commands(buf)[-2:] == [0x60, 0x65]
+
+
+def test_time_packets_inside_one_read_go_with_their_packets():
+    rev = [yp.encode_packet(1.0, 1.0, [400], zero=True), yp.encode_packet(2.0, 9.0, [800] * 8)]
+    data = b"".join(yp.encode_time_packet(1000 * k) + b"".join(rev) for k in range(1, 4))
+    for cut in (len(data), 30, 7):  # one read, or split anywhere
+        dec = yp.PacketDecoder()
+        items = [i for k in range(0, len(data), cut) for i in dec.feed(data[k : k + cut])]
+        timed = [(p.device_time, p.values[0]) for p in split(items)[0] if p.device_time]
+        assert timed == [(1000, 100), (2000, 100), (3000, 100)], cut  # 400 / 4 mm
