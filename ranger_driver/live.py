@@ -1,0 +1,292 @@
+"""Live API: ``open_device(url, **settings)`` iterates the scans of a running device.
+
+The same path as ``ranger-driver log``: transport -> adapter -> ScanPipeline (assembler,
+clock) -> writer. Here the writer is :class:`_ScanTap`, which hands each scan, with the
+geometry and config the pipeline wrote with it, to the caller as a
+:class:`~ranger_driver.scans.LogScan`, and also writes the log when ``log=PATH`` is given.
+
+The session runs in a background thread (its loop owns the port); scans reach the
+caller through a bounded queue. A caller slower than the device misses scans (the oldest
+queued one is dropped and counted in ``dropped``), never the log, which the session thread
+writes itself. Leaving the ``with`` block stops the device and closes the port, the fake
+and the log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import queue
+import threading
+from collections.abc import Iterator
+from types import TracebackType
+from typing import Any
+
+from ranger_driver.config import ConfigError
+from ranger_driver.model import Geometry, RangerConfig, Scan
+from ranger_driver.scans import LogScan
+
+_END = object()
+#: settings of the run itself; every other setting is one of ``log``'s flags
+_RUN_SETTINGS = ("log", "force", "scans", "duration", "config", "reconnect", "queue_size")
+
+
+class DeviceError(Exception):
+    """The live session failed (device gone for good, bad replies); the message says why."""
+
+
+class _ScanTap:
+    """Stands in for the log writer of a ScanPipeline: every scan to ``push``, with the
+    geometry and config it was written with, and to ``log`` when there is one."""
+
+    def __init__(self, push: Any, index: int, log: Any | None) -> None:
+        self._push = push
+        self._index = index
+        self.log = log
+        self._geometry: Geometry | None = None
+        self._config: RangerConfig | None = None
+
+    def write_geometry(self, timestamp: float, geometry: Geometry) -> None:
+        self._geometry = geometry
+        if self.log is not None:
+            self.log.write_geometry(timestamp, geometry)
+
+    def write_config(self, timestamp: float, config: RangerConfig) -> None:
+        self._config = config
+        if self.log is not None:
+            self.log.write_config(timestamp, config)
+
+    def write_scan(
+        self,
+        scan: Scan,
+        records: str = "plain",
+        geometry: Geometry | None = None,
+        config: RangerConfig | None = None,
+    ) -> int:
+        lines = 0
+        if self.log is not None:
+            lines = self.log.write_scan(scan, records, geometry, config)
+        self._push(
+            LogScan(
+                scan.timestamp,
+                self._index,
+                scan.ranges,
+                scan.intensities,
+                config or self._config,
+                geometry or self._geometry,
+            )
+        )
+        return lines
+
+    def hold(self) -> None:
+        if self.log is not None:
+            self.log.hold()
+
+    def release(self) -> None:
+        if self.log is not None:
+            self.log.release()
+
+
+class LiveDevice:
+    """What ``open_device`` returns: iterate it for scans; ``report`` is the run's counters
+    (scans, frames, rejects, reconnects), ``dropped`` the scans the caller was too slow for.
+    """
+
+    def __init__(self, run: Any, queue_size: int) -> None:
+        self._run = run
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
+        self.dropped = 0
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+
+    def _push(self, item: Any) -> None:
+        while True:
+            try:
+                self._queue.put_nowait(item)
+                return
+            except queue.Full:
+                try:
+                    self._queue.get_nowait()
+                    self.dropped += 1
+                except queue.Empty:
+                    pass
+
+    def _main(self) -> None:
+        try:
+            self._run.run()
+        except BaseException as exc:  # handed to the caller's thread
+            self._error = exc
+        finally:
+            self._push(_END)
+
+    def start(self) -> LiveDevice:
+        self._thread = threading.Thread(target=self._main, name="ranger-driver-live", daemon=True)
+        self._thread.start()
+        return self
+
+    @property
+    def report(self) -> Any:
+        return self._run.report
+
+    def __iter__(self) -> Iterator[LogScan]:
+        while True:
+            item = self._queue.get()
+            if item is _END:
+                self._queue.put(_END)  # a second loop ends at once too
+                if self._error is not None:
+                    error, self._error = self._error, None
+                    raise DeviceError(str(error)) from error
+                return
+            yield item
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop the device and wait for the session to end (port, fake and log closed);
+        scans not taken yet are dropped."""
+        self._run.request_stop()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        self._run.close()
+        # what the caller did not take is gone with the run: a later loop ends at once
+        while True:
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                break
+        self._queue.put(_END)
+
+    def __enter__(self) -> LiveDevice:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def _flags(url: str, settings: dict[str, Any]) -> argparse.Namespace:
+    """The settings as the Namespace ``log``'s flags make; ConfigError names an unknown one."""
+    from ranger_driver import runsetup
+
+    known = set(runsetup.FLAG_KEYS) - {"url", "output"}
+    unknown = sorted(set(settings) - known - set(_RUN_SETTINGS))
+    if unknown:
+        raise ConfigError(
+            f"unknown setting{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
+            f" (known: {', '.join(sorted(known | set(_RUN_SETTINGS)))})"
+        )
+    values = {attr: settings.get(attr) for attr in runsetup.FLAG_KEYS}
+    values["url"] = url
+    log = settings.get("log")
+    values["output"] = None if log is None else os.fspath(log)
+    values["config"] = settings.get("config")
+    return argparse.Namespace(**values)
+
+
+class _Run:
+    """One live run set up as ``ranger-driver log`` sets it up: config (file, then the
+    settings), adapter factory, fake, port, pipeline, session; ``close`` undoes it."""
+
+    def __init__(self, url: str, settings: dict[str, Any], push: Any) -> None:
+        from ranger_driver import runsetup
+        from ranger_driver.assembler import ScanAssembler
+        from ranger_driver.session import LiveSession, ScanPipeline
+        from ranger_driver.transport import SerialTransport, TransportError
+
+        self.fake: Any = None
+        self.output: Any = None
+        self.writer: Any = None
+        self.transport: Any = None
+        try:
+            config = runsetup.resolve_config(_flags(url, settings))
+            make_adapter = runsetup.make_adapter_factory(config)
+            baud = runsetup.default_baud(config)
+            port = url
+            if url.startswith("fake://"):
+                self.fake = runsetup.start_url_fake(url)
+                port = self.fake.path
+            try:
+                self.transport = SerialTransport(port, baud)
+            except TransportError as exc:
+                raise (ConfigError if exc.usage else DeviceError)(str(exc)) from None
+            log = settings.get("log")
+            if log is not None:
+                from ranger_driver.safeoutput import SafeOutput
+
+                target = os.fspath(log)
+                self.output = SafeOutput(target, force=bool(settings.get("force")), label="log")
+                self.writer = runsetup.open_writer(config, self.output.path, name=target)
+        except BaseException:
+            self.close()
+            raise
+        duration = settings.get("duration")
+        start = self.transport.clock.now_ns() / 1e9
+        self.tap = _ScanTap(push, config.get("log.index", 0), self.writer)
+        self.pipeline = ScanPipeline(
+            ScanAssembler(config.assembly_settings()),
+            self.tap,
+            records=config.get("log.records", "plain"),
+            max_scans=settings.get("scans"),
+            deadline=start + duration if duration else None,
+            on_scan=self._on_scan,
+            warn=runsetup.warn,
+        )
+        first = [self.transport]
+
+        def reopen() -> Any:
+            return first.pop() if first else SerialTransport(port, baud)
+
+        self.session = LiveSession(
+            reopen,
+            make_adapter,
+            self.pipeline,
+            reconnect=settings.get("reconnect", True),
+            warn=runsetup.warn,
+        )
+
+    def _on_scan(self, scan: Scan) -> None:
+        if self.output is not None and not self.output.committed:
+            self.writer.flush()  # the first scan is in the log: it replaces the old file now
+            self.output.commit()
+
+    @property
+    def report(self) -> Any:
+        return self.pipeline.report
+
+    def run(self) -> Any:
+        return self.session.run()
+
+    def request_stop(self) -> None:
+        self.session.request_stop()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            from ranger_driver import runsetup
+
+            runsetup.finish_log(self.writer, self.pipeline.report, summary=True)
+            self.writer = None
+        if self.output is not None:
+            self.output.close()
+            self.output = None
+        if self.fake is not None:
+            self.fake.stop()
+            self.fake = None
+
+
+def open_device(url: str, **settings: Any) -> LiveDevice:
+    """Start a device (``fake://hokuyo?model=UTM-30LX``, ``/dev/ttyACM0``,
+    ``socket://host:port``...) and iterate its scans as :class:`LogScan` objects.
+
+    ``settings`` are ``ranger-driver log``'s flags by their Python names (``model``,
+    ``preset``, ``intensities``, ``min_angle``, ``records``, ``robot``, ``pose``...), plus
+    ``log`` (also write this log), ``force``, ``scans``/``duration`` (end the run),
+    ``config`` (a TOML file under the settings), ``reconnect`` (default True) and
+    ``queue_size`` (scans held for a slow caller, default 256). Use it in a ``with``
+    block; bad settings raise ``ConfigError`` with the CLI's message, a port that cannot
+    be opened ``DeviceError``, a failed run ``DeviceError`` from the iteration.
+    """
+    device = LiveDevice(None, int(settings.get("queue_size", 256)))
+    device._run = _Run(url, settings, device._push)
+    return device.start()
