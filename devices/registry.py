@@ -244,3 +244,33 @@ register(
         help="YDLIDAR rotating lidars",
     )
 )
+register(
+    Family(
+        "ldlidar",
+        "ranger_driver.devices.ldlidar",
+        default_baud=_model_baud("ranger_driver.devices.ldlidar"),
+        fake="ranger_driver.fakes.ldlidar",
+        url_keys=("device.model",),  # the fake's model sets the default bit rate
+        help="LDROBOT LD06/LD19/STL-19P/STL-27L and LD08 (LDS-02) rotating lidars",
+    )
+)
+register(
+    Family(
+        "lds01",
+        "ranger_driver.devices.lds01",
+        default_baud=_model_baud("ranger_driver.devices.lds01"),
+        fake="ranger_driver.fakes.lds01",
+        url_keys=("device.model",),
+        help="ROBOTIS LDS-01 (HLS-LFCD2) rotating lidar",
+    )
+)
+register(
+    Family(
+        "xv11",
+        "ranger_driver.devices.xv11",
+        default_baud=_model_baud("ranger_driver.devices.xv11"),
+        fake="ranger_driver.fakes.xv11",
+        url_keys=("device.model",),
+        help="Neato XV-11 and Xiaomi LDS02RR rotating lidars",
+    )
+)

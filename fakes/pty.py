@@ -312,6 +312,9 @@ class PtyHost(_Host):
             if hook is not None:
                 hook(now)
             return
+        if connected:
+            # a client of a one-way device never writes: look at its line speed here too
+            self._check_speed()
         self._collect(now, connected)
         if connected and self._outbuf:
             self._write()

@@ -5,7 +5,10 @@ Every rotating-lidar adapter (LDROBOT, LDS-01, XV-11, RPLIDAR, YDLIDAR) emits
 
 Revolutions. A revolution starts where the protocol marks it (``revolution_start``: the
 RPLIDAR start flag, the YDLIDAR zero packet) or, for protocols without a mark, where the
-angle wraps (a step back of more than 180 degrees). Once a mark has been seen, wraps are
+head passes angle 0 (each step between samples counted forward modulo 360, so lost
+packets across angle 0 still end the turn; a small step back is jitter). A silence long
+enough for the head to have passed angle 0 unseen (from the batches' times and the turn
+rate) also ends the turn, marked or not. Once a mark has been seen, wraps are
 ignored. Samples before the first start are a partial turn and are dropped; so is the turn
 in progress when the first mark arrives after wrap detection had begun. A revolution is
 complete when the next one starts; it is then binned.
@@ -60,6 +63,8 @@ from ranger_driver.model import Geometry, RangerConfig, Scan
 RATE_DRIFT = 0.05
 #: a revolution longer than this many nominal turns (a stalled motor, angles stuck) is dropped
 MAX_TURNS = 4.0
+#: a step back between consecutive samples up to this many degrees is jitter, not a new turn
+BACKWARD = 10.0
 #: a step between consecutive samples this many times the revolution's median step is a loss
 GAP_FACTOR = 4.0
 #: width of the counter fed to the device clock once a non-power-of-two counter is unwrapped
@@ -133,6 +138,7 @@ class RevolutionAssembler:
         self._divisor = 0.0
         self._turn = _Turn(complete=False)
         self._last_angle: float | None = None
+        self._last_end: float | None = None  # host time of the previous batch's last sample
         self._marked = False
         self._config_rate = 0.0
         # device clock unwrapping (a counter whose modulus is not a power of two)
@@ -176,13 +182,12 @@ class RevolutionAssembler:
         if self._marked:
             starts = [0] if batch.revolution_start else []
         else:
-            step = np.empty(n)
-            step[0] = angles[0] - self._last_angle if self._last_angle is not None else 0.0
-            if n > 1:
-                np.subtract(angles[1:], angles[:-1], out=step[1:])
-            starts = np.flatnonzero(step < -180.0).tolist()
-        self._last_angle = float(angles[-1])
+            starts = self._wraps(angles)
         base = self._batch_time(batch)
+        if (not starts or starts[0] != 0) and self._turned_in_gap(batch, angles, base[0]):
+            starts = [0, *starts]
+        self._last_angle = float(angles[-1])
+        self._last_end = base[0] + (n - 1) * batch.sample_period
         done: list[Revolution] = []
         bounds = [0, *starts, n] if not starts or starts[0] != 0 else [*starts, n]
         for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
@@ -196,6 +201,34 @@ class RevolutionAssembler:
                 self._turn = _Turn(complete=True)
             self._append(batch, base, lo, hi, angles, values, quality, valid)
         return done
+
+    def _wraps(self, angles: np.ndarray) -> list[int]:
+        """Indices of the samples that begin a revolution: where the head, turning forward,
+        passes angle 0. Each step counts forward modulo 360, so a gap of lost packets that
+        spans angle 0 still ends the revolution; a step back of up to ``BACKWARD`` degrees is
+        jitter, not a turn."""
+        last = self._last_angle
+        prev = np.empty(angles.size)
+        prev[0] = angles[0] if last is None else last
+        prev[1:] = angles[:-1]
+        step = np.mod(angles - prev, 360.0)
+        step[step > 360.0 - BACKWARD] -= 360.0
+        position = prev[0] + np.cumsum(step)
+        turns = np.floor(position / 360.0)
+        return np.flatnonzero(np.diff(turns, prepend=np.floor(prev[0] / 360.0)) > 0).tolist()
+
+    def _turned_in_gap(self, batch: SampleBatch, angles: np.ndarray, t_first: float) -> bool:
+        """True when so much time passed since the previous batch (packets lost, the link
+        silent) that the head went past angle 0 unseen, a mark with it: the angles alone
+        cannot tell a gap of a turn and a bit from a bit."""
+        if self._last_end is None or self._last_angle is None:
+            return False
+        rate = batch.rev_rate or (self.spec.scan_rate if self.spec is not None else 0.0)
+        gap = t_first - self._last_end
+        if rate <= 0 or gap <= 0:
+            return False
+        seen = (angles[0] - self._last_angle) % 360.0  # the advance the angles show
+        return gap * rate * 360.0 - seen > 180.0  # the head turned at least once more
 
     def _batch_time(self, batch: SampleBatch) -> tuple[float, bool]:
         """Host time of the batch's first sample, and whether it comes from the device clock."""

@@ -111,7 +111,7 @@ def test_invalid_returns_never_become_ranges(policy, expected):
             np.arange(i, i + 12, dtype=float) % 360,
             values[i : i + 12],
             valid=valid[i : i + 12],
-            arrival=float(i),
+            arrival=i / 3600,
         )
         for i in range(0, n, 12)
     ]
@@ -130,6 +130,47 @@ def test_lost_packets_leave_empty_bins_and_are_counted():
     assert asm.incomplete == 1
 
 
+def test_lost_packets_across_angle_zero_still_end_the_turn():
+    batches = turns(5)
+    # from 300 deg of the second turn to 48 deg of the third: no step back of 180 deg
+    del batches[55:64]
+    asm, scans = run(batches)
+    assert len(scans) == 3
+    assert (scans[0].ranges == 0).sum() == 60  # 300..359 of the second turn
+    assert (scans[1].ranges == 0).sum() == 48  # 0..47 of the third
+
+
+def test_a_silence_longer_than_a_turn_ends_it():
+    # 10 turns per second; a second and a half of nothing from 200 deg of the second turn
+    # to 100 deg of a later one: the angles alone would show a step of -100 deg
+    out = []
+    t = 0.0
+    for k in range(6):
+        for i in range(0, 360, 12):
+            lost = (k == 1 and i >= 200) or (k == 2 and i < 100)
+            if not lost:
+                out.append(
+                    batch(
+                        np.arange(i, i + 12.0),
+                        np.full(12, 800),
+                        arrival=t,
+                        sample_period=1e-4,
+                        rev_rate=10.0,
+                    )
+                )
+            t += 0.1 / 30 + (1.5 if (k, i) == (1, 204) else 0.0)
+    _, scans = run(out)
+    assert len(scans) == 4  # turns 1 (cut short), 2 (begun late), 3, 4
+    assert [int((s.ranges == 0).sum()) for s in scans] == [156, 108, 0, 0]
+
+
+def test_small_steps_back_are_jitter():
+    angles = np.arange(360 * 4) * 1.0
+    angles[500] -= 1.5  # a sample measured out of order
+    _, scans = run([batch(angles, np.full(angles.size, 700))])
+    assert len(scans) == 2
+
+
 def test_marked_revolutions_ignore_wraps():
     per = 360
     angles = (np.arange(per * 3) * 1.0 + 200.0) % 360  # marks at 200 deg, wraps at 0
@@ -139,7 +180,7 @@ def test_marked_revolutions_ignore_wraps():
             batch(
                 angles[i : i + 12],
                 np.full(12, 900),
-                arrival=float(i),
+                arrival=i / 3600,
                 revolution_start=i % per == 0,
             )
         )
@@ -153,7 +194,10 @@ def test_intensities_from_quality():
     q = np.arange(n) % 256
     batches = [
         batch(
-            np.arange(i, i + 12, dtype=float), np.full(12, 1000), quality=q[i : i + 12], arrival=i
+            np.arange(i, i + 12, dtype=float),
+            np.full(12, 1000),
+            quality=q[i : i + 12],
+            arrival=i / 3600,
         )
         for i in range(0, n, 12)
     ]

@@ -11,7 +11,7 @@ import sys
 
 from ranger_driver.config import ConfigError
 from ranger_driver.devices.events import DeviceFailure, DeviceInfo, DeviceWarning, SensorSpec
-from ranger_driver.devices.registry import ADAPTERS
+from ranger_driver.devices.registry import FAMILIES
 from ranger_driver.runsetup import default_baud, make_adapter_factory, start_url_fake, warn
 from ranger_driver.session import send_pending
 from ranger_driver.transport import SerialTransport, TransportError
@@ -21,7 +21,7 @@ HELP = "print a device's model, firmware, serial, parameters and status"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("url", help="port or URL (as for `log`)")
-    parser.add_argument("--adapter", choices=tuple(ADAPTERS))
+    parser.add_argument("--adapter", choices=tuple(FAMILIES))
     parser.add_argument("--model")
     parser.add_argument("--preset")
     parser.add_argument("--variant")

@@ -1,0 +1,214 @@
+"""LDROBOT LD06 / LD19 / STL-19P / STL-27L / LD08 (= ROBOTIS LDS-02): codec and adapter, sans-I/O.
+
+Wire format (little-endian): a 47-byte data packet ``54 2C``, u16 speed (degrees per
+second), u16 start angle (0.01 degree), 12 x (u16 distance mm, u8 intensity), u16 end angle,
+u16 timestamp (ms, wraps at 30000), u8 CRC-8 (polynomial 0x4D, MSB first, init 0) over the
+46 bytes before it. Point i lies at start + i * span / 11 (span = end - start modulo 360
+degrees; computed in floating point, not in the SDK's truncating 0.01-degree integers).
+Distance 0 is no return. Health packets ``54 E0 code crc`` (1 motor stalled, 2 window
+blocked, 3 both) become warnings; info packets ``54 0F`` (23 bytes) become DeviceInfo.
+
+The models stream on their own once the motor is stable (the PWM wire sets the speed; a
+host that leaves it unconnected gets the default). The bidirectional class (STL-19P here)
+also takes 8-byte commands ``54 id 04 u32 crc``: A0 start, A1 stop; the adapter sends them
+to the models that take them and nothing to the others.
+
+The packet timestamp feeds the revolution assembler's device clock (``clock_modulus``
+30000); it is taken as the time of the packet's first sample.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from ranger_driver.devices.events import DeviceInfo, DeviceWarning
+from ranger_driver.devices.spinning import (
+    Decoded,
+    LidarModel,
+    PacketFramer,
+    SpinningAdapter,
+    u16,
+)
+
+HEADER = 0x54
+DATA = 0x2C
+HEALTH = 0xE0
+INFO = 0x0F
+SIZE = 47
+POINTS = 12
+INFO_SIZE = 23
+CLOCK_MODULUS = 30000
+
+MODELS: dict[str, LidarModel] = {
+    m.name: m
+    for m in (
+        LidarModel("LD06", 230400, 4500.0, 10.0, 20, 12000),
+        LidarModel("LD19", 230400, 4500.0, 10.0, 20, 12000),
+        LidarModel("STL-19P", 230400, 5000.0, 10.0, 30, 12000, commands=True),
+        LidarModel("STL-27L", 921600, 21600.0, 10.0, 30, 25000),
+        LidarModel("LD08", 115200, 2300.0, 5.0, 160, 8000, aliases=("LDS-02", "LDS02")),
+    )
+}
+
+HEALTH_CODES = {1: "motor stalled", 2: "window blocked", 3: "motor stalled and window blocked"}
+
+
+def _crc_table() -> np.ndarray:
+    table = np.zeros(256, dtype=np.uint8)
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = ((c << 1) ^ 0x4D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+        table[i] = c
+    return table
+
+
+CRC_TABLE = _crc_table()
+_CRC_LIST = CRC_TABLE.tolist()
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8 of ``data`` (polynomial 0x4D, MSB first, init 0, no final XOR)."""
+    c = 0
+    for b in data:
+        c = _CRC_LIST[c ^ b]
+    return c
+
+
+def crc8_rows(rows: np.ndarray, n: int) -> np.ndarray:
+    """CRC-8 of the first ``n`` bytes of every row, all rows at once."""
+    c = np.zeros(rows.shape[0], dtype=np.uint8)
+    for col in range(n):
+        c = CRC_TABLE[c ^ rows[:, col]]
+    return c
+
+
+def command(cmd_id: int, value: int = 0) -> bytes:
+    """An 8-byte command ``54 id 04 u32 crc`` (A0 start, A1 stop, A2 speed in deg/s)."""
+    body = struct.pack("<BBBI", HEADER, cmd_id, 4, value)
+    return body + bytes([crc8(body)])
+
+
+START = command(0xA0)
+STOP = command(0xA1)
+
+
+def encode_packet(
+    speed: int, start: int, end: int, distances, intensities, timestamp: int
+) -> bytes:
+    """One data packet: speed deg/s, start/end angle in 0.01 degree, 12 distances (mm) and
+    intensities, timestamp ms (already wrapped)."""
+    rows = encode_packets([speed], [start], [end], [distances], [intensities], [timestamp])
+    return rows[0].tobytes()
+
+
+def encode_packets(speed, start, end, distances, intensities, timestamp) -> np.ndarray:
+    """Many data packets at once: per-packet arrays (k) and (k, 12) arrays -> (k, 47) bytes."""
+    k = len(speed)
+    rows = np.zeros((k, SIZE), dtype=np.uint8)
+    rows[:, 0], rows[:, 1] = HEADER, DATA
+
+    def put16(col: int, v) -> None:
+        v = np.asarray(v, dtype=np.int64)
+        rows[:, col], rows[:, col + 1] = v & 0xFF, (v >> 8) & 0xFF
+
+    put16(2, speed)
+    put16(4, start)
+    d = np.asarray(distances, dtype=np.int64)
+    pts = rows[:, 6:42].reshape(k, POINTS, 3)
+    pts[:, :, 0], pts[:, :, 1] = d & 0xFF, (d >> 8) & 0xFF
+    pts[:, :, 2] = np.asarray(intensities, dtype=np.int64) & 0xFF
+    put16(42, end)
+    put16(44, timestamp)
+    rows[:, SIZE - 1] = crc8_rows(rows, SIZE - 1)
+    return rows
+
+
+def encode_health(code: int) -> bytes:
+    body = bytes([HEADER, HEALTH, code])
+    return body + bytes([crc8(body)])
+
+
+def encode_info(speed: int, product: int, sn: int, hw: int, fw: int) -> bytes:
+    body = struct.pack("<BBHHQII", HEADER, INFO, speed, product, sn, hw, fw)
+    return body + bytes([crc8(body)])
+
+
+def _header_ok(rows: np.ndarray) -> np.ndarray:
+    return (rows[:, 0] == HEADER) & (rows[:, 1] == DATA)
+
+
+def _check(rows: np.ndarray) -> np.ndarray:
+    return crc8_rows(rows, SIZE - 1) == rows[:, SIZE - 1]
+
+
+def _other(buf: bytes, p: int) -> tuple[int, object] | None:
+    """Health and info packets between the data packets."""
+    kind = buf[p + 1]
+    size = 4 if kind == HEALTH else INFO_SIZE if kind == INFO else 0
+    if not size:
+        return 0, None
+    if len(buf) - p < size:
+        return None
+    packet = buf[p : p + size]
+    if crc8(packet[:-1]) != packet[-1]:
+        return 0, None
+    if kind == HEALTH:
+        code = packet[2]
+        what = HEALTH_CODES.get(code, f"error code {code}")
+        return size, DeviceWarning(f"lidar health: {what}")
+    speed, product, sn, hw, fw = struct.unpack_from("<HHQII", packet, 2)
+    fields = {
+        "product": str(product),
+        "serial": f"{sn:016X}",
+        "hardware": f"{hw:08X}",
+        "firmware": f"{fw:08X}",
+    }
+    return size, DeviceInfo(fields, kind="info")
+
+
+def decode_rows(rows: np.ndarray) -> Decoded:
+    """Data packets (k x 47 bytes, checked) -> their 12 k samples in order."""
+    k = rows.shape[0]
+    speed = u16(rows, 2)
+    start = u16(rows, 4)
+    end = u16(rows, 42)
+    pts = rows[:, 6:42].reshape(k, POINTS, 3)
+    dist = (pts[:, :, 0].astype(np.int64) | (pts[:, :, 1].astype(np.int64) << 8)).reshape(-1)
+    quality = pts[:, :, 2].astype(np.int64).reshape(-1)
+    span = (end - start) % 36000
+    step = span / (POINTS - 1)
+    angles = ((start[:, None] + step[:, None] * np.arange(POINTS)) / 100.0).reshape(-1)
+    mean_speed = float(speed.mean())
+    period = float(step.mean()) / 100.0 / mean_speed if mean_speed > 0 else 0.0
+    return Decoded(
+        angles, dist, quality, None, period, mean_speed / 360.0, int(u16(rows[:1], 44)[0])
+    )
+
+
+class LdLidarAdapter(SpinningAdapter):
+    """LDROBOT family adapter: 47-byte packets, CRC-8, packet timestamps as device clock."""
+
+    name = "ldlidar"
+    family = "ldlidar"
+    MODELS = MODELS
+    start_command = START
+    stop_command = STOP
+
+    def make_framer(self) -> PacketFramer:
+        return PacketFramer(SIZE, HEADER, _header_ok, _check, other=_other)
+
+    clock_modulus = CLOCK_MODULUS
+
+    def decode(self, rows: np.ndarray) -> Decoded:
+        return decode_rows(rows)
+
+
+def create(settings: dict, *, passive: bool = False) -> LdLidarAdapter:
+    return LdLidarAdapter(settings, passive=passive)
+
+
+def default_baud(model: str | None) -> int:
+    return LdLidarAdapter.default_baud(model)

@@ -1,0 +1,127 @@
+"""ROBOTIS LDS-01 (Hitachi-LG HLS-LFCD2): codec and adapter, sans-I/O.
+
+230400 8N1. ASCII ``b`` starts the motor and the stream, ``e`` stops them. A revolution is
+60 packets of 42 bytes (little-endian): ``FA``, index ``A0``..``DB`` (packet p holds the
+readings of degrees 6p..6p+5), u16 speed (rpm x 10), 6 x (u16 intensity, u16 range mm,
+u16 reserved), then two check bytes. Nominal 300 rpm: 5 Hz, 1800 samples/s; range 0 means
+no return. Device angles are clockwise: reading i lies at i degrees.
+
+The checksum. ROBOTIS' own driver never checks it and no vendor document gives it; the
+one rule found in public code (an Arduino library for the HLS-LFCD2) is
+``0xFF - (sum of bytes 0..39 mod 256)``, matched against byte 40 or byte 41. The adapter
+checks that rule (it sees every one-byte change in bytes 0..39); if a unit's packets all
+fail it (60 in a row with no good one), it warns and accepts packets on their header and
+index alone, as ROBOTIS' driver does. The fake writes the sum into both check bytes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ranger_driver.devices.events import DeviceWarning
+from ranger_driver.devices.spinning import (
+    Decoded,
+    LidarModel,
+    PacketFramer,
+    SpinningAdapter,
+    u16,
+)
+
+SYNC = 0xFA
+FIRST_INDEX = 0xA0
+PACKETS = 60
+SIZE = 42
+READINGS = 6
+#: consecutive check failures, with no good packet yet, before the adapter stops checking
+UNCHECKED_AFTER = 60
+
+MODELS: dict[str, LidarModel] = {
+    "LDS-01": LidarModel(
+        "LDS-01", 230400, 1800.0, 5.0, 120, 3500, commands=True, aliases=("HLS-LFCD2", "LDS01")
+    ),
+}
+
+START = b"b"
+STOP = b"e"
+
+
+def checksum_rows(rows: np.ndarray) -> np.ndarray:
+    """The sum-8 rule over bytes 0..39 of every row."""
+    return (0xFF - rows[:, :40].sum(axis=1, dtype=np.int64)) & 0xFF
+
+
+def checksum(packet: bytes) -> int:
+    return (0xFF - sum(packet[:40])) & 0xFF
+
+
+def encode_packet(index: int, rpm10: int, intensities, ranges) -> bytes:
+    """Packet ``index`` (0..59): speed in rpm x 10, 6 intensities and ranges (mm)."""
+    body = bytearray([SYNC, FIRST_INDEX + index, rpm10 & 0xFF, rpm10 >> 8])
+    for i, r in zip(intensities, ranges, strict=True):
+        body += bytes([i & 0xFF, i >> 8, r & 0xFF, r >> 8, 0, 0])
+    c = checksum(body)
+    return bytes(body) + bytes([c, c])
+
+
+def _header_ok(rows: np.ndarray) -> np.ndarray:
+    return (rows[:, 0] == SYNC) & (rows[:, 1] >= FIRST_INDEX) & (rows[:, 1] < FIRST_INDEX + PACKETS)
+
+
+def decode_rows(rows: np.ndarray) -> Decoded:
+    """Packets (k x 42 bytes) -> their 6 k samples."""
+    k = rows.shape[0]
+    index = rows[:, 1].astype(np.int64) - FIRST_INDEX
+    rpm = u16(rows, 2) / 10.0
+    words = rows[:, 4:40].reshape(k, READINGS, 6).astype(np.int64)
+    intensity = (words[:, :, 0] | (words[:, :, 1] << 8)).reshape(-1)
+    ranges = (words[:, :, 2] | (words[:, :, 3] << 8)).reshape(-1)
+    angles = (index[:, None] * READINGS + np.arange(READINGS)).reshape(-1).astype(np.float64)
+    mean_rpm = float(rpm.mean())
+    period = 60.0 / (mean_rpm * 360.0) if mean_rpm > 0 else 0.0
+    return Decoded(angles, ranges, intensity, None, period, mean_rpm / 60.0, None)
+
+
+class Lds01Adapter(SpinningAdapter):
+    """LDS-01 adapter: ``b``/``e``, 42-byte packets."""
+
+    name = "lds01"
+    family = "lds01"
+    MODELS = MODELS
+    start_command = START
+    stop_command = STOP
+
+    def __init__(self, settings: dict, *, passive: bool = False) -> None:
+        self.checked = True
+        self._failures = 0
+        super().__init__(settings, passive=passive)
+
+    def make_framer(self) -> PacketFramer:
+        return PacketFramer(SIZE, SYNC, _header_ok, self._check)
+
+    def _check(self, rows: np.ndarray) -> np.ndarray:
+        if not self.checked:
+            return np.ones(rows.shape[0], dtype=bool)
+        c = checksum_rows(rows)
+        ok = (c == rows[:, 40]) | (c == rows[:, 41])
+        if self.packets == 0 and not ok.any():
+            self._failures += rows.shape[0] if ok.size else 0
+            if self._failures >= UNCHECKED_AFTER:
+                self.checked = False
+                self._emit(
+                    DeviceWarning(
+                        "LDS-01 check bytes do not follow the sum-8 rule: packets are "
+                        "accepted on their header and index alone"
+                    )
+                )
+        return ok
+
+    def decode(self, rows: np.ndarray) -> Decoded:
+        return decode_rows(rows)
+
+
+def create(settings: dict, *, passive: bool = False) -> Lds01Adapter:
+    return Lds01Adapter(settings, passive=passive)
+
+
+def default_baud(model: str | None) -> int:
+    return Lds01Adapter.default_baud(model)

@@ -1,0 +1,353 @@
+"""Shared core of the streaming rotating-lidar adapters (LDROBOT, LDS-01, XV-11): sans-I/O.
+
+Framing. These lidars stream fixed-size packets that start with a sync byte, carry a
+checksum and nothing else marks their ends. :class:`PacketFramer` finds them without a
+per-byte loop: from a sync byte it takes every whole packet at the packet stride as one
+numpy array, checks their headers and checksums in one go, and accepts the run up to the
+first bad one. A packet that fails its check is counted once (reason ``checksum``) and the
+search restarts one byte after its start, so the stream is back in step within one packet
+(candidates inside the bad packet that also fail are part of that resync and not counted
+again). Bytes that start no packet are counted once per stretch (``sync``), unless the
+family claims them (the XV-11 boot banner). Packets of another kind (LDROBOT health
+packets) go to the family's ``other`` hook.
+
+Adapter. :class:`SpinningAdapter` is the Adapter the three families share: it announces
+the model (``SensorSpec``, ``DeviceInfo``), queues the family's start command (if the model
+takes one), turns each run of good packets into one ``SampleBatch`` (the family's
+``decode``), and fails with a message naming the bit rate when no valid packet came within
+``NO_DATA_TIMEOUT`` seconds. ``wire_delay`` of a batch: the bytes from the start of its last
+packet to the end of the chunk at the bit rate, plus the samples after the first at the
+sample period (the device sends a packet once its last sample is measured).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.events import (
+    DeviceFailure,
+    DeviceInfo,
+    Rejected,
+    SampleBatch,
+    SensorSpec,
+)
+
+#: seconds without a single valid packet after the start before the adapter gives up
+NO_DATA_TIMEOUT = 3.0
+
+
+@dataclass(frozen=True)
+class LidarModel:
+    """What a model's datasheet says: link, rate, range; and whether it takes commands."""
+
+    name: str
+    baud: int
+    sample_rate: float  # samples per second
+    scan_rate: float  # revolutions per second at the default speed
+    min_mm: int
+    max_mm: int
+    commands: bool = False  # start/stop commands on the data line
+    aliases: tuple[str, ...] = ()
+    notes: str = ""
+
+    @property
+    def samples_per_rev(self) -> float:
+        return self.sample_rate / self.scan_rate
+
+
+def find_model(models: dict[str, LidarModel], name: str | None, family: str) -> LidarModel:
+    """The model called ``name`` (case-insensitive, aliases too); ValueError lists them."""
+    if name is None:
+        return next(iter(models.values()))
+    key = name.strip().upper()
+    for model in models.values():
+        if key == model.name.upper() or key in (a.upper() for a in model.aliases):
+            return model
+    known = ", ".join(models)
+    raise ValueError(f"unknown {family} model {name!r} (known: {known})")
+
+
+class Decoded(NamedTuple):
+    """Samples of a run of packets: angles (deg, clockwise), raw values, quality, validity
+    (None: value > 0), seconds per sample, revolutions per second (0: not reported), the
+    device clock of the first packet (None: no clock)."""
+
+    angles: np.ndarray
+    values: np.ndarray
+    quality: np.ndarray
+    valid: np.ndarray | None
+    period: float
+    rate: float
+    device_time: int | None
+
+
+@dataclass
+class Run:
+    """Consecutive good packets (``rows``: k x size bytes) ending at stream offset ``end``."""
+
+    rows: np.ndarray
+    end: int
+
+
+@dataclass
+class Other:
+    """A packet of another kind the family's hook decoded (an event to emit)."""
+
+    event: Any
+
+
+@dataclass
+class PacketFramer:
+    """Fixed-size packets in a byte stream: vectorised framing, checking and resync.
+
+    ``header_ok(rows)`` and ``check(rows)`` take a (k, size) uint8 array and return a bool
+    per row. ``other(buf, p)`` looks at a sync byte that starts no data packet: it returns
+    (bytes consumed, event) for a packet of another kind, (0, None) when there is none,
+    or None while it needs more bytes. ``claim(data)`` may take skipped bytes (True: they
+    are not garbage).
+    """
+
+    size: int
+    sync: int
+    header_ok: Callable[[np.ndarray], np.ndarray]
+    check: Callable[[np.ndarray], np.ndarray]
+    other: Callable[[bytes, int], tuple[int, Any] | None] | None = None
+    claim: Callable[[bytes], bool] | None = None
+    rejected: list[Rejected] = field(default_factory=list)
+    _buf: bytes = b""
+    _offset: int = 0  # stream offset of _buf[0]
+    _quiet_until: int = -1  # stream offset before which failed candidates are resync noise
+    _sync_byte: bytes = b""
+    _skip_end: int = -1  # stream offset where the last skipped stretch ended
+
+    def __post_init__(self) -> None:
+        self._sync_byte = bytes([self.sync])
+
+    @property
+    def fed(self) -> int:
+        """Bytes fed so far."""
+        return self._offset + len(self._buf)
+
+    def feed(self, data: bytes) -> list[Run | Other]:
+        """Add bytes; returns the runs of good packets and other packets, in stream order."""
+        buf = self._buf + data if self._buf else bytes(data)
+        out: list[Run | Other] = []
+        pos, end, size = 0, len(buf), self.size
+        while pos < end:
+            p = buf.find(self._sync_byte, pos)
+            if p < 0:
+                self._skip(buf, pos, end)
+                pos = end
+                break
+            if p > pos:
+                self._skip(buf, pos, p)
+                pos = p
+            if end - p < 2:
+                break
+            if not self.header_ok(np.frombuffer(buf, np.uint8, 2, p).reshape(1, 2))[0]:
+                found = self.other(buf, p) if self.other is not None else (0, None)
+                if found is None:
+                    break  # another kind of packet, not complete yet
+                used, event = found
+                if used:
+                    out.append(Other(event))
+                    pos = p + used
+                else:
+                    self._skip(buf, p, p + 1)
+                    pos = p + 1
+                continue
+            k = (end - p) // size
+            if k == 0:
+                break  # a data packet, not complete yet
+            rows = np.frombuffer(buf, np.uint8, k * size, p).reshape(k, size)
+            heads = self.header_ok(rows)
+            r = k if heads.all() else int(np.argmin(heads))
+            ok = self.check(rows[:r])
+            good = r if ok.all() else int(np.argmin(ok))
+            if good:
+                out.append(Run(rows[:good].copy(), self._offset + p + good * size))
+            if good < r:
+                bad = self._offset + p + good * size
+                if bad >= self._quiet_until:
+                    self.rejected.append(Rejected("checksum", "packet check failed", bad))
+                self._quiet_until = bad + size
+                pos = p + good * size + 1
+            else:
+                pos = p + r * size
+        self._buf = buf[pos:]
+        self._offset += pos
+        return out
+
+    def _skip(self, buf: bytes, lo: int, hi: int) -> None:
+        """Bytes that start no packet: garbage once per stretch, unless claimed or resync."""
+        if hi <= lo:
+            return
+        if self.claim is not None and self.claim(buf[lo:hi]):
+            return
+        start = self._offset + lo
+        if start >= self._quiet_until and start != self._skip_end:
+            self.rejected.append(Rejected("sync", "bytes outside any packet", start))
+        self._skip_end = self._offset + hi  # a stretch counts once, however it was fed
+
+
+def u16(rows: np.ndarray, col: int) -> np.ndarray:
+    """Little-endian u16 at byte ``col`` of every row, as int64."""
+    return rows[:, col].astype(np.int64) | (rows[:, col + 1].astype(np.int64) << 8)
+
+
+class SpinningAdapter(Adapter):
+    """Adapter base of the streaming rotating lidars; a family module fills in the codec.
+
+    Subclasses set ``name``, ``family``, ``MODELS`` and define :meth:`make_framer` and
+    :meth:`decode`; ``start_command``/``stop_command`` are sent when the model takes
+    commands.
+    """
+
+    family = ""
+    MODELS: dict[str, LidarModel] = {}
+    start_command = b""
+    stop_command = b""
+    #: metres per raw distance unit and the distance resolution (m)
+    unit = 0.001
+    #: modulus of the packets' device clock (0: none or a power of two)
+    clock_modulus = 0
+
+    def __init__(self, settings: dict, *, passive: bool = False) -> None:
+        super().__init__(passive=passive)
+        self.model = find_model(self.MODELS, settings.get("model"), self.family)
+        self.baud = int(settings.get("baud") or self.model.baud)
+        self.intensities = bool(settings.get("intensities", False))
+        self.framer = self.make_framer()
+        self._state = "opening"
+        self._started_at: float | None = None
+        self._rejects_seen = 0
+        self.packets = 0
+
+    # --- family hooks -------------------------------------------------------------------
+    def make_framer(self) -> PacketFramer:
+        raise NotImplementedError
+
+    def decode(self, rows: np.ndarray) -> Decoded:
+        """Good packets (k x size bytes) -> their samples."""
+        raise NotImplementedError
+
+    @classmethod
+    def default_baud(cls, model: str | None) -> int:
+        """The bit rate a unit of ``model`` talks at (the first model's when unknown: the
+        adapter itself reports an unknown model)."""
+        try:
+            return find_model(cls.MODELS, model, cls.family).baud
+        except ValueError:
+            return next(iter(cls.MODELS.values())).baud
+
+    def spec(self) -> SensorSpec:
+        m = self.model
+        return SensorSpec(
+            model=m.name,
+            unit=self.unit,
+            min_value=m.min_mm,
+            max_value=m.max_mm,
+            range_res=self.unit,
+            scan_rate=m.scan_rate,
+            samples_per_rev=m.samples_per_rev,
+            clock_modulus=self.clock_modulus,
+            extra={"family": self.family, "baud": str(self.baud)},
+        )
+
+    # --- Adapter --------------------------------------------------------------------------
+    @property
+    def state(self) -> str:
+        return self._state
+
+    def start(self, now: float) -> None:
+        self._started_at = now
+        self._emit(self.spec())
+        info = {"model": self.model.name, "family": self.family, "baud": str(self.baud)}
+        self._emit(DeviceInfo(info, kind="model"))
+        if self.model.commands and self.start_command:
+            self._send(self.start_command)
+        # "opening" until the first good packet (this adapter's no-data check names the bit
+        # rate); then "streaming", where the session's watchdog looks after the stream
+        self._state = "opening"
+
+    def stop(self, now: float) -> None:
+        if self.model.commands and self.stop_command:
+            self._send(self.stop_command)
+        if self._state != "failed":
+            self._state = "stopped"
+        self._emit_stopped()
+
+    def next_deadline(self) -> float | None:
+        if self.passive or self._started_at is None or self._state != "opening":
+            return None
+        return self._started_at + NO_DATA_TIMEOUT
+
+    def tick(self, now: float) -> None:
+        deadline = self.next_deadline()
+        if deadline is not None and now >= deadline:
+            fed = self.framer.fed
+            what = (
+                f"{fed} bytes, none a valid packet (a wrong bit rate?)"
+                if fed
+                else "no bytes at all (wrong port, or the motor is not spinning?)"
+            )
+            self._state = "failed"
+            self._emit(
+                DeviceFailure(
+                    f"no {self.model.name} data within {NO_DATA_TIMEOUT:g} s at {self.baud} "
+                    f"bit/s: {what}; the {self.model.name} streams at {self.model.baud} bit/s"
+                )
+            )
+
+    def receive_data(self, data: bytes, now: float) -> None:
+        items = self.framer.feed(data)
+        rejected = self.framer.rejected
+        if rejected:
+            for r in rejected:
+                self._emit(r)
+            rejected.clear()
+        if not items:
+            self.tick(now)
+            return
+        byte_time = 10.0 / self.baud
+        fed = self.framer.fed
+        for item in items:
+            if isinstance(item, Other):
+                if item.event is not None:
+                    self._emit(item.event)
+                continue
+            self._emit_batch(item, now, fed, byte_time)
+
+    def _emit_batch(self, run: Run, now: float, fed: int, byte_time: float) -> None:
+        angles, values, quality, valid, period, rate, device_time = self.decode(run.rows)
+        self.packets += run.rows.shape[0]
+        if self._state == "opening":
+            self._state = "streaming"
+            self._emit(
+                DeviceInfo(
+                    {"turn rate": f"{rate:.2f} Hz", "sample rate": f"{1 / period:.0f}/s"}
+                    if period > 0
+                    else {"turn rate": "motor not turning"},
+                    kind="stream",
+                )
+            )
+        trailing = fed - run.end
+        delay = (self.framer.size + trailing) * byte_time + (values.size - 1) * period
+        self._emit(
+            SampleBatch(
+                angles,
+                values,
+                quality if self.intensities else None,
+                valid,
+                now,
+                device_time=device_time,
+                wire_delay=delay,
+                sample_period=period,
+                rev_rate=rate or None,
+            )
+        )

@@ -1,0 +1,61 @@
+"""Fake Neato XV-11 / Xiaomi LDS02RR: 90 packets of 22 bytes per turn at about 300 rpm.
+
+Readings without a valid return carry the invalid flag and ``INVALID_CODE`` in their
+distance bits (real units put error codes there; this one would pass for a range if a
+decoder ignored the flag); weak returns (strength under ``WEAK_BELOW``) carry the
+strength-warning flag and stay ranges. ``--banner`` prints a boot banner before the data,
+as an underpowered unit does. The motor needs no PWM here: ``--motor off`` stands in for a
+host that does not drive it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from ranger_driver.devices.xv11 import MODELS, READINGS, encode_packet, encode_reading
+from ranger_driver.fakes.spinning import on_off
+from ranger_driver.fakes.streaming import DegreeGridFake, add_streaming_arguments, make_streaming
+
+WEAK_BELOW = 0.15
+INVALID_CODE = 0x0235
+BANNER = (
+    b"Piccolo Laser Distance Scanner\r\n"
+    b"Fake unit for ranger-driver tests\r\n"
+    b"Spin the motor to about 300 rpm to get data\r\n"
+)
+
+
+class Xv11Fake(DegreeGridFake):
+    packet_size = 22
+    check_span = (2, 20)
+    per_packet = READINGS
+
+    def __init__(self, model, *, banner: bool = False, **kw: Any) -> None:
+        super().__init__(model, **kw)
+        if banner:
+            self._out += BANNER
+
+    def encode(self, index: int, rpm: float, mm: np.ndarray, strength: np.ndarray) -> bytes:
+        readings = [
+            encode_reading(d, round(s * 4000), weak=s < WEAK_BELOW)
+            if d
+            else encode_reading(INVALID_CODE, 0, invalid=True)
+            for d, s in zip(mm.tolist(), strength.tolist(), strict=True)
+        ]
+        return encode_packet(index, round(rpm * 64), readings)
+
+
+def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``ranger-driver fake xv11`` (also the ``fake://xv11?`` keys)."""
+    add_streaming_arguments(parser, MODELS)
+    parser.add_argument(
+        "--banner", type=on_off, nargs="?", const=True, default=False, help="boot banner first"
+    )
+
+
+def make_device(args: argparse.Namespace | dict[str, Any]) -> Xv11Fake:
+    banner = args.get("banner", False) if isinstance(args, dict) else args.banner
+    return make_streaming(Xv11Fake, MODELS, "xv11", args, banner=bool(banner))

@@ -1,0 +1,249 @@
+"""End to end on ptys: fake LDROBOT / LDS-01 / XV-11 -> `ranger-driver log` -> `check`.
+
+Every judged bin must equal the scene's range at an angle inside that bin (the families
+count in whole millimetres, so: exactly), the device's right must lie at Player -90 deg,
+every scan has the same bin count spanning a full turn, a capture replays to the same log,
+and bad input fails with a clear message. Runs are a few revolutions long.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tty
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from e2e_util import (
+    FakeProcesses,
+    check_valid,
+    config_records,
+    intensities_records,
+    log_from,
+    ranges_records,
+    read_records,
+    run_cli,
+    run_ok,
+)
+
+from ranger_driver.devices import ldlidar, lds01, xv11
+from ranger_driver.devices.spinning import find_model
+from ranger_driver.fakes.spinning import SceneSampler
+
+FAMILIES = {"ldlidar": ldlidar.MODELS, "lds01": lds01.MODELS, "xv11": xv11.MODELS}
+CASES = [(kind, name) for kind, models in FAMILIES.items() for name in models]
+SCANS = 5
+
+
+@pytest.fixture
+def fakes(tmp_path: Path) -> Iterator[FakeProcesses]:
+    procs = FakeProcesses(tmp_path)
+    yield procs
+    procs.close()
+
+
+def bin_candidates(kind: str, n_bins: int) -> list[np.ndarray]:
+    """Device angles (degrees, clockwise) a sample of bin b may have: the whole degree for
+    the degree-grid families, every 0.01 degree inside the bin for LDROBOT."""
+    res = 360.0 / n_bins
+    out = []
+    for b in range(n_bins):
+        theta = (-(-180.0 + b * res)) % 360.0
+        if kind == "ldlidar":
+            # a sample on a bin's edge may go either way: both bins list it
+            lo = math.ceil((theta - res / 2) * 100 - 1e-6)
+            hi = math.floor((theta + res / 2) * 100 + 1e-6)
+            out.append(np.arange(lo, hi + 1) / 100.0)
+        else:
+            out.append(np.array([round(theta) % 360], dtype=np.float64))
+    return out
+
+
+def judge(kind: str, model_name: str, log: Path, seed: int = 0) -> list[int]:
+    """Asserts the log is the scene; returns the fake revolution of each scan."""
+    model = find_model(FAMILIES[kind], model_name, kind)
+    records = read_records(log)
+    scans = ranges_records(records)
+    assert scans, "no scans logged"
+    n = len(scans[0].ranges)
+    assert {len(s.ranges) for s in scans} == {n}
+    assert n % 360 == 0 and n >= model.samples_per_rev
+    config = config_records(records)[0].config
+    assert config.min_angle == pytest.approx(-math.pi, abs=1e-6)
+    assert config.angular_res == pytest.approx(2 * math.pi / n, abs=1e-6)
+    assert config.max_angle == pytest.approx(-math.pi + (n - 1) * 2 * math.pi / n, abs=1e-6)
+    sampler = SceneSampler(model.min_mm, model.max_mm, model.scan_rate, seed)
+    cands = bin_candidates(kind, n)
+    flat = np.concatenate(cands)
+    owner = np.repeat(np.arange(n), [c.size for c in cands])
+
+    def consistent(mm: np.ndarray, rev: int) -> np.ndarray:
+        truth, _ = sampler.sample(flat, np.full(flat.size, rev))
+        ok = np.zeros(n, dtype=bool)
+        np.logical_or.at(ok, owner, truth == mm[owner])
+        # an empty bin (0) is fine only where some candidate angle has no return, or where
+        # the bins are finer than the samples (LDROBOT leaves bins between samples empty)
+        if kind == "ldlidar":
+            return ok | (mm == 0)
+        empty_ok = np.zeros(n, dtype=bool)
+        np.logical_or.at(empty_ok, owner, truth == 0)
+        return ok | ((mm == 0) & empty_ok)
+
+    revs = []
+    start = 0
+    for k, scan in enumerate(scans):
+        mm = np.rint(np.asarray(scan.ranges) * 1000).astype(np.int64)
+        # the fake turns from its start, the log begins when the logger is up (seconds later
+        # on a loaded machine); after that, revolutions follow one another
+        for rev in range(start, start + (600 if k == 0 else 40)):
+            if consistent(mm, rev).all():
+                break
+        else:
+            best = max(range(start, start + 40), key=lambda r: consistent(mm, r).sum())
+            bad = np.flatnonzero(~consistent(mm, best))
+            raise AssertionError(
+                f"{log}: scan {k}: no revolution explains it; best {best}, bins {bad[:10]} off"
+                f" ({mm[bad[:10]]}); summary: {log.read_text().splitlines()[-1]}"
+            )
+        revs.append(rev)
+        start = rev + 1
+        assert (mm > 0).mean() > 0.3, "too few bins hold a range"
+    assert revs == list(range(revs[0], revs[0] + len(revs))), revs  # none lost, none twice
+    # the device's right (clockwise 90 deg) is Player -90 deg (bin n/4): the scan matches
+    # the scene as above, and the mirror image (device angles taken counter-clockwise) not
+    first = np.rint(np.asarray(scans[0].ranges) * 1000).astype(np.int64)
+    right, _ = sampler.sample(cands[n // 4], np.full(cands[n // 4].size, revs[0]))
+    assert first[n // 4] in right.tolist() or first[n // 4] == 0
+    mirrored, _ = sampler.sample(-flat, np.full(flat.size, revs[0]))
+    hit = np.zeros(n, dtype=bool)
+    np.logical_or.at(hit, owner, mirrored == first[owner])
+    assert hit[first > 0].mean() < 0.5
+    return revs
+
+
+@pytest.mark.parametrize("kind, model", CASES)
+def test_fake_to_log_is_the_scene(fakes, tmp_path, kind, model):
+    fake = fakes.start(kind, "--model", model)
+    out = tmp_path / f"{kind}-{model}.log"
+    log_from(fake.path, out, "--adapter", kind, "--model", model, "--scans", str(SCANS))
+    fake.assert_stops_cleanly()
+    check_valid(out)
+    assert len(judge(kind, model, out)) == SCANS
+
+
+def test_fake_url_with_intensities_and_bins(tmp_path):
+    """``fake://xv11?model=...`` implies the adapter and model; --bins and --intensities."""
+    out = tmp_path / "url.log"
+    log_from("fake://xv11?model=LDS02RR", out, "--scans", "3", "--intensities", "--bins", "720")
+    check_valid(out)
+    records = read_records(out)
+    scans, intens = ranges_records(records), intensities_records(records)
+    assert {len(s.ranges) for s in scans} == {720} and len(intens) == len(scans) == 3
+    filled = np.asarray(scans[0].ranges) > 0
+    assert (np.asarray(intens[0].intensities)[filled] > 0).mean() > 0.9
+    assert (np.asarray(intens[0].intensities)[~filled] == 0).all()
+
+
+def test_zero_offset_turns_the_scan(fakes, tmp_path):
+    fake = fakes.start("lds01")
+    plain, turned = tmp_path / "plain.log", tmp_path / "turned.log"
+    log_from(fake.path, plain, "--adapter", "lds01", "--scans", "3")
+    log_from(
+        fake.path,
+        turned,
+        "--adapter",
+        "lds01",
+        "--scans",
+        "3",
+        "--zero-offset",
+        str(math.radians(10)),
+    )
+    fake.assert_stops_cleanly()
+    a = np.asarray(ranges_records(read_records(plain))[0].ranges)
+    b = np.asarray(ranges_records(read_records(turned))[0].ranges)
+    # +10 deg of mounting yaw: what was at Player phi is now at phi + 10 deg (the room is
+    # static; noise and the moving object differ between the runs)
+    close = np.abs(np.roll(a, 10) - b) <= 0.01
+    assert close.mean() > 0.8 > (np.abs(a - b) <= 0.01).mean()
+
+
+@pytest.mark.parametrize(
+    "kind, model", [("ldlidar", "LD06"), ("lds01", "LDS-01"), ("xv11", "XV-11")]
+)
+def test_capture_replays_byte_identical(fakes, tmp_path, kind, model):
+    fake = fakes.start(kind, "--model", model)
+    live, replayed, capture = tmp_path / "live.log", tmp_path / "replay.log", tmp_path / "c.cap"
+    log_from(
+        fake.path, live, "--adapter", kind, "--model", model, "--scans", "4", "--capture", capture
+    )
+    fake.assert_stops_cleanly()
+    run_ok("replay", capture, "-o", replayed, "--adapter", kind, "--model", model, "--quiet")
+    check_valid(replayed)
+
+    def body(p: Path) -> list[bytes]:
+        return [ln for ln in p.read_bytes().splitlines() if not ln.startswith(b"#")]
+
+    assert body(replayed) == body(live)
+    assert len(ranges_records(read_records(live))) == 4
+
+
+def test_faults_are_rejected_and_counted(fakes, tmp_path):
+    fake = fakes.start("ldlidar", "--model", "LD19", "--corrupt", "0.05", "--noise", "0.0005")
+    out = tmp_path / "faults.log"
+    log_from(fake.path, out, "--adapter", "ldlidar", "--model", "LD19", "--scans", "8")
+    fake.assert_stops_cleanly()
+    check_valid(out)
+    summary = out.read_text().splitlines()[-1]
+    assert "checksum" in summary, summary
+    scans = ranges_records(read_records(out))
+    assert {len(s.ranges) for s in scans} == {720} and len(scans) == 8
+
+
+def test_unknown_model_exits_2_listing_the_models(tmp_path):
+    proc = run_cli(
+        "log", "fake://ldlidar", "--adapter", "ldlidar", "--model", "LD07", "-o", tmp_path / "x.log"
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "LD07" in proc.stderr and "LD06, LD19, STL-19P, STL-27L, LD08" in proc.stderr
+
+
+@pytest.fixture
+def silent_pty():
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    yield os.ttyname(slave)
+    for fd in (master, slave):
+        os.close(fd)
+
+
+def test_no_data_names_the_bit_rate(silent_pty, tmp_path):
+    proc = run_cli(
+        "log", silent_pty, "--adapter", "ldlidar", "--model", "STL-27L", "-o", tmp_path / "x.log"
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "no STL-27L data within 3 s at 921600 bit/s" in proc.stderr, proc.stderr
+    assert "no bytes at all" in proc.stderr
+
+
+def test_wrong_bit_rate_is_named(fakes, tmp_path):
+    fake = fakes.start("xv11")
+    proc = run_cli(
+        "log", fake.path, "--adapter", "xv11", "--baud", "230400", "-o", tmp_path / "x.log"
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "at 230400 bit/s" in proc.stderr and "none a valid packet" in proc.stderr, proc.stderr
+    assert "streams at 115200 bit/s" in proc.stderr
+
+
+def test_a_stall_goes_through_the_watchdog(fakes, tmp_path):
+    fake = fakes.start("ldlidar", "--stall-every", "1.5", "--stall-for", "1.2")
+    out = tmp_path / "stall.log"
+    log_from(fake.path, out, "--adapter", "ldlidar", "--duration", "4")
+    fake.assert_stops_cleanly()
+    check_valid(out)
+    summary = out.read_text().splitlines()[-1]
+    restarts = int(summary.split("watchdog restarts ")[1].split(",")[0])
+    assert restarts >= 1, summary
+    assert len(ranges_records(read_records(out))) >= 5
