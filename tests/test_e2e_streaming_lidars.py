@@ -11,13 +11,11 @@ from __future__ import annotations
 import math
 import os
 import tty
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e_util import (
-    FakeProcesses,
+from helpers import (
     check_valid,
     config_records,
     intensities_records,
@@ -35,13 +33,6 @@ from ranger_driver.fakes.spinning import SceneSampler
 FAMILIES = {"ldlidar": ldlidar.MODELS, "lds01": lds01.MODELS, "xv11": xv11.MODELS}
 CASES = [(kind, name) for kind, models in FAMILIES.items() for name in models]
 SCANS = 5
-
-
-@pytest.fixture
-def fakes(tmp_path: Path) -> Iterator[FakeProcesses]:
-    procs = FakeProcesses(tmp_path)
-    yield procs
-    procs.close()
 
 
 def bin_candidates(kind: str, n_bins: int) -> list[np.ndarray]:
@@ -128,7 +119,7 @@ def test_fake_to_log_is_the_scene(fakes, tmp_path, kind, model):
     fake = fakes.start(kind, "--model", model)
     out = tmp_path / f"{kind}-{model}.log"
     log_from(fake.path, out, "--adapter", kind, "--model", model, "--scans", str(SCANS))
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     check_valid(out)
     assert len(judge(kind, model, out)) == SCANS
 
@@ -160,7 +151,7 @@ def test_zero_offset_turns_the_scan(fakes, tmp_path):
         "--zero-offset",
         str(math.radians(10)),
     )
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     a = np.asarray(ranges_records(read_records(plain))[0].ranges)
     b = np.asarray(ranges_records(read_records(turned))[0].ranges)
     # +10 deg of mounting yaw: what was at Player phi is now at phi + 10 deg (the room is
@@ -178,7 +169,7 @@ def test_capture_replays_byte_identical(fakes, tmp_path, kind, model):
     log_from(
         fake.path, live, "--adapter", kind, "--model", model, "--scans", "4", "--capture", capture
     )
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     run_ok("replay", capture, "-o", replayed, "--adapter", kind, "--model", model, "--quiet")
     check_valid(replayed)
 
@@ -193,7 +184,7 @@ def test_faults_are_rejected_and_counted(fakes, tmp_path):
     fake = fakes.start("ldlidar", "--model", "LD19", "--corrupt", "0.05", "--noise", "0.0005")
     out = tmp_path / "faults.log"
     log_from(fake.path, out, "--adapter", "ldlidar", "--model", "LD19", "--scans", "8")
-    fake.assert_stops_cleanly()
+    assert fake.stop_cleanly()["corrupted"] > 0
     check_valid(out)
     summary = out.read_text().splitlines()[-1]
     assert "checksum" in summary, summary
@@ -241,7 +232,7 @@ def test_a_stall_goes_through_the_watchdog(fakes, tmp_path):
     fake = fakes.start("ldlidar", "--stall-every", "1.5", "--stall-for", "1.2")
     out = tmp_path / "stall.log"
     log_from(fake.path, out, "--adapter", "ldlidar", "--duration", "4")
-    fake.assert_stops_cleanly()
+    fake.stop_cleanly()
     check_valid(out)
     summary = out.read_text().splitlines()[-1]
     restarts = int(summary.split("watchdog restarts ")[1].split(",")[0])
