@@ -27,6 +27,7 @@ from ranger_driver.devices.events import DeviceInfo, DeviceWarning
 from ranger_driver.devices.spinning import (
     Decoded,
     LidarModel,
+    LidarSettings,
     PacketFramer,
     SpinningAdapter,
     u16,
@@ -206,7 +207,11 @@ class LdLidarAdapter(SpinningAdapter):
         return decode_rows(rows)
 
 
-def create(settings: dict, *, passive: bool = False) -> LdLidarAdapter:
+def settings_from(values) -> LidarSettings:
+    return LdLidarAdapter.settings_from(values)
+
+
+def create(settings, *, passive: bool = False) -> LdLidarAdapter:
     return LdLidarAdapter(settings, passive=passive)
 
 

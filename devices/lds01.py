@@ -22,6 +22,7 @@ from ranger_driver.devices.events import DeviceWarning
 from ranger_driver.devices.spinning import (
     Decoded,
     LidarModel,
+    LidarSettings,
     PacketFramer,
     SpinningAdapter,
     u16,
@@ -90,7 +91,7 @@ class Lds01Adapter(SpinningAdapter):
     start_command = START
     stop_command = STOP
 
-    def __init__(self, settings: dict, *, passive: bool = False) -> None:
+    def __init__(self, settings, *, passive: bool = False) -> None:
         self.checked = True
         self._failures = 0
         super().__init__(settings, passive=passive)
@@ -119,7 +120,11 @@ class Lds01Adapter(SpinningAdapter):
         return decode_rows(rows)
 
 
-def create(settings: dict, *, passive: bool = False) -> Lds01Adapter:
+def settings_from(values) -> LidarSettings:
+    return Lds01Adapter.settings_from(values)
+
+
+def create(settings, *, passive: bool = False) -> Lds01Adapter:
     return Lds01Adapter(settings, passive=passive)
 
 

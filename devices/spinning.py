@@ -22,13 +22,13 @@ sample period (the device sends a packet once its last sample is measured).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.adapter import Adapter, AdapterSettings
 from ranger_driver.devices.events import (
     DeviceFailure,
     DeviceInfo,
@@ -84,6 +84,16 @@ class Decoded(NamedTuple):
     period: float
     rate: float
     device_time: int | None
+
+
+@dataclass(frozen=True)
+class LidarSettings(AdapterSettings):
+    """What the streaming lidar adapters take: the model (None: the family's first), the
+    bit rate (None: the model's) and whether quality becomes intensities."""
+
+    model: str | None = None
+    baud: int | None = None
+    intensities: bool = False
 
 
 @dataclass
@@ -217,11 +227,13 @@ class SpinningAdapter(Adapter):
     #: modulus of the packets' device clock (0: none or a power of two)
     clock_modulus = 0
 
-    def __init__(self, settings: dict, *, passive: bool = False) -> None:
+    def __init__(self, settings: LidarSettings | Mapping[str, Any], *, passive: bool = False):
         super().__init__(passive=passive)
-        self.model = find_model(self.MODELS, settings.get("model"), self.family)
-        self.baud = int(settings.get("baud") or self.model.baud)
-        self.intensities = bool(settings.get("intensities", False))
+        if not isinstance(settings, LidarSettings):
+            settings = self.settings_from(settings)
+        self.model = find_model(self.MODELS, settings.model, self.family)
+        self.baud = int(settings.baud or self.model.baud)
+        self.intensities = bool(settings.intensities)
         self.framer = self.make_framer()
         self._state = "opening"
         self._started_at: float | None = None
@@ -235,6 +247,16 @@ class SpinningAdapter(Adapter):
     def decode(self, rows: np.ndarray) -> Decoded:
         """Good packets (k x size bytes) -> their samples."""
         raise NotImplementedError
+
+    @classmethod
+    def settings_from(cls, values: Mapping[str, Any]) -> LidarSettings:
+        """Typed settings from configuration values; ValueError names a bad key or lists the
+        models for an unknown one."""
+        from ranger_driver.devices.registry import family
+
+        settings = LidarSettings.build(values, family(cls.family).checks(), f"{cls.family} setting")
+        find_model(cls.MODELS, settings.model, cls.family)
+        return settings
 
     @classmethod
     def default_baud(cls, model: str | None) -> int:

@@ -23,6 +23,7 @@ from ranger_driver.devices.events import DeviceInfo
 from ranger_driver.devices.spinning import (
     Decoded,
     LidarModel,
+    LidarSettings,
     PacketFramer,
     SpinningAdapter,
     u16,
@@ -105,7 +106,7 @@ class Xv11Adapter(SpinningAdapter):
     family = "xv11"
     MODELS = MODELS
 
-    def __init__(self, settings: dict, *, passive: bool = False) -> None:
+    def __init__(self, settings, *, passive: bool = False) -> None:
         self._banner = b""
         super().__init__(settings, passive=passive)
 
@@ -129,7 +130,11 @@ class Xv11Adapter(SpinningAdapter):
         return decode_rows(rows)
 
 
-def create(settings: dict, *, passive: bool = False) -> Xv11Adapter:
+def settings_from(values) -> LidarSettings:
+    return Xv11Adapter.settings_from(values)
+
+
+def create(settings, *, passive: bool = False) -> Xv11Adapter:
     return Xv11Adapter(settings, passive=passive)
 
 
