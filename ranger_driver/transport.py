@@ -27,7 +27,7 @@ from ranger_driver.clock import HostSteps
 
 _log = logging.getLogger(__name__)
 
-#: bytes asked for per read of a local port (a pty hands over at most ~4 kB at a time)
+#: bytes asked for per read (a pty hands over at most ~4 kB at a time, a socket all it holds)
 READ_SIZE = 1 << 16
 
 
@@ -135,6 +135,9 @@ class SerialTransport:
         self._fd: int | None = (
             port.fd if type(port).__module__ == "serial.serialposix" and "://" not in url else None
         )
+        # socket:// likewise from its socket: pyserial's socket in_waiting is select's 0 or 1,
+        # so "read what is waiting" fetched one byte per call (67,208 reads for 10 UST scans)
+        self._sock = getattr(port, "_socket", None) if url.startswith("socket://") else None
 
     @property
     def baud(self) -> int:
@@ -163,6 +166,8 @@ class SerialTransport:
     def read(self, timeout: float) -> tuple[bytes, float]:
         if self._fd is not None:
             return self._read_fd(self._fd, timeout)
+        if self._sock is not None:
+            return self._read_socket(self._sock, timeout)
         try:
             if self.port.timeout != timeout:
                 self.port.timeout = timeout
@@ -193,6 +198,24 @@ class SerialTransport:
                             errno.EIO, "disconnected (the port reports data but returns none)"
                         )
         except (OSError, ValueError) as exc:
+            raise TransportError(self.url, f"read failed: {exc}") from exc
+        self.last_read_ns = self.clock.now_ns()
+        return data, self.last_read_ns / 1e9
+
+    def _read_socket(self, sock, timeout: float) -> tuple[bytes, float]:
+        """As ``_read_fd`` for a ``socket://`` port: wait, then one recv of all there is."""
+        data = b""
+        try:
+            if select.select([sock], [], [], timeout)[0]:
+                try:
+                    data = sock.recv(READ_SIZE)
+                except BlockingIOError:
+                    data = b""
+                else:
+                    if not data:  # readable but empty: the unit closed the connection
+                        raise OSError(errno.ECONNRESET, "disconnected (the device closed the connection)")
+        except (OSError, ValueError, TypeError) as exc:
+            # TypeError/ValueError: the socket was closed under us (fileno -1)
             raise TransportError(self.url, f"read failed: {exc}") from exc
         self.last_read_ns = self.clock.now_ns()
         return data, self.last_read_ns / 1e9
