@@ -18,6 +18,7 @@ from __future__ import annotations
 import errno
 import logging
 import os
+import re
 import select
 import time
 
@@ -113,14 +114,54 @@ def _describe_open_error(url: str, exc: Exception) -> TransportError:
     return TransportError(url, f"cannot open: {text}")
 
 
-class SerialTransport:
-    """A pyserial port: device paths, ``socket://``, ``rfc2217://``, ``loop://``..."""
+#: a pty named by its number, not through a symlink
+_NUMBERED_PTY = re.compile(r"/dev/pts/\d+")
 
-    def __init__(self, url: str, baud: int = 115200, *, clock: HostClock | None = None) -> None:
+
+def _pty_instance(url: str, fd: int | None = None) -> tuple[int, int] | None:
+    """(device number, creation time) of the numbered pty ``url`` (None for anything else).
+
+    A pty's number is reused for the next pty made once it is gone; the kernel stamps
+    each one's node with its creation time, which stays put while it is used.
+    """
+    if not _NUMBERED_PTY.fullmatch(url):
+        return None
+    try:
+        st = os.fstat(fd) if fd is not None else os.stat(url)
+    except OSError:
+        return None
+    return st.st_rdev, st.st_ctime_ns
+
+
+_NOT_THE_SAME_PTY = "the pty vanished and its number now belongs to a new pty; not opening it"
+
+
+class SerialTransport:
+    """A pyserial port: device paths, ``socket://``, ``rfc2217://``, ``loop://``...
+
+    ``same_as`` (a reconnect) names the transport this one replaces. A USB or serial
+    device comes back under its name, but a pty named by number (``/dev/pts/N``) never
+    does: once it is gone the kernel gives N to the next pty made, which is some other
+    program's. Opening that one would take its port (flushing its input, changing its
+    speed, holding its exclusive lock so that its own client fails with "port already in
+    use"), so a numbered pty is reopened only while it is still the very same pty.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        baud: int = 115200,
+        *,
+        clock: HostClock | None = None,
+        same_as: SerialTransport | None = None,
+    ) -> None:
         self.url = url
         self.clock = clock or HostClock.shared()
         self.last_read_ns = 0
         self.last_write_ns = 0
+        expected = same_as.pty_instance if same_as is not None else None
+        if expected is not None and _pty_instance(url) != expected:
+            raise TransportError(url, _NOT_THE_SAME_PTY)
         try:
             port = serial.serial_for_url(url, baudrate=baud, timeout=0.05, do_not_open=True)
             if hasattr(port, "exclusive") and "://" not in url:
@@ -130,6 +171,11 @@ class SerialTransport:
             raise _describe_open_error(url, exc) from exc
         self.port = port
         self._dtr: bool | None = None
+        #: which pty this is, when it is one named by number (see ``same_as``)
+        self.pty_instance = _pty_instance(url, getattr(port, "fd", None))
+        if expected is not None and self.pty_instance != expected:
+            port.close()  # it changed between the check and the open
+            raise TransportError(url, _NOT_THE_SAME_PTY)
         # A local port (tty, pty) is read straight from its descriptor: pyserial's read costs
         # ~0.1 ms of CPU per call, which at 2-3 reads per scan was most of live logging's CPU
         self._fd: int | None = (

@@ -222,8 +222,8 @@ def run(args: argparse.Namespace) -> int:
         if fake:
             fake.stop()
 
-    def open_transport() -> SerialTransport:
-        return SerialTransport(port, baud)
+    def open_transport(same_as: SerialTransport | None = None) -> SerialTransport:
+        return SerialTransport(port, baud, same_as=same_as)
 
     try:
         transport = open_transport()
@@ -288,7 +288,7 @@ def run(args: argparse.Namespace) -> int:
     def reopen() -> SerialTransport:
         if first:
             return first.pop()
-        return open_transport()
+        return open_transport(same_as=transport)
 
     session = LiveSession(
         reopen,
