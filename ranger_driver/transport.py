@@ -259,7 +259,9 @@ class SerialTransport:
                     data = b""
                 else:
                     if not data:  # readable but empty: the unit closed the connection
-                        raise OSError(errno.ECONNRESET, "disconnected (the device closed the connection)")
+                        raise OSError(
+                            errno.ECONNRESET, "disconnected (the device closed the connection)"
+                        )
         except (OSError, ValueError, TypeError) as exc:
             # TypeError/ValueError: the socket was closed under us (fileno -1)
             raise TransportError(self.url, f"read failed: {exc}") from exc
