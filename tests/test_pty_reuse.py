@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _faults_util import count_scans, start_log, wait_for
+from helpers import count_scans, start_cli, stop_process, wait_for
 
 from ranger_driver.fakes.hokuyo import HokuyoFake
 from ranger_driver.fakes.pty import PtyHost
@@ -93,7 +93,7 @@ def test_a_reconnecting_log_leaves_the_next_fake_on_its_number_alone(tmp_path: P
     host = PtyHost(HokuyoFake("UTM-30LX")).start()
     name = host.slave_name
     out = tmp_path / "stray.log"
-    proc, err = start_log(tmp_path, name, "--duration", "60", "-o", str(out))
+    proc, err = start_cli("log", name, "--duration", "60", "-o", str(out), workdir=tmp_path)
     try:
         wait_for(lambda: count_scans(out) >= 3 or proc.poll() is not None, 30, "scans")
         assert proc.poll() is None, err.read_text()
@@ -116,6 +116,5 @@ def test_a_reconnecting_log_leaves_the_next_fake_on_its_number_alone(tmp_path: P
             proc.send_signal(signal.SIGINT)
             try:
                 proc.wait(timeout=15)
-            except Exception:
-                proc.kill()
-                proc.wait()
+            finally:
+                stop_process(proc)
