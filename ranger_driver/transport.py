@@ -144,7 +144,9 @@ class SerialTransport:
     does: once it is gone the kernel gives N to the next pty made, which is some other
     program's. Opening that one would take its port (flushing its input, changing its
     speed, holding its exclusive lock so that its own client fails with "port already in
-    use"), so a numbered pty is reopened only while it is still the very same pty.
+    use"), so a numbered pty is reopened only while it is still the very same pty: one
+    that never hung up under ``same_as``, with the same device number and node creation
+    time (a coarse clock, so the hang-up is what decides in practice).
     """
 
     def __init__(
@@ -159,8 +161,10 @@ class SerialTransport:
         self.clock = clock or HostClock.shared()
         self.last_read_ns = 0
         self.last_write_ns = 0
+        #: the port hung up under a read (a pty whose other side closed: gone for good)
+        self.hung_up = False
         expected = same_as.pty_instance if same_as is not None else None
-        if expected is not None and _pty_instance(url) != expected:
+        if expected is not None and (same_as.hung_up or _pty_instance(url) != expected):
             raise TransportError(url, _NOT_THE_SAME_PTY)
         try:
             port = serial.serial_for_url(url, baudrate=baud, timeout=0.05, do_not_open=True)
@@ -244,6 +248,7 @@ class SerialTransport:
                             errno.EIO, "disconnected (the port reports data but returns none)"
                         )
         except (OSError, ValueError) as exc:
+            self.hung_up = getattr(exc, "errno", None) == errno.EIO
             raise TransportError(self.url, f"read failed: {exc}") from exc
         self.last_read_ns = self.clock.now_ns()
         return data, self.last_read_ns / 1e9

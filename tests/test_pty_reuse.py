@@ -5,8 +5,8 @@ was another log's reconnect: its fake gone, it retried the numbered path /dev/pt
 kernel had given N to the next pty made (some other test's fake), and the retry opened
 that pty with pyserial's exclusive lock, so the fake's own client was refused (and the
 stray log talked to a device that was not its own). ``SerialTransport(same_as=...)``
-reopens a numbered pty only while it is the same pty: same device number and the same
-node creation time, which the kernel stamps on each new pty.
+reopens a numbered pty only while it is the same pty: it did not hang up under the old
+transport, and it has the same device number and node creation time.
 """
 
 from __future__ import annotations
@@ -76,8 +76,12 @@ def test_a_recycled_pty_number_is_refused_and_left_free() -> None:
     host = PtyHost(HokuyoFake("UTM-30LX")).start()
     name = host.slave_name
     old = SerialTransport(name)
-    old.close()
     host.stop()
+    with pytest.raises(TransportError, match="disconnected"):
+        while True:
+            old.read(1.0)
+    assert old.hung_up
+    old.close()
     other = _host_on(name, Listening("UTM-30LX"))
     try:
         with pytest.raises(TransportError, match="belongs to a new pty"):

@@ -285,10 +285,13 @@ def run(args: argparse.Namespace) -> int:
     pipeline.on_scan = on_scan
     first = [transport]
 
+    latest = [transport]
+
     def reopen() -> SerialTransport:
         if first:
             return first.pop()
-        return open_transport(same_as=transport)
+        latest[0] = open_transport(same_as=latest[0])
+        return latest[0]
 
     session = LiveSession(
         reopen,
