@@ -17,14 +17,13 @@ figure on a loaded machine) and its own peak RSS (VmHWM):
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from childstats import run_child
 
 from ranger_driver.fakes.hokuyo import find_model
 from ranger_driver.fakes.scene import scene_scan
@@ -94,32 +93,16 @@ def make_log(path: Path, target_bytes: int, intensities: bool) -> int:
 
 
 def run(label: str, argv: list[str], size: int, scans: int) -> None:
-    """One child process: wall time and its own peak RSS, sampled from /proc."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
-    hwm = 0
-    while True:
-        # wait4 without blocking: the child's CPU time comes with its exit status
-        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-        if pid:
-            break
-        try:
-            with open(f"/proc/{proc.pid}/status") as proc_status:
-                for line in proc_status:
-                    if line.startswith("VmHWM:"):
-                        hwm = max(hwm, int(line.split()[1]) * 1024)
-        except OSError:
-            pass
-        time.sleep(0.02)  # sampling period of the measurement, not a wait for a condition
-    secs = time.perf_counter() - t0
-    cpu = usage.ru_utime + usage.ru_stime
-    out = proc.stdout.read() if proc.stdout else ""
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"{label} failed with status {status}")
+    """One child process: its wall time, CPU time and own peak RSS."""
+    child = run_child(argv, capture=True)
+    if child.returncode != 0:
+        raise SystemExit(f"{label} failed with status {child.returncode}")
+    secs, cpu = child.seconds, child.cpu_seconds
     print(
         f"{label:14s} {secs:7.2f} s {size / 1e6 / secs:7.1f} MB/s {scans / secs:7.0f} scans/s"
-        f" | CPU {cpu:6.2f} s {size / 1e6 / cpu:7.1f} MB/s | peak RSS {hwm / 2**20:5.1f} MiB"
-        f"  ({out.strip().splitlines()[-1][:30]})",
+        f" | CPU {cpu:6.2f} s {size / 1e6 / cpu:7.1f} MB/s"
+        f" | peak RSS {child.peak_rss / 2**20:5.1f} MiB"
+        f"  ({child.stdout.strip().splitlines()[-1][:30]})",
         flush=True,
     )
 

@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from childstats import run_child
 
 from ranger_driver.capture import CaptureWriter
 from ranger_driver.devices.scip import encode_info_reply, encode_interleaved, encode_scan_reply
@@ -63,27 +62,11 @@ def make_capture(path: Path, target_bytes: int | None, scans: int) -> tuple[int,
 
 
 def replay(path: Path, out: Path) -> tuple[float, int]:
-    """Seconds and peak RSS (bytes) of one `ranger-driver replay` process.
-
-    The peak is the child's own VmHWM, sampled from /proc while it runs (it
-    only grows); wait4's ru_maxrss would also count the pages of this parent
-    that the child had between fork and exec.
-    """
-    t0 = time.perf_counter()
-    proc = subprocess.Popen([*CLI, "replay", str(path), "-o", str(out), "-q"])
-    hwm = 0
-    while proc.poll() is None:
-        try:
-            with open(f"/proc/{proc.pid}/status") as status:
-                for line in status:
-                    if line.startswith("VmHWM:"):
-                        hwm = max(hwm, int(line.split()[1]) * 1024)
-        except OSError:
-            pass
-        time.sleep(0.02)  # sampling period of the measurement, not a wait for a condition
-    elapsed = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise SystemExit(f"replay failed with status {proc.returncode}")
+    """Seconds and peak RSS (bytes, the child's own VmHWM) of one `ranger-driver replay`."""
+    child = run_child([*CLI, "replay", str(path), "-o", str(out), "-q"])
+    if child.returncode != 0:
+        raise SystemExit(f"replay failed with status {child.returncode}")
+    elapsed, hwm = child.seconds, child.peak_rss
     logged = out.read_bytes().count(b" 001 001 ")
     if logged == 0:
         raise SystemExit("the replay logged no scans")
