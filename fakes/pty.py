@@ -105,6 +105,18 @@ def _wait(readers: list[int], writers: list[int], *deadlines: float | None) -> s
     return {fd for fd, ev in poller.poll(ms) if ev & ~select.POLLOUT or fd not in writers}
 
 
+def _refuse_foreign(link: str) -> None:
+    """``--link PATH`` may replace only a symlink to a pty (a fake's, left by a killed run):
+    anything else at PATH is a user's file and stays (FileExistsError)."""
+    if not os.path.lexists(link):
+        return
+    if os.path.islink(link) and os.readlink(link).startswith(("/dev/pts/", "/dev/pty")):
+        return
+    raise FileExistsError(
+        errno.EEXIST, f"{link} exists and is not a symlink to a pty; not replacing it"
+    )
+
+
 class _Host:
     """Thread, wake-up pipe and output buffering shared by the pty and TCP hosts."""
 
@@ -246,6 +258,8 @@ class PtyHost(_Host):
         self._master, self._slave = master, slave
         self._slave_name = os.ttyname(slave)
         self._speed = None
+        if self.link and self._tmpdir is None:
+            _refuse_foreign(self.link)
         if self.link:
             tmp = f"{self.link}.{os.getpid()}.tmp"
             with contextlib.suppress(FileNotFoundError):

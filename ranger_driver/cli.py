@@ -7,6 +7,7 @@ configuration or unreadable-file errors.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import os
 import sys
@@ -17,9 +18,12 @@ from ranger_driver import __version__
 COMMANDS = ("log", "replay", "fake", "check", "info", "plot", "export", "import")
 
 
+@functools.cache
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The whole parser; with ``only`` (a command name) the other commands' modules are not
-    imported (their options are not needed to run this one: start-up is ~0.3 s shorter)."""
+    imported (their options are not needed to run this one: start-up is ~0.3 s shorter).
+    Built once per ``only``: parsing does not change it, and in-process callers (the
+    argument fuzz) run many command lines."""
     parser = argparse.ArgumentParser(
         prog="ranger-driver",
         description="Serial laser scanners and rangefinders to Player ranger logs.",
@@ -39,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
     first = next((w for w in words if not w.startswith("-")), None)
     parser = build_parser(first if first in COMMANDS else None)
+    if any("\0" in w for w in words):  # only an in-process caller can pass one
+        parser.error("an argument contains a NUL byte")
     args = parser.parse_args(argv)
     module = importlib.import_module(f"ranger_driver.commands.{args.command}")
     try:

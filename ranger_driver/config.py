@@ -194,4 +194,8 @@ def load_config(path: str | Path | None) -> RunConfig:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not valid TOML: byte {exc.start} is not UTF-8 text (a binary file?)"
+        ) from None
     return parse_config(table, str(path))

@@ -156,6 +156,8 @@ def start_url_fake(url: str) -> Any:
     except (ValueError, KeyError, SystemExit) as exc:
         message = exc.args[0] if exc.args else str(exc)
         raise ConfigError(f"{url}: {message}") from None
+    except OSError as exc:  # no pty to be had
+        raise ConfigError(f"{url}: cannot start the fake: {exc.strerror or exc}") from None
 
 
 def warn(message: str) -> None:

@@ -109,8 +109,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         device = module.make_device(args)
-    except (ValueError, OSError) as exc:
-        print(f"ranger-driver fake {args.kind}: {exc}", file=sys.stderr)
+    except (ValueError, OSError, KeyError) as exc:
+        why = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"ranger-driver fake {args.kind}: {why}", file=sys.stderr)
         return 2
 
     stop = threading.Event()
@@ -126,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             host.start()
         except OSError as exc:
-            print(f"ranger-driver fake {args.kind}: cannot serve: {exc}", file=sys.stderr)
+            why = exc.strerror or exc if isinstance(exc, FileExistsError) else exc
+            print(f"ranger-driver fake {args.kind}: cannot serve: {why}", file=sys.stderr)
             return 2
         print(host.path, flush=True)
         while not stop.wait(0.5):

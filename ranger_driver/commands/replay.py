@@ -174,6 +174,8 @@ def describe_bytes(data: bytes) -> str:
 def _nothing_replayed(args, source, adapter: str) -> str:
     """Why a replay gave no scan: what replay reads and what this input is."""
     sample = _device_bytes(source)
+    if not sample:
+        return f"{args.capture}: no scan replayed: the input holds no device bytes (empty?)"
     what = describe_bytes(sample)
     if what.startswith("a Player ranger log"):
         return (
