@@ -84,6 +84,9 @@ def make_fixtures(root: Path) -> dict[str, str]:
         "out_jpg": root / "out.jpg",
         "out_cap": root / "out.cap",
         "out_txt": root / "out.txt",
+        "out_csv": root / "out.csv",
+        "out_npz": root / "out.npz",
+        "out_mcap": root / "out.mcap",
         "in_missing_dir": root / "no" / "x.log",
     }
     return {k: str(v) for k, v in names.items()}

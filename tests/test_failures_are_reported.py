@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from e2e_util import wait_for
+from helpers import wait_for
 
 from ranger_driver import cli
 from ranger_driver.commands.log import StatusLine
