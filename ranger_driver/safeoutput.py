@@ -131,9 +131,10 @@ class SafeOutput:
     directory, cannot be created) before anything on disk is changed.
 
     Use as a context manager for a one-shot output: leaving the block normally commits,
-    an exception aborts. A long run commits itself when its first real data is written
-    and calls :meth:`close` (or :meth:`abort` when it wrote nothing) at the end. Rotated
-    log parts take one SafeOutput each.
+    an exception removes the partial. A long run commits itself when its first real data
+    is written and calls :meth:`close` at the end (which removes a partial never
+    committed). Rotated log parts take one SafeOutput each, opened before the part's
+    first line and committed at its first scan.
     """
 
     def __init__(self, target: str, *, force: bool = False, label: str = "output") -> None:

@@ -285,11 +285,16 @@ def _repair_log(path: str, args: argparse.Namespace) -> int:
             " (nothing worth keeping)"
         )
         return 1
-    lines = f"line {first_bad}" if dropped == 1 else f"lines {first_bad}..{first_bad + dropped - 1}"
-    print(
-        f"repaired: wrote {out} without {lines}"
-        f" ({dropped} invalid trailing line{'s' if dropped != 1 else ''} dropped)"
-    )
+    if dropped == 0:  # e.g. a compressed stream cut off after its last whole line
+        print(f"repaired: wrote {out}: every line kept (the damage was after line {first_bad - 1})")
+    else:
+        lines = (
+            f"line {first_bad}" if dropped == 1 else f"lines {first_bad}..{first_bad + dropped - 1}"
+        )
+        print(
+            f"repaired: wrote {out} without {lines}"
+            f" ({dropped} invalid trailing line{'s' if dropped != 1 else ''} dropped)"
+        )
     return _report(str(out), args.lenient, args.histogram)
 
 
