@@ -148,7 +148,7 @@ def test_a_device_that_never_comes_back_ends_the_run_with_exit_1(capsys, tmp_pat
         (["--size", "-1", "1", "1"], "--size: expected a number >= 0"),
         (["--pose", "0", "0", "nan", "0", "0", "0"], "--pose: expected a finite number"),
         (["--index", "100"], "--index: expected an integer in 0..99"),
-        (["--variant", "180,0.5"], "--variant: a SICK LMS setting; the hokuyo adapter"),
+        (["--variant", "180,0.5"], "--variant: a sick setting; the hokuyo adapter has none"),
     ],
 )
 def test_numbers_out_of_bounds_are_usage_errors(capsys, tmp_path, argv, expect):
