@@ -13,8 +13,9 @@ Pty details (anchors-framework.md section 3):
   which would spin the loop. With it, clients may open, close and reopen the
   slave at will; pyserial flushes the input queue when it opens a port, and
   while nobody reads the host discards output once the pty's buffer is full.
-- the client's termios speed is read from the slave with ``tcgetattr`` and
-  passed to ``device.line_speed(baud)`` when it changes (optional hook).
+- the client's termios speed is read from the slave with ``tcgetattr`` before
+  every read from and every write to the client, and passed to
+  ``device.line_speed(baud)`` when it changes (optional hook).
 - ``disconnect(reappear_after)`` (or the device hook ``wants_disconnect(now)``)
   closes both ends, so an open client sees EOF/EIO as on a USB unplug, removes
   the symlink, and after the outage makes a new pty and points the same
@@ -327,7 +328,8 @@ class PtyHost(_Host):
                 hook(now)
             return
         if connected:
-            # a client of a one-way device never writes: look at its line speed here too
+            # before anything is sent: a client of a one-way device never writes, and one
+            # that reset a unit switches to 9600 silently to wait for its power-on message
             self._check_speed()
         self._collect(now, connected)
         if connected and self._outbuf:
