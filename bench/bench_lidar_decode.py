@@ -8,11 +8,17 @@ written here from the protocol description the way a first client would be
 — decodes the same bytes. Both must yield the same sample count. Reported:
 samples/s each and the ratio (target >= 10x).
 
+The streaming families (LDROBOT, LDS-01, XV-11) are decoded by their adapter's
+vectorised framer and ``decode_rows`` (what ``receive_data`` runs, without the event
+objects); their naive decoders walk the bytes one at a time, check each packet's
+checksum and build the samples in Python.
+
 Part 2 (live, subprocesses on a pty): ``ranger-driver log`` against the fake
-RPLIDAR A3 in Sensitivity mode (16 000 samples/s, 10 Hz) and, in the same
-run, against the fake Hokuyo UTM-30LX (40 Hz, ME with intensities, the
-project's reference path); the logging process's CPU in steady state (from
-schedstat, see logproc.py) per second of data. Target: A3 <= UTM-30LX.
+RPLIDAR A3 in Sensitivity mode (16 000 samples/s, 10 Hz), the fake LDROBOT
+STL-27L (21 600 samples/s, 10 Hz) and, in the same run, against the fake
+Hokuyo UTM-30LX (40 Hz, ME with intensities, the project's reference path);
+the logging process's CPU in steady state (from schedstat, see logproc.py)
+per second of data. Target: each lidar <= UTM-30LX.
 
     python bench/bench_lidar_decode.py [--seconds 4] [--duration 20] [--no-live]
 """
@@ -34,9 +40,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from logproc import CLI, run_log, wait_for  # noqa: E402 - the benchmark's own helper
 
+from ranger_driver.devices import ldlidar, lds01, xv11  # noqa: E402
 from ranger_driver.devices import rplidar_protocol as rp  # noqa: E402
 from ranger_driver.devices import ydlidar_protocol as yp  # noqa: E402
+from ranger_driver.fakes.ldlidar import make_device as ldlidar_fake  # noqa: E402
+from ranger_driver.fakes.lds01 import make_device as lds01_fake  # noqa: E402
 from ranger_driver.fakes.rplidar import RplidarFake  # noqa: E402
+from ranger_driver.fakes.xv11 import make_device as xv11_fake  # noqa: E402
 from ranger_driver.fakes.ydlidar import YdlidarFake  # noqa: E402
 
 CHUNK_S = 0.01
@@ -124,6 +134,86 @@ def naive_ydlidar(data: bytes, tof: bool) -> int:
     return count
 
 
+def naive_ldlidar(data: bytes) -> int:
+    """Byte at a time: 54 2C, 47 bytes, CRC-8 bit by bit, 12 points with angles."""
+    buf, count = bytearray(), 0
+    for b in data:
+        if not buf and b != 0x54:
+            continue
+        buf.append(b)
+        if len(buf) == 2 and b != 0x2C:
+            buf.clear()
+            continue
+        if len(buf) < 47:
+            continue
+        pkt, buf = bytes(buf), bytearray()
+        crc = 0
+        for x in pkt[:46]:
+            crc ^= x
+            for _ in range(8):
+                crc = ((crc << 1) ^ 0x4D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        if crc != pkt[46]:
+            continue
+        start = (pkt[4] | (pkt[5] << 8)) / 100.0
+        end = (pkt[42] | (pkt[43] << 8)) / 100.0
+        step = ((end - start) % 360.0) / 11
+        for i in range(12):
+            _angle = (start + step * i) % 360.0
+            _dist = pkt[6 + 3 * i] | (pkt[7 + 3 * i] << 8)
+            _quality = pkt[8 + 3 * i]
+            count += 1
+    return count
+
+
+def naive_fa(data: bytes, size: int, per: int, first_reading: int, reading: int) -> int:
+    """Byte at a time for the FA families (LDS-01: 42 bytes, sum-8; XV-11: 22 bytes, fold)."""
+    buf, count = bytearray(), 0
+    for b in data:
+        if not buf and b != 0xFA:
+            continue
+        buf.append(b)
+        if len(buf) < size:
+            continue
+        pkt, buf = bytes(buf), bytearray()
+        if size == 22:
+            c = 0
+            for w in range(10):
+                c = (c << 1) + (pkt[2 * w] | (pkt[2 * w + 1] << 8))
+            ok = ((c & 0x7FFF) + (c >> 15)) & 0x7FFF == (pkt[20] | (pkt[21] << 8))
+        else:
+            c = (0xFF - sum(pkt[:40])) & 0xFF
+            ok = c in (pkt[40], pkt[41])
+        if not ok:
+            continue
+        index = pkt[1] - 0xA0
+        for j in range(per):
+            o = first_reading + reading * j
+            _angle = float(index * per + j)
+            if size == 22:
+                _valid = not pkt[o + 1] & 0x80
+                _dist = pkt[o] | ((pkt[o + 1] & 0x3F) << 8)
+            else:
+                _dist = pkt[o + 2] | (pkt[o + 3] << 8)
+            count += 1
+    return count
+
+
+def streaming_fast(module) -> Callable[[list[bytes]], int]:
+    """The adapter's own decoding path: its framer, then ``decode_rows`` per run."""
+
+    def run(chunks: list[bytes]) -> int:
+        framer = module.create({}).make_framer()
+        n = 0
+        for c in chunks:
+            for item in framer.feed(c):
+                rows = getattr(item, "rows", None)
+                if rows is not None:
+                    n += module.decode_rows(rows).values.size
+        return n
+
+    return run
+
+
 # --- streams -------------------------------------------------------------------------------
 
 
@@ -182,6 +272,18 @@ CASES = [
     ("YDLIDAR TG30", lambda: YdlidarFake("TG30"), yp.command(yp.CMD_SCAN), None, True),
 ]  # fmt: skip
 
+# (name, fake, request, fast decoder, naive decoder): the streaming families
+STREAMING = [
+    ("LDROBOT STL-27L", lambda: ldlidar_fake({"model": "STL-27L"}), b"",
+     streaming_fast(ldlidar), naive_ldlidar),
+    ("LDROBOT LD06", lambda: ldlidar_fake({"model": "LD06"}), b"",
+     streaming_fast(ldlidar), naive_ldlidar),
+    ("ROBOTIS LDS-01", lambda: lds01_fake({}), lds01.START,
+     streaming_fast(lds01), lambda d: naive_fa(d, 42, 6, 4, 6)),
+    ("Neato XV-11", lambda: xv11_fake({}), b"",
+     streaming_fast(xv11), lambda d: naive_fa(d, 22, 4, 4, 4)),
+]  # fmt: skip
+
 
 def blocks(data: bytes, size: int) -> list[bytes]:
     return [data[i : i + size] for i in range(0, len(data), size)]
@@ -209,6 +311,20 @@ def decode_part(seconds: float, live_chunk: float) -> None:
             live_t, live_n = time_it(lambda c=live, t=tof: ydlidar_fast(c, t))
         if abs(bulk_n - slow_n) > max(200, bulk_n // 50):
             print(f"  {name}: sample counts differ ({bulk_n} vs {slow_n})")
+        slow = slow_n / max(slow_t, 1e-9) / 1e6
+        b, lv = bulk_n / max(bulk_t, 1e-9) / 1e6, live_n / max(live_t, 1e-9) / 1e6
+        print(
+            f"  {name:<24} {slow:>8.3f} {b:>8.2f} {b / slow:>5.1f}x {lv:>8.2f} {lv / slow:>5.1f}x"
+        )
+    for name, make, request, fast, naive in STREAMING:
+        data = b"".join(stream(make(), request, seconds))
+        rate = len(data) / seconds
+        slow_t, slow_n = time_it(lambda d=data, f=naive: f(d), 2)
+        bulk, live = blocks(data, 1 << 16), blocks(data, max(1, int(rate * live_chunk)))
+        bulk_t, bulk_n = time_it(lambda c=bulk, f=fast: f(c))
+        live_t, live_n = time_it(lambda c=live, f=fast: f(c))
+        if bulk_n != slow_n or live_n != slow_n:
+            print(f"  {name}: sample counts differ ({bulk_n}, {live_n} vs {slow_n})")
         slow = slow_n / max(slow_t, 1e-9) / 1e6
         b, lv = bulk_n / max(bulk_t, 1e-9) / 1e6, live_n / max(live_t, 1e-9) / 1e6
         print(
@@ -250,18 +366,21 @@ def live_part(duration: float) -> None:
         )
         a3 = live_run(work, "rplidar", ["--model", "A3"], ["--adapter", "rplidar", "--model", "A3"],
                       duration)  # fmt: skip
+        stl = live_run(work, "ldlidar", ["--model", "STL-27L"],
+                       ["--adapter", "ldlidar", "--model", "STL-27L"], duration)  # fmt: skip
         utm = live_run(work, "hokuyo", ["--model", "UTM-30LX"],
                        ["--intensities", "--records", "stamped"], duration)  # fmt: skip
         for name, run, rate in (("RPLIDAR A3 Sensitivity", a3, "16000 samples/s, 10 Hz"),
+                                ("LDROBOT STL-27L", stl, "21600 samples/s, 10 Hz"),
                                 ("Hokuyo UTM-30LX ME", utm, "1081 steps x 40 Hz")):  # fmt: skip
             pct = run.steady_percent
             text = f"{pct:.2f} % of one core" if pct is not None else "n/a"
             print(f"  {name:<24} {text:>20}  ({rate}; exit {run.returncode})")
-        if a3.steady_percent is not None and utm.steady_percent is not None:
-            ok = "meets" if a3.steady_percent <= utm.steady_percent else "misses"
-            print(
-                f"  A3 / UTM-30LX: {a3.steady_percent / utm.steady_percent:.2f} ({ok} the target <= 1)"
-            )
+        for name, run in (("A3", a3), ("STL-27L", stl)):
+            if run.steady_percent is not None and utm.steady_percent is not None:
+                ratio = run.steady_percent / utm.steady_percent
+                ok = "meets" if ratio <= 1 else "misses"
+                print(f"  {name} / UTM-30LX: {ratio:.2f} ({ok} the target <= 1)")
         print(f"  (load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -78,12 +78,32 @@ def crc8(data: bytes) -> int:
     return c
 
 
-def crc8_rows(rows: np.ndarray, n: int) -> np.ndarray:
+def _position_tables(n: int) -> np.ndarray:
+    """``T[i, v]``: the CRC of an ``n``-byte message that is ``v`` at byte ``i`` and 0
+    elsewhere. With init 0 and no final XOR the CRC is linear, so the CRC of any message is
+    the XOR of its bytes' entries: one table lookup for all bytes of all packets at once."""
+    table = np.zeros((n, 256), dtype=np.uint8)
+    for v in range(256):
+        c = _CRC_LIST[v]
+        table[n - 1, v] = c
+        for i in range(n - 2, -1, -1):
+            c = _CRC_LIST[c]  # one more zero byte after it
+            table[i, v] = c
+    return table
+
+
+_POSITIONS = _position_tables(SIZE - 1)
+_COLUMNS = np.arange(SIZE - 1)
+
+
+def crc8_rows(rows: np.ndarray, n: int = SIZE - 1) -> np.ndarray:
     """CRC-8 of the first ``n`` bytes of every row, all rows at once."""
-    c = np.zeros(rows.shape[0], dtype=np.uint8)
-    for col in range(n):
-        c = CRC_TABLE[c ^ rows[:, col]]
-    return c
+    if n != SIZE - 1:
+        c = np.zeros(rows.shape[0], dtype=np.uint8)
+        for col in range(n):
+            c = CRC_TABLE[c ^ rows[:, col]]
+        return c
+    return np.bitwise_xor.reduce(_POSITIONS[_COLUMNS, rows[:, :n]], axis=1)
 
 
 def command(cmd_id: int, value: int = 0) -> bytes:

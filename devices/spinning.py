@@ -220,6 +220,9 @@ class SpinningAdapter(Adapter):
 
     family = ""
     MODELS: dict[str, LidarModel] = {}
+    #: let 50 ms of packets collect per read (as the command lidars do): a revolution takes
+    #: 100-200 ms, and each read's fixed cost is spread over a dozen packets or more
+    read_interval = 0.05
     start_command = b""
     stop_command = b""
     #: metres per raw distance unit and the distance resolution (m)

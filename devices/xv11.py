@@ -46,11 +46,14 @@ MODELS: dict[str, LidarModel] = {
 }
 
 
+_WEIGHTS = np.left_shift(1, np.arange(9, -1, -1)).astype(np.int64)
+
+
 def checksum_rows(rows: np.ndarray) -> np.ndarray:
-    """The XV-11 fold over the ten words of bytes 0..19 of every row."""
-    c = np.zeros(rows.shape[0], dtype=np.int64)
-    for w in range(10):
-        c = (c << 1) + u16(rows, 2 * w)
+    """The XV-11 fold over the ten words of bytes 0..19 of every row: ``c = (c << 1) + w``
+    for each word is the sum of the words weighted 2**9 .. 2**0 (no overflow in 64 bits)."""
+    words = np.ascontiguousarray(rows[:, :20]).view("<u2").astype(np.int64)
+    c = words @ _WEIGHTS
     return ((c & 0x7FFF) + (c >> 15)) & 0x7FFF
 
 
