@@ -102,6 +102,11 @@ def judge(kind: str, model_name: str, log: Path, seed: int = 0) -> list[int]:
         start = rev + 1
         assert (mm > 0).mean() > 0.3, "too few bins hold a range"
     assert revs == list(range(revs[0], revs[0] + len(revs))), revs  # none lost, none twice
+    # stamps: the first sample of each revolution, one turn apart (loose: the fake's speed
+    # ripples by a few per cent, and the machine is loaded)
+    stamps = np.array([s.timestamp for s in scans])
+    assert (np.diff(stamps) > 0).all()
+    assert np.diff(stamps).mean() == pytest.approx(1.0 / model.scan_rate, rel=0.3)
     # the device's right (clockwise 90 deg) is Player -90 deg (bin n/4): the scan matches
     # the scene as above, and the mirror image (device angles taken counter-clockwise) not
     first = np.rint(np.asarray(scans[0].ranges) * 1000).astype(np.int64)
