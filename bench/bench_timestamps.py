@@ -256,40 +256,38 @@ def _figures(errors: np.ndarray) -> str:
 
 
 def table(seconds: float, warmup: float, old_clock: str | None) -> None:
-    """Every mirror relation with and without the logger stall pattern, sans-I/O (stamp_sim):
+    """Every mirror relation with and without the logger stall patterns, sans-I/O (stamp_sim):
     mean, p99, max |stamp - truth| in ms as the log keeps the stamps (1 ms), and the largest
-    move of any stamp by the stalls; with ``old_clock`` (a clock.py) its figures beside."""
-    from stamp_sim import STALLS, load_clock, sim_run
+    move of any stamp by the pattern; with ``old_clock`` (a clock.py) its figures beside."""
+    from stamp_sim import BUSY, STALLS, load_clock, sim_run
 
     from ranger_driver.fakes.timing import TimingConfig
 
     versions = [("new", None)] + ([("old", load_clock(old_clock))] if old_clock else [])
+    patterns = (("none", {}), ("SIGSTOP x6", {"stalls": STALLS}), ("busy 0.3s/2s", {"busy": BUSY}))
     print(
         f"sans-I/O, {seconds:g} s per run ({warmup:g} s warm-up), 0-8 ms latency; "
-        "|error| ms: mean p99 max; 'moved': largest stamp change caused by the stalls"
+        "|error| ms: mean p99 max; 'moved': largest stamp change caused by the pattern"
     )
     head = "  ".join(f"{name + ' mean/p99/max':>20s}" for name, _ in versions)
-    print(f"{'relation':34s} {'stall':5s} {head}  moved(ms)")
+    print(f"{'relation':32s} {'pattern':12s} {head}  moved(ms)")
     for label, knobs, ppm in TABLE_CASES:
         timing = TimingConfig(**knobs)
-        runs = {}
-        for stalled in (False, True):
+        base = {}
+        for pattern, extra in patterns:
             cells, moved = [], []
             for name, factory in versions:
                 run = sim_run(
                     timing, seconds=seconds, warmup=warmup, clock_ppm=ppm,
-                    stalls=STALLS if stalled else (), clock_factory=factory,
+                    clock_factory=factory, **extra,
                 )  # fmt: skip
-                runs[name, stalled] = run
                 cells.append(f"{_figures(run.errors()):>20s}")
-                if stalled:
-                    base = runs[name, False]
-                    shift = np.abs(run.stamps - base.stamps).max() * 1000
+                if not extra:
+                    base[name] = run
+                else:
+                    shift = np.abs(run.stamps - base[name].stamps).max() * 1000
                     moved.append(f"{name} {shift:.3f}")
-            print(
-                f"{label:34s} {'yes' if stalled else 'no':5s} {'  '.join(cells)}  {', '.join(moved)}",
-                flush=True,
-            )
+            print(f"{label:32s} {pattern:12s} {'  '.join(cells)}  {', '.join(moved)}", flush=True)
 
 
 def main() -> None:

@@ -27,6 +27,8 @@ HOST_FLOOR = 50e-6
 #: the issue's stall pattern: six 0.3 s stops of the logger, one a second from 20 s
 STALLS = tuple(20.0 + i for i in range(6))
 STALL_FOR = 0.3
+#: the issue's busy host: every delivery 0.3 s late for 2 s from 20 s, at the device's pace
+BUSY = (20.0, 2.0, 0.3)
 #: the fake powers up this far into a millisecond: a mirror held in host time keeps that
 #: sub-ms fraction in every true time, which the log's 1 ms rounding then sees as a constant
 START_PHASE = 0.37e-3
@@ -46,10 +48,17 @@ class SimTransport:
     url = "sim://hokuyo"
     baud = 115200
 
-    def __init__(self, fake: HokuyoFake, stalls: tuple[float, ...], stall_for: float) -> None:
+    def __init__(
+        self,
+        fake: HokuyoFake,
+        stalls: tuple[float, ...],
+        stall_for: float,
+        busy: tuple[float, float, float] | None = None,
+    ) -> None:
         self.fake = fake
         self.clock = _SimClock()
         self.stalls = [(T0 + s, T0 + s + stall_for) for s in stalls]
+        self.busy = None if busy is None else (T0 + busy[0], T0 + busy[0] + busy[1], busy[2])
         self.last_read_ns = self.last_write_ns = self.clock.now_ns()
 
     def set_baud(self, baud: int) -> None:
@@ -61,18 +70,25 @@ class SimTransport:
                 return hi
         return t
 
+    def _floor(self, t: float) -> float:
+        """The host's delay at ``t``: its floor, plus the busy spell's delay during it."""
+        if self.busy is not None and self.busy[0] <= t < self.busy[1]:
+            return HOST_FLOOR + self.busy[2]
+        return HOST_FLOOR
+
     def read(self, timeout: float) -> tuple[bytes, float]:
         t = self.clock.t + timeout
+        floor = self._floor(self.clock.t)
         event = self.fake.next_deadline()  # the fake queues a message when its event is run
         if event is not None:
-            t = min(t, max(event, self.clock.t))
-        self.fake.output(self.clock.t)  # run what is due so far (queues messages)
+            t = min(t, max(event + floor, self.clock.t))
         due = self.fake.next_output_time()
         if due is not None:
-            t = min(t, max(due + HOST_FLOOR, self.clock.t))
+            t = min(t, max(due + floor, self.clock.t))
         self.clock.t = self._resume(max(t, self.clock.t))
         self.last_read_ns = self.clock.now_ns()
-        return self.fake.output(self.clock.t), self.last_read_ns / 1e9
+        # what was due by HOST_FLOOR ago: the host's own floor is in every arrival
+        return self.fake.output(self.clock.t - self._floor(self.clock.t)), self.last_read_ns / 1e9
 
     def write(self, data: bytes) -> float:
         self.fake.receive(data, self.clock.t)
@@ -124,6 +140,7 @@ def sim_run(
     clock_ppm: float = 100.0,
     latency_ms: tuple[float, float] = (0.0, 8.0),
     stalls: tuple[float, ...] = (),
+    busy: tuple[float, float, float] | None = None,
     seed: int = 1,
     clock_factory: Callable[[], object] | None = None,
     model: str = "UTM-30LX",
@@ -138,7 +155,7 @@ def sim_run(
         timing=timing,
         truth=lambda row: truths.setdefault(row.device_ts, row.t_first),
     )
-    transport = SimTransport(fake, stalls, STALL_FOR)
+    transport = SimTransport(fake, stalls, STALL_FOR, busy)
     assembler = (
         ScanAssembler() if clock_factory is None else ScanAssembler(clock_factory=clock_factory)
     )

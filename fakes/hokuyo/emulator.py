@@ -307,8 +307,9 @@ class HokuyoFake:
                 return t  # the counter is read as soon as the command line is complete
             # on the unit's own 1 ms tick: when its counter next increments
             ms = math.floor(self.device_ms(t) + 1e-6) + 1
-            tick = self._clock_ref + (ms - self._clock_base) / (1000.0 * self.rate)
-            return tick if tick - t < 0.001 else t
+            # (a microsecond after it: epoch-sized times carry a few tenths of a us of rounding)
+            tick = self._clock_ref + (ms - self._clock_base) / (1000.0 * self.rate) + 1e-6
+            return tick if tick - t < 0.0011 else t
         if step is None:
             return self.rev_time(self._first_rev_at(t))
         return self._t0 + math.ceil((t - self._t0) / step - 1e-9) * step
