@@ -193,16 +193,21 @@ class ScanAssembler:
             ticks, start = self._device_origin
             return start + (self.clock.unwrap(frame.device_time) - ticks) * self.clock.tick
         spec = self.spec
+        finish = None
+        if spec.steps_per_rev and spec.scan_rate > 0:
+            # a scan is sent once its revolution reached the last measured step
+            step_d = int(spec.extra.get("step_d", spec.last_step))
+            finish = step_time_offset(step_d + 1, spec.steps_per_rev, spec.scan_rate)
+            self.clock.min_path_latency = finish
         t = self.clock.update(frame.device_time, frame.arrival)
         latency = self.settings.latency
         if latency is None:
             # measured by TM calibration: the path's whole minimum latency from the device
             # timestamp's event (step 0) to the arrival, kept across re-anchoring
             latency = self.clock.path_latency
-        if spec.steps_per_rev and spec.scan_rate > 0:
+        if finish is not None:
             if latency is None:
-                step_d = int(spec.extra.get("step_d", spec.last_step))
-                latency = step_time_offset(step_d + 1, spec.steps_per_rev, spec.scan_rate)
+                latency = finish
             t += step_time_offset(frame.first_step, spec.steps_per_rev, spec.scan_rate)
         return t - (latency or 0.0)
 

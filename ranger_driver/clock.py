@@ -102,6 +102,10 @@ _RESIDUAL_MEDIANS = 15
 # Fewest per-segment-demeaned block minima and least sum of squares (s^2) for a drift fit.
 _MIN_FIT_BLOCKS = 3
 _MIN_FIT_SXX = 1.5
+# How far below min_path_latency (in ticks) a measured path latency may lie before the TM1
+# answers are taken as read anywhere in the tick: read so, an on-tick zero is most of a tick
+# late, while a young sub-tick phase model errs by a few tenths.
+_CAL_FLOOR_SLACK = 0.5
 # Device seconds the scans after calibration_skip must span to measure the latency alone.
 # path_latency is recomputed at most this often (device seconds)
 _PATH_REFRESH = 0.5
@@ -460,6 +464,9 @@ class DeviceClock:
         self._path_next = -math.inf
         self._last_key: tuple | None = None
         self._arrival = 0.0
+        #: the least possible delay from a device time to its arrival, if known (a Hokuyo: the
+        #: rest of the revolution, as a scan is sent once complete); checks the calibration
+        self.min_path_latency = 0.0
 
     # ---------------------------------------------------------------- reporting
 
@@ -925,33 +932,39 @@ class DeviceClock:
         self._path_next = self._last_t + _PATH_REFRESH
         self._path_latency = self._measure_path_latency()
 
-    def _burst_zero(self, rate: float) -> float:
+    def _burst_zero(self, rate: float, anywhere: bool = False) -> float:
         """Host time of unwrapped device time 0 by the latest TM burst, at ``rate``.
 
         Each answer says the clock read ``x`` at some instant between request and answer.
         A unit handles TM1 on its 1 ms tick (a UXM-30LX-E answers in 0.9-1.0 ms, scip.md
         section 5.7), when its counter has just become ``x``: then the zero lies in
-        ``[sent - rate*x*tick, received - rate*x*tick]``, and the answers together bound it
-        from both sides (the quickest requests from below, the quickest answers from above);
-        the middle of what they leave is the estimate. A unit that reads its clock anywhere
-        in the tick contradicts that sooner or later; then the reading is only known to lie
-        within tick ``x`` (a bound one tick lower) and the middle of those bounds is taken.
-        Should even they contradict each other (a drift far off the estimate, a misread),
-        the median of the midpoints of the narrowest round trips, read half a tick into
-        ``x``, is used.
+        ``[sent - rate*x*tick, received - rate*x*tick]``. A unit that reads its clock the
+        moment the command is complete (anywhere in the tick) puts it a tick lower at most;
+        the answers contradict the on-tick reading sooner or later, and ``anywhere`` (the
+        scans arrived before they could have, :meth:`_measure_path_latency`) says so too.
+
+        The sends bound the zero closely, the answers loosely: a request reaches the unit at
+        once, an answer waits in the output queues behind whatever else is there (the same
+        latency as the scans'). So the zero is taken from the sends' bound: of ``n`` reads at
+        uniform phases of the tick the nearest lies ``tick/(n+1)`` from it on average, which
+        is added (never beyond the answers' bound). Should even the bounds contradict each
+        other (a drift far off the estimate, a misread), the median of the midpoints of the
+        narrowest round trips, read half a tick into ``x``, is used.
         """
         tick = self.tick
-        hi = min(received - rate * x * tick for x, _, received in self._burst)
-        lo = max(sent - rate * x * tick for x, sent, _ in self._burst)
-        if lo <= hi:
-            return 0.5 * (lo + hi)
+        burst = self._burst
+        hi = min(received - rate * x * tick for x, _, received in burst)
+        lo = max(sent - rate * x * tick for x, sent, _ in burst)
+        margin = rate * tick / (len(burst) + 1)
+        if lo <= hi and not anywhere:
+            return min(lo + margin, hi)
         lo -= rate * tick
         if lo <= hi:
-            return 0.5 * (lo + hi)
-        narrowest = min(received - sent for _, sent, received in self._burst)
+            return min(lo + margin, hi)
+        narrowest = min(received - sent for _, sent, received in burst)
         zeros = sorted(
             0.5 * (sent + received) - rate * (x + 0.5) * tick
-            for x, sent, received in self._burst
+            for x, sent, received in burst
             if received - sent <= 1.5 * narrowest + 2e-4
         )
         return zeros[len(zeros) // 2]
@@ -970,8 +983,17 @@ class DeviceClock:
         the scans of the first ``calibration_skip`` seconds count only while there are too
         few later ones: a host that has just started the run is slower than it will be.
         """
+        value = self._path_latency_from(self._burst_zero(1.0 + self._s))
+        floor = self.min_path_latency
+        if value is not None and floor and value < floor - _CAL_FLOOR_SLACK * self.tick:
+            # earlier than the scans could have come: the unit read its clock at once, not
+            # on its next tick
+            value = self._path_latency_from(self._burst_zero(1.0 + self._s, anywhere=True))
+        return value
+
+    def _path_latency_from(self, zero: float) -> float | None:
+        """The least delay from a scan's device time to its arrival, the zero given."""
         rate = 1.0 + self._s
-        zero = self._burst_zero(rate)
         phase = self._phase
         # the phase model of the scans' own time: once past, extrapolating it back would err
         refresh = phase is not None and self._last_t - self._burst[-1][0] * self.tick <= (

@@ -729,17 +729,19 @@ def assemble_run(settings, samples: bool, run: Run):
 def test_assembler_uses_the_calibrated_latency_and_an_explicit_one_wins() -> None:
     from ranger_driver.assembler import AssemblySettings
 
-    run = simulate(seconds=30.0, latency=(0.004, 0.012), seed=42)
     offset = step_time_offset(100, 1440, 40.0)
     finish = step_time_offset(1081, 1440, 40.0)
+    # a scan is sent once complete: it arrives the rest of the revolution plus 4-12 ms late
+    floor = finish + 0.004
+    run = simulate(seconds=30.0, latency=(floor, finish + 0.012), seed=42)
     calibrated, with_tm = assemble_run(AssemblySettings(), True, run)
     _, without = assemble_run(AssemblySettings(), False, run)
     latency = calibrated.clock.path_latency
-    assert latency == pytest.approx(0.004, abs=0.0004)
+    assert latency == pytest.approx(floor, abs=0.0004)
     # same filter, only the latency differs: the revolution time without calibration
     assert with_tm[-1] - without[-1] == pytest.approx(finish - latency, abs=1e-6)
     # the calibrated stamps are the event's time (+ the first step's offset in the scan)
-    err = abs_ms(with_tm - (run.truth - 0.004 + offset))[run.rel >= 10.0]
+    err = abs_ms(with_tm - (run.truth - floor + offset))[run.rel >= 10.0]
     assert err.mean() <= 0.6 and np.percentile(err, 99) <= 1.5
     _, explicit = assemble_run(AssemblySettings(latency=0.003), True, run)
     _, explicit_plain = assemble_run(AssemblySettings(latency=0.003), False, run)

@@ -64,7 +64,8 @@ def test_tm1_reads_on_the_device_tick_or_at_once(on_tick: bool) -> None:
     dev.receive(b"TM1\n", t)
     ((at, _),) = drive(dev, t + 0.1, t)
     if on_tick:
-        assert 0 <= at - t < 0.001 and dev.device_ms(at) == pytest.approx(round(dev.device_ms(at)))
+        # just after the counter incremented
+        assert 0 <= at - t < 0.0011 and dev.device_ms(at) % 1.0 < 0.01
     else:
         assert at == t
 
