@@ -53,23 +53,6 @@ TRIES = 3
 BITS_PER_BYTE = 10  # 8N1
 
 
-def parse_choice(settings: dict, key: str, choices: dict, default: str) -> object:
-    value = settings.get(key) or default
-    try:
-        return choices[str(value).strip().upper()]
-    except KeyError:
-        raise ValueError(f"unknown {key} {value!r} (models: {', '.join(choices)})") from None
-
-
-def int_setting(settings: dict, key: str, default: int, lo: int, hi: int) -> int:
-    value = settings.get(key, default)
-    if value is None:
-        return default
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{key} {value!r}: expected an integer in {lo}..{hi}")
-    return value
-
-
 class CommandLidarAdapter(Adapter):
     """Base of the RPLIDAR and YDLIDAR adapters: request tracking, health, batches, motor."""
 

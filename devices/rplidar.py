@@ -30,14 +30,15 @@ capsule modes in mm.
 from __future__ import annotations
 
 import struct
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
 
 from ranger_driver.devices import rplidar_protocol as rp
-from ranger_driver.devices.command_lidar import (
-    SETTLE,
-    CommandLidarAdapter,
-    int_setting,
-)
+from ranger_driver.devices.adapter import AdapterSettings, Restart
+from ranger_driver.devices.command_lidar import SETTLE, CommandLidarAdapter
 from ranger_driver.devices.events import DeviceInfo, DeviceWarning, SensorSpec
+from ranger_driver.devices.options import boolean, integer, string
 from ranger_driver.devices.rplidar_models import (
     DEFAULT_PWM,
     DEFAULT_RPM,
@@ -50,36 +51,48 @@ from ranger_driver.devices.rplidar_models import (
 )
 
 CONF_FIRMWARE = (1, 24)  # GET_LIDAR_CONF from this firmware on (or major >= 4)
-KNOWN = {
-    "model", "scan_mode", "motor_pwm", "motor_rpm", "baud", "intensities", "reset", "hunt",
-    "min_angle", "max_angle", "mode", "cluster", "skip", "min_range", "max_range", "preset",
-}  # fmt: skip
 
 
-def parse_settings(settings: dict) -> dict:
-    """Check the ``rplidar`` adapter's settings; ValueError names the bad key."""
-    unknown = sorted(set(settings) - KNOWN)
-    if unknown:
-        raise ValueError(f"unknown rplidar setting(s) {', '.join(unknown)}")
+@dataclass(frozen=True, slots=True)
+class RplidarSettings(AdapterSettings):
+    """The ``rplidar`` adapter's typed settings (see the module docstring)."""
+
+    model: str = "A1"
+    scan_mode: str | None = None
+    motor_pwm: int = DEFAULT_PWM
+    motor_rpm: int = DEFAULT_RPM
+    baud: int | None = None  # None: the model's
+    intensities: bool = False
+    reset: bool = False
+
+    def restarted(self, restart: Restart) -> RplidarSettings:
+        return replace(self, baud=restart.baud or self.baud, reset=self.reset or restart.reset)
+
+
+CHECKS = {
+    "model": string,
+    "scan_mode": string,
+    "motor_pwm": integer(0, MAX_PWM),
+    "motor_rpm": integer(0, 65535),
+    "baud": integer(300, 12_000_000),
+    "intensities": boolean,
+    "reset": boolean,
+}
+
+
+def settings_from(values: Mapping[str, Any]) -> RplidarSettings:
+    """The settings from configuration values; ValueError names the bad key or model."""
+    s = RplidarSettings.build(values, CHECKS, "rplidar")
     try:
-        model = find_model(str(settings.get("model") or "A1"))
+        model = find_model(s.model)
     except KeyError as exc:
         raise ValueError(exc.args[0]) from None
-    mode = settings.get("scan_mode")
-    if mode is not None:
+    if s.scan_mode is not None:
         try:
-            model.mode(str(mode))
+            model.mode(s.scan_mode)
         except KeyError as exc:
             raise ValueError(exc.args[0]) from None
-    return {
-        "model": model,
-        "scan_mode": None if mode is None else str(mode),
-        "motor_pwm": int_setting(settings, "motor_pwm", DEFAULT_PWM, 0, MAX_PWM),
-        "motor_rpm": int_setting(settings, "motor_rpm", DEFAULT_RPM, 0, 65535),
-        "baud": int_setting(settings, "baud", model.baud, 1, 10_000_000),
-        "intensities": bool(settings.get("intensities", False)),
-        "reset": bool(settings.get("reset", False)),
-    }
+    return replace(s, model=model.name)
 
 
 class RplidarAdapter(CommandLidarAdapter):
@@ -454,18 +467,20 @@ def default_baud(model: str | None) -> int:
         return find_model("A1").baud
 
 
-def create(settings: dict, *, passive: bool = False) -> RplidarAdapter:
-    s = parse_settings(settings)
+def create(settings: RplidarSettings | Mapping[str, Any], *, passive: bool = False):
+    """The adapter for typed settings (or configuration values, checked here)."""
+    if not isinstance(settings, RplidarSettings):
+        settings = settings_from(settings)
     return RplidarAdapter(
-        s["model"],
-        scan_mode=s["scan_mode"],
-        motor_pwm=s["motor_pwm"],
-        motor_rpm=s["motor_rpm"],
-        baud=s["baud"],
-        intensities=s["intensities"],
-        reset=s["reset"],
+        find_model(settings.model),
+        scan_mode=settings.scan_mode,
+        motor_pwm=settings.motor_pwm,
+        motor_rpm=settings.motor_rpm,
+        baud=settings.baud,
+        intensities=settings.intensities,
+        reset=settings.reset,
         passive=passive,
     )
 
 
-__all__ = ["MODELS", "RplidarAdapter", "create", "parse_settings"]
+__all__ = ["MODELS", "RplidarAdapter", "RplidarSettings", "create", "settings_from"]

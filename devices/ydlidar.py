@@ -19,31 +19,40 @@ Settings: ``model`` (default X4), ``baud`` (default the model's), ``reset``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
+
 from ranger_driver.devices import ydlidar_protocol as yp
-from ranger_driver.devices.command_lidar import SETTLE, CommandLidarAdapter, int_setting
+from ranger_driver.devices.adapter import AdapterSettings, Restart
+from ranger_driver.devices.command_lidar import SETTLE, CommandLidarAdapter
 from ranger_driver.devices.events import DeviceInfo, DeviceWarning, SensorSpec
+from ranger_driver.devices.options import boolean, integer, string
 from ranger_driver.devices.ydlidar_models import MODELS, YdlidarModel, find_model, model_for_byte
 
-KNOWN = {
-    "model", "baud", "reset", "hunt", "intensities", "min_angle", "max_angle", "mode",
-    "cluster", "skip", "min_range", "max_range", "preset",
-}  # fmt: skip
+
+@dataclass(frozen=True, slots=True)
+class YdlidarSettings(AdapterSettings):
+    """The ``ydlidar`` adapter's typed settings (see the module docstring)."""
+
+    model: str = "X4"
+    baud: int | None = None  # None: the model's
+    reset: bool = False
+
+    def restarted(self, restart: Restart) -> YdlidarSettings:
+        return replace(self, baud=restart.baud or self.baud, reset=self.reset or restart.reset)
 
 
-def parse_settings(settings: dict) -> dict:
-    """Check the ``ydlidar`` adapter's settings; ValueError names the bad key."""
-    unknown = sorted(set(settings) - KNOWN)
-    if unknown:
-        raise ValueError(f"unknown ydlidar setting(s) {', '.join(unknown)}")
+CHECKS = {"model": string, "baud": integer(300, 12_000_000), "reset": boolean}
+
+
+def settings_from(values: Mapping[str, Any]) -> YdlidarSettings:
+    """The settings from configuration values; ValueError names the bad key or model."""
+    s = YdlidarSettings.build(values, CHECKS, "ydlidar")
     try:
-        model = find_model(str(settings.get("model") or "X4"))
+        return replace(s, model=find_model(s.model).name)
     except KeyError as exc:
         raise ValueError(exc.args[0]) from None
-    return {
-        "model": model,
-        "baud": int_setting(settings, "baud", model.baud, 1, 10_000_000),
-        "reset": bool(settings.get("reset", False)),
-    }
 
 
 class YdlidarAdapter(CommandLidarAdapter):
@@ -220,9 +229,12 @@ def default_baud(model: str | None) -> int:
         return find_model("X4").baud
 
 
-def create(settings: dict, *, passive: bool = False) -> YdlidarAdapter:
-    s = parse_settings(settings)
-    return YdlidarAdapter(s["model"], baud=s["baud"], reset=s["reset"], passive=passive)
+def create(settings: YdlidarSettings | Mapping[str, Any], *, passive: bool = False):
+    """The adapter for typed settings (or configuration values, checked here)."""
+    if not isinstance(settings, YdlidarSettings):
+        settings = settings_from(settings)
+    model = find_model(settings.model)
+    return YdlidarAdapter(model, baud=settings.baud, reset=settings.reset, passive=passive)
 
 
-__all__ = ["MODELS", "YdlidarAdapter", "create", "parse_settings"]
+__all__ = ["MODELS", "YdlidarAdapter", "YdlidarSettings", "create", "settings_from"]
