@@ -118,6 +118,23 @@ def _refuse_foreign(link: str) -> None:
     )
 
 
+_BOTHER = getattr(termios, "BOTHER", 0o10000)
+_TCGETS2 = 0x802C542A  # Linux: struct termios2 (44 bytes), c_ospeed at offset 40
+
+
+def _custom_speed(fd: int) -> int | None:
+    """The output bit rate of a line set with BOTHER (pyserial's non-standard rates), from
+    TCGETS2; None where that ioctl does not exist."""
+    try:
+        import fcntl
+        import struct
+
+        buf = fcntl.ioctl(fd, _TCGETS2, bytes(44))
+        return struct.unpack_from("I", buf, 40)[0] or None
+    except (OSError, ImportError):
+        return None
+
+
 class _Host:
     """Thread, wake-up pipe and output buffering shared by the pty and TCP hosts."""
 
@@ -290,9 +307,11 @@ class PtyHost(_Host):
             speed = termios.tcgetattr(self._slave)[5]
         except termios.error:
             return
+        if speed == _BOTHER:  # a rate without a Bnnn constant (256000...): ask termios2
+            speed = _custom_speed(self._slave) or speed
         if speed != self._speed:
             self._speed = speed
-            baud = _SPEEDS.get(speed)
+            baud = _SPEEDS.get(speed, speed if speed > _BOTHER else None)
             if baud is not None:
                 hook(baud)
 
