@@ -15,6 +15,21 @@ telegram listing for the LMS 2xx describes the device:
   yields a telegram), which is what rate hunting has to cope with;
 - 0x20 0x24 streams B0 scans at the variant's real rate for the current
   baud (``sick_lms.scan_rate``) until 0x20 0x25; 0x30 0x01 sends one scan;
+  the other streaming modes of sick-lms200.md section 3, each until 0x20 0x25:
+  0x26 N (N = 2..250) streams B6 telegrams, the mean of N consecutive scans
+  (sample size, count word, values: range fields averaged and rounded, a value
+  that was an error code in any of the N keeps the last one's code);
+  0x27 START STOP (u16, 1-based, 1 <= START <= STOP <= count) streams B7
+  telegrams (start, stop, count word, those values of each scan);
+  0x2A streams partial scans: one B0 per mirror revolution (75 Hz, every k-th
+  one when the line is too slow), each the 1 deg grid offset by p x 0.25 deg
+  with p = 0, 1, 2, 3 in turn in bits 11-12 of the count word;
+  with availability flag 0x02 ("send real-time indices", config byte 4) set
+  by 0x77, every streamed or requested scan carries two more bytes before
+  the status byte: the real-time scan index (mirror revolutions, mod 256) and
+  the telegram index (scan telegrams made, mod 256; a scan skipped because
+  the host did not read counts, so a gap shows on the host what was lost).
+  A malformed 0x26/0x27 request gets reply 92;
 - 0x20 0x00 + password (``SICK_LMS``) enters installation mode, the only
   mode in which 0x77 (7 to 34 block bytes) is accepted; 0x3B accepts the
   five LMS variants; 0x31, 0x3A and 0x74 answer B1 (152 bytes), BA, F4 (34);
@@ -56,14 +71,17 @@ from ranger_driver.devices.sick_lms import (
     CMD_TYPE,
     CMD_VARIANT,
     CMD_WRITE_CONFIG,
+    CONFIG_AVAILABILITY,
     CONFIG_BLOCK_LEN,
     CONFIG_MEASURING_MODE,
     CONFIG_UNITS,
+    MIRROR_RATE,
     MODE_INSTALLATION,
     MODE_ON_REQUEST,
     MODE_STREAM_ALL,
     NAK,
     RANGE_BITS,
+    REPLY_SCAN,
     STATUS_BAUD_CODES,
     UNIT_CODES,
     UNIT_NAMES,
@@ -79,6 +97,7 @@ from ranger_driver.devices.sick_lms import (
     reply_type,
     reply_variant,
     scan_rate,
+    telegram_size,
 )
 
 ACK_DELAY = 0.002
@@ -87,6 +106,13 @@ CONFIG_WRITE_DELAY = 0.050
 RESET_DELAY = 0.5
 MAX_BACKLOG = 1.0  # seconds of scans a slow host may still collect; older ones are skipped
 POWER_ON_BAUD = 9600
+MODE_STREAM_MEAN = 0x26  # sick-lms200.md section 3, 0x20 sub-codes
+MODE_STREAM_SUBRANGE = 0x27
+MODE_STREAM_PARTIAL = 0x2A
+REPLY_MEAN = 0xB6  # the streamed telegram of 0x26 (as the 0x36 reply)
+REPLY_SUBRANGE = 0xB7  # ... of 0x27 (as the 0x37 reply)
+AVAILABILITY_REALTIME = 0x02  # config byte 4: "send real-time indices"
+MEAN_SAMPLES = range(2, 251)
 # bytes a receiver at the wrong rate typically sees (framing-error shapes); none of them
 # is STX, ACK or NAK, so noise never starts a telegram or fakes a control byte
 _NOISE = bytes([0x00, 0x80, 0xC0, 0xE0, 0xF0, 0xF8, 0xFC, 0xFE, 0xFF, 0x7F, 0x3F, 0x1F, 0x0F])
@@ -97,6 +123,13 @@ def _angles(variant: tuple[int, int]) -> np.ndarray:
     return np.radians(-angle / 2 + np.arange(VARIANTS[variant]) * res / 100)
 
 
+def partial_angles(angle: int, part: int) -> np.ndarray:
+    """Angles (rad) of partial scan ``part`` (0..3) of a mode 0x2A stream over ``angle``
+    degrees: the 1 deg grid from ``-angle/2 + part * 0.25`` deg."""
+    start = -angle / 2 + part * 0.25
+    return np.radians(start + np.arange(int((angle / 2 - start) // 1) + 1))
+
+
 def scene_metres(variant: tuple[int, int], index: int, seed: int) -> np.ndarray:
     """True distances (m) of scan ``index``: a rectangular room and an object moving across.
 
@@ -104,12 +137,15 @@ def scene_metres(variant: tuple[int, int], index: int, seed: int) -> np.ndarray:
     ``seed``); a 0.2 rad wide object at 1.2 m sweeps the field of view as
     ``index`` grows. Every distance is between 1.2 and 5.1 m.
     """
-    theta = _angles(variant)
+    return _room(_angles(variant), variant[0], index, seed)
+
+
+def _room(theta: np.ndarray, angle: int, index: int, seed: int) -> np.ndarray:
     ahead = 2.5 + (seed % 7) * 0.3
     side = 2.0 + (seed % 5) * 0.2
     with np.errstate(divide="ignore"):
         d = np.minimum(ahead / np.abs(np.cos(theta)), side / np.abs(np.sin(theta)))
-    bearing = np.radians(variant[0] / 2) * 0.8 * np.sin(0.05 * index + seed)
+    bearing = np.radians(angle / 2) * 0.8 * np.sin(0.05 * index + seed)
     return np.where(np.abs(theta - bearing) < 0.1, 1.2, d)
 
 
@@ -123,7 +159,7 @@ def error_codes(bits: int) -> tuple[int, ...]:
 def error_positions(variant: tuple[int, int], index: int, seed: int) -> np.ndarray:
     """Indices of scan ``index`` that carry an error code: ``(7*i + index + seed) % 41 == 0``."""
     i = np.arange(VARIANTS[variant])
-    return np.nonzero((7 * i + index + seed) % 41 == 0)[0]
+    return np.nonzero((7 * i + index + seed) % 41 == 0)[0]  # _raw uses the same rule
 
 
 def scene_values(
@@ -135,24 +171,37 @@ def scene_values(
     deterministic noise; at ``error_positions`` the error code
     ``error_codes(bits)[(i + index) % 6]`` instead.
     """
+    return _raw(scene_metres(variant, index, seed), index, seed, units, bits)
+
+
+def partial_values(
+    angle: int, part: int, index: int, seed: int, *, units: str = "mm", bits: int = 13
+) -> np.ndarray:
+    """Raw range field of partial scan ``index`` (part ``part``) of a 0x2A stream."""
+    metres = _room(partial_angles(angle, part), angle, index, seed)
+    return _raw(metres, index, seed, units, bits)
+
+
+def _raw(metres: np.ndarray, index: int, seed: int, units: str, bits: int) -> np.ndarray:
     scale = 1000 if units == "mm" else 100
-    n = VARIANTS[variant]
-    i = np.arange(n, dtype=np.int64)
+    i = np.arange(metres.size, dtype=np.int64)
     noise = (i * 7919 + index * 104729 + seed * 31) % 11 - 5
-    raw = np.rint(scene_metres(variant, index, seed) * scale).astype(np.int64) + noise
+    raw = np.rint(metres * scale).astype(np.int64) + noise
     codes = np.array(error_codes(bits), dtype=np.int64)
-    where = error_positions(variant, index, seed)
+    where = np.nonzero((7 * i + index + seed) % 41 == 0)[0]  # as error_positions
     raw[where] = codes[(where + index) % len(codes)]
     return raw
 
 
 def scene_flags(
-    variant: tuple[int, int], index: int, seed: int, *, flag_bits: int = 3
+    variant: tuple[int, int], index: int, seed: int, *, flag_bits: int = 3, n: int | None = None
 ) -> np.ndarray:
-    """Flag bits (reflectivity level or field flags) of every value of scan ``index``."""
+    """Flag bits (reflectivity level or field flags) of every value of scan ``index``
+    (``n`` values instead of the variant's, for partial scans)."""
+    n = VARIANTS[variant] if n is None else n
     if flag_bits <= 0:
-        return np.zeros(VARIANTS[variant], dtype=np.int64)
-    i = np.arange(VARIANTS[variant], dtype=np.int64)
+        return np.zeros(n, dtype=np.int64)
+    i = np.arange(n, dtype=np.int64)
     return (i // 5 + index + seed) % (1 << flag_bits)
 
 
@@ -164,6 +213,29 @@ def scene_words(
     values = scene_values(variant, index, seed, units=units, bits=bits)
     flags = scene_flags(variant, index, seed, flag_bits=16 - bits)
     return values | (flags << bits)
+
+
+def partial_words(
+    angle: int, part: int, index: int, seed: int, *, units: str = "mm", measuring_mode: int = 0
+) -> np.ndarray:
+    """The value words of partial scan ``index`` (part ``part``) of a 0x2A stream."""
+    bits = RANGE_BITS[measuring_mode]
+    values = partial_values(angle, part, index, seed, units=units, bits=bits)
+    flags = scene_flags((angle, 100), index, seed, flag_bits=16 - bits, n=values.size)
+    return values | (flags << bits)
+
+
+def mean_words(words: list[np.ndarray], measuring_mode: int = 0) -> np.ndarray:
+    """Mode 0x26: the mean of N scans' value words. Range fields are averaged and rounded
+    (flags from the last scan); where any scan had an error code, the last scan's word."""
+    bits = RANGE_BITS[measuring_mode]
+    mask = (1 << bits) - 1
+    stack = np.asarray(words, dtype=np.int64)
+    ranges = stack & mask
+    mean = np.floor(ranges.mean(axis=0) + 0.5).astype(np.int64)
+    last = stack[-1]
+    failed = (ranges >= mask - 8).any(axis=0)  # error codes: the top 9 values of the field
+    return np.where(failed, last, (last & ~mask) | mean)
 
 
 @dataclass(order=True)
@@ -223,8 +295,13 @@ class FakeSickLms:
         self._rng = random.Random(seed)
         self._noise_rng = random.Random(seed + 1)
         self._streaming = False
+        self._stream_mode = MODE_STREAM_ALL
+        self._stream_args: tuple[int, ...] = ()
         self._next_scan_time = 0.0
         self._scan_index = 0
+        self._telegrams = 0  # scan telegrams made (the real-time telegram index)
+        self._revolution = 0  # mirror revolutions so far (the real-time scan index)
+        self._mean_pool: list[np.ndarray] = []
 
     # --- FakeDevice ----------------------------------------------------------------
     def line_speed(self, baud: int) -> None:
@@ -281,8 +358,40 @@ class FakeSickLms:
     def measuring_mode(self) -> int:
         return self.block[CONFIG_MEASURING_MODE]
 
+    @property
+    def stream_mode(self) -> int | None:
+        """The 0x20 sub-code of the running stream (None when not streaming)."""
+        return self._stream_mode if self._streaming else None
+
+    @property
+    def realtime_indices(self) -> bool:
+        return bool(self.block[CONFIG_AVAILABILITY] & AVAILABILITY_REALTIME)
+
     def scan_period(self) -> float:
-        return 1.0 / scan_rate(self.variant, self.baud)
+        """Seconds between two streamed telegrams in the current (or the 0x24) mode."""
+        if self._streaming and self._stream_mode == MODE_STREAM_PARTIAL:
+            return self._revolutions() / MIRROR_RATE
+        if self._streaming and self._stream_mode == MODE_STREAM_SUBRANGE:
+            return self._revolutions() / MIRROR_RATE
+        period = 1.0 / scan_rate(self.variant, self.baud)
+        if self._streaming and self._stream_mode == MODE_STREAM_MEAN:
+            return period * self._stream_args[0]
+        return period
+
+    def _revolutions_per_telegram(self) -> int:
+        return max(1, round(self.scan_period() * MIRROR_RATE)) if self._streaming else 1
+
+    def _revolutions(self) -> int:
+        """Mirror revolutions per telegram of a 0x27/0x2A stream: a full scan takes
+        100/resolution of them (0x2A: one); every k-th is sent when the line is slow."""
+        if self._stream_mode == MODE_STREAM_PARTIAL:
+            full, values = MIRROR_RATE, partial_angles(self.variant[0], 0).size
+        else:
+            full = MIRROR_RATE * self.variant[1] / 100
+            values = self._stream_args[1] - self._stream_args[0] + 1 + 2  # + start, stop
+        line = self.baud / 10 / (telegram_size(values) + 2 * self.realtime_indices)
+        k = max(1, int(np.ceil(full / line - 1e-9)))
+        return round(MIRROR_RATE / full) * k
 
     def _push(
         self,
@@ -331,6 +440,8 @@ class FakeSickLms:
         if now - self._next_scan_time > MAX_BACKLOG:
             skipped = int((now - self._next_scan_time - MAX_BACKLOG) / period) + 1
             self._scan_index += skipped
+            self._telegrams += skipped  # made and lost: the real-time index shows the gap
+            self._revolution += skipped * self._revolutions_per_telegram()
             self._next_scan_time += skipped * period
         while self._next_scan_time <= now:
             self._push_scan(self._next_scan_time)
@@ -339,15 +450,69 @@ class FakeSickLms:
     def _push_scan(self, due: float) -> None:
         index = self._scan_index
         self._scan_index += 1
-        words = scene_words(
-            self.variant, index, self.seed, units=self.units, measuring_mode=self.measuring_mode
-        )
-        data, intact = self._faulty(reply_scan(words, self.units, status=self.status))
+        streaming = self._stream_mode if self._streaming else MODE_STREAM_ALL
+        if streaming == MODE_STREAM_PARTIAL:
+            telegram = self._partial_telegram(index)
+        else:
+            words = self._words(index)
+            if streaming == MODE_STREAM_MEAN:
+                self._mean_pool.append(words)
+                while len(self._mean_pool) < self._stream_args[0]:
+                    index = self._scan_index
+                    self._scan_index += 1
+                    self._mean_pool.append(self._words(index))
+                words, self._mean_pool = mean_words(self._mean_pool, self.measuring_mode), []
+                telegram = self._values_telegram(REPLY_MEAN, bytes(self._stream_args), words)
+            elif streaming == MODE_STREAM_SUBRANGE:
+                start, stop = self._stream_args
+                head = start.to_bytes(2, "little") + stop.to_bytes(2, "little")
+                telegram = self._values_telegram(REPLY_SUBRANGE, head, words[start - 1 : stop])
+            else:
+                telegram = reply_scan(
+                    words, self.units, status=self.status, realtime_index=self._realtime()
+                )
+        self._telegrams += 1
+        self._revolution += self._revolutions_per_telegram()
+        data, intact = self._faulty(telegram)
         self._push(due, data, scan_index=index, intact=intact)
 
-    def _start_stream(self, t: float) -> None:
-        if not self._streaming:
+    def _words(self, index: int) -> np.ndarray:
+        mode = self.measuring_mode
+        return scene_words(self.variant, index, self.seed, units=self.units, measuring_mode=mode)
+
+    def _realtime(self) -> int | None:
+        """The two real-time index bytes (scan index first) as one LE word, when enabled."""
+        if not self.realtime_indices:
+            return None
+        return (self._revolution & 0xFF) | ((self._telegrams & 0xFF) << 8)
+
+    def _values_telegram(self, code: int, head: bytes, words: np.ndarray) -> bytes:
+        """B6/B7: ``head``, the count word, the value words, [real-time indices]."""
+        count = words.size | (UNIT_CODES[self.units] << 14)
+        data = head + count.to_bytes(2, "little") + words.astype("<u2").tobytes()
+        realtime = self._realtime()
+        if realtime is not None:
+            data += realtime.to_bytes(2, "little")
+        return encode_reply(code, data, status=self.status)
+
+    def _partial_telegram(self, index: int) -> bytes:
+        part = index % 4
+        words = partial_words(
+            self.variant[0], part, index, self.seed, units=self.units,
+            measuring_mode=self.measuring_mode,
+        )  # fmt: skip
+        count = words.size | (part << 11) | (UNIT_CODES[self.units] << 14)
+        data = count.to_bytes(2, "little") + words.astype("<u2").tobytes()
+        realtime = self._realtime()
+        if realtime is not None:
+            data += realtime.to_bytes(2, "little")
+        return encode_reply(REPLY_SCAN, data, status=self.status)
+
+    def _start_stream(self, t: float, mode: int = MODE_STREAM_ALL, args: tuple = ()) -> None:
+        if not self._streaming or (mode, args) != (self._stream_mode, self._stream_args):
             self._streaming = True
+            self._stream_mode, self._stream_args = mode, args
+            self._mean_pool = []
             self._next_scan_time = t + self.scan_period()
 
     # --- requests ------------------------------------------------------------------
@@ -363,7 +528,9 @@ class FakeSickLms:
             self._on_mode(data[0], data[1:], now)
         elif code == CMD_SCAN and data[:1] == b"\x01":
             self._push(now + ACK_DELAY, bytes([ACK]))
+            streaming, self._streaming = self._streaming, False  # a full B0 scan
             self._push_scan(now + REPLY_DELAY)
+            self._streaming = streaming
         elif code == CMD_STATUS:
             self._reply(now, encode_reply(0xB1, self._status_block(), status=st))
         elif code == CMD_TYPE:
@@ -406,10 +573,32 @@ class FakeSickLms:
             self.mode = mode
             due = now + REPLY_DELAY
             self._reply(now, reply_mode(0, status=st), action=lambda: self._start_stream(due))
+        elif mode in (MODE_STREAM_MEAN, MODE_STREAM_SUBRANGE, MODE_STREAM_PARTIAL):
+            args = self._stream_request(mode, extra)
+            if args is None:
+                self._reply(now, reply_incorrect(status=st))
+                return
+            self.installation = False
+            self.mode = mode
+            due = now + REPLY_DELAY
+            self._reply(
+                now, reply_mode(0, status=st), action=lambda: self._start_stream(due, mode, args)
+            )
         elif mode in bauds:
             self._reply(now, reply_mode(0, status=st), action=lambda: self._set_baud(bauds[mode]))
         else:
             self._reply(now, reply_incorrect(status=st))
+
+    def _stream_request(self, mode: int, extra: bytes) -> tuple[int, ...] | None:
+        """The parameters of a 0x26/0x27/0x2A request, or None when they are malformed."""
+        if mode == MODE_STREAM_MEAN:
+            return (extra[0],) if len(extra) == 1 and extra[0] in MEAN_SAMPLES else None
+        if mode == MODE_STREAM_SUBRANGE:
+            if len(extra) != 4:
+                return None
+            start, stop = int.from_bytes(extra[:2], "little"), int.from_bytes(extra[2:], "little")
+            return (start, stop) if 1 <= start <= stop <= VARIANTS[self.variant] else None
+        return () if not extra else None
 
     def _set_baud(self, baud: int) -> None:
         self.baud = baud
