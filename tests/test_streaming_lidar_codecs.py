@@ -376,3 +376,38 @@ def test_a_lost_byte_costs_one_packet_and_one_reject(name):
     _, got, _ = samples(events)
     assert got.tolist() == values[:per] + values[2 * per :]
     assert sum(rejects(events).values()) == 1
+
+
+# --- where the protocol notes and other sources disagree -------------------------------------
+
+
+def test_lds01_reading_i_lies_at_player_minus_i_degrees():
+    """ROBOTIS' LDS-01 driver writes reading i at ranges[359 - i] of a 0..359 degree scan,
+    i.e. at (359 - i) degrees counter-clockwise: one degree from the plain clockwise i
+    degrees the protocol notes describe. This adapter follows the notes (reading i at device
+    i degrees clockwise, Player -i); a unit found to be off by that degree is corrected
+    with --zero-offset."""
+    from ranger_driver.revolution import RevolutionAssembler
+
+    adapter = lds01.create({})
+    adapter.start(0.0)
+    spec = next(e for e in adapter.next_events() if isinstance(e, SensorSpec))
+    asm = RevolutionAssembler()
+    asm.set_spec(spec)
+    ranges = [[1000] * 6 for _ in range(60)]
+    ranges[15][0] = 1234  # reading 90 (packet 15, first reading): the device's right
+    packets = [lds01.encode_packet(j, 3000, [1] * 6, ranges[j]) for j in range(60)]
+    events = batches(adapter, [b"".join(packets)] * 4)  # the first turn is partial
+    scans = [asm.assemble(r) for e in events if isinstance(e, SampleBatch) for r in asm.add(e)]
+    assert len(scans) == 2
+    assert (-180 + np.flatnonzero(scans[0].ranges == 1.234)).tolist() == [-90]
+
+
+def test_xv11_direction_and_zero_follow_the_notes():
+    """Two other sources differ from the protocol notes here: rohbotics' xv_11_laser_driver
+    publishes reading i at +i degrees (counter-clockwise), and the XV-11 hacking wiki
+    suspects the first reading looks about 10 degrees off the unit's axis. This adapter
+    takes reading i at i degrees clockwise from the unit's zero, as the notes say (and as
+    every other family here measures); the mounting yaw goes in --zero-offset."""
+    d = xv11.decode_rows(np.frombuffer(XV11_EXAMPLE, np.uint8).reshape(1, 22))
+    assert d.angles.tolist() == [0.0, 1.0, 2.0, 3.0]
