@@ -145,6 +145,7 @@ class RevolutionAssembler:
         self._raw_last: int | None = None
         self._unwrapped = 0
         self._origin: tuple[int, float] | None = None  # DEVICE_ONLY: (ticks, host time)
+        self._elapsed: float | None = None  # DEVICE_ONLY without a clock: the next sample's time
         #: stamps to wall time, the host clock's steps (ScanPipeline shares the assembler's)
         self.wall = WallMap()
 
@@ -234,6 +235,14 @@ class RevolutionAssembler:
         """Host time of the batch's first sample, and whether it comes from the device clock."""
         mode = self.settings.timestamps
         upper = batch.arrival - batch.wire_delay
+        if mode == DEVICE_ONLY and batch.device_time is None:
+            # no host times and no device clock (a raw dump of an XV-11): the samples are
+            # taken to follow one another at the period the device reports
+            if self._elapsed is None:
+                self._elapsed = batch.arrival
+            t = self._elapsed
+            self._elapsed += batch.values.size * batch.sample_period
+            return t, True
         if batch.device_time is None or mode == "host":
             return upper, False
         ticks = self._unwrap(batch.device_time)

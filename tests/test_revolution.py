@@ -323,3 +323,13 @@ def test_batching_does_not_change_the_bins(cuts, seed):
     assert len(a) == len(b) == 2
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x.ranges, y.ranges)
+
+
+def test_a_raw_dump_without_any_clock_is_timed_by_the_sample_period():
+    s = AssemblySettings(timestamps="device-only")
+    batches = [
+        batch(np.arange(i, i + 12) * 1.0, np.full(12, 900), arrival=7.0, sample_period=1e-3)
+        for i in range(0, 360 * 4, 12)
+    ]
+    _, scans = run(batches, s)
+    assert [x.timestamp for x in scans] == pytest.approx([7.36, 7.72])
