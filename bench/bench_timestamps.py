@@ -102,11 +102,15 @@ def stamp_run(
     clock_start: int = 0,
     seed: int = 1,
     calibrate: bool = True,
+    stall_at: float | None = None,
+    fake_args: tuple[str, ...] = (),
 ) -> StampRun:
     """Run fake and logger (with a capture, for the path floor) and measure the stamps.
 
     ``calibrate`` False runs the logger with ``--no-calibrate`` (no TM calibration: the
-    stamps then carry the path floor)."""
+    stamps then carry the path floor). ``stall_at``: that many seconds after the logger
+    started, stop it six times for 0.3 s (SIGSTOP/SIGCONT, 0.3 s apart), as a loaded robot
+    computer does to a process. ``fake_args`` go to the fake (its timing knobs)."""
     with tempfile.TemporaryDirectory() as tmp:
         truth, out = Path(tmp) / "truth.txt", Path(tmp) / "out.log"
         capture = Path(tmp) / "run.rdcap"
@@ -126,10 +130,11 @@ def stamp_run(
                 str(clock_start),
                 "--truth",
                 str(truth),
+                *fake_args,
             ]
         )
         try:
-            subprocess.run(
+            logger = subprocess.Popen(
                 [
                     *CLI,
                     "log",
@@ -145,14 +150,33 @@ def stamp_run(
                     "-q",
                     *([] if calibrate else ["--no-calibrate"]),
                 ],
-                check=True,
-                timeout=seconds + 60,
             )
+            try:
+                if stall_at is not None:
+                    stall_logger(logger, stall_at)
+                if logger.wait(timeout=seconds + 60) != 0:
+                    raise RuntimeError(f"the logger failed (exit {logger.returncode})")
+            finally:
+                if logger.poll() is None:
+                    logger.kill()
+                    logger.wait()
         finally:
             fake.send_signal(signal.SIGTERM)
             fake.wait(timeout=10)
         signed = match_errors(out, truth, model, seed, warmup, signed=True)
         return StampRun(np.abs(signed), signed, path_floor(capture, truth, model, seed))
+
+
+def stall_logger(
+    logger: subprocess.Popen, after: float, count: int = 6, length: float = 0.3
+) -> None:
+    """The issue's stall pattern: ``after`` s from now, ``count`` stops of ``length`` s."""
+    time.sleep(after)  # the pattern's own timing: not a wait for a condition
+    for _ in range(count):
+        logger.send_signal(signal.SIGSTOP)
+        time.sleep(length)
+        logger.send_signal(signal.SIGCONT)
+        time.sleep(length)
 
 
 def path_floor(capture: Path, truth: Path, model: str, seed: int) -> float:

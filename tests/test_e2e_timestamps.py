@@ -102,6 +102,24 @@ def test_two_minutes_calibrated(motor_ppm, clock_start, p99, mean):
     assert ms.mean() <= mean, report
 
 
+@pytest.mark.parametrize(
+    "fake_args",
+    [("--mirror", "host"), ("--mirror", "free", "--motor-ppm", "1200", "--jitter-us", "50")],
+    ids=["host-locked-mirror", "free-mirror"],
+)
+def test_stopping_the_logger_moves_no_stamp_off_the_device_clock(fake_args):
+    """SIGSTOP/SIGCONT of the logger six times mid-run: its reads come late, its stamps do
+    not (loose bounds here; the tight figures are the bench's sans-I/O table)."""
+    run = bench.stamp_run(
+        "device", 16.0, 4.0, ppm=100.0, motor_ppm=None, latency="0,8", stall_at=8.0,
+        fake_args=fake_args,
+    )  # fmt: skip
+    ms = run.errors * 1000
+    report = f"raw {bench.describe(run.errors)}; signed mean {run.signed.mean() * 1000:+.3f} ms"
+    assert ms.size > 300
+    assert np.percentile(ms, 99) <= PLUMBING_P99_MS and ms.max() <= 2 * PLUMBING_P99_MS, report
+
+
 def test_calibrated_live_run_replays_to_the_same_stamps(tmp_path):
     from helpers import FakeProcesses, run_ok
 
