@@ -89,6 +89,7 @@ from __future__ import annotations
 import math
 import operator
 from collections import deque
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -330,18 +331,17 @@ def _check_positive(name: str, value: float) -> float:
     return value
 
 
-class DeviceClock:
-    """Maps raw device timestamps (a wrapping tick counter) to host wall time, passively.
-
-    Parameters (all keyword-only; times in seconds):
+@dataclass(frozen=True, slots=True)
+class ClockParams:
+    """The device clock filter's settings (times in seconds), checked once when made.
 
     * ``tick``: seconds per counter tick; ``wrap_bits``: counter width.
     * ``expected_rate_ppm_max``: largest drift believed; the fitted drift is clamped to it.
     * ``window``: device time over which block minima feed the drift fit.
-    * ``offset_window``: device time over which the lowest point pins the intercept; a forward
+    * ``offset_window``: device time over which the lowest point pins the intercept; a
       rise of the path's least latency is followed after this long.
     * ``block``: device time per block minimum.
-    * ``latency``: constant subtracted from every estimate (settable later as an attribute).
+    * ``latency``: constant subtracted from every estimate (settable later on the clock).
     * ``tick_phase``: fraction of a tick added to a stamp; None tracks the sub-tick phase of
       periodic events over ``phase_window`` and, while no line fits, chooses 0.5, or 0 once
       the stamps are seen to be phase locked.
@@ -351,66 +351,139 @@ class DeviceClock:
     * ``max_backward``: largest backward counter step taken as jitter (else a reset).
     * ``phase_window``: device time over which the event line is fitted.
     * ``calibration_skip`` / ``calibration_span``: the scans between these device times after
-      the latest TM burst measure :attr:`path_latency` (earlier ones only until later ones
-      come).
+      the latest TM burst measure :attr:`DeviceClock.path_latency` (earlier ones only until
+      later ones come).
     """
 
-    def __init__(
-        self,
-        *,
-        tick: float = 0.001,
-        wrap_bits: int = 24,
-        expected_rate_ppm_max: float = 2000.0,
-        window: float = 30.0,
-        offset_window: float = 30.0,
-        block: float = 1.0,
-        latency: float = 0.0,
-        tick_phase: float | None = None,
-        step_min: float = 0.002,
-        max_gap: float = 60.0,
-        max_backward: float = 1.0,
-        phase_window: float = 20.0,
-        calibration_skip: float = 2.0,
-        calibration_span: float = 10.0,
-    ) -> None:
-        self.tick = _check_positive("tick", tick)
-        if not (isinstance(wrap_bits, int) and 2 <= wrap_bits <= 64):
-            raise ValueError(f"wrap_bits must be an int in 2..64, got {wrap_bits!r}")
-        self.wrap_bits = wrap_bits
-        self._modulus = 1 << wrap_bits
-        self._half = self._modulus >> 1
-        self._s_max = _check_positive("expected_rate_ppm_max", expected_rate_ppm_max) * 1e-6
-        self._window = _check_positive("window", window)
-        self._offset_window = _check_positive("offset_window", offset_window)
-        self._block = _check_positive("block", block)
-        self._step_min = _check_positive("step_min", step_min)
-        if tick_phase is not None:
-            tick_phase = float(tick_phase)
-            if not 0.0 <= tick_phase <= 1.0:
-                raise ValueError(f"tick_phase must be None or in [0, 1], got {tick_phase}")
+    tick: float = 0.001
+    wrap_bits: int = 24
+    expected_rate_ppm_max: float = 2000.0
+    window: float = 30.0
+    offset_window: float = 30.0
+    block: float = 1.0
+    latency: float = 0.0
+    tick_phase: float | None = None
+    step_min: float = 0.002
+    max_gap: float = 60.0
+    max_backward: float = 1.0
+    phase_window: float = 20.0
+    calibration_skip: float = 2.0
+    calibration_span: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "tick", "expected_rate_ppm_max", "window", "offset_window", "block", "step_min",
+            "max_gap", "max_backward", "phase_window", "calibration_span",
+        ):  # fmt: skip
+            _check_positive(name, getattr(self, name))
+        if not (isinstance(self.wrap_bits, int) and 2 <= self.wrap_bits <= 64):
+            raise ValueError(f"wrap_bits must be an int in 2..64, got {self.wrap_bits!r}")
+        if self.tick_phase is not None and not 0.0 <= float(self.tick_phase) <= 1.0:
+            raise ValueError(f"tick_phase must be None or in [0, 1], got {self.tick_phase}")
+        if not math.isfinite(float(self.latency)):
+            raise ValueError(f"latency must be finite, got {self.latency}")
+        if not 0.0 <= float(self.calibration_skip) < self.calibration_span:
+            raise ValueError(
+                f"calibration_skip must be in [0, calibration_span), got {self.calibration_skip}"
+            )
+        half = 1 << (self.wrap_bits - 1)
+        if self.max_gap / self.tick >= half or self.max_backward / self.tick >= half:
+            raise ValueError("max_gap and max_backward must be below half the counter range")
+
+
+class CounterUnwrap:
+    """A wrapping tick counter made monotonic, with resets told apart from wraps.
+
+    Half-range rule: a step of less than half the counter range forward is forward (across a
+    wrap if the value fell). A step back of up to ``max_backward`` seconds is jitter and
+    unwraps to a slightly smaller value. A bigger step back, or a wrap after more than
+    ``max_gap`` seconds, is a reset (RS, power cycle): the count restarts at the raw value.
+    """
+
+    def __init__(self, params: ClockParams) -> None:
+        self.wrap_bits = params.wrap_bits
+        self.modulus = 1 << params.wrap_bits
+        self._half = self.modulus >> 1
+        # Counter deltas are judged in ticks; at least one tick of slack either way.
+        self._max_gap = max(1, int(params.max_gap / params.tick))
+        self._max_back = max(1, int(params.max_backward / params.tick))
+        self.last_raw: int | None = None
+        self.last_x = 0
+
+    def check(self, raw: int) -> int:
+        """``raw`` as an int in the counter's range, else ValueError."""
+        try:
+            value = operator.index(raw)
+        except TypeError:
+            raise ValueError(f"device time must be an integer tick count, got {raw!r}") from None
+        if not 0 <= value < self.modulus:
+            raise ValueError(
+                f"device time {value} outside the {self.wrap_bits}-bit counter range "
+                f"0..{self.modulus - 1}"
+            )
+        return value
+
+    def peek(self, raw: int) -> tuple[int, bool]:
+        """(unwrapped ticks, reset) for ``raw``, without changing state."""
+        if self.last_raw is None:
+            return raw, False
+        delta = (raw - self.last_raw) % self.modulus
+        if delta < self._half:
+            # A counter that restarts from 0 looks like a wrap; only a short gap can be one.
+            if raw < self.last_raw and delta > self._max_gap:
+                return raw, True
+            return self.last_x + delta, False
+        back = self.modulus - delta
+        if back <= self._max_back:
+            return self.last_x - back, False
+        return raw, True
+
+    def commit(self, raw: int) -> tuple[int, bool]:
+        """:meth:`peek`, and advance to ``raw``."""
+        x, reset = self.peek(raw)
+        self.last_raw, self.last_x = raw, x
+        return x, reset
+
+    def forget(self) -> None:
+        """The counter was reset: the next value starts the count afresh."""
+        self.last_raw, self.last_x = None, 0
+
+
+class DeviceClock:
+    """Maps raw device timestamps (a wrapping tick counter) to host wall time, passively.
+
+    Settings: a :class:`ClockParams`, or its fields as keywords (``DeviceClock(tick=...)``),
+    or both (the keywords replace fields of ``params``). Composed of a :class:`CounterUnwrap`
+    (:attr:`counter`), the sub-tick phase tracker, the envelope (drift and intercept, with
+    the device-jump rule) and the TM calibration.
+    """
+
+    def __init__(self, params: ClockParams | None = None, **changes: object) -> None:
+        params = replace(params or ClockParams(), **changes) if changes else params or ClockParams()
+        self.params = params
+        self.tick = float(params.tick)
+        self.wrap_bits = params.wrap_bits
+        self.counter = CounterUnwrap(params)
+        self._s_max = params.expected_rate_ppm_max * 1e-6
+        self._window = float(params.window)
+        self._offset_window = float(params.offset_window)
+        self._block = float(params.block)
+        self._step_min = float(params.step_min)
+        tick_phase = None if params.tick_phase is None else float(params.tick_phase)
+        phase_window = params.phase_window
+        latency = params.latency
         self._fixed_phase = tick_phase
         # Greatest common divisor of forward counter steps between samples, and how many.
         self._step_gcd = 0
         self._step_count = 0
-        # Counter deltas are judged in ticks; at least one tick of slack either way.
-        self._max_gap_ticks = max(1, int(_check_positive("max_gap", max_gap) / self.tick))
-        self._max_back_ticks = max(
-            1, int(_check_positive("max_backward", max_backward) / self.tick)
-        )
-        if self._max_gap_ticks >= self._half or self._max_back_ticks >= self._half:
-            raise ValueError("max_gap and max_backward must be below half the counter range")
         self.latency = latency  # validated by the property setter
         # Sub-tick phase of periodic events; not with a configured phase, which is taken as meant.
         self._phase: _PhaseTracker | None = None
         if tick_phase is None:
-            window = _check_positive("phase_window", phase_window) / self.tick
-            self._phase = _PhaseTracker(window)
+            self._phase = _PhaseTracker(phase_window / self.tick)
         self._blocks_since_phase_fit = 0
         self._cur_phase: float | None = None  # phase of the latest sample
 
-        # Counter unwrapping.
-        self._last_raw: int | None = None
-        self._last_x = 0
         self._resets = 0
         self._samples = 0
         self._reanchors = 0
@@ -445,12 +518,8 @@ class DeviceClock:
         self._thr = self._step_min  # "clearly" off the envelope; follows the latency spread
         # TM samples: (segment, device seconds incl. phase, midpoint, half round trip).
         self._cal: deque[tuple[int, float, float, float]] = deque(maxlen=_MAX_CALIBRATION)
-        self._cal_span = _check_positive("calibration_span", calibration_span)
-        self._cal_skip = float(calibration_skip)
-        if not 0.0 <= self._cal_skip < self._cal_span:
-            raise ValueError(
-                f"calibration_skip must be in [0, calibration_span), got {calibration_skip}"
-            )
+        self._cal_span = float(params.calibration_span)
+        self._cal_skip = float(params.calibration_skip)
         self._path_latency: float | None = None
         # the latest TM burst: (ticks read, sent, received), and the device resets before it
         self._burst: list[tuple[int, float, float]] = []
@@ -590,32 +659,10 @@ class DeviceClock:
     # ---------------------------------------------------------------- counter
 
     def _check_raw(self, raw: int) -> int:
-        try:
-            value = operator.index(raw)
-        except TypeError:
-            raise ValueError(f"device time must be an integer tick count, got {raw!r}") from None
-        if not 0 <= value < self._modulus:
-            raise ValueError(
-                f"device time {value} outside the {self.wrap_bits}-bit counter range "
-                f"0..{self._modulus - 1}"
-            )
-        return value
+        return self.counter.check(raw)
 
     def _unwrap_peek(self, raw: int) -> tuple[int, bool]:
-        """(unwrapped ticks, discontinuity) for ``raw``, without changing state."""
-        if self._last_raw is None:
-            return raw, False
-        delta = (raw - self._last_raw) % self._modulus
-        if delta < self._half:
-            crossed = raw < self._last_raw
-            # A counter that restarts from 0 looks like a wrap; only a short gap can be one.
-            if crossed and delta > self._max_gap_ticks:
-                return raw, True
-            return self._last_x + delta, False
-        back = self._modulus - delta
-        if back <= self._max_back_ticks:
-            return self._last_x - back, False
-        return raw, True
+        return self.counter.peek(raw)
 
     def unwrap(self, raw: int) -> int:
         """Unwrapped tick count for a raw counter value; advances the unwrapping state.
@@ -630,15 +677,13 @@ class DeviceClock:
         return x
 
     def _unwrap_commit(self, raw: int) -> tuple[int, bool]:
-        x, reset = self._unwrap_peek(raw)
+        x, reset = self.counter.commit(raw)
         if reset:
             self._resets += 1
             self._last_reason = "device reset"
             self._begin_segment()
             if self._phase is not None:
                 self._phase.reset()
-        self._last_raw = raw
-        self._last_x = x
         return x, reset
 
     def reset(self) -> None:
@@ -647,8 +692,7 @@ class DeviceClock:
         Forgets the counter history and re-anchors the offset; the drift estimate is kept, since
         the oscillator is the same.
         """
-        self._last_raw = None
-        self._last_x = 0
+        self.counter.forget()
         self._resets += 1
         self._last_reason = "device reset"
         self._begin_segment()
@@ -920,7 +964,9 @@ class DeviceClock:
             return  # no calibration, or the counter was renumbered since: the value stands
         since = self._last_t - burst[-1][0] * self.tick
         if 0.0 <= since <= self._cal_span:
-            self._cal_scans.append([self._last_x, self._last_key, self._arrival, since, None])
+            self._cal_scans.append(
+                [self.counter.last_x, self._last_key, self._arrival, since, None]
+            )
         if not self._cal_scans:
             return
         phase = self._phase
@@ -1101,7 +1147,7 @@ class DeviceClock:
         reset (feed it through :meth:`update`).
         """
         raw = self._check_raw(raw_device_time)
-        if self._last_raw is None and self._seg_points == 0 and not self._cal:
+        if self.counter.last_raw is None and self._seg_points == 0 and not self._cal:
             raise ValueError("no samples yet: nothing to map the device clock with")
         x, reset = self._unwrap_peek(raw)
         if reset:
