@@ -31,7 +31,7 @@ def test_wheel_maps_devices_and_fakes_under_the_package(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == {"ranger_driver"}
-    assert "ranger_driver/devices/scip.py" in names
+    assert "ranger_driver/devices/scip/parser.py" in names
     assert "ranger_driver/fakes/pty.py" in names
     assert any(
         n.startswith("ranger_driver/devices/presets/") and n.endswith(".toml") for n in names

@@ -1,0 +1,234 @@
+"""The fast path of the SCIP parser: flawless scan replies in the standard layout.
+
+A scan reply's length follows from its echo, so a complete one is checked and
+decoded with whole-buffer numpy operations instead of line by line; a run of
+replies with the same layout (a replay's multi-megabyte feed) is decoded in a
+few whole-array operations. Anything that is not flawless returns None and the
+generic path (``blocks``) decides, with the same events for a flawless reply.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .encode import DATA_LINE, checksum
+from .framing import MAX_BLOCK, SCAN_ECHO_RE, SCAN_WIDTH, expected_counts, status_of
+from .replies import ReplyEvent, ScanReply
+from .values import ENCODED_CHARS, WEIGHTS, ZERO, combine, decode_int
+
+_LINE = DATA_LINE + 2  # data chars + checksum + LF
+_ONES = np.ones(DATA_LINE, np.float32)
+_F32_63 = int(np.array(63.0, np.float32).view(np.uint32))
+# checksum character for every possible sum of a line's 64 digits (0..64*63)
+_CHECKSUM_OF_SUM = ((np.arange(DATA_LINE * 63 + 1) & 0x3F) + 0x30).astype(np.uint8)
+_LFS = [b"\n" * i for i in range(MAX_BLOCK // _LINE + 2)]
+
+
+#: replies decoded together at most (bounds the temporaries of a replay's multi-MB feed)
+_RUN = 128
+_TS_SHIFTS = np.array([18, 12, 6, 0], np.int64)
+
+
+@dataclass(frozen=True, slots=True)
+class _RunLayout:
+    """Where the fixed bytes of a standard-layout scan reply of a given size lie."""
+
+    fixed: np.ndarray  # columns that every reply of the run has in common with the first
+    d0: int  # first data line
+    full: int  # whole 64-character data lines
+    rem: int  # bytes of the short last line (chars + checksum + LF), 0 when none
+
+
+_RUN_LAYOUTS: dict[tuple[int, int], _RunLayout] = {}
+
+
+def _run_layout(size: int, echo_len: int) -> _RunLayout:
+    lay = _RUN_LAYOUTS.get((size, echo_len))
+    if lay is None:
+        d0 = echo_len + 11  # echo LF, status (3) LF, timestamp (5) LF
+        full, rem = divmod(size - 1 - d0, _LINE)
+        lfs = [d0 + _LINE * i + _LINE - 1 for i in range(full)] + ([size - 2] if rem else [])
+        cols = [*range(echo_len + 5), echo_len + 10, *lfs, size - 1]
+        lay = _RUN_LAYOUTS[(size, echo_len)] = _RunLayout(np.array(cols, np.intp), d0, full, rem)
+    return lay
+
+
+def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[ScanReply, int] | None:
+    """The SCIP 2.0 scan reply at ``pos`` and the position after its empty line, when it
+    is complete and flawless in the standard layout; None otherwise (then the generic
+    path decides, with the same result for a flawless reply). ``base``: the stream offset
+    of ``buf[0]``."""
+    e = buf.find(b"\n", pos, pos + 64)
+    if e < 0:
+        return None
+    m = SCAN_ECHO_RE.fullmatch(buf, pos, e)
+    if m is None:
+        return None
+    cmd_b, g_start, g_end, g_cluster, g_skip, g_rem, tag = m.groups()
+    multi = cmd_b[0] == 0x4D  # 'M'
+    if multi != (g_skip is not None):
+        return None
+    start, end, cluster = int(g_start), int(g_end), int(g_cluster)
+    if end < start:
+        return None
+    cmd = cmd_b.decode()
+    width = SCAN_WIDTH[cmd]
+    per_step = width * 2 if cmd_b[1] == 0x45 else width  # 'E': range + intensity
+    chars = expected_counts(start, end, cluster)[1] * per_step
+    data_at = e + 11  # after "SSC\n" status and "TTTTC\n" timestamp lines
+    stop = data_at + chars + 2 * (-(-chars // DATA_LINE))
+    if stop >= n or stop - pos >= MAX_BLOCK or buf[stop - 1] != 10 or buf[stop] != 10:
+        return None
+    head = bytes(buf[e + 1 : data_at])
+    status = status_of(head[:3])
+    if (
+        status is None
+        or status[0] not in ("00", "99")
+        or head[3] != 10
+        or head[9] != 10
+        or checksum(head[4:8]) != head[8]
+        or head[4:8].translate(None, ENCODED_CHARS)
+    ):
+        return None
+    digits = data_fast(buf, data_at, stop)
+    if digits is None:
+        return None
+    ranges, intensities = combine(digits, width, per_step != width)
+    reply = ScanReply(
+        bytes(buf[pos:e]), cmd, start, end, cluster,
+        int(g_skip) if multi else None, int(g_rem) if multi else None,
+        status[0], decode_int(head[4:8]), ranges, intensities, base + pos,
+        None if tag is None else tag.decode(),
+    )  # fmt: skip
+    return reply, stop + 1
+
+
+def fast_run(
+    buf: bytes | bytearray,
+    first: ScanReply,
+    pos: int,
+    nxt: int,
+    n: int,
+    base: int,
+    out: list[ReplyEvent],
+) -> int:
+    """Replies after the flawless scan reply ``buf[pos:nxt]`` that repeat its layout byte
+    for byte (same echo, status and line structure; only timestamp and data differ) and
+    are flawless too, decoded together; returns the position after the last one.
+
+    Each reply checked here passes exactly the checks ``fast_scan`` makes, so the events
+    are the ones reply-by-reply parsing gives. Stops at the first reply that differs in
+    any way (the caller then parses it on its own) and after ``_RUN`` replies, which
+    keeps the temporaries cache-sized.
+    """
+    size = nxt - pos
+    k = min((n - nxt) // size, _RUN)
+    echo = first.echo
+    le = len(echo)
+    if k < 2 or buf[nxt : nxt + le + 5] != buf[pos : pos + le + 5]:
+        return nxt
+    lay = _run_layout(size, le)
+    grid = np.frombuffer(buf, np.uint8, k * size, nxt).reshape(k, size)
+    tmpl = np.frombuffer(buf, np.uint8, size, pos)
+    fixed = lay.fixed
+    ok = (grid[:, fixed] == tmpl[fixed]).all(axis=1)
+    k = int(np.argmin(ok)) if not ok.all() else k
+    if k < 2:
+        return nxt
+    grid = grid[:k]
+    full, rem, d0 = lay.full, lay.rem, lay.d0
+    nchars = full * DATA_LINE + max(rem - 2, 0)
+    flat = np.empty((k, nchars), np.float32)
+    ts = grid[:, le + 5 : le + 10]
+    tsd = np.subtract(ts[:, :4], ZERO, dtype=np.int16)
+    good = (tsd.view(np.uint16).max(axis=1) <= 63) & (
+        ((tsd.sum(axis=1) + 4 * ZERO) & 0x3F) + 0x30 == ts[:, 4]
+    )
+    if full:
+        lines = grid[:, d0 : d0 + full * _LINE].reshape(k, full, _LINE)
+        digits = flat[:, : full * DATA_LINE].reshape(k, full, DATA_LINE)
+        np.subtract(lines[:, :, :DATA_LINE], ZERO, out=digits, dtype=np.float32)
+    if rem:
+        tail = grid[:, size - 1 - rem : size - 1]
+        np.subtract(tail[:, : rem - 2], ZERO, out=flat[:, full * DATA_LINE :], dtype=np.float32)
+    good &= flat.view(np.uint32).max(axis=1) <= _F32_63
+    if full:
+        # stacked (3-D) products: numpy's own loop; one 2-D product this big would let
+        # BLAS start threads, which costs far more than it saves here
+        sums = (digits @ _ONES).astype(np.intp)
+        good &= (_CHECKSUM_OF_SUM[sums].reshape(k, full) == lines[:, :, DATA_LINE]).all(axis=1)
+    if rem:
+        # digit sums; the checksum is over the characters, (rem - 2) * 0x30 more
+        tail_sums = flat[:, full * DATA_LINE :].sum(axis=1, dtype=np.float64).astype(np.intp)
+        good &= ((tail_sums + (rem - 2) * ZERO) & 0x3F) + 0x30 == tail[:, rem - 2]
+    if not good.all():
+        k = int(np.argmin(good))
+        if k < 2:
+            return nxt
+        flat, tsd = flat[:k], tsd[:k]
+    width = SCAN_WIDTH[first.command]
+    values = flat.reshape(k, -1, width) @ WEIGHTS[width]
+    stamps = ((tsd.astype(np.int64) << _TS_SHIFTS).sum(axis=1)).tolist()
+    if first.intensities is not None:
+        both = values.reshape(k, -1, 2).transpose(2, 0, 1).astype(np.int64, order="C")
+        ranges, intens = both[0], both[1]
+    else:
+        ranges, intens = values.reshape(k, -1).astype(np.int64), None
+    cmd, start, end, cluster = first.command, first.start, first.end, first.cluster
+    skip, remaining, status, tag = first.skip, first.remaining, first.status, first.tag
+    at = base + nxt
+    for j in range(k):
+        out.append(
+            ScanReply(
+                echo, cmd, start, end, cluster, skip, remaining, status, stamps[j],
+                ranges[j], None if intens is None else intens[j], at + j * size, tag,
+            )
+        )  # fmt: skip
+    return nxt + k * size
+
+
+def data_fast(block: bytes | bytearray, at: int, end: int = -1) -> np.ndarray | None:
+    """Data lines in the standard layout (64 chars + sum + LF, short last line) -> 6-bit
+    digits as float32 (exact: values stay below 2**24), every checksum and character
+    verified; None when anything differs (the slow path then says what).
+
+    A strided bytes slice checks the line breaks, one unsigned max the characters, and
+    float32 lets BLAS do the per-line sums (and, in ``combine``, the 6-bit
+    recombination): a fixed dozen numpy calls per reply instead of a per-value loop
+    (bench/bench_decode.py: ~20 us against ~400 us for a 1081-step ME reply).
+    ``block[at:end]`` (``end`` -1: to the end) holds the data lines, last LF included.
+    """
+    if end < 0:
+        end = len(block)
+    size = end - at
+    full, rem = divmod(size, _LINE)
+    if rem == 1 or rem == 2 or size == 0:
+        return None
+    if block[at + _LINE - 1 : end : _LINE] != _LFS[full]:
+        return None
+    flat = np.empty(full * DATA_LINE + max(rem - 2, 0), np.float32)
+    if full:
+        grid = np.frombuffer(block, np.uint8, full * _LINE, at).reshape(full, _LINE)
+        lines = flat[: full * DATA_LINE].reshape(full, DATA_LINE)
+        np.subtract(grid[:, :DATA_LINE], ZERO, out=lines, dtype=np.float32)
+    if rem:
+        tail = block[end - rem : end - 1]
+        if (sum(tail[:-1]) & 0x3F) + 0x30 != tail[-1]:
+            return None
+        np.subtract(
+            np.frombuffer(block, np.uint8, rem - 2, end - rem),
+            ZERO,
+            out=flat[full * DATA_LINE :],
+            dtype=np.float32,
+        )
+    # Every digit must be 0..63: as float32 bit patterns, negatives (LF, NUL, any byte
+    # below '0') sort above every positive float, so one unsigned max checks both ends.
+    if flat.view(np.uint32).max() > _F32_63:
+        return None
+    if full:
+        expected = _CHECKSUM_OF_SUM[(lines @ _ONES).astype(np.intp)].tobytes()
+        if expected != block[at + DATA_LINE : end : _LINE][:full]:
+            return None
+    return flat
