@@ -42,6 +42,10 @@ class HokuyoModel:
     tm1_outside_adjust: bool = False  # UST / UTM-30LX-EW answer TM1 without TM0
     command_tick: float | None = None  # s between command pick-ups; None = per revolution
     ethernet: bool = False  # SS answers 0F
+    #: SCIP 2.x state commands %ST (laser state) and %SL (sleep): the UST family
+    state_commands: bool = False
+    #: RB (reboot, sent twice within 1 s): SCIP 2.x units
+    reboot_command: bool = False
     default_baud: int = 19200
 
     @property
@@ -169,6 +173,7 @@ MODELS: dict[str, HokuyoModel] = {
             intensities=True,
             tm1_outside_adjust=True,
             ethernet=True,
+            reboot_command=True,
         ),
         HokuyoModel(
             # firmware 1.0.1 answers commands on a 1 ms tick (4.0.0-4.0.2 would be 5 ms)
@@ -183,6 +188,8 @@ MODELS: dict[str, HokuyoModel] = {
             tm1_outside_adjust=True,
             command_tick=0.001,
             ethernet=True,
+            state_commands=True,
+            reboot_command=True,
         ),
         HokuyoModel(
             "UXM-30LX-E", PPInfo(_UXM, 100, 100000, 1440, 0, 760, 380, 1200), None,

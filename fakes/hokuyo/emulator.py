@@ -17,6 +17,13 @@ per (skip+1) revolutions. QT stops the stream after what was already sent.
 Device clock. ``dev_ms(t) = clock_start + (t - t_ref) * 1000 * (1 + ppm/1e6)``,
 mod 2^24; RS/RT set it to 0, a reboot fault restarts it at 0.
 
+SCIP 2.x state commands, where the model has them (``state_commands``,
+``reboot_command``): ``%ST`` answers the state as 3 digits, ``%SL`` sleeps
+(laser off until BM/MD/ME), ``RB`` answers 01, then 00 to a second RB within
+1 s, and about 1 s later the unit drops the link (``wants_disconnect``: the
+TCP host closes the socket, the pty host unplugs) and comes back in standby.
+Elsewhere they get 0E (command not defined), as any unknown command.
+
 Output latency: each message is delayed by a seeded uniform draw from
 ``latency_ms``, order kept. ``truth`` receives one ``ScanTruth`` per scan
 message produced (``fakes.hokuyo.truth``). Per-model behaviour comes from
@@ -50,6 +57,9 @@ from ranger_driver.fakes.scene import scene_scan
 from ranger_driver.fakes.timing import MirrorClock, SenderStall, TimingConfig
 
 WRAP = 1 << 24
+RB_WINDOW = 1.0  # s: the second RB must follow the first within this (scip.md 5.6)
+REBOOT_DELAY = 1.0  # s from the accepted RB to the unit dropping the link
+REBOOT_OUTAGE = 1.0  # s the link stays down while the unit boots
 TAG_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 ._+@")
 
 
@@ -177,6 +187,9 @@ class HokuyoFake:
         self.high_sensitivity = False
         self.motor_level = 0
         self.baud_setting = self.model.default_baud
+        self.sleeping = False  # after %SL, until a command switches the laser on again
+        self._rb_first: float | None = None  # when the first of the two RBs came
+        self._reboot_at: float | None = None  # when the unit drops the link to reboot
         self._stream: _Stream | None = None
         self._pending: _Pending | None = None
         self._free_at = -math.inf  # commands after a deferred reply wait until it is sent
@@ -240,6 +253,8 @@ class HokuyoFake:
             return None
         self._prepare()  # the host calls this right before it sleeps: use the idle time
         times = [t for t in (self._next_event(), self.faults.next_timer()) if t is not None]
+        if self._reboot_at is not None:
+            times.append(self._reboot_at)
         cut = self.faults.next_disconnect()
         if cut is not None and cut > self._last_now:  # a past one waits for the host to ask
             times.append(cut)
@@ -255,6 +270,12 @@ class HokuyoFake:
 
     def wants_disconnect(self, now: float) -> float | None:
         self._ensure(now)
+        if self._reboot_at is not None and now >= self._reboot_at:
+            # RB accepted ~1 s ago: the unit drops the link (an Ethernet unit closes its
+            # socket), reboots and comes back in standby
+            self._advance(now)
+            self.reboot(now)
+            return REBOOT_OUTAGE
         return self.faults.due_disconnect(now)
 
     def link_down(self, now: float) -> None:
@@ -515,9 +536,14 @@ class HokuyoFake:
             if not set(tag) <= TAG_CHARS:
                 self._reply(t, echo, b"0H")
                 return
-        code, params = body[:2], body[2:]
+        split = 3 if body.startswith("%") else 2  # SCIP 2.x adds 3-char '%' commands
+        code, params = body[:split], body[split:]
         handler = _SCIP2_HANDLERS.get(code)
-        if handler is None or (code in ("GE", "ME") and not self.model.intensities):
+        unsupported = (code in ("GE", "ME") and not self.model.intensities) or (
+            (code in ("%ST", "%SL") and not self.model.state_commands)
+            or (code == "RB" and not self.model.reboot_command)
+        )
+        if handler is None or unsupported:
             self._reply(t, echo, b"0E")
             return
         width = _PARAM_WIDTH[code]
@@ -531,7 +557,8 @@ class HokuyoFake:
             self._reply(t, echo, b"0D")
             return
         ust_like = self.model.tm1_outside_adjust  # QT also ends TM mode on UST/UTM-EW
-        allowed = ("TM", "VV", "PP", "II", "RS", "RT") + (("QT",) if ust_like else ())
+        allowed = ("TM", "VV", "PP", "II", "RS", "RT", "RB", "%ST")
+        allowed += ("QT",) if ust_like else ()
         if self.adjust_mode and code not in allowed:
             self._reply(t, echo, b"0E" if code == "QT" else b"10")
             return
@@ -562,7 +589,49 @@ class HokuyoFake:
         ]
         self._send(t, encode_info_reply(echo, fields))
 
+    def _state(self, echo: bytes, params: str, tag: str, t: float) -> None:
+        """%ST: the state as 3 digits (scip.md 5.15). The notes give the codes, not the
+        layout: sent as one data line with its checksum, like TM1's timestamp."""
+        if self._reboot_at is not None:
+            state = "001"  # booting: RB accepted, link not yet dropped
+        elif self.adjust_mode:
+            state = "002"
+        elif self._stream is not None:
+            state = "004"
+        elif self.sleeping:
+            state = "005"
+        elif self.laser:
+            state = "003"
+        else:
+            state = "000"
+        line = state.encode()
+        self._reply(t, echo, b"00", line + bytes([checksum(line)]) + b"\n")
+
+    def _sleep(self, echo: bytes, params: str, tag: str, t: float) -> None:
+        """%SL: laser and motor off until a command switches the laser on."""
+        self._stream = None
+        self.laser = False
+        self.sleeping = True
+        self._reply(t, echo, b"00")
+
+    def _rb(self, echo: bytes, params: str, tag: str, t: float) -> None:
+        """RB twice within 1 s (scip.md 5.6): 01 to the first, 00 to the second, and the
+        unit drops the link about 1 s later to reboot (``wants_disconnect``)."""
+        if self._reboot_at is not None:
+            self._reply(t, echo, b"00")
+            return
+        if self._rb_first is None or t - self._rb_first > RB_WINDOW:
+            self._rb_first = t
+            self._reply(t, echo, b"01")
+            return
+        self._rb_first = None
+        self._stream = None
+        self.laser = False
+        self._reboot_at = t + REBOOT_DELAY
+        self._reply(t, echo, b"00")
+
     def _bm(self, echo: bytes, params: str, tag: str, t: float) -> None:
+        self.sleeping = False
         if self.laser:
             self._reply(t, echo, b"02")
             return
@@ -686,6 +755,7 @@ class HokuyoFake:
         self._pending = _Pending(self._first_rev_at(t), echo, echo[:2].decode(), s, e, c)
 
     def _md(self, echo: bytes, params: str, tag: str, t: float) -> None:
+        self.sleeping = False
         status, s, e, c = self._check_range(params)
         if status == b"00" and not params[10].isdigit():
             status = b"06"
@@ -760,8 +830,14 @@ _SCIP2_HANDLERS: dict[str, Callable[[HokuyoFake, bytes, str, str, float], None]]
     "MD": HokuyoFake._md,
     "MS": HokuyoFake._md,
     "ME": HokuyoFake._md,
+    "%ST": HokuyoFake._state,
+    "%SL": HokuyoFake._sleep,
+    "RB": HokuyoFake._rb,
 }
 _PARAM_WIDTH = {
+    "%ST": 0,
+    "%SL": 0,
+    "RB": 0,
     "VV": 0,
     "PP": 0,
     "II": 0,

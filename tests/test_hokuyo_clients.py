@@ -1,0 +1,167 @@
+"""A UST client's start-up against the fake Hokuyo over TCP (issue 18 item 2).
+
+Written from scip.md (the project's SCIP notes), no third-party code:
+- section 9.5 (a Python UST/UTM client, "hokuyolx"): on connect it asks the laser state
+  with ``%ST`` and forces standby (QT if scanning, TM2 if in time adjust), then TM0,
+  10 x TM1, TM2, PP, BM; section 5.15 lists the ``%ST`` codes (000 standby, 001 booting,
+  002 time adjust, 003 single scan, 004 multi scan, 005 sleep) and ``%SL`` (sleep).
+- section 5.6: ``RB`` must be sent twice within 1 s: ``01`` to the first, ``00`` to the
+  second, then after about 1 s the unit drops communication and reboots to standby;
+  section 13 item 11: an Ethernet unit closes its socket on RB.
+- section 5 / 6.1: a command a unit does not define gets ``0E``.
+The ``%ST`` reply layout (one data line of 3 digits and its checksum) is the fake's
+choice; the notes give only the codes.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+from helpers.scip_messages import Msg, parse, split_messages
+
+from ranger_driver.fakes.hokuyo import HokuyoFake
+from ranger_driver.fakes.pty import TcpHost
+
+
+class ScipClient:
+    """SCIP 2.0 over a plain TCP socket: one command, one message back."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=3.0)
+        self.buf = b""
+
+    def ask(self, command: bytes, timeout: float = 3.0) -> Msg:
+        self.sock.sendall(command + b"\n")
+        return self.next(timeout)
+
+    def next(self, timeout: float = 3.0) -> Msg:
+        deadline = time.monotonic() + timeout
+        while True:
+            done, rest = split_messages(self.buf)
+            if done:
+                self.buf = self.buf[len(done[0]) :]
+                return parse(done[0])
+            left = deadline - time.monotonic()
+            assert left > 0, f"no whole message within {timeout} s: {self.buf[:60]!r}"
+            self.sock.settimeout(left)
+            chunk = self.sock.recv(65536)
+            assert chunk, "the unit closed the connection"
+            self.buf += chunk
+
+    def state(self) -> str:
+        msg = self.ask(b"%ST")
+        assert msg.status == b"00" and msg.checks_ok, msg
+        return msg.lines[0].decode()
+
+    def closed_within(self, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.sock.settimeout(max(0.01, deadline - time.monotonic()))
+            try:
+                if not self.sock.recv(65536):
+                    return True
+            except TimeoutError:
+                return False
+        return False
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture
+def ust():
+    with TcpHost(HokuyoFake("UST-10LX")) as host:
+        yield host
+
+
+def test_ust_client_start_up_state_time_sync_and_scans(ust) -> None:
+    c = ScipClient(ust.port)
+    try:
+        assert c.state() == "000"  # standby: no QT or TM2 needed
+        assert c.ask(b"TM0").status == b"00"
+        assert c.state() == "002"
+        for _ in range(10):
+            tm1 = c.ask(b"TM1")
+            assert tm1.status == b"00" and tm1.checks_ok and len(tm1.lines[0]) == 4
+        assert c.ask(b"TM2").status == b"00"
+        assert c.ask(b"PP").status == b"00"
+        assert c.ask(b"BM").status == b"00"
+        assert c.state() == "003"
+        assert c.ask(b"MD0000108000000").status == b"00"
+        assert c.next().status == b"99"
+        assert c.state() == "004"
+        assert c.ask(b"QT").echo == b"QT"
+        assert c.state() == "000"
+    finally:
+        c.close()
+
+
+def test_a_client_that_finds_the_unit_in_time_adjust_leaves_it(ust) -> None:
+    c = ScipClient(ust.port)
+    try:
+        assert c.ask(b"TM0").status == b"00"
+    finally:
+        c.close()
+    again = ScipClient(ust.port)  # a new client: the unit is still adjusting its clock
+    try:
+        assert again.state() == "002"
+        assert again.ask(b"TM2").status == b"00"
+        assert again.state() == "000"
+    finally:
+        again.close()
+
+
+def test_sleep(ust) -> None:
+    c = ScipClient(ust.port)
+    try:
+        assert c.ask(b"%SL").status == b"00"
+        assert c.state() == "005"
+        assert c.ask(b"BM").status == b"00"  # switching the laser on wakes it
+        assert c.state() == "003"
+    finally:
+        c.close()
+
+
+def test_reboot_needs_two_rb_within_1_s_then_the_socket_closes(ust) -> None:
+    c = ScipClient(ust.port)
+    try:
+        assert c.ask(b"BM").status == b"00"
+        assert c.ask(b"RB").status == b"01"
+        assert c.state() == "003"  # one RB changes nothing
+        assert c.ask(b"RB").status == b"00"
+        assert c.state() == "001"
+        assert c.closed_within(5.0)
+    finally:
+        c.close()
+    assert ust.device.reboots == 1
+    back = ScipClient(ust.port)
+    try:
+        assert back.state() == "000"  # rebooted to standby, laser off
+    finally:
+        back.close()
+
+
+def test_a_second_rb_after_the_window_starts_over(ust) -> None:
+    c = ScipClient(ust.port)
+    try:
+        assert c.ask(b"RB").status == b"01"
+        time.sleep(1.2)  # let the 1 s window pass (the behaviour under test is the window)
+        assert c.ask(b"RB").status == b"01"
+        assert c.state() == "000"
+    finally:
+        c.close()
+
+
+@pytest.mark.parametrize(
+    ("model", "command"),
+    [("UTM-30LX", b"%ST"), ("UTM-30LX", b"%SL"), ("UTM-30LX", b"RB"), ("URG-04LX-UG01", b"RB")],
+)
+def test_units_without_the_command_answer_0e(model: str, command: bytes) -> None:
+    with TcpHost(HokuyoFake(model)) as host:
+        c = ScipClient(host.port)
+        try:
+            assert c.ask(command).status == b"0E"
+        finally:
+            c.close()
