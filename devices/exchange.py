@@ -4,7 +4,7 @@ An adapter talks to its device one request at a time. ``Exchange`` holds
 the request in flight: ``ask`` sends it, ``offer`` hands it each decoded
 reply (the request's ``matches`` says whether the reply answers it),
 ``check(now)`` resends it when its timeout passed and gives up after its
-last try. Its callbacks move the adapter on: ``on_reply(reply, now)`` or
+last try (``answer`` when the adapter matched a reply itself). Its callbacks move the adapter on: ``on_reply(reply, now)`` or
 ``on_fail(now)``; ``on_resend(request, now)`` runs before each resend (a
 warning, say). ``next_deadline`` is the next time ``check`` has work.
 
@@ -113,6 +113,13 @@ class Exchange(Generic[R]):
         self.pending = None
         req.on_reply(reply, now)
         return True
+
+    def answer(self, reply: R, now: float) -> None:
+        """The request in flight was answered by ``reply`` (for an adapter that matches
+        replies itself, e.g. by a telegram code its parsed replies do not carry)."""
+        req, self.pending = self.pending, None
+        if req is not None:
+            req.on_reply(reply, now)
 
     def due(self, now: float) -> bool:
         """True when the request in flight timed out."""

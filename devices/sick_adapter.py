@@ -101,7 +101,7 @@ from ranger_driver.devices.events import (
     Rejected,
     SensorSpec,
 )
-from ranger_driver.devices.exchange import rates
+from ranger_driver.devices.exchange import BaudHunt, Exchange, Request, rates
 from ranger_driver.devices.options import Check, boolean, string
 from ranger_driver.devices.registry import family
 from ranger_driver.devices.sick_lms import (
@@ -376,20 +376,18 @@ def sensor_spec(
     )
 
 
-@dataclass
-class _Request:
-    telegram: bytes
-    expect: int
-    timeout: float
-    what: str
-    on_reply: Callable[[Reply, float], None]
-    on_fail: Callable[[float], None]
-    tries: int = TRIES
-    deadline: float = 0.0
-    sent_at: float = float("-inf")
+@dataclass(eq=False)
+class _Request(Request[Reply]):
+    """A request to the LMS: the reply code it waits for, and what NAK/ACK bytes said."""
+
+    expect: int = 0
     naks: int = 0
     acked: bool = False  # an ACK came after the last transmission
     acked_retries: int = 0
+
+
+def _by_code(reply: Reply) -> bool:
+    return False  # replies are matched by telegram code (``_Request.expect``), then answered
 
 
 class SickLmsAdapter(Adapter):
@@ -404,16 +402,14 @@ class SickLmsAdapter(Adapter):
         self.detected_baud: int | None = None
         self._decoder = TelegramDecoder(replies=True)
         self._state = "opening"
-        self._request: _Request | None = None
+        self._exchange: Exchange[Reply] = Exchange(self._send)
         self._baud_unconfirmed = False
         self._after_baud: Callable[[float], None] | None = None
         self._settle_for = 0.0
         self._settle_until: float | None = None
         self._settled_action: Callable[[float], None] | None = None
         self._hunting = False
-        self._hunt_list: list[int] = []
-        self._hunt_index = -1
-        self._hunt_pass = 0
+        self._hunt = BaudHunt(self.settings.baud, HUNT_ORDER, passes=HUNT_PASSES)
         self._rehunts = 0
         self._rate_evidence = False
         self._probe_rounds = 0
@@ -465,7 +461,7 @@ class SickLmsAdapter(Adapter):
         self._after_baud = None
         if self.detected_baud is None or self._baud_unconfirmed or self._hunting:
             # the rate is not known: nothing can be said to the LMS
-            self._request = None
+            self._exchange.cancel()
             self._hunting = False
             self._state = "stopped"
             self._emit_stopped()
@@ -495,8 +491,8 @@ class SickLmsAdapter(Adapter):
     def next_deadline(self) -> float | None:
         """When ``tick`` next has something to do (a timeout, a settle wait, stale bytes)."""
         times = []
-        if self._request is not None:
-            times.append(self._request.deadline)
+        if self._exchange.pending is not None:
+            times.append(self._exchange.pending.deadline)
         if self._settle_until is not None:
             times.append(self._settle_until)
         if self._decoder.pending() and self._last_rx is not None:
@@ -515,17 +511,30 @@ class SickLmsAdapter(Adapter):
         now: float,
         tries: int = TRIES,
     ) -> None:
-        self._request = _Request(telegram, expect, timeout, what, on_reply, on_fail, tries)
-        self._transmit(now)
+        request = _Request(
+            telegram,
+            _by_code,
+            on_reply,
+            on_fail,
+            timeout,
+            tries,
+            what,
+            on_resend=self._on_resend,
+            expect=expect,
+        )
+        self._exchange.ask(request, now)
 
-    def _transmit(self, now: float) -> None:
-        req = self._request
-        assert req is not None
-        req.tries -= 1
+    def _on_resend(self, req: Request[Reply], now: float) -> None:
+        assert isinstance(req, _Request)
         req.acked = False
-        req.sent_at = now
-        req.deadline = now + req.timeout
-        self._send(req.telegram)
+        if not self._hunting:
+            self._emit(DeviceWarning(f"SICK: no reply to {req.what}, resending"))
+
+    @property
+    def _request(self) -> _Request | None:
+        req = self._exchange.pending
+        assert req is None or isinstance(req, _Request)
+        return req
 
     def _check_timers(self, now: float) -> None:
         if self._baud_unconfirmed:
@@ -535,22 +544,16 @@ class SickLmsAdapter(Adapter):
             if action is not None:
                 action(now)
         req = self._request
-        if req is not None and now >= req.deadline:
-            if req.tries == 0 and req.acked and req.acked_retries < ACKED_RETRIES:
+        if req is not None and self._exchange.due(now):
+            if req.left == 0 and req.acked and req.acked_retries < ACKED_RETRIES:
                 # the LMS acknowledged but its reply was broken: the link is fine, ask again
                 req.acked_retries += 1
-                req.tries = 1
-            if req.tries > 0:
-                if not self._hunting:
-                    self._emit(DeviceWarning(f"SICK: no reply to {req.what}, resending"))
-                self._transmit(now)
-            else:
-                self._request = None
-                req.on_fail(now)
+                req.left = 1
+            self._exchange.check(now)
 
     def _set_baud(self, baud: int, then: Callable[[float], None], settle: float) -> None:
         """Ask the runner for ``baud``; run ``then`` once it confirmed and ``settle`` passed."""
-        self._request = None
+        self._exchange.cancel()
         self.wanted_baud = baud
         self._baud_unconfirmed = True
         self._after_baud = then
@@ -604,12 +607,12 @@ class SickLmsAdapter(Adapter):
             return
         req.naks += 1
         if req.naks > NAK_LIMIT:
-            self._request = None
             self._emit(DeviceWarning(f"SICK: {req.what} refused with NAK {req.naks} times"))
-            req.on_fail(now)
+            self._exchange.fail(now)
             return
-        req.tries += 1  # a NAK is not a lost try
-        self._transmit(now)
+        req.left += 1  # a NAK is not a lost try
+        req.acked = False
+        self._exchange.transmit(now)
 
     def _handle_telegram(self, tel: Telegram, now: float) -> None:
         self._rate_evidence = True
@@ -627,10 +630,9 @@ class SickLmsAdapter(Adapter):
                     return  # live, the adapter ignores scans while it sets the LMS up
                 if self._phase == "configured":
                     self._phase = "streaming"
-            elif req is not None and req.telegram == _START_STREAM:
+            elif req is not None and req.data == _START_STREAM:
                 # the A0 was lost but the stream it acknowledges is here: mode 0x24 is on
-                self._request = None
-                req.on_reply(ModeReply(0, reply.status), now)
+                self._exchange.answer(ModeReply(0, reply.status), now)
             self._on_scan(reply, tel, now)
             return
         if self.passive:
@@ -640,8 +642,7 @@ class SickLmsAdapter(Adapter):
         if req is None:
             return
         if tel.code == req.expect or isinstance(reply, IncorrectCommand):
-            self._request = None
-            req.on_reply(reply, now)
+            self._exchange.answer(reply, now)
 
     def _note_status(self, reply: Reply, tel: Telegram) -> None:
         status = tel.status if tel.status is not None else 0
@@ -744,24 +745,20 @@ class SickLmsAdapter(Adapter):
     # --- the open sequence -------------------------------------------------------------
     def _begin_hunt(self, now: float) -> None:
         self._hunting = True
-        self._hunt_pass = 0
-        wanted = self.settings.baud
-        self._hunt_list = [wanted] + [b for b in HUNT_ORDER if b != wanted]
-        self._hunt_index = -1
-        self._hunt_next(now)
+        self._hunt = BaudHunt(self.settings.baud, HUNT_ORDER, passes=HUNT_PASSES)
+        self._try_rate(self._hunt.current, now)
 
     def _hunt_next(self, now: float) -> None:
-        self._hunt_index += 1
-        if self._hunt_index >= len(self._hunt_list):
-            self._hunt_pass += 1
-            self._hunt_index = 0
-            if self._hunt_pass >= HUNT_PASSES:
-                self._fail(
-                    f"SICK LMS: no reply at {', '.join(map(str, HUNT_ORDER))} baud "
-                    f"({HUNT_PASSES} passes); is it powered and connected?"
-                )
-                return
-        rate = self._hunt_list[self._hunt_index]
+        rate = self._hunt.advance()
+        if rate is None:
+            self._fail(
+                f"SICK LMS: no reply at {', '.join(map(str, HUNT_ORDER))} baud "
+                f"({HUNT_PASSES} passes); is it powered and connected?"
+            )
+            return
+        self._try_rate(rate, now)
+
+    def _try_rate(self, rate: int, now: float) -> None:
         if rate == self.wanted_baud and not self._baud_unconfirmed:
             self._probe(now)
         else:
@@ -1020,7 +1017,7 @@ class SickLmsAdapter(Adapter):
         self._emit_stopped()
 
     def _fail(self, message: str) -> None:
-        self._request = None
+        self._exchange.cancel()
         self._hunting = False
         self._state = "failed"
         self._emit(DeviceFailure(message))

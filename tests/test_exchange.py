@@ -180,3 +180,12 @@ def test_adapter_base_declares_the_optional_capabilities() -> None:
     a.sent(b"x", 1.0)
     a.stop(2.0)
     assert a.next_events() == [Stopped()]
+
+
+def test_answer_ends_a_request_the_adapter_matched_itself() -> None:
+    log = Log()
+    ex: Exchange[bytes] = Exchange(log.sent.append)
+    ex.answer(b"late", 0.5)  # nothing in flight: nothing happens
+    ex.ask(log.request(), 0.0)
+    ex.answer(b"by-code", 0.5)
+    assert log.calls == [("reply", b"by-code", 0.5)] and ex.pending is None
