@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -77,6 +77,7 @@ from ranger_driver.devices.events import (
     Rejected,
     SensorSpec,
 )
+from ranger_driver.devices.exchange import BaudHunt, Exchange, Request
 from ranger_driver.devices.hokuyo_models import RS232_RATES, lookup
 from ranger_driver.devices.options import Check, boolean, positive
 from ranger_driver.devices.registry import family
@@ -214,12 +215,8 @@ class HokuyoAdapter(Adapter):
         super().__init__(passive=passive)
         self.settings = settings
         self.parser = ScipParser()
-        self._phase = "idle"
-        self._deadline: float | None = None
-        self._attempts = 0
-        self._expect = ""  # command whose echo the current phase waits for
-        self._sent = b""  # bytes of the last command, for retries
-        self._wait = settings.timeout  # s the current command may take
+        self._phase = "idle"  # a key of _STEPS while a request is in flight
+        self._exchange: Exchange[ReplyEvent] = Exchange(self._send)
         self._drain_start = 0.0
         self._last_rx = 0.0
         # reply-driven knowledge
@@ -235,9 +232,7 @@ class HokuyoAdapter(Adapter):
         self._scan_cmd = b""
         self._stream_seen = False  # scans arrived while draining: a stream is running
         # bit-rate hunting: the runner sets the port to ``wanted_baud`` whenever it changes
-        first = settings.baud or 115200
-        self._rates = [first, *(r for r in HUNT_RATES if r != first)]
-        self._rate_index = 0
+        self._hunt = BaudHunt(settings.baud or 115200, HUNT_RATES)
         self.wanted_baud: int | None = None
         self._hunt_reported = False
         # TM calibration: send times of TM1 requests not answered yet (both modes), TM1
@@ -270,7 +265,7 @@ class HokuyoAdapter(Adapter):
             self._phase = "passive"
             return
         self._phase = "drain"
-        self.wanted_baud = self._rates[0]
+        self.wanted_baud = self._hunt.current
 
     def receive_data(self, data: bytes, now: float) -> None:
         self._last_rx = now
@@ -291,7 +286,7 @@ class HokuyoAdapter(Adapter):
             return None
         if self._phase == "drain":
             return min(self._last_rx + DRAIN_QUIET, self._drain_start + DRAIN_MAX)
-        return self._deadline
+        return self._exchange.next_deadline()
 
     def sent(self, data: bytes, t: float) -> None:
         """Note when TM1 requests left, to pair each TM1 answer with its request.
@@ -314,10 +309,10 @@ class HokuyoAdapter(Adapter):
         if self._phase in ("stopping", "stopped"):
             return
         was_failed = self._phase == "failed"
-        self._command(cmd_simple("QT"), "QT", "stopping", now)
+        self._go("stopping", cmd_simple("QT"), now)
         if was_failed:  # best effort QT; the adapter stays failed
             self._phase = "failed"
-            self._deadline = None
+            self._exchange.cancel()
 
     # --- reply-driven part (same in live and passive mode) -------------------------------
     def _on_reply(self, ev: ReplyEvent, now: float) -> None:
@@ -433,21 +428,43 @@ class HokuyoAdapter(Adapter):
             )
         )
 
-    # --- live open sequence ----------------------------------------------------------------
-    def _command(
-        self, data: bytes, expect: str, phase: str, now: float, timeout: float | None = None
+    # --- live open sequence: the steps in ``_STEPS``, one request each ----------------------
+    def _go(
+        self,
+        phase: str,
+        data: bytes,
+        now: float,
+        *,
+        expect: str | None = None,
+        timeout: float | None = None,
+        tries: int | None = None,
     ) -> None:
-        self._send(data)
-        self._sent = data
-        self._expect = expect
+        """Enter ``phase`` (a key of ``_STEPS``) by sending ``data``."""
+        step = _STEPS[phase]
+        expect = expect or step.expect
         self._phase = phase
-        self._attempts = 1
-        self._wait = self.settings.timeout if timeout is None else timeout
-        self._deadline = now + self._wait
+        self._exchange.ask(
+            Request(
+                data,
+                step.matcher(expect),
+                getattr(self, step.answered),
+                getattr(self, step.unanswered),
+                self.settings.timeout if timeout is None else timeout,
+                step.tries if tries is None else tries,
+                expect,
+                on_resend=self._on_resend,
+            ),
+            now,
+        )
+
+    def _on_resend(self, req: Request[ReplyEvent], now: float) -> None:
+        # a poll is resent without end (the watchdog judges a stalled device): warn once
+        if req.sends == 1 or self._phase != "poll":
+            self._emit(DeviceWarning(f"no reply to {req.what} within {req.timeout:.3g} s; resent"))
 
     def _fail(self, message: str) -> None:
         self._phase = "failed"
-        self._deadline = None
+        self._exchange.cancel()
         self._emit(DeviceFailure(message))
 
     def _check_time(self, now: float) -> None:
@@ -460,172 +477,109 @@ class HokuyoAdapter(Adapter):
                 or now - self._last_rx >= DRAIN_QUIET
                 or now - self._drain_start >= DRAIN_MAX
             ):
-                hunting = self._rate_index > 0
-                self._command(cmd_simple("QT"), "QT", "qt", now, HUNT_TIMEOUT if hunting else None)
-                if hunting:
-                    self._attempts = ATTEMPTS  # one send per hunted rate
-            return
-        if self._deadline is None or now < self._deadline:
-            return
-        # Polling never gives up by itself: like a silent stream, a stalled poll is for the
-        # session runner's watchdog to judge. Everything else has ATTEMPTS sends.
-        if self._phase == "poll" or (self._attempts < ATTEMPTS and self._phase != "switch"):
-            self._attempts += 1
-            self._deadline = now + self._wait
-            self._send(self._sent)
-            if self._attempts == 2 or self._phase != "poll":
-                self._emit(
-                    DeviceWarning(f"no reply to {self._expect} within {self._wait:.3g} s; resent")
+                hunting = self._hunt.hunting
+                # one short try per hunted rate
+                self._go(
+                    "qt",
+                    cmd_simple("QT"),
+                    now,
+                    timeout=HUNT_TIMEOUT if hunting else None,
+                    tries=1 if hunting else None,
                 )
             return
-        self._on_timeout(now)
-
-    def _on_timeout(self, now: float) -> None:
-        phase = self._phase
-        if phase == "qt" and self.settings.hunt and self._rate_index + 1 < len(self._rates):
-            self._rate_index += 1
-            self.wanted_baud = self._rates[self._rate_index]
-            self._phase = "drain"
-            self._deadline = None
-            self._drain_start = self._last_rx = now
-        elif phase in ("qt", "tm2"):
-            tried = ", ".join(str(r) for r in self._rates[: self._rate_index + 1])
-            self._fail(
-                f"no SCIP reply to QT (tried {tried} bit/s): is a Hokuyo scanner on this port?"
-            )
-        elif phase == "switch":
-            self._emit(DeviceWarning("no reply to SCIP2.0; trying SCIP 1.1"))
-            self._command(cmd_scip1_v(), "V", "v", now)
-        elif phase == "v":
-            self._fail("no reply to SCIP 1.1 V")
-        elif phase == "rs":
-            self._emit(DeviceWarning("no reply to RS; going on"))
-            self._command(cmd_simple("VV"), "VV", "vv", now)
-        elif phase == "vv":
-            self._emit(DeviceWarning("no reply to VV; going on"))
-            self._command(cmd_simple("PP"), "PP", "pp", now)
-        elif phase == "pp":
-            self._after_pp(now)
-        elif phase == "ii":
-            self._emit(DeviceWarning("no reply to II; going on"))
-            self._calibrate(now)
-        elif phase == "cal0":
-            # the answer may be what was lost: leave adjust mode in case the unit entered it
-            self._emit(DeviceWarning("no reply to TM0: no clock calibration"))
-            self._tm_command(2, "cal2", now)
-        elif phase == "cal1":
-            self._emit(
-                DeviceWarning(
-                    f"no reply to TM1 within {self._wait:.3g} s: clock calibration "
-                    + ("stopped" if self._tm_answers else "skipped")
-                )
-            )
-            self._calibrated(now)
-        elif phase == "cal2":
-            self._emit(DeviceWarning("no reply to TM2; going on"))
-            self._begin(now)
-        elif phase in ("ack", "bm", "l1"):
-            self._fail(f"no reply to {self._expect}: the scanner does not answer scan requests")
-        elif phase == "stopping":
-            self._emit(DeviceWarning("no QT echo after stop; giving up waiting"))
-            self._phase = "stopped"
-            self._deadline = None
-            self._emit_stopped()
+        self._exchange.check(now)
 
     def _step(self, ev: ReplyEvent, now: float) -> None:
-        """Advance the open sequence / polling loop on a reply we were waiting for."""
+        """Advance the open sequence / polling loop on a reply."""
         phase = self._phase
         if phase in ("drain", "idle", "failed", "stopped"):
             return
-        if phase == "stopping":
-            if isinstance(ev, Reply) and ev.command == "QT":
-                self._phase = "stopped"
-                self._deadline = None
-                self._emit_stopped()
-            return
-        if phase == "switch":
-            if isinstance(ev, SwitchReply):
-                if ev.ok:
-                    self._after_qt(now)
-                else:
-                    self._emit(
-                        DeviceWarning(f"SCIP2.0 refused (status {ev.status}); using SCIP 1.1")
-                    )
-                    self._command(cmd_scip1_v(), "V", "v", now)
-            return
-        if isinstance(ev, ScanReply):
+        if isinstance(ev, ScanReply) and phase not in ("stopping", "switch"):
             self._step_scan(ev, now)
-            return
-        if phase == "poll" and isinstance(ev, BadReply) and ev.reason not in _NOT_A_REPLY:
+        elif phase == "poll" and isinstance(ev, BadReply) and ev.reason not in _NOT_A_REPLY:
             self._poll(now)  # our scan reply arrived damaged: the device is free, ask again
+        else:
+            self._exchange.offer(ev, now)
+
+    # QT, and what its answer says about the unit
+    def _qt_answered(self, ev: Reply, now: float) -> None:
+        if ev.scip1 and ev.status == "E":
+            self._go("switch", cmd_scip2(), now)
+        elif ev.status == "0E":
+            self._go("tm2", cmd_tm(2), now)
+        else:
+            if not is_ok(ev.status) and not is_soft("QT", ev.status):
+                self._emit(DeviceWarning(describe("QT", ev.status) + "; going on"))
+            self._after_qt(now)
+
+    def _qt_unanswered(self, now: float) -> None:
+        if self.settings.hunt and (rate := self._hunt.advance()) is not None:
+            self.wanted_baud = rate
+            self._phase = "drain"
+            self._drain_start = self._last_rx = now
             return
-        if not isinstance(ev, (Reply, InfoReply)) or ev.command != self._expect:
-            return
-        status = ev.status
-        if phase == "qt":
-            if ev.scip1 and status == "E":
-                self._command(cmd_scip2(), "SCIP2.0", "switch", now)
-            elif status == "0E":
-                self._command(cmd_tm(2), "TM", "tm2", now)
-            else:
-                if not is_ok(status) and not is_soft("QT", status):
-                    self._emit(DeviceWarning(describe("QT", status) + "; going on"))
-                self._after_qt(now)
-        elif phase == "tm2":
-            self._command(cmd_simple("QT"), "QT", "qt", now)
-        elif phase == "v":
-            if isinstance(ev, InfoReply):
-                self._scip1_start(ev, now)
-            else:
-                self._fail(f"SCIP 1.1 V refused (status {status})")
-        elif phase == "rs":
-            if not is_ok(status):
-                self._emit(DeviceWarning(describe("RS", status)))
-            self._command(cmd_simple("VV"), "VV", "vv", now)
-        elif phase == "vv":
-            if not is_ok(status):
-                self._emit(DeviceWarning(describe("VV", status)))
-            self._command(cmd_simple("PP"), "PP", "pp", now)
-        elif phase == "pp":
-            self._after_pp(now)
-        elif phase == "ii":
-            if isinstance(ev, InfoReply) and is_ok(status):
-                stat = parse_ii(ev.fields).status
-                if stat and not any(stat.startswith(h) for h in HEALTHY_STAT):
-                    self._emit(DeviceWarning(f"II reports STAT {stat!r}"))
-            self._calibrate(now)
-        elif phase in ("cal0", "cal1", "cal2"):
-            self._step_calibration(ev, now)
-        elif phase == "bm":
-            if is_ok(status) or is_soft("BM", status):
-                self._poll(now)
-            else:
-                self._fail(f"laser cannot be switched on: {describe('BM', status)}")
-        elif phase == "ack":
-            self._step_ack(ev, now)
-        elif phase == "poll":
-            if self._kind == "G" and status == "2":  # SCIP 1.1 laser off: L1, poll again
-                self._command(cmd_scip1_l(True), "L", "l1", now)
-            elif status == "10":  # laser went off: BM, then poll again
-                self._command(cmd_simple("BM"), "BM", "bm", now)
-            else:
-                self._poll(now)  # the error was reported as Rejected; ask again
-        elif phase == "l1":
-            self._poll(now)
+        self._no_scip_reply(now)
+
+    def _no_scip_reply(self, now: float) -> None:
+        tried = ", ".join(str(r) for r in self._hunt.tried())
+        self._fail(f"no SCIP reply to QT (tried {tried} bit/s): is a Hokuyo scanner on this port?")
+
+    def _tm2_answered(self, ev: Reply, now: float) -> None:
+        self._go("qt", cmd_simple("QT"), now)
+
+    def _switch_answered(self, ev: SwitchReply, now: float) -> None:
+        if ev.ok:
+            self._after_qt(now)
+        else:
+            self._emit(DeviceWarning(f"SCIP2.0 refused (status {ev.status}); using SCIP 1.1"))
+            self._go("v", cmd_scip1_v(), now)
+
+    def _switch_unanswered(self, now: float) -> None:
+        self._emit(DeviceWarning("no reply to SCIP2.0; trying SCIP 1.1"))
+        self._go("v", cmd_scip1_v(), now)
+
+    def _v_answered(self, ev: Reply | InfoReply, now: float) -> None:
+        if isinstance(ev, InfoReply):
+            self._scip1_start(ev, now)
+        else:
+            self._fail(f"SCIP 1.1 V refused (status {ev.status})")
+
+    def _v_unanswered(self, now: float) -> None:
+        self._fail("no reply to SCIP 1.1 V")
 
     def _after_qt(self, now: float) -> None:
-        if self._rate_index > 0 and not self._hunt_reported:
+        if self._hunt.hunting and not self._hunt_reported:
             self._hunt_reported = True
             self._emit(
                 DeviceWarning(
-                    f"the scanner answered at {self.wanted_baud} bit/s, not {self._rates[0]}"
+                    f"the scanner answered at {self.wanted_baud} bit/s, not {self._hunt.order[0]}"
                     " (staying at that rate)"
                 )
             )
         if self.settings.reset:
-            self._command(cmd_simple("RS"), "RS", "rs", now)
+            self._go("rs", cmd_simple("RS"), now)
         else:
-            self._command(cmd_simple("VV"), "VV", "vv", now)
+            self._send_vv(now)
+
+    # RS, VV, PP, II: informative; whatever they answer (or not), the sequence goes on
+    def _answered_going_on(self, ev: Reply | InfoReply, now: float) -> None:
+        if not is_ok(ev.status):
+            self._emit(DeviceWarning(describe(ev.command, ev.status)))
+        getattr(self, _STEPS[self._phase].then)(now)
+
+    def _unanswered_going_on(self, now: float) -> None:
+        step = _STEPS[self._phase]
+        self._emit(DeviceWarning(f"no reply to {step.expect}; going on"))
+        getattr(self, step.then)(now)
+
+    def _send_vv(self, now: float) -> None:
+        self._go("vv", cmd_simple("VV"), now)
+
+    def _send_pp(self, now: float) -> None:
+        self._go("pp", cmd_simple("PP"), now)
+
+    def _pp_answered(self, ev: Reply | InfoReply, now: float) -> None:
+        self._after_pp(now)
 
     def _after_pp(self, now: float) -> None:
         if self._pp is None:
@@ -634,13 +588,20 @@ class HokuyoAdapter(Adapter):
                 self._fail("no usable PP reply and no known model to fall back on")
                 return
             self._emit(DeviceWarning("no usable PP reply; using the built-in model table"))
-        self._command(cmd_simple("II"), "II", "ii", now)
+        self._go("ii", cmd_simple("II"), now)
+
+    def _ii_answered(self, ev: Reply | InfoReply, now: float) -> None:
+        if isinstance(ev, InfoReply) and is_ok(ev.status):
+            stat = parse_ii(ev.fields).status
+            if stat and not any(stat.startswith(h) for h in HEALTHY_STAT):
+                self._emit(DeviceWarning(f"II reports STAT {stat!r}"))
+        self._calibrate(now)
 
     # --- TM calibration (live): TM0, TM_SAMPLES x TM1, TM2 ------------------------------------
-    def _tm_command(self, code: int, phase: str, now: float) -> None:
+    def _tm_command(self, code: int, now: float) -> None:
+        # one send each: calibration is optional, never worth a retry
         timeout = min(self.settings.timeout, TM1_TIMEOUT) if code == 1 else None
-        self._command(cmd_tm(code), "TM", phase, now, timeout)
-        self._attempts = ATTEMPTS  # one send: calibration is optional, never worth a retry
+        self._go(f"cal{code}", cmd_tm(code), now, timeout=timeout)
 
     def _calibrate(self, now: float) -> None:
         """Measure the device clock against host time before scanning (setting ``calibrate``).
@@ -655,38 +616,57 @@ class HokuyoAdapter(Adapter):
         self._tm_answers = 0
         self._tm_adjust = False
         self._tm0_status = ""
-        self._tm_command(0, "cal0", now)
+        self._tm_command(0, now)
 
-    def _step_calibration(self, ev: Reply | InfoReply, now: float) -> None:
-        params = getattr(ev, "params", "")
-        status = ev.status
-        if self._phase == "cal0" and params.startswith("0"):
-            # 02: already in adjust mode, as good as entering it
-            self._tm_adjust = is_ok(status) or status == "02"
-            if not self._tm_adjust:
-                self._tm0_status = status
-            self._tm_command(1, "cal1", now)
-        elif self._phase == "cal1" and params.startswith("1"):
-            if is_ok(status) and isinstance(ev, Reply) and ev.timestamp is not None:
-                self._tm_answers += 1
-                if self._tm_answers < TM_SAMPLES:
-                    self._tm_command(1, "cal1", now)
-                    return
-            elif not self._tm_answers:
-                refused = describe("TM", status)
-                if self._tm0_status:
-                    refused = f"{describe('TM', self._tm0_status)}, then {refused}"
-                self._emit(DeviceWarning(f"no clock calibration: {refused}"))
-            self._calibrated(now)
-        elif self._phase == "cal2" and params.startswith("2"):
-            self._begin(now)
+    def _tm0_answered(self, ev: Reply, now: float) -> None:
+        # 02: already in adjust mode, as good as entering it
+        self._tm_adjust = is_ok(ev.status) or ev.status == "02"
+        if not self._tm_adjust:
+            self._tm0_status = ev.status
+        self._tm_command(1, now)
+
+    def _tm0_unanswered(self, now: float) -> None:
+        # the answer may be what was lost: leave adjust mode in case the unit entered it
+        self._emit(DeviceWarning("no reply to TM0: no clock calibration"))
+        self._tm_command(2, now)
+
+    def _tm1_answered(self, ev: Reply, now: float) -> None:
+        if is_ok(ev.status) and isinstance(ev, Reply) and ev.timestamp is not None:
+            self._tm_answers += 1
+            if self._tm_answers < TM_SAMPLES:
+                self._tm_command(1, now)
+                return
+        elif not self._tm_answers:
+            refused = describe("TM", ev.status)
+            if self._tm0_status:
+                refused = f"{describe('TM', self._tm0_status)}, then {refused}"
+            self._emit(DeviceWarning(f"no clock calibration: {refused}"))
+        self._calibrated(now)
+
+    def _tm1_unanswered(self, now: float) -> None:
+        wait = min(self.settings.timeout, TM1_TIMEOUT)
+        self._emit(
+            DeviceWarning(
+                f"no reply to TM1 within {wait:.3g} s: clock calibration "
+                + ("stopped" if self._tm_answers else "skipped")
+            )
+        )
+        self._calibrated(now)
 
     def _calibrated(self, now: float) -> None:
         if self._tm_adjust:
-            self._tm_command(2, "cal2", now)
+            self._tm_command(2, now)
         else:
             self._begin(now)
 
+    def _tm2_done(self, ev: Reply, now: float) -> None:
+        self._begin(now)
+
+    def _tm2_unanswered(self, now: float) -> None:
+        self._emit(DeviceWarning("no reply to TM2; going on"))
+        self._begin(now)
+
+    # --- scanning: MD/ME stream, or BM then GD/GE (SCIP 1.1: G) one scan at a time ----------
     def _window(self) -> tuple[int, int] | None:
         params = self.scan_params
         if params is None:
@@ -710,17 +690,20 @@ class HokuyoAdapter(Adapter):
         if s.mode == "stream":
             self._kind = "ME" if s.intensities else "MD"
             self._scan_cmd = cmd_md(first, last, s.cluster, s.skip, 0, kind=self._kind)
-            self._command(self._scan_cmd, self._kind, "ack", now)
+            self._go("ack", self._scan_cmd, now, expect=self._kind)
         else:
             self._kind = "GE" if s.intensities else "GD"
             self._scan_cmd = cmd_gd(first, last, s.cluster, kind=self._kind)
-            self._command(cmd_simple("BM"), "BM", "bm", now)
+            self._go("bm", cmd_simple("BM"), now)
 
-    def _step_ack(self, ev: Reply | InfoReply, now: float) -> None:
+    def _streaming(self) -> None:
+        self._phase = "stream"
+        self._exchange.cancel()
+
+    def _ack_answered(self, ev: Reply | InfoReply, now: float) -> None:
         status = ev.status
         if is_ok(status):
-            self._phase = "stream"
-            self._deadline = None
+            self._streaming()
         elif self._kind == "ME":
             self._emit(
                 DeviceWarning(
@@ -729,9 +712,20 @@ class HokuyoAdapter(Adapter):
             )
             self._kind = "MD"
             self._scan_cmd = b"MD" + self._scan_cmd[2:]
-            self._command(self._scan_cmd, "MD", "ack", now)
+            self._go("ack", self._scan_cmd, now, expect="MD")
         else:
             self._fail(f"scanner refused to stream: {describe(self._kind, status)}")
+
+    def _scan_unanswered(self, now: float) -> None:
+        self._fail(
+            f"no reply to {_STEPS[self._phase].expect or self._kind}: the scanner does not answer scan requests"
+        )
+
+    def _bm_answered(self, ev: Reply, now: float) -> None:
+        if is_ok(ev.status) or is_soft("BM", ev.status):
+            self._poll(now)
+        else:
+            self._fail(f"laser cannot be switched on: {describe('BM', ev.status)}")
 
     def _poll(self, now: float) -> None:
         # A scan reply comes within about two revolutions; waiting the full timeout for one
@@ -740,12 +734,22 @@ class HokuyoAdapter(Adapter):
         wait = self.settings.timeout
         if params is not None and params.scan_rpm > 0:
             wait = min(wait, max(0.1, 4 * 60.0 / params.scan_rpm))
-        self._command(self._scan_cmd, self._kind, "poll", now, wait)
+        self._go("poll", self._scan_cmd, now, expect=self._kind, timeout=wait)
+
+    def _poll_answered(self, ev: Reply | InfoReply, now: float) -> None:
+        if self._kind == "G" and ev.status == "2":  # SCIP 1.1 laser off: L1, poll again
+            self._go("l1", cmd_scip1_l(True), now)
+        elif ev.status == "10":  # laser went off: BM, then poll again
+            self._go("bm", cmd_simple("BM"), now)
+        else:
+            self._poll(now)  # the error was reported as Rejected; ask again
+
+    def _l1_answered(self, ev: Reply, now: float) -> None:
+        self._poll(now)
 
     def _step_scan(self, ev: ScanReply, now: float) -> None:
         if self._phase == "ack" and ev.command == self._kind:
-            self._phase = "stream"  # the acknowledgement was lost; the stream runs anyway
-            self._deadline = None
+            self._streaming()  # the acknowledgement was lost; the stream runs anyway
         elif self._phase == "poll" and ev.command == self._kind:
             self._poll(now)
 
@@ -769,6 +773,74 @@ class HokuyoAdapter(Adapter):
         self._kind = "G"
         self._scan_cmd = cmd_scip1_g(first, last, min(self.settings.cluster, 99))
         self._poll(now)
+
+    # --- stopping -------------------------------------------------------------------------
+    def _qt_echo(self, ev: Reply, now: float) -> None:
+        self._phase = "stopped"
+        self._emit_stopped()
+
+    def _no_qt_echo(self, now: float) -> None:
+        self._emit(DeviceWarning("no QT echo after stop; giving up waiting"))
+        self._phase = "stopped"
+        self._emit_stopped()
+
+
+def _echo_of(expect: str) -> Callable[[ReplyEvent], bool]:
+    """Matches the reply (or info reply) to the command ``expect``."""
+    return lambda ev: isinstance(ev, (Reply, InfoReply)) and ev.command == expect
+
+
+def _tm_echo(code: str) -> Callable[[str], Callable[[ReplyEvent], bool]]:
+    """Matches the answer to ``TM<code>``."""
+    return lambda expect: (
+        lambda ev: (
+            isinstance(ev, (Reply, InfoReply))
+            and ev.command == "TM"
+            and getattr(ev, "params", "").startswith(code)
+        )
+    )
+
+
+def _switch_reply(expect: str) -> Callable[[ReplyEvent], bool]:
+    return lambda ev: isinstance(ev, SwitchReply)
+
+
+@dataclass(frozen=True, slots=True)
+class _Step:
+    """One step of the open sequence: its request's answer, and where each outcome leads.
+
+    ``answered(ev, now)`` runs on the answer, ``unanswered(now)`` after the last try went
+    unanswered (method names of ``HokuyoAdapter``); ``then`` is the next step of an
+    informative command that the sequence goes on from either way.
+    """
+
+    expect: str | None  # command whose echo answers the step (None: the scan command in use)
+    answered: str
+    unanswered: str
+    tries: int = ATTEMPTS  # sends in all (0: without end)
+    then: str = ""
+    matcher: Callable[[str], Callable[[ReplyEvent], bool]] = _echo_of
+
+
+#: the open sequence, polling and the stop, as h11 writes its state machines: a table
+_STEPS: dict[str, _Step] = {
+    "qt": _Step("QT", "_qt_answered", "_qt_unanswered"),
+    "tm2": _Step("TM", "_tm2_answered", "_no_scip_reply"),
+    "switch": _Step("SCIP2.0", "_switch_answered", "_switch_unanswered", 1, matcher=_switch_reply),
+    "v": _Step("V", "_v_answered", "_v_unanswered"),
+    "rs": _Step("RS", "_answered_going_on", "_unanswered_going_on", then="_send_vv"),
+    "vv": _Step("VV", "_answered_going_on", "_unanswered_going_on", then="_send_pp"),
+    "pp": _Step("PP", "_pp_answered", "_after_pp"),
+    "ii": _Step("II", "_ii_answered", "_unanswered_going_on", then="_calibrate"),
+    "cal0": _Step("TM", "_tm0_answered", "_tm0_unanswered", 1, matcher=_tm_echo("0")),
+    "cal1": _Step("TM", "_tm1_answered", "_tm1_unanswered", 1, matcher=_tm_echo("1")),
+    "cal2": _Step("TM", "_tm2_done", "_tm2_unanswered", 1, matcher=_tm_echo("2")),
+    "ack": _Step(None, "_ack_answered", "_scan_unanswered"),
+    "bm": _Step("BM", "_bm_answered", "_scan_unanswered"),
+    "poll": _Step(None, "_poll_answered", "_scan_unanswered", 0),
+    "l1": _Step("L", "_l1_answered", "_scan_unanswered"),
+    "stopping": _Step("QT", "_qt_echo", "_no_qt_echo"),
+}
 
 
 def create(settings: HokuyoSettings | Mapping[str, Any], *, passive: bool) -> HokuyoAdapter:
