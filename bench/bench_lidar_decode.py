@@ -38,16 +38,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, run_log, wait_for  # noqa: E402 - the benchmark's own helper
+from logproc import CLI, run_log, wait_for
 
-from ranger_driver.devices import ldlidar, lds01, xv11  # noqa: E402
-from ranger_driver.devices import rplidar_protocol as rp  # noqa: E402
-from ranger_driver.devices import ydlidar_protocol as yp  # noqa: E402
-from ranger_driver.fakes.ldlidar import make_device as ldlidar_fake  # noqa: E402
-from ranger_driver.fakes.lds01 import make_device as lds01_fake  # noqa: E402
-from ranger_driver.fakes.rplidar import RplidarFake  # noqa: E402
-from ranger_driver.fakes.xv11 import make_device as xv11_fake  # noqa: E402
-from ranger_driver.fakes.ydlidar import YdlidarFake  # noqa: E402
+from ranger_driver.devices import ldlidar, lds01, xv11
+from ranger_driver.devices import rplidar_protocol as rp
+from ranger_driver.devices import ydlidar_protocol as yp
+from ranger_driver.fakes.ldlidar import make_device as ldlidar_fake
+from ranger_driver.fakes.lds01 import make_device as lds01_fake
+from ranger_driver.fakes.rplidar import RplidarFake
+from ranger_driver.fakes.xv11 import make_device as xv11_fake
+from ranger_driver.fakes.ydlidar import YdlidarFake
 
 CHUNK_S = 0.01
 
@@ -340,7 +340,7 @@ def live_run(work: Path, kind: str, fake_args: list[str], log_args: list[str], d
     fake = subprocess.Popen(
         [*CLI, "fake", kind, *fake_args, "--link", str(link)],
         stdout=subprocess.DEVNULL,
-        stderr=open(work / f"{kind}.fake.stderr", "wb"),  # noqa: SIM115 - lives with the fake
+        stderr=open(work / f"{kind}.fake.stderr", "wb"),
         stdin=subprocess.DEVNULL,
     )
     try:

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, run_log, wait_for  # noqa: E402 - the benchmark's own helper
+from logproc import CLI, run_log, wait_for
 
 
 def main() -> int:
@@ -44,7 +44,7 @@ def main() -> int:
     fake = subprocess.Popen(
         [*CLI, "fake", "hokuyo", "--model", "UTM-30LX", "--link", str(link)],
         stdout=subprocess.DEVNULL,
-        stderr=open(work / "fake.stderr", "wb"),  # noqa: SIM115 - lives as long as the fake
+        stderr=open(work / "fake.stderr", "wb"),
         stdin=subprocess.DEVNULL,
     )
     try:

@@ -24,7 +24,6 @@ class SensorSpec:
     angles 0). ``front_step`` is the step pointing straight ahead (AFRT).
     ``scan_rate`` is revolutions (or frames) per second before any skip.
     ``first_step``/``last_step`` are the usable step range (AMIN/AMAX).
-    ``step0_angle_sign`` is +1 when step indices grow counter-clockwise.
     """
 
     model: str

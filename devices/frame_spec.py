@@ -395,10 +395,10 @@ def _ascii(reader: _Reader) -> AsciiFrame:
     if fmt is not None:
         try:
             fmt.format(value=1, strength=0)
-        except Exception as exc:  # noqa: BLE001 - any template error is the user's key at fault
+        except Exception as exc:
             try:
                 fmt.format(value=1.0, strength=0)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 raise reader.fail(
                     "format", f"not a str.format template with {{value}}: {exc}"
                 ) from None

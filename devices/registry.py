@@ -179,7 +179,7 @@ def _rangefinder_baud(values: Mapping[str, Any]) -> int:
         return 115200
     try:
         return int(load_preset(preset).baud or 115200)
-    except Exception:  # noqa: BLE001 - the adapter factory reports a bad preset
+    except Exception:
         return 115200
 
 

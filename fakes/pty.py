@@ -195,7 +195,7 @@ class _Host:
         try:
             while not self._stopping:
                 self._step()
-        except BaseException as exc:  # noqa: BLE001 - reported through .error, thread must end
+        except BaseException as exc:
             self.error = exc
 
     def _collect(self, now: float, connected: bool) -> None:
@@ -254,10 +254,6 @@ class PtyHost(_Host):
             with contextlib.suppress(OSError):
                 os.rmdir(self._tmpdir)
             self._tmpdir = None
-
-    @property
-    def slave_name(self) -> str | None:
-        return self._slave_name
 
     def disconnect(self, reappear_after: float) -> None:
         """Unplug now (from any thread); the pty reappears at ``path`` after that many seconds."""

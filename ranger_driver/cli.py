@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         _quiet_stdout()  # `ranger-driver check LOG | head`: the reader left, say nothing
         return 1
-    except Exception as exc:  # noqa: BLE001 - a user never gets a traceback, a bug report does
+    except Exception as exc:
         _internal_error(args.command, exc)
         return 1
 

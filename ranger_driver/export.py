@@ -217,7 +217,7 @@ class NpzExporter:
     def _matrix(self, name: str) -> IO[bytes]:
         f = self._files.get(name)
         if f is None:
-            f = self._files[name] = open(os.path.join(self._scratch.name, name), "w+b")  # noqa: SIM115
+            f = self._files[name] = open(os.path.join(self._scratch.name, name), "w+b")
             if self._rows:  # intensities first seen after some scans: NaN rows before
                 for width in self._segments[: self._rows]:
                     f.write(np.full(width, np.nan).tobytes())

@@ -468,7 +468,7 @@ def _open(
         path = os.fspath(source)
         if path.endswith(".gz"):
             return gzip.open(path, "rb"), path, True
-        return open(path, "rb", buffering=1 << 20), path, True  # noqa: SIM115
+        return open(path, "rb", buffering=1 << 20), path, True
     return source, str(getattr(source, "name", "<stream>")), False
 
 

@@ -226,7 +226,7 @@ class LogWriter:
         path = os.fspath(target)
         try:
             if self.path.endswith(".gz"):
-                raw = open(path, "wb")  # noqa: SIM115 - closed by the sink
+                raw = open(path, "wb")
                 sink = _StreamSink(
                     gzip.GzipFile(fileobj=raw, mode="wb"),  # type: ignore[arg-type]
                     self.path,

@@ -17,6 +17,7 @@ from ranger_driver.commands.argtypes import finite_float, nonnegative_float
 from ranger_driver.config import RECORD_CHOICES, ConfigError, RunConfig, load_config
 from ranger_driver.devices import registry
 from ranger_driver.fakes import serve
+from ranger_driver.logformat import DEFAULT_HOST, DEFAULT_ROBOT
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,8 +61,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     out = parser.add_argument_group("log")
     out.add_argument("-o", "--output", metavar="OUT", help="log file ('-' = stdout, .gz = gzip)")
     out.add_argument("--records", choices=RECORD_CHOICES, help="plain (1:1/1:3), stamped, both")
-    out.add_argument("--host", type=int, help="Player host field (default 16777343)")
-    out.add_argument("--robot", type=int, help="Player robot/port field (default 6665)")
+    out.add_argument("--host", type=int, help=f"Player host field (default {DEFAULT_HOST})")
+    out.add_argument("--robot", type=int, help=f"Player robot/port field (default {DEFAULT_ROBOT})")
     out.add_argument("--index", type=int, help="Player device index (default 0)")
     out.add_argument(
         "--force", action="store_true", help="replace existing output files (once data starts)"
@@ -170,8 +171,8 @@ def open_writer(config: RunConfig, out: str, **options: Any) -> Any:
 
     return LogWriter(
         sys.stdout.buffer if out == "-" else out,
-        host=config.get("log.host", 16777343),
-        robot=config.get("log.robot", 6665),
+        host=config.get("log.host", DEFAULT_HOST),
+        robot=config.get("log.robot", DEFAULT_ROBOT),
         index=config.get("log.index", 0),
         **options,
     )

@@ -560,7 +560,7 @@ class LiveSession:
             if self.adapter is not None and self.transport is not None:
                 self.adapter.stop(self._now())
                 self._send_pending()
-        except Exception:  # noqa: BLE001 - already failing; the original error is reported
+        except Exception:
             pass
 
 

@@ -24,7 +24,7 @@ def test_every_whole_millimetre_matches_percent_format() -> None:
 
 def test_every_table_entry_is_its_own_percent_format() -> None:
     for i in range(0, fmt.TABLE_MAX + 1, 997):
-        assert fmt.table_entry(fmt.MM_TABLE, i) == ("%.3f " % (i / 1000)).encode()  # noqa: UP031
+        assert fmt.table_entry(fmt.MM_TABLE, i) == ("%.3f " % (i / 1000)).encode()
         assert fmt.table_entry(fmt.INT_TABLE, i) == ("%.3f " % float(i)).encode()  # noqa: UP031
 
 

@@ -39,7 +39,7 @@ class TruthWriter:
     def __init__(self, path: str) -> None:
         self.path = path
         self.wall_offset = time.time() - time.monotonic()
-        self._file: IO[str] | None = open(path, "w", encoding="ascii")  # noqa: SIM115
+        self._file: IO[str] | None = open(path, "w", encoding="ascii")
         self._file.write(self.TRUTH_HEADER)
         self._file.flush()
 

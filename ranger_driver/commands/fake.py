@@ -34,7 +34,7 @@ def _load(kind: str) -> tuple[ModuleType | None, str | None]:
     name = "ranger_driver.fakes.replay" if kind == "replay" else kind
     try:
         module = importlib.import_module(name) if kind == "replay" else serve.fake_module(kind)
-    except Exception as exc:  # noqa: BLE001 - a broken or absent fake must not break the CLI
+    except Exception as exc:
         return None, f"cannot import the {name} fake: {exc}"
     missing = [f for f in ("add_fake_arguments", "make_device") if not hasattr(module, f)]
     if missing:

@@ -131,7 +131,7 @@ def _latency_probe(path: str, session):
     written. Off unless the benchmark asks for it; the file is flushed at exit."""
     import atexit
 
-    side = open(path, "w", buffering=1 << 16)  # noqa: SIM115 - closed at exit
+    side = open(path, "w", buffering=1 << 16)
     atexit.register(side.close)
 
     def probe(arrival: float) -> None:
@@ -305,7 +305,7 @@ def run(args: argparse.Namespace) -> int:
     if os.environ.get(LATENCY_ENV):
         pipeline.latency_probe = _latency_probe(os.environ[LATENCY_ENV], session)
 
-    def on_signal(signum, frame):  # noqa: ARG001
+    def on_signal(signum, frame):
         session.request_stop()
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -53,7 +53,7 @@ class ClockTarget(Target):
             except ValueError:
                 res.exceptions["ValueError"] += 1
                 continue
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 res.exceptions[type(exc).__name__] += 1
                 res.fail(f"clock: update{args!r} raised {type(exc).__name__}: {exc}")
                 continue

@@ -169,7 +169,7 @@ def _call(res: Result, target: Target, fn: Callable[[], Any]) -> tuple[bool, Any
     except target.allowed as exc:
         res.exceptions[type(exc).__name__] += 1
         return False, None
-    except Exception as exc:  # noqa: BLE001 - the point is to catch everything
+    except Exception as exc:
         res.exceptions[type(exc).__name__] += 1
         res.fail(f"{target.name}: unexpected {type(exc).__name__}: {exc}")
         return False, None
