@@ -32,6 +32,10 @@ works whatever state the unit is in (scip.md sections 9.1, 9.7):
 
 ``stop(now)`` sends ``QT`` and waits for its echo (then ``Stopped``).
 
+Each step is a row of ``_STEPS`` (the command's expected answer, what its
+answer and its last unanswered try lead to, how many tries), run as one
+request on the shared exchange core (``devices.exchange``).
+
 Reply-driven events, identical in live and passive mode for the same bytes
 and times (what makes a replay of a capture give the live run's frames):
 ``DeviceInfo`` per VV/V (kind ``version``), PP (``parameters``), II

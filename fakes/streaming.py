@@ -80,7 +80,7 @@ class StreamingFake:
     def next_packet(self) -> tuple[bytes, float]:
         raise NotImplementedError
 
-    def on_command(self, data: bytes, now: float) -> None:  # noqa: B027 - optional hook
+    def on_command(self, data: bytes, now: float) -> None:
         """Bytes the client sent (a family that takes commands parses ``self.rx``)."""
 
     # --- FakeDevice ---------------------------------------------------------------------------

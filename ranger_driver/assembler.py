@@ -196,7 +196,6 @@ class ScanAssembler:
         finish = None
         if spec.steps_per_rev and spec.scan_rate > 0:
             # a scan is sent once its revolution reached the last measured step
-            # the scan leaves once its last usable step is measured
             finish = step_time_offset(spec.last_step + 1, spec.steps_per_rev, spec.scan_rate)
             self.clock.min_path_latency = finish
         t = self.clock.update(frame.device_time, frame.arrival)

@@ -1,16 +1,14 @@
-"""Shared set-up of `log`, `replay` and `info`: flags into a RunConfig, adapters, writers.
+"""The run flags of `log`, `replay` and `info`, and the RunConfig they make with the file.
 
-The CLI is the one layer that knows the fakes: ``fake://KIND?key=value``
-URLs start a built-in fake on a pty here, and the run opens that pty like
-any other port.
+Each flag maps onto a configuration key (``FLAG_KEYS``); ``resolve_config``
+reads the file, puts the flags on top and settles the adapter family (named,
+implied by the keys, or by a ``fake://KIND`` URL). The device side of a run
+is in ``devicesetup``, the log's in ``logsetup``.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-from collections.abc import Callable
-from typing import Any
 
 from ranger_driver.assembler import INVALID_POLICIES, TIMESTAMP_MODES
 from ranger_driver.commands.argtypes import finite_float, nonnegative_float
@@ -128,65 +126,3 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
                     f"--{name}: a {other.name} setting; the {fam.name} adapter has none"
                 )
     return config
-
-
-def make_adapter_factory(config: RunConfig, *, passive: bool = False) -> Callable[..., Any]:
-    """A function that builds a fresh adapter (see ``registry.adapter_factory``); the
-    settings are built now, so bad ones raise ConfigError now."""
-    name = config.get("device.adapter")
-    try:
-        return registry.adapter_factory(name, config.adapter_settings(), passive=passive)
-    except (KeyError, ValueError) as exc:
-        message = exc.args[0] if exc.args else str(exc)
-        raise ConfigError(f"{name}: {message}") from None
-    except Exception as exc:  # adapters' own validation errors (FrameSpecError...)
-        if type(exc).__name__.endswith("Error") and not isinstance(exc, RuntimeError):
-            raise ConfigError(f"{name}: {exc}") from None
-        raise
-
-
-def default_baud(config: RunConfig) -> int:
-    """The configured bit rate, else the adapter family's default."""
-    return config.get("device.baud") or config.family().baud(config.adapter_settings())
-
-
-def start_url_fake(url: str) -> Any:
-    """Start the fake a ``fake://KIND?key=value&...`` URL names; ``.path`` is what to open."""
-    try:
-        return serve.start_url(url)
-    except (ValueError, KeyError, SystemExit) as exc:
-        message = exc.args[0] if exc.args else str(exc)
-        raise ConfigError(f"{url}: {message}") from None
-    except OSError as exc:  # no pty to be had
-        raise ConfigError(f"{url}: cannot start the fake: {exc.strerror or exc}") from None
-
-
-def warn(message: str) -> None:
-    print(f"ranger-driver: {message}", file=sys.stderr, flush=True)
-
-
-def open_writer(config: RunConfig, out: str, **options: Any) -> Any:
-    """The log writer for ``out`` ('-' = stdout) with the configured host/robot/index."""
-    from ranger_driver.logwriter import LogWriter
-
-    return LogWriter(
-        sys.stdout.buffer if out == "-" else out,
-        host=config.get("log.host", DEFAULT_HOST),
-        robot=config.get("log.robot", DEFAULT_ROBOT),
-        index=config.get("log.index", 0),
-        **options,
-    )
-
-
-def finish_log(writer: Any, report: Any, *, summary: bool) -> bool:
-    """Append the end-of-run comment (when ``summary``) and close; False if that failed."""
-    from ranger_driver.logwriter import LogWriteError
-
-    try:
-        if summary:
-            writer.write_comment(f"end of run: {report.summary()}")
-        writer.close()
-    except (OSError, LogWriteError) as exc:
-        warn(f"cannot finish the log: {exc}")
-        return False
-    return True

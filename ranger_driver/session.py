@@ -16,7 +16,6 @@ rule is what makes a replay of a capture stop exactly where the live run did.
 from __future__ import annotations
 
 import json
-import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -25,6 +24,7 @@ from typing import Protocol
 
 from ranger_driver.assembler import ScanAssembler
 from ranger_driver.clock import WallMap
+from ranger_driver.console import warn
 from ranger_driver.devices.adapter import Adapter, Restart
 from ranger_driver.devices.events import (
     ClockSample,
@@ -139,10 +139,6 @@ class RunReport:
         return text + (f"; {self.lost}" if self.lost else "")
 
 
-def _stderr(message: str) -> None:
-    print(f"ranger-driver: {message}", file=sys.stderr, flush=True)
-
-
 class ScanPipeline:
     """Adapter events -> assembler -> writer, with the per-frame logging rule."""
 
@@ -155,7 +151,7 @@ class ScanPipeline:
         max_scans: int | None = None,
         deadline: float | None = None,
         on_scan: Callable[[Scan], None] | None = None,
-        warn: Callable[[str], None] = _stderr,
+        warn: Callable[[str], None] = warn,
     ) -> None:
         self.assembler = assembler
         #: rotating lidars' SampleBatches become scans here, one per revolution
@@ -319,7 +315,7 @@ class LiveSession:
         watchdog_periods: float = 3.0,
         first_scan_grace: float = 2.0,
         watchdog_floor: float = 0.5,
-        warn: Callable[[str], None] = _stderr,
+        warn: Callable[[str], None] = warn,
     ) -> None:
         self.open_transport = open_transport
         self.make_adapter = make_adapter

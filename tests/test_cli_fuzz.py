@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from ranger_driver import cli
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-import cli_fuzz  # noqa: E402
+import cli_fuzz
 
 #: cases per subcommand in the default run (bench/cli_fuzz.py --cases N for more)
 CASES = int(os.environ.get("RANGER_DRIVER_CLI_FUZZ_CASES", "10000"))

@@ -831,7 +831,8 @@ def test_calibrate_setting_from_config_file_and_flag():
 
     from ranger_driver.commands import log as log_command
     from ranger_driver.config import ConfigError, parse_config
-    from ranger_driver.runsetup import make_adapter_factory, resolve_config
+    from ranger_driver.devicesetup import make_adapter_factory
+    from ranger_driver.runsetup import resolve_config
 
     config = parse_config({"device": {"calibrate": False}})
     assert config.adapter_settings() == {"calibrate": False}

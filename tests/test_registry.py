@@ -118,12 +118,8 @@ def test_a_new_family_registers_itself_in_one_entry(monkeypatch, tmp_path) -> No
     monkeypatch.setitem(registry.FAMILIES, "spin", fam)
 
     from ranger_driver import config as config_module
-    from ranger_driver.runsetup import (
-        add_run_arguments,
-        default_baud,
-        make_adapter_factory,
-        resolve_config,
-    )
+    from ranger_driver.devicesetup import default_baud, make_adapter_factory
+    from ranger_driver.runsetup import add_run_arguments, resolve_config
 
     monkeypatch.setattr(config_module, "SCHEMA", config_module._schema())
     path = tmp_path / "spin.toml"

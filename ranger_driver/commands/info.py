@@ -10,9 +10,10 @@ import argparse
 import sys
 
 from ranger_driver.config import ConfigError
+from ranger_driver.console import warn
 from ranger_driver.devices.events import DeviceFailure, DeviceInfo, DeviceWarning, SensorSpec
 from ranger_driver.devices.registry import FAMILIES
-from ranger_driver.runsetup import default_baud, make_adapter_factory, start_url_fake, warn
+from ranger_driver.devicesetup import default_baud, make_adapter_factory, start_url_fake
 from ranger_driver.session import send_pending
 from ranger_driver.transport import SerialTransport, TransportError
 

@@ -27,17 +27,11 @@ from ranger_driver.commands.argtypes import (
     positive_seconds,
 )
 from ranger_driver.config import ConfigError
+from ranger_driver.console import warn
+from ranger_driver.devicesetup import default_baud, make_adapter_factory, start_url_fake
+from ranger_driver.logsetup import finish_log, open_writer
 from ranger_driver.logwriter import LogWriteError
-from ranger_driver.runsetup import (
-    add_run_arguments,
-    default_baud,
-    finish_log,
-    make_adapter_factory,
-    open_writer,
-    resolve_config,
-    start_url_fake,
-    warn,
-)
+from ranger_driver.runsetup import add_run_arguments, resolve_config
 from ranger_driver.safeoutput import OutputError, OutputGroup, check_distinct
 from ranger_driver.session import LiveSession, ScanPipeline, SessionError
 from ranger_driver.transport import SerialTransport, TransportError

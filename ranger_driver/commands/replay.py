@@ -20,14 +20,10 @@ from ranger_driver.assembler import DEVICE_ONLY, ScanAssembler
 from ranger_driver.capture import MAGIC, CaptureFormatError, Chunk
 from ranger_driver.commands.argtypes import finite_float, positive_int
 from ranger_driver.config import ConfigError, parse_config
-from ranger_driver.runsetup import (
-    add_run_arguments,
-    finish_log,
-    make_adapter_factory,
-    open_writer,
-    resolve_config,
-    warn,
-)
+from ranger_driver.console import warn
+from ranger_driver.devicesetup import make_adapter_factory
+from ranger_driver.logsetup import finish_log, open_writer
+from ranger_driver.runsetup import add_run_arguments, resolve_config
 from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct
 from ranger_driver.session import ScanPipeline, run_replay
 
