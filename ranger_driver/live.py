@@ -190,7 +190,7 @@ class _Run:
     settings), adapter factory, fake, port, pipeline, session; ``close`` undoes it."""
 
     def __init__(self, url: str, settings: dict[str, Any], push: Any) -> None:
-        from ranger_driver import runsetup
+        from ranger_driver import console, devicesetup, logsetup, runsetup
         from ranger_driver.assembler import ScanAssembler
         from ranger_driver.session import LiveSession, ScanPipeline
         from ranger_driver.transport import SerialTransport, TransportError
@@ -201,11 +201,11 @@ class _Run:
         self.transport: Any = None
         try:
             config = runsetup.resolve_config(_flags(url, settings))
-            make_adapter = runsetup.make_adapter_factory(config)
-            baud = runsetup.default_baud(config)
+            make_adapter = devicesetup.make_adapter_factory(config)
+            baud = devicesetup.default_baud(config)
             port = url
             if url.startswith("fake://"):
-                self.fake = runsetup.start_url_fake(url)
+                self.fake = devicesetup.start_url_fake(url)
                 port = self.fake.path
             try:
                 self.transport = SerialTransport(port, baud)
@@ -217,7 +217,7 @@ class _Run:
 
                 target = os.fspath(log)
                 self.output = SafeOutput(target, force=bool(settings.get("force")), label="log")
-                self.writer = runsetup.open_writer(config, self.output.path, name=target)
+                self.writer = logsetup.open_writer(config, self.output.path, name=target)
         except BaseException:
             self.close()
             raise
@@ -231,7 +231,7 @@ class _Run:
             max_scans=settings.get("scans"),
             deadline=start + duration if duration else None,
             on_scan=self._on_scan,
-            warn=runsetup.warn,
+            warn=console.warn,
         )
         first = [self.transport]
 
@@ -243,7 +243,7 @@ class _Run:
             make_adapter,
             self.pipeline,
             reconnect=settings.get("reconnect", True),
-            warn=runsetup.warn,
+            warn=console.warn,
         )
 
     def _on_scan(self, scan: Scan) -> None:
@@ -263,9 +263,9 @@ class _Run:
 
     def close(self) -> None:
         if self.writer is not None:
-            from ranger_driver import runsetup
+            from ranger_driver import logsetup
 
-            runsetup.finish_log(self.writer, self.pipeline.report, summary=True)
+            logsetup.finish_log(self.writer, self.pipeline.report, summary=True)
             self.writer = None
         if self.output is not None:
             self.output.close()
