@@ -229,7 +229,8 @@ class RevolutionAssembler:
         if rate <= 0 or gap <= 0:
             return False
         seen = (angles[0] - self._last_angle) % 360.0  # the advance the angles show
-        return gap * rate * 360.0 - seen > 180.0  # the head turned at least once more
+        # (more than half a turn of slack: reads under load arrive tens of ms late or early)
+        return gap * rate * 360.0 - seen > 270.0  # the head turned at least once more
 
     def _batch_time(self, batch: SampleBatch) -> tuple[float, bool]:
         """Host time of the batch's first sample, and whether it comes from the device clock."""
@@ -374,6 +375,9 @@ class RevolutionAssembler:
         if angles.size < 3:
             return True
         steps = np.mod(np.diff(angles, append=angles[0]), 360.0)
+        # a step back (per-sample angle offsets: RPLIDAR ultra capsules, YDLIDAR's
+        # triangulation correction) is not a loss
+        steps[steps > 180.0] = 0.0
         typical = float(np.median(steps[:-1]))
         return bool(steps.max() > max(GAP_FACTOR * typical, 0.5))
 

@@ -108,6 +108,8 @@ def test_fake_log_check_matches_the_scene(fakes, tmp_path, family, model):
     assert cfg.min_angle == pytest.approx(-math.pi, abs=1e-6)
     assert cfg.max_angle == pytest.approx(-math.pi + (bins - 1) * res, abs=1e-5)
     assert cfg.max_range == pytest.approx(m.max_range, abs=1e-3)
+    if family == "rplidar":  # per-sample angle offsets are no lost packets
+        assert "incomplete revolutions" not in log.read_text().splitlines()[-1]
     judged, bad = judge(m, scans, tol)
     filled = sum(int((s > 0).sum()) for s in scans)
     assert judged > 0.3 * filled, (judged, filled)
