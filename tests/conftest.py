@@ -2,7 +2,7 @@
 
 ``fakes``: a ``helpers.FakeProcesses`` in the test's ``tmp_path``; every fake it
 started is stopped after the test. ``--run-slow`` runs the tests marked
-``@pytest.mark.slow``.
+``@pytest.mark.slow``. Hypothesis runs without deadlines (see the profile below).
 """
 
 from __future__ import annotations
@@ -12,6 +12,15 @@ from pathlib import Path
 
 import pytest
 from helpers import FakeProcesses
+from hypothesis import HealthCheck, settings
+
+# The suite must pass on a machine whose cores other processes keep busy: a property's
+# correctness never depends on how fast an example runs, so no per-example deadline and no
+# "too slow" health check (both fail only under load). Per-test settings still apply.
+settings.register_profile(
+    "loaded-machine", deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile("loaded-machine")
 
 
 @pytest.fixture
