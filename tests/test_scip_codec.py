@@ -1,4 +1,4 @@
-"""Tests of the SCIP codec (devices/scip.py): encoders, the reply parser, the command parser.
+"""Tests of the SCIP codec (devices/scip/): encoders, the reply parser, the command parser.
 
 Fixed cases use byte sequences from the protocol reference (scip.md sections
 2-5); property tests check round trips, chunking independence, garbage
