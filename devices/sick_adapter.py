@@ -1,86 +1,41 @@
 """The SICK LMS 2xx adapter: open sequence, continuous output and value decoding (sans-I/O).
 
-Open sequence, from whatever state the LMS is in:
+Open sequence, from whatever state the LMS is in: hunt its current rate (the
+wanted rate first, then 9600, 19200, 38400, 500000), sending at each 0x20 0x25
+("values on request", which also stops a running stream) until an A0 reply;
+switch to the wanted rate; then type (0x3A), installation mode (0x20 0x00 with
+the password, by default ``SICK_`` and the type's first three characters, as
+Player does), status (0x31), variant (0x3B) and configuration (0x74, written
+back with 0x77 when units or measuring mode differ); last, continuous output
+(0x20 0x24). ``stop()`` sends 0x20 0x25. With ``reset`` the adapter sends 0x10
+once the rate is found and hunts again after ``RESET_WAIT`` s.
 
-1. hunt the LMS's current rate: at each candidate (the wanted rate first,
-   then 9600, 19200, 38400, 500000) send 0x20 0x25 ("values on request",
-   which also stops a running stream) and wait for its A0 reply;
-2. switch to the wanted rate (0x20 0x40/0x41/0x42/0x48) if it differs;
-3. 0x3A type string, 0x20 0x00 installation mode with the password
-   (default ``SICK_`` + first three characters of the type, as Player does),
-   0x31 status, 0x3B variant, 0x74 configuration and, when units or
-   measuring mode differ, 0x77 with the changed block;
-4. 0x20 0x24: continuous output. ``stop()`` sends 0x20 0x25.
+A request is resent on NAK or timeout (``TRIES``, ``ACKED_RETRIES``); one that
+gets no reply once the rate is known starts the hunt again (``MAX_REHUNTS``).
+A partial telegram idle for ``STALE_GAP`` s is given up one byte at a time, and
+what it hid is stamped with the arrival of its bytes, so a replay (which never
+ticks) gives the same frames at the same times.
 
-Every request is resent on NAK (0x15) or timeout (``TRIES``; a NAK does
-not use up a try, and a try the LMS acknowledged with 0x06 but answered
-corruptly earns up to ``ACKED_RETRIES`` more). A request after the rate was
-found that still gets no reply makes the adapter hunt again (the LMS may
-have switched rate behind a lost reply) and restart the sequence, at most
-``MAX_REHUNTS`` times. While hunting, a rate that shows ACK/NAK bytes or
-telegram-shaped data gets ``PROBE_ROUNDS`` more rounds of probes. A partial
-telegram with no new byte for ``STALE_GAP`` s is given up (one-byte
-advance), checked in ``tick`` and before new data, and whatever it hid is
-stamped with the arrival of its bytes, so a replay that never ticks gives
-the same frames at the same times. With the setting ``reset`` the adapter
-sends 0x10 once the rate is found, waits ``RESET_WAIT`` s and hunts again.
+The baud-rate contract with the session runner: the adapter publishes the rate
+it needs in ``wanted_baud``. After every call into the adapter the runner writes
+``data_to_send()`` at the port's current rate and then, if ``wanted_baud``
+differs, switches the port and calls ``tick(now)``. The adapter queues no bytes
+in the call that changes ``wanted_baud`` and sends nothing at the new rate
+before the next call (its proof that the port was switched); it drops a partial
+telegram from before the switch, and after a commanded switch it waits
+``BAUD_SETTLE`` s more before sending.
 
-The baud-rate contract with the session runner
-------------------------------------------------
-The adapter cannot set the host port's speed, so it publishes the speed it
-needs in ``wanted_baud`` (``int | None``; None before ``start``). After
-every call into the adapter (``start``, ``receive_data``, ``tick``,
-``stop``) the runner:
+Values: the range bits depend on the measuring mode (13 to 16); an error code in
+them becomes raw value 0, below ``SensorSpec.min_value``, so the assembler's
+invalid-value policy handles it; with ``intensities`` the flag bits (the
+reflectivity level) are the intensities. The LMS counts counter-clockwise from
+its right; ``front_step = (angle / 2) / resolution`` centres the scan on 0 rad.
 
-1. writes ``data_to_send()`` at the port's current speed;
-2. if ``wanted_baud`` differs from the port's speed, sets the port to it
-   (discarding unread input is allowed, not required) and then calls
-   ``tick(now)``.
-
-The adapter never queues bytes in the same call that changes
-``wanted_baud``, and sends nothing at the new speed before the next call
-(normally that ``tick``); that call is its proof that the port was switched.
-It drops any partial telegram received before the switch. Output after a
-commanded switch waits ``BAUD_SETTLE`` seconds more, for the LMS's sake.
-``next_deadline()`` gives the next time at which ``tick`` has work to do.
-
-Values and events
------------------
-Value words are split per measuring mode (13, 14, 15 or 16 range bits, the
-rest flag/intensity bits). Error codes in the range bits (0x1FF7..0x1FFF in
-13-bit modes, 0x3FF7.. and 0x7FF7.. in the wider ones) never go out as
-ranges: they become raw value 0, below ``SensorSpec.min_value`` = 1, so the
-assembler's invalid-value policy handles them. With ``intensities`` the
-frame carries the flag bits (the reflectivity level in the reflector modes
-the adapter selects for that) as intensities.
-
-Events: ``DeviceInfo`` kinds ``link`` (detected and session baud), ``type``
-(BA string), ``status`` (B1 fields); ``SensorSpec`` once continuous output
-is acknowledged (again in passive mode when the stream shows another
-variant or unit); ``DeviceFrame`` per B0 (cluster 1; first_step 0, or the first
-step kept when ``min_angle``/``max_angle`` crop the scan);
-``Rejected`` for skipped bytes (``sync``/``address``/``length``/``crc``/
-``truncated``; not reported while hunting, where noise is expected), bad
-content (``format``), scans that do not match the set-up (``count``,
-``units``) or carry status severity >= 3 (``status``); ``DeviceWarning``
-for status-byte problems (on change) and retries; ``DeviceFailure`` when
-the sequence cannot complete; ``Stopped``.
-
-Angles: the LMS sends value 0 at its right (-90 deg for 180 deg variants,
--50 deg for 100 deg ones) and counts counter-clockwise. With
-``steps_per_rev = 36000 / resolution`` the SensorSpec's
-``front_step = (angle / 2) / resolution`` makes
-``angle(step) = (step - front_step) * 2*pi / steps_per_rev`` run from
--angle/2 to +angle/2 over steps 0..n-1.
-
-Passive mode (replay) sends nothing and decodes B0 telegrams from the
-stream; it follows BA, BB and F4/F7 replies in the stream for the type,
-variant and measuring mode, and the B0 count word for the count and unit
-(a count that fits another variant switches to it, with a new SensorSpec).
-Scans that arrive during a recorded open sequence are dropped, as live
-(see ``_follow``). One difference is left: scans of a stream still running
-from an earlier session, before the first reply of the capture, are frames
-in passive mode (it cannot know an open sequence follows) but not live.
+Passive mode (replay) sends nothing: it follows the BA, BB and F4/F7 replies and
+the B0 count word in the stream for type, variant, measuring mode and units, and
+drops scans during a recorded open sequence, as live. Only the scans of a stream
+left running by an earlier session, before the capture's first reply, differ:
+passive mode logs them, live does not.
 """
 
 from __future__ import annotations

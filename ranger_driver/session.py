@@ -397,7 +397,7 @@ class LiveSession:
             wake = min(wake, when)
         delay = wake - self._now()
         if delay > 0:
-            time.sleep(delay)  # pacing the reads, not waiting for a condition
+            time.sleep(delay)  # pacing the reads
 
     def _restart_adapter(self, restart: Restart | None = None) -> None:
         self.adapter = self.make_adapter() if restart is None else self.make_adapter(restart)
@@ -475,7 +475,7 @@ class LiveSession:
                         f"device lost at {lost_at:.3f} (log time), not back after {gone:.1f} s"
                     )
                 return False
-            time.sleep(delay)  # back-off between attempts, not a wait for a condition
+            time.sleep(delay)  # back-off between attempts
             try:
                 self._connect()
             except TransportError:

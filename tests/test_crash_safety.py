@@ -77,11 +77,6 @@ def _assert_checks_up_to_last_whole_line(log: Path, capsys) -> str:
     return "torn"
 
 
-def _pause(seconds: float) -> None:
-    """Let the run go on for the chosen random moment (the point of the test, not a wait)."""
-    time.sleep(seconds)
-
-
 def _replay(cap: Path, out: Path, capsys) -> int:
     capsys.readouterr()
     code = cli_main(["replay", str(cap), "-o", str(out), "-q"])
@@ -109,7 +104,7 @@ def test_kill_9_at_random_moments_leaves_checkable_logs_and_captures(fake, tmp_p
             assert proc.poll() is None, err.read_text()
             # the moment: anywhere from the opening sequence to 1.5 s into the run
             moment = rng.uniform(0.0, 1.5)
-            _pause(moment)
+            time.sleep(moment)
             proc.send_signal(signal.SIGKILL)
             assert proc.wait(timeout=10) == -signal.SIGKILL
         finally:
@@ -227,7 +222,7 @@ def test_output_directory_removed_mid_run_is_an_error_not_silent_loss(fake, tmp_
 
 def _assert_stream_stopped(fake: FakeProcess, exited_at: float) -> None:
     """The fake sent no scan after the log exited (QT reached it): a bounded look."""
-    _pause(0.5)  # 20 scan periods: a stream still running would have sent ~20 scans
+    time.sleep(0.5)  # 20 scan periods: a stream still running would have sent ~20 scans
     late = [r for r in fake.rows() if r["t_sent_mono"] > exited_at + 0.1]
     assert not late, f"{len(late)} scans sent after the log exited: the device was not stopped"
 

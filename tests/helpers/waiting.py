@@ -1,4 +1,4 @@
-"""Waiting on a condition with a deadline (never sleep-and-hope)."""
+"""Waiting on a condition with a deadline."""
 
 from __future__ import annotations
 
