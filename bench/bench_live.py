@@ -1,27 +1,41 @@
-"""Live logging cost: CPU of the driver process and read-to-written latency per scan.
+"""Live logging cost beside a C logger: CPU and read-to-written latency per scan.
 
 Starts the fake UTM-30LX (``ranger-driver fake hokuyo --model UTM-30LX --link PTY``,
-real 40 Hz, ME with intensities) and, against it,
+real 40 Hz) and runs against it, alternately for ``--rounds`` rounds of ``--duration``
+seconds each,
 
-    ranger-driver log PTY --intensities --records stamped --duration 60 -o OUT
+    ranger-driver log PTY --intensities --records stamped --duration D -o OUT -q
+    live_logger PTY OUT2 LATENCY2 D      (bench/live_logger.c, built with gcc -O2)
 
-both as subprocesses. It reports the log process's CPU (not the fake's): over the whole
-run from its rusage (start-up imports included) and in steady state from
-/proc/PID/task/*/schedstat samples (ns) taken once a second after the first scan was written; and the
-latency from the arrival of the read that completed a reply to the moment its lines
-were written (p50, p99, max). The latency comes from the log process itself: with
-``RANGER_DRIVER_LATENCY_LOG=FILE`` in its environment it appends "ARRIVAL WRITTEN" per
-scan to FILE (off by default). Targets: < 2 % of one core, p99 < 2 ms.
+The C logger is Player-style: poll() before every read, a reply is the lines up to an
+empty line, every line's checksum checked, one fprintf per value, an fflush per line;
+both ask for ME (ranges and intensities). For each run it reports the logger process's
+steady-state CPU (/proc/PID/task/*/schedstat, sampled once a second after its first
+scans; the fake's CPU is not counted) and the latency from the arrival of the read that
+completed a reply to the moment its lines were written (p50, p99): ours from
+``RANGER_DRIVER_LATENCY_LOG``, the C logger's from its own latency file. Then the medians
+of both and the ratios. Targets: ours <= 1.0 x the C logger's CPU, our p99 within
+0.5 ms of its.
 
-    /work/venv/bin/python bench/bench_live.py [--duration 60]
+``--transport`` instead compares our logger on a UST-10LX (the fake, 40 Hz ME) over a
+pty and over loopback TCP (``socket://``), alternately: the CPU of both, then, in one
+more short run of each under ``strace -c`` (not timed: strace slows what it watches),
+the read()/recvfrom() calls per scan.
+
+    python bench/bench_live.py [--rounds 3] [--duration 30] [--transport] [--keep DIR]
+
+Other programs on the machine disturb the figures: run it on a machine as quiet as you
+can; alternating rounds and medians spread what remains over both loggers alike.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -30,65 +44,171 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, run_log, wait_for
+from logproc import CLI, LogRun, run_command, run_log, wait_for  # noqa: E402 - bench helper
+
+from ranger_driver.transport import READ_SIZE  # noqa: E402 - after the path set-up
+
+C_SOURCE = Path(__file__).resolve().parent / "live_logger.c"
+
+
+class Fake:
+    """``ranger-driver fake hokuyo ...`` in the background; ``path`` is what loggers open."""
+
+    def __init__(self, work: Path, model: str, tcp: bool = False) -> None:
+        link = work / f"{model}.pty"
+        host = ["--tcp", "0"] if tcp else ["--link", str(link)]
+        self.proc = subprocess.Popen(
+            [*CLI, "fake", "hokuyo", "--model", model, *host],
+            stdout=subprocess.PIPE,
+            stderr=open(work / f"fake-{model}-{tcp}.stderr", "wb"),  # noqa: SIM115
+            stdin=subprocess.DEVNULL,
+            text=True,
+        )
+        self.path = self.proc.stdout.readline().strip()
+        if not self.path:
+            sys.exit("benchmark: the fake printed no path")
+        if not tcp:
+            wait_for(link.exists, 30.0, f"the fake's pty link {link}")
+
+    def stop(self) -> None:
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def build_c(work: Path) -> Path:
+    exe = work / "live_logger"
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        sys.exit("benchmark: no C compiler (gcc or cc) for bench/live_logger.c")
+    cmd = [cc, "-O2", "-D_GNU_SOURCE", "-o", str(exe), str(C_SOURCE)]
+    subprocess.run(cmd, check=True)
+    return exe
+
+
+def latency_ms(path: Path) -> np.ndarray:
+    if not path.exists() or not path.stat().st_size:
+        return np.zeros(0)
+    pairs = np.loadtxt(path, ndmin=2)
+    return (pairs[:, 1] - pairs[:, 0]) * 1e3
+
+
+def ours(port: str, work: Path, duration: float, tag: str) -> tuple[LogRun, np.ndarray]:
+    out, lat = work / f"ours-{tag}.log", work / f"ours-{tag}.lat"
+    lat.unlink(missing_ok=True)
+    env = dict(os.environ, RANGER_DRIVER_LATENCY_LOG=str(lat))
+    argv = [port, "--intensities", "--records", "stamped"]
+    run = run_log([*argv, "--duration", str(duration), "-o", str(out), "-q"], out, env=env)
+    return run, latency_ms(lat)
+
+
+def theirs(exe: Path, port: str, work: Path, duration: float, tag: str):
+    out, lat = work / f"c-{tag}.log", work / f"c-{tag}.lat"
+    lat.unlink(missing_ok=True)
+    run = run_command([str(exe), port, str(out), str(lat), str(duration)], out)
+    return run, latency_ms(lat)
+
+
+def reads_per_scan(port: str, work: Path, duration: float, tag: str) -> float | None:
+    """Reads of the port per logged scan: our logger's read()/recvfrom() calls that ask for
+    the transport's READ_SIZE (64 KiB), as ``strace`` sees them (Python's own file reads
+    at start-up ask for other sizes)."""
+    strace = shutil.which("strace")
+    if strace is None:
+        return None
+    out, lat, trace_file = work / f"st-{tag}.log", work / f"st-{tag}.lat", work / f"st-{tag}.txt"
+    env = dict(os.environ, RANGER_DRIVER_LATENCY_LOG=str(lat))
+    argv = [port, "--intensities", "--duration", str(duration), "-o", str(out), "-q"]
+    trace = [strace, "-f", "-s", "0", "-e", "trace=read,recvfrom", "-o", str(trace_file)]
+    run_command([*trace, *CLI, "log", *argv], out, env=env)
+    port_read = re.compile(rf"\b(read|recvfrom)\(\d+, .*?, {READ_SIZE}\b")
+    calls = sum(1 for line in trace_file.read_text().splitlines() if port_read.search(line))
+    scans = latency_ms(lat).size
+    return calls / scans if scans else None
+
+
+def _row(name: str, run: LogRun, ms: np.ndarray) -> tuple[float, float]:
+    cpu = run.steady_percent if run.steady_percent is not None else float("nan")
+    p50, p99 = np.percentile(ms, [50, 99]) if ms.size else (float("nan"),) * 2
+    print(f"  {name:<5} CPU {cpu:6.2f} % of a core   latency p50 {p50:.3f} ms  p99 {p99:.3f} ms"
+          f"   ({ms.size} scans, exit {run.returncode})")  # fmt: skip
+    return cpu, float(p99)
+
+
+def side_by_side(work: Path, rounds: int, duration: float) -> None:
+    exe = build_c(work)
+    fake = Fake(work, "UTM-30LX")
+    got: dict[str, list[tuple[float, float]]] = {"ours": [], "C": []}
+    try:
+        for k in range(rounds):
+            print(f"round {k + 1}/{rounds}")
+            first_ours = k % 2 == 0  # alternate which one goes first
+            for name in ("ours", "C") if first_ours else ("C", "ours"):
+                if name == "ours":
+                    run, ms = ours(fake.path, work, duration, str(k))
+                else:
+                    run, ms = theirs(exe, fake.path, work, duration, str(k))
+                got[name].append(_row(name, run, ms))
+    finally:
+        fake.stop()
+    med = {n: (statistics.median(c for c, _ in v), statistics.median(p for _, p in v))
+           for n, v in got.items()}  # fmt: skip
+    print(f"medians over {rounds} rounds of {duration:g} s (UTM-30LX, 40 Hz ME):")
+    for name, (cpu, p99) in med.items():
+        print(f"  {name:<5} CPU {cpu:6.2f} % of a core   latency p99 {p99:.3f} ms")
+    (co, po), (cc, pc) = med["ours"], med["C"]
+    print(f"ratio ours / C: CPU {co / cc:.2f} (target <= 1.00); p99 ours - C: "
+          f"{po - pc:+.3f} ms (target <= +0.5 ms)")  # fmt: skip
+
+
+def transports(work: Path, rounds: int, duration: float) -> None:
+    fakes = {"pty": Fake(work, "UST-10LX"), "tcp": Fake(work, "UST-10LX", tcp=True)}
+    got: dict[str, list[tuple[float, float]]] = {"pty": [], "tcp": []}
+    try:
+        for k in range(rounds):
+            print(f"round {k + 1}/{rounds}")
+            order = ("pty", "tcp") if k % 2 == 0 else ("tcp", "pty")
+            for name in order:
+                run, ms = ours(fakes[name].path, work, duration, f"{name}{k}")
+                cpu = run.steady_percent if run.steady_percent is not None else float("nan")
+                print(f"  {name}: CPU {cpu:6.2f} % of a core ({ms.size} scans, exit "
+                      f"{run.returncode})")  # fmt: skip
+                got[name].append((cpu, float("nan")))
+        for name, fake in fakes.items():
+            per_scan = reads_per_scan(fake.path, work, min(duration, 5.0), name)
+            got[name] = [(c, per_scan if per_scan is not None else float("nan"))
+                         for c, _ in got[name]]  # fmt: skip
+    finally:
+        for fake in fakes.values():
+            fake.stop()
+    print(f"medians over {rounds} rounds of {duration:g} s (UST-10LX, 40 Hz ME, ours):")
+    for name, rows in got.items():
+        cpu = statistics.median(c for c, _ in rows)
+        reads = statistics.median(r for _, r in rows)
+        print(f"  {name}: CPU {cpu:6.2f} % of a core, read() calls per scan {reads:.2f}")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=60.0, help="seconds of logging")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds (default 3)")
+    ap.add_argument("--duration", type=float, default=30.0, help="seconds per run")
+    ap.add_argument("--transport", action="store_true", help="UST-10LX over pty vs TCP")
     ap.add_argument("--keep", metavar="DIR", help="work in DIR and keep the files")
     args = ap.parse_args()
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_live."))
     work.mkdir(parents=True, exist_ok=True)
-    link, out, lat = work / "utm.pty", work / "live.log", work / "latency.txt"
-    fake = subprocess.Popen(
-        [*CLI, "fake", "hokuyo", "--model", "UTM-30LX", "--link", str(link)],
-        stdout=subprocess.DEVNULL,
-        stderr=open(work / "fake.stderr", "wb"),
-        stdin=subprocess.DEVNULL,
-    )
     try:
-        wait_for(link.exists, 30.0, f"the fake's pty link {link}")
-        env = dict(os.environ, RANGER_DRIVER_LATENCY_LOG=str(lat))
-        argv = [str(link), "--intensities", "--records", "stamped"]
-        argv += ["--duration", str(args.duration), "-o", str(out), "-q"]
-        run = run_log(argv, out, env=env)
+        if args.transport:
+            transports(work, args.rounds, args.duration)
+        else:
+            side_by_side(work, args.rounds, args.duration)
+        print(f"(load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
     finally:
-        fake.send_signal(signal.SIGTERM)
-        try:
-            fake.wait(10)
-        except subprocess.TimeoutExpired:
-            fake.kill()
-            fake.wait()
-    if run.returncode != 0:
-        print(f"log exited with status {run.returncode}")
-    pairs = np.loadtxt(lat, ndmin=2) if lat.exists() and lat.stat().st_size else np.zeros((0, 2))
-    lines = sum(1 for _ in open(out, "rb")) if out.exists() else 0
-    wall = run.wall
-    print(
-        f"log: {len(pairs)} scans, {lines} lines, {out.stat().st_size / 1e6:.1f} MB in {wall:.1f} s"
-    )
-    print(
-        f"driver CPU, whole run: {run.cpu:.2f} s in {wall:.1f} s = {100 * run.cpu / wall:.2f} % of"
-        f" one core (user {run.user:.2f} s, sys {run.sys:.2f} s, start-up included)"
-    )
-    if run.steady_percent is not None:
-        print(
-            f"driver CPU, steady state: {run.steady_percent:.2f} % of one core over"
-            f" {run.steady_span:.1f} s (target < 2 %)"
-        )
-    if len(pairs):
-        ms = (pairs[:, 1] - pairs[:, 0]) * 1e3
-        p50, p99 = np.percentile(ms, [50, 99])
-        print(
-            f"latency, reply read -> lines written: p50 {p50:.3f} ms, p99 {p99:.3f} ms, "
-            f"max {ms.max():.3f} ms (target p99 < 2 ms)"
-        )
-        rate = (len(pairs) - 1) / (pairs[-1, 0] - pairs[0, 0]) if len(pairs) > 1 else 0.0
-        print(f"scan rate seen: {rate:.2f} Hz")
-    print(f"(load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
-    if not args.keep:
-        shutil.rmtree(work, ignore_errors=True)
+        if not args.keep:
+            shutil.rmtree(work, ignore_errors=True)
     return 0
 
 

@@ -53,6 +53,7 @@ class LogRun:
     user: float
     sys: float
     samples: list[tuple[float, float]] = field(default_factory=list)  # (monotonic, cpu s)
+    reads: list[int] = field(default_factory=list)  # read() calls so far, at each sample
 
     @property
     def steady_percent(self) -> float | None:
@@ -67,12 +68,28 @@ class LogRun:
         return self.samples[-1][0] - self.samples[0][0] if len(self.samples) >= 2 else 0.0
 
 
+def read_calls(pid: int) -> int | None:
+    """read() system calls of ``pid`` so far (/proc/PID/io ``syscr``; None once it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/io").read_text().splitlines():
+            if line.startswith("syscr:"):
+                return int(line.split()[1])
+    except (OSError, ValueError):
+        return None
+    return None
+
+
 def run_log(argv: list[str], out: Path, *, env: dict | None = None, first: int = 4096) -> LogRun:
     """Run ``ranger-driver log ARGV`` (writing ``out``) to its end; sample its CPU once a
     second from the moment ``out`` holds more than ``first`` bytes."""
+    return run_command([*CLI, "log", *argv], out, env=env, first=first)
+
+
+def run_command(cmd: list[str], out: Path, *, env: dict | None = None, first: int = 4096) -> LogRun:
+    """As ``run_log`` for any logging program ``cmd`` that writes ``out``."""
     out.unlink(missing_ok=True)  # a previous run's file would look like this run's first scans
     t0 = time.monotonic()
-    log = subprocess.Popen([*CLI, "log", *argv], env=env, stdin=subprocess.DEVNULL)
+    log = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
     ended: list = []  # (status, rusage) once reaped: wait4 keeps the child's rusage
 
     def running() -> bool:
@@ -88,10 +105,12 @@ def run_log(argv: list[str], out: Path, *, env: dict | None = None, first: int =
         "the first scans",
     )
     samples: list[tuple[float, float]] = []
+    reads: list[int] = []
     while running():
-        c = cpu_seconds(log.pid)
-        if c is not None:
+        c, r = cpu_seconds(log.pid), read_calls(log.pid)
+        if c is not None and r is not None:
             samples.append((time.monotonic(), c))
+            reads.append(r)
         time.sleep(1.0)
     status, usage = ended[0]
     return LogRun(
@@ -101,4 +120,5 @@ def run_log(argv: list[str], out: Path, *, env: dict | None = None, first: int =
         user=usage.ru_utime,
         sys=usage.ru_stime,
         samples=samples,
+        reads=reads,
     )
