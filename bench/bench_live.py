@@ -44,9 +44,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, LogRun, run_command, run_log, wait_for  # noqa: E402 - bench helper
+from logproc import CLI, LogRun, run_command, run_log, wait_for
 
-from ranger_driver.transport import READ_SIZE  # noqa: E402 - after the path set-up
+from ranger_driver.transport import READ_SIZE
 
 C_SOURCE = Path(__file__).resolve().parent / "live_logger.c"
 
@@ -60,7 +60,7 @@ class Fake:
         self.proc = subprocess.Popen(
             [*CLI, "fake", "hokuyo", "--model", model, *host],
             stdout=subprocess.PIPE,
-            stderr=open(work / f"fake-{model}-{tcp}.stderr", "wb"),  # noqa: SIM115
+            stderr=open(work / f"fake-{model}-{tcp}.stderr", "wb"),
             stdin=subprocess.DEVNULL,
             text=True,
         )

@@ -47,7 +47,7 @@ def _host_on(name: str, device: HokuyoFake) -> PtyHost:
                 os.close(slave)
                 os.close(master)
                 host = PtyHost(device).start()
-                if host.slave_name == name:
+                if host.path == name:
                     return host
                 host.stop()
                 break
@@ -60,10 +60,10 @@ def _host_on(name: str, device: HokuyoFake) -> PtyHost:
 
 def test_a_numbered_pty_is_reopened_while_it_is_the_same_pty() -> None:
     with PtyHost(HokuyoFake("UTM-30LX")) as host:
-        first = SerialTransport(host.slave_name)
+        first = SerialTransport(host.path)
         assert first.pty_instance is not None
         first.close()
-        again = SerialTransport(host.slave_name, same_as=first)  # e.g. a watchdog reopen
+        again = SerialTransport(host.path, same_as=first)  # e.g. a watchdog reopen
         again.write(b"VV\n")
         got = b""
         while b"\n\n" not in got:
@@ -74,7 +74,7 @@ def test_a_numbered_pty_is_reopened_while_it_is_the_same_pty() -> None:
 
 def test_a_recycled_pty_number_is_refused_and_left_free() -> None:
     host = PtyHost(HokuyoFake("UTM-30LX")).start()
-    name = host.slave_name
+    name = host.path
     old = SerialTransport(name)
     host.stop()
     with pytest.raises(TransportError, match="disconnected"):
@@ -95,7 +95,7 @@ def test_a_recycled_pty_number_is_refused_and_left_free() -> None:
 
 def test_a_reconnecting_log_leaves_the_next_fake_on_its_number_alone(tmp_path: Path) -> None:
     host = PtyHost(HokuyoFake("UTM-30LX")).start()
-    name = host.slave_name
+    name = host.path
     out = tmp_path / "stray.log"
     proc, err = start_cli("log", name, "--duration", "60", "-o", str(out), workdir=tmp_path)
     try:
