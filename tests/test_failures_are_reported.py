@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from helpers import wait_for
+from helpers import run_cli, wait_for
 
 from ranger_driver import cli
 from ranger_driver.commands.log import StatusLine
@@ -47,21 +47,18 @@ def recorded(tmp_path_factory) -> tuple[Path, Path]:
 # -- item 3: fake --link ----------------------------------------------------------------
 
 
-def test_fake_link_refuses_a_users_file_and_removes_only_its_own_link(tmp_path):
+def test_fake_link_refuses_a_users_file_and_removes_only_its_own_link(fakes, tmp_path):
     mine = tmp_path / "scans.log"
     mine.write_text("precious\n")
-    cmd = [sys.executable, "-m", "ranger_driver", "fake", "hokuyo", "--link"]
-    res = subprocess.run([*cmd, str(mine)], capture_output=True, text=True, timeout=60)
+    res = run_cli("fake", "hokuyo", "--link", mine)
     assert res.returncode == 2 and "exists and is not a symlink to a pty" in res.stderr
     assert mine.read_text() == "precious\n"
     link = tmp_path / "tty"
-    proc = subprocess.Popen([*cmd, str(link)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == str(link)
-        assert os.readlink(link).startswith("/dev/pts/")
-    finally:
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+    fake = fakes.start("hokuyo", "--link", str(link))
+    assert fake.path == str(link)
+    assert os.readlink(link).startswith("/dev/pts/")
+    fake.proc.send_signal(signal.SIGINT)
+    assert fake.proc.wait(timeout=30) == 0
     assert not os.path.lexists(link)
 
 
