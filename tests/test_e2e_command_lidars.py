@@ -180,3 +180,39 @@ def test_stall_goes_through_the_watchdog_then_names_the_baud(tmp_path):
     assert "with a device reset" in err, err
     assert "no YDLIDAR reply to device info (0x90) at 230400 bit/s" in err, err
     assert logged(log)[0], "the scans before the stall are logged"
+
+
+@pytest.mark.parametrize(("family", "model"), [("rplidar", "A2"), ("ydlidar", "G4")])
+def test_faults_are_rejected_by_reason_and_scans_stay_whole(fakes, tmp_path, family, model):
+    """Bit flips, lost bytes and corrupted packets: checksums catch them, the decoder
+    resyncs, rejects are counted by reason, every scan keeps its bin count and the scene."""
+    m = (RP_MODELS if family == "rplidar" else YD_MODELS)[model]
+    fake = fakes.start(family, "--model", model, "--noise", "0.0002", "--drop", "0.0002",
+                       "--corrupt", "0.02")  # fmt: skip
+    log = tmp_path / "faults.log"
+    log_from(fake.path, log, "--adapter", family, "--model", model, "--scans", "8")
+    counters = fake.stop_cleanly()
+    check_valid(log)
+    scans, _ = logged(log)
+    assert len(scans) == 8 and len({s.size for s in scans}) == 1
+    summary = log.read_text().splitlines()[-1]
+    assert "bad replies" in summary and "checksum" in summary, summary
+    assert counters["corrupted"] > 0
+    judged, bad = judge(m, scans, 0.0085 if family == "rplidar" else 0.0015)
+    assert judged > 0 and bad <= judged // 500, (bad, judged)
+
+
+def test_unplug_and_replug_keeps_logging(fakes, tmp_path):
+    link = tmp_path / "lidar"
+    fake = fakes.start("rplidar", "--model", "C1", "--link", str(link),
+                       "--disconnect-every", "2", "--reappear-after", "0.5")  # fmt: skip
+    log = tmp_path / "replug.log"
+    proc = run_cli("log", str(link), "--adapter", "rplidar", "--model", "C1", "--duration", "5",
+                   "-o", log, "--quiet")  # fmt: skip
+    fake.stop_cleanly()
+    assert proc.returncode == 0, proc.stderr
+    check_valid(log)
+    summary = log.read_text().splitlines()[-1]
+    assert "reconnects 0" not in summary, summary
+    scans, _ = logged(log)
+    assert len(scans) >= 10 and len({s.size for s in scans}) == 1
