@@ -27,9 +27,9 @@ from ranger_driver.devices.events import DeviceInfo, DeviceWarning
 from ranger_driver.devices.spinning import (
     Decoded,
     LidarModel,
-    LidarSettings,
     PacketFramer,
     SpinningAdapter,
+    module_functions,
     u16,
 )
 
@@ -227,13 +227,4 @@ class LdLidarAdapter(SpinningAdapter):
         return decode_rows(rows)
 
 
-def settings_from(values) -> LidarSettings:
-    return LdLidarAdapter.settings_from(values)
-
-
-def create(settings, *, passive: bool = False) -> LdLidarAdapter:
-    return LdLidarAdapter(settings, passive=passive)
-
-
-def default_baud(model: str | None) -> int:
-    return LdLidarAdapter.default_baud(model)
+settings_from, create, default_baud = module_functions(LdLidarAdapter)

@@ -22,9 +22,11 @@ from ranger_driver.devices.events import DeviceWarning
 from ranger_driver.devices.spinning import (
     Decoded,
     LidarModel,
-    LidarSettings,
     PacketFramer,
     SpinningAdapter,
+    degree_timing,
+    indexed_header,
+    module_functions,
     u16,
 )
 
@@ -42,6 +44,7 @@ MODELS: dict[str, LidarModel] = {
     ),
 }
 
+HEADER_OK = indexed_header(SYNC, FIRST_INDEX, PACKETS)
 START = b"b"
 STOP = b"e"
 
@@ -64,22 +67,14 @@ def encode_packet(index: int, rpm10: int, intensities, ranges) -> bytes:
     return bytes(body) + bytes([c, c])
 
 
-def _header_ok(rows: np.ndarray) -> np.ndarray:
-    return (rows[:, 0] == SYNC) & (rows[:, 1] >= FIRST_INDEX) & (rows[:, 1] < FIRST_INDEX + PACKETS)
-
-
 def decode_rows(rows: np.ndarray) -> Decoded:
     """Packets (k x 42 bytes) -> their 6 k samples."""
     k = rows.shape[0]
-    index = rows[:, 1].astype(np.int64) - FIRST_INDEX
-    rpm = u16(rows, 2) / 10.0
+    angles, period, rate = degree_timing(rows, FIRST_INDEX, READINGS, u16(rows, 2) / 10.0)
     words = rows[:, 4:40].reshape(k, READINGS, 6).astype(np.int64)
     intensity = (words[:, :, 0] | (words[:, :, 1] << 8)).reshape(-1)
     ranges = (words[:, :, 2] | (words[:, :, 3] << 8)).reshape(-1)
-    angles = (index[:, None] * READINGS + np.arange(READINGS)).reshape(-1).astype(np.float64)
-    mean_rpm = float(rpm.mean())
-    period = 60.0 / (mean_rpm * 360.0) if mean_rpm > 0 else 0.0
-    return Decoded(angles, ranges, intensity, None, period, mean_rpm / 60.0, None)
+    return Decoded(angles, ranges, intensity, None, period, rate, None)
 
 
 class Lds01Adapter(SpinningAdapter):
@@ -97,7 +92,7 @@ class Lds01Adapter(SpinningAdapter):
         super().__init__(settings, passive=passive)
 
     def make_framer(self) -> PacketFramer:
-        return PacketFramer(SIZE, SYNC, _header_ok, self._check)
+        return PacketFramer(SIZE, SYNC, HEADER_OK, self._check)
 
     def _check(self, rows: np.ndarray) -> np.ndarray:
         if not self.checked:
@@ -120,13 +115,4 @@ class Lds01Adapter(SpinningAdapter):
         return decode_rows(rows)
 
 
-def settings_from(values) -> LidarSettings:
-    return Lds01Adapter.settings_from(values)
-
-
-def create(settings, *, passive: bool = False) -> Lds01Adapter:
-    return Lds01Adapter(settings, passive=passive)
-
-
-def default_baud(model: str | None) -> int:
-    return Lds01Adapter.default_baud(model)
+settings_from, create, default_baud = module_functions(Lds01Adapter)

@@ -205,6 +205,27 @@ class PacketFramer:
         self._skip_end = self._offset + hi  # a stretch counts once, however it was fed
 
 
+def indexed_header(sync: int, first: int, count: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The header check of packets that begin with ``sync`` and an index byte in
+    ``first .. first + count - 1`` (LDS-01, XV-11)."""
+
+    def ok(rows: np.ndarray) -> np.ndarray:
+        index = rows[:, 1]
+        return (rows[:, 0] == sync) & (index >= first) & (index < first + count)
+
+    return ok
+
+
+def degree_timing(rows: np.ndarray, first: int, per: int, rpm: np.ndarray) -> tuple:
+    """For packets where packet p holds degrees ``p * per .. p * per + per - 1`` (index byte
+    ``first + p``) and the speed is ``rpm``: (angles, seconds per sample, turns per second)."""
+    index = rows[:, 1].astype(np.int64) - first
+    angles = (index[:, None] * per + np.arange(per)).reshape(-1).astype(np.float64)
+    mean_rpm = float(rpm.mean())
+    period = 60.0 / (mean_rpm * 360.0) if mean_rpm > 0 else 0.0
+    return angles, period, mean_rpm / 60.0
+
+
 def u16(rows: np.ndarray, col: int) -> np.ndarray:
     """Little-endian u16 at byte ``col`` of every row, as int64."""
     return rows[:, col].astype(np.int64) | (rows[:, col + 1].astype(np.int64) << 8)
@@ -376,3 +397,19 @@ class SpinningAdapter(Adapter):
                 rev_rate=rate or None,
             )
         )
+
+
+def module_functions(cls: type[SpinningAdapter]) -> tuple[Callable, Callable, Callable]:
+    """A family module's ``settings_from``, ``create`` and ``default_baud`` (what the
+    registry calls) for its adapter class."""
+
+    def settings_from(values: Mapping[str, Any]) -> LidarSettings:
+        return cls.settings_from(values)
+
+    def create(settings: LidarSettings | Mapping[str, Any], *, passive: bool = False):
+        return cls(settings, passive=passive)
+
+    def default_baud(model: str | None) -> int:
+        return cls.default_baud(model)
+
+    return settings_from, create, default_baud

@@ -17,15 +17,19 @@ DeviceInfo (``banner``), not rejects. Older firmware with ``5A A5`` frames is no
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from ranger_driver.devices.events import DeviceInfo
 from ranger_driver.devices.spinning import (
     Decoded,
     LidarModel,
-    LidarSettings,
     PacketFramer,
     SpinningAdapter,
+    degree_timing,
+    indexed_header,
+    module_functions,
     u16,
 )
 
@@ -75,8 +79,7 @@ def encode_packet(index: int, speed64: int, readings) -> bytes:
     return body + bytes([c & 0xFF, c >> 8])
 
 
-def _header_ok(rows: np.ndarray) -> np.ndarray:
-    return (rows[:, 0] == SYNC) & (rows[:, 1] >= FIRST_INDEX) & (rows[:, 1] < FIRST_INDEX + PACKETS)
+HEADER_OK = indexed_header(SYNC, FIRST_INDEX, PACKETS)
 
 
 def _check(rows: np.ndarray) -> np.ndarray:
@@ -86,20 +89,16 @@ def _check(rows: np.ndarray) -> np.ndarray:
 def decode_rows(rows: np.ndarray) -> Decoded:
     """Packets (k x 22 bytes) -> their 4 k samples (invalid ones flagged)."""
     k = rows.shape[0]
-    index = rows[:, 1].astype(np.int64) - FIRST_INDEX
-    rpm = u16(rows, 2) / 64.0
+    angles, period, rate = degree_timing(rows, FIRST_INDEX, READINGS, u16(rows, 2) / 64.0)
     r = rows[:, 4:20].reshape(k, READINGS, 4).astype(np.int64)
     dist = (r[:, :, 0] | ((r[:, :, 1] & 0x3F) << 8)).reshape(-1)
     valid = ((r[:, :, 1] & INVALID) == 0).reshape(-1)
     strength = (r[:, :, 2] | (r[:, :, 3] << 8)).reshape(-1)
-    angles = (index[:, None] * READINGS + np.arange(READINGS)).reshape(-1).astype(np.float64)
-    mean_rpm = float(rpm.mean())
-    period = 60.0 / (mean_rpm * 360.0) if mean_rpm > 0 else 0.0
-    return Decoded(angles, dist, strength, valid & (dist > 0), period, mean_rpm / 60.0, None)
+    return Decoded(angles, dist, strength, valid & (dist > 0), period, rate, None)
 
 
-def _printable(data: bytes) -> bool:
-    return all(32 <= b < 127 or b in (9, 10, 13) for b in data)
+#: printable text (and line ends) of a banner: runs this long are not line noise
+_TEXT = re.compile(rb"[\x20-\x7e\t\r\n]{6,}")
 
 
 class Xv11Adapter(SpinningAdapter):
@@ -111,35 +110,29 @@ class Xv11Adapter(SpinningAdapter):
 
     def __init__(self, settings, *, passive: bool = False) -> None:
         self._banner = b""
+        self._lines = 0  # banner lines seen
         super().__init__(settings, passive=passive)
 
     def make_framer(self) -> PacketFramer:
-        return PacketFramer(SIZE, SYNC, _header_ok, _check, claim=self._claim)
+        return PacketFramer(SIZE, SYNC, HEADER_OK, _check, claim=self._claim)
 
     def _claim(self, data: bytes) -> bool:
-        """Boot banner text between packets: kept as DeviceInfo lines, not garbage."""
-        if not _printable(data):
-            return False
-        self._banner += data
-        while b"\n" in self._banner:
-            line, self._banner = self._banner.split(b"\n", 1)
-            text = line.decode("ascii").strip()
-            if text:
-                self._emit(DeviceInfo({"banner": text}, kind="banner"))
-        self._banner = self._banner[-200:]
-        return True
+        """Boot banner text between packets: its lines become DeviceInfo. The stretch is
+        not garbage when it is all text; text inside garbage still gives its lines."""
+        runs = _TEXT.findall(data)
+        for run in runs:
+            self._banner += run
+            while b"\n" in self._banner:
+                line, self._banner = self._banner.split(b"\n", 1)
+                text = line.decode("ascii").strip()
+                if text:
+                    self._lines += 1
+                    self._emit(DeviceInfo({f"line {self._lines}": text}, kind="banner"))
+            self._banner = self._banner[-200:]
+        return len(runs) == 1 and len(runs[0]) == len(data)
 
     def decode(self, rows: np.ndarray) -> Decoded:
         return decode_rows(rows)
 
 
-def settings_from(values) -> LidarSettings:
-    return Xv11Adapter.settings_from(values)
-
-
-def create(settings, *, passive: bool = False) -> Xv11Adapter:
-    return Xv11Adapter(settings, passive=passive)
-
-
-def default_baud(model: str | None) -> int:
-    return Xv11Adapter.default_baud(model)
+settings_from, create, default_baud = module_functions(Xv11Adapter)

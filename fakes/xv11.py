@@ -4,7 +4,7 @@ Readings without a valid return carry the invalid flag and ``INVALID_CODE`` in t
 distance bits (real units put error codes there; this one would pass for a range if a
 decoder ignored the flag); weak returns (strength under ``WEAK_BELOW``) carry the
 strength-warning flag and stay ranges. ``--banner`` prints a boot banner before the data,
-as an underpowered unit does. The motor needs no PWM here: ``--motor off`` stands in for a
+as an underpowered unit does (when the client opens the line). The motor needs no PWM here: ``--motor off`` stands in for a
 host that does not drive it.
 """
 
@@ -20,6 +20,7 @@ from ranger_driver.fakes.spinning import on_off
 from ranger_driver.fakes.streaming import DegreeGridFake, add_streaming_arguments, make_streaming
 
 WEAK_BELOW = 0.15
+BANNER_DELAY = 0.2  # s after the client opens the line
 INVALID_CODE = 0x0235
 BANNER = (
     b"Piccolo Laser Distance Scanner\r\n"
@@ -35,8 +36,31 @@ class Xv11Fake(DegreeGridFake):
 
     def __init__(self, model, *, banner: bool = False, **kw: Any) -> None:
         super().__init__(model, **kw)
-        if banner:
+        self._banner = banner
+        self._banner_at: float | None = None
+
+    def line_speed(self, baud: int) -> None:
+        super().line_speed(baud)
+        if self._banner and baud == self.model.baud:
+            # printed once a client has the line at the unit's rate, a moment later (on a
+            # pty a banner sent sooner would be flushed away by the client's open)
+            self._banner = False
+            self._banner_at = -1.0
+
+    def output(self, now: float) -> bytes:
+        if self._banner_at is not None and self._banner_at < 0:
+            self._banner_at = now + BANNER_DELAY
+            self._skip_until = self._banner_at  # the banner comes first, then the data
+        if self._banner_at is not None and now >= self._banner_at:
+            self._banner_at = None
             self._out += BANNER
+        return super().output(now)
+
+    def next_deadline(self) -> float | None:
+        due = super().next_deadline()
+        if self._banner_at is not None and self._banner_at >= 0 and due is not None:
+            return min(due, self._banner_at)
+        return due
 
     def encode(self, index: int, rpm: float, mm: np.ndarray, strength: np.ndarray) -> bytes:
         readings = [

@@ -243,3 +243,26 @@ def test_a_stall_goes_through_the_watchdog(fakes, tmp_path):
     restarts = int(summary.split("watchdog restarts ")[1].split(",")[0])
     assert restarts >= 1, summary
     assert len(ranges_records(read_records(out))) >= 5
+
+
+def test_health_packets_become_warnings(fakes, tmp_path):
+    fake = fakes.start("ldlidar", "--model", "LD06", "--health", "warning")
+    out = tmp_path / "health.log"
+    proc = run_ok("log", fake.path, "--adapter", "ldlidar", "-o", out, "--duration", "2.5")
+    fake.stop_cleanly()
+    check_valid(out)
+    assert "warning: lidar health: window blocked" in proc.stderr, proc.stderr
+    assert ranges_records(read_records(out))
+
+
+def test_banner_and_lds01_start_command(fakes, tmp_path):
+    """The XV-11 banner is info, not garbage; the LDS-01 streams only after ``b``."""
+    fake = fakes.start("xv11", "--banner")
+    proc = run_cli("info", fake.path, "--adapter", "xv11", timeout=60)
+    fake.stop_cleanly()
+    assert proc.returncode == 0, proc.stderr
+    assert "Piccolo Laser Distance Scanner" in proc.stdout, proc.stdout
+    assert "line 3" in proc.stdout and "300 rpm" in proc.stdout
+    proc = run_cli("info", "fake://lds01", timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "turn rate" in proc.stdout and "LDS-01" in proc.stdout

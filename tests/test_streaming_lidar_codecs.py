@@ -138,12 +138,8 @@ def test_xv11_banner_is_info_not_garbage():
     adapter.start(0.0)
     banner = b"Piccolo Laser Distance Scanner\r\nCopyright\r\n"
     events = batches(adapter, [banner[:10], banner[10:], XV11_EXAMPLE])
-    assert [
-        e.fields["banner"] for e in events if isinstance(e, DeviceInfo) and e.kind == "banner"
-    ] == [
-        "Piccolo Laser Distance Scanner",
-        "Copyright",
-    ]
+    lines = [e.fields for e in events if isinstance(e, DeviceInfo) and e.kind == "banner"]
+    assert lines == [{"line 1": "Piccolo Laser Distance Scanner"}, {"line 2": "Copyright"}]
     assert rejects(events) == {}
     assert samples(events)[1].size == 4
 
