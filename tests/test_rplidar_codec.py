@@ -138,6 +138,25 @@ def test_ultra_offset_follows_the_sdk_fixed_point():
     assert off[1] == pytest.approx(expect)
 
 
+def test_ultra_offset_is_not_the_documents_7_5_to_8_degrees_at_short_range():
+    # Document vs vendor source: the reference document gives the ultra capsule's optical
+    # offset as "about 7.5-8 deg"; the SDK's formula (sl_lidar_driver.cpp,
+    # _ultraCapsuleToNormal) gives that only far away or below 50 mm: 3.46 deg at 0.3 m,
+    # 6.66 deg at 1 m. The fake and the decoder use the SDK's formula.
+    off = rp.ultra_angle_offset(np.array([300, 1000, 20000]))
+    assert off[0] == pytest.approx(3.463, abs=0.01)
+    assert off[1] == pytest.approx(6.657, abs=0.01)
+    assert 7.5 < off[2] < 8.0
+
+
+def test_varbit_scale_against_a_published_client_s_vectors():
+    # the values pyrplidar's tests check (scaled code -> mm, scale level)
+    codes = np.array([0x1E0, 0x20B, 0x219, 0x504, 0x507, 0x51E])
+    mm, shift = rp.varbit_decode(codes)
+    assert mm.tolist() == [0x1E0, 0x216, 0x232, 0x810, 0x81C, 0x878]
+    assert shift.tolist() == [0, 1, 1, 2, 2, 2]
+
+
 def test_ultra_invalid_predictions():
     d = np.full(96, 2000)
     d[1] = 0  # invalid -> prediction 0x1FF
