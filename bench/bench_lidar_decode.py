@@ -2,11 +2,12 @@
 
 Part 1 (in-process, no I/O): each family's fake produces a few seconds of its
 stream in its fastest or typical mode; the family's decoder decodes it in
-chunks of ~10 ms of data (as a live read delivers it), and a naive decoder —
-a byte-at-a-time state machine that builds Python values sample by sample,
+64 KiB blocks (as a replay reads a capture) and in reads of ``--live-chunk``
+s of data (as a live session reads, 50 ms), and a naive decoder — a
+byte-at-a-time state machine that builds Python values sample by sample,
 written here from the protocol description the way a first client would be
 — decodes the same bytes. Both must yield the same sample count. Reported:
-samples/s each and the ratio (target >= 10x).
+Msamples per CPU second, best of repeated runs, and the ratios (target >= 10x).
 
 The streaming families (LDROBOT, LDS-01, XV-11) are decoded by their adapter's
 vectorised framer and ``decode_rows`` (what ``receive_data`` runs, without the event
