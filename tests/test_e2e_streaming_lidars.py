@@ -266,3 +266,31 @@ def test_banner_and_lds01_start_command(fakes, tmp_path):
     proc = run_cli("info", "fake://lds01", timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "turn rate" in proc.stdout and "LDS-01" in proc.stdout
+
+
+def test_drops_and_noise_on_an_xv11_keep_scans_whole(fakes, tmp_path):
+    fake = fakes.start("xv11", "--drop", "0.0005", "--noise", "0.0005")
+    out = tmp_path / "drops.log"
+    log_from(fake.path, out, "--adapter", "xv11", "--scans", "8")
+    fake.stop_cleanly()
+    check_valid(out)
+    summary = out.read_text().splitlines()[-1]
+    assert "bad replies 0," not in summary, summary  # the damage was seen and counted
+    scans = ranges_records(read_records(out))
+    assert len(scans) == 8 and {len(s.ranges) for s in scans} == {360}
+
+
+def test_unplug_and_replug_keeps_logging(fakes, tmp_path):
+    link = tmp_path / "lidar"
+    fake = fakes.start(
+        "ldlidar", "--model", "LD19", "--link", str(link),
+        "--disconnect-every", "1.5", "--reappear-after", "0.5",
+    )  # fmt: skip
+    out = tmp_path / "replug.log"
+    log_from(link, out, "--adapter", "ldlidar", "--model", "LD19", "--duration", "4.5")
+    fake.stop_cleanly()
+    check_valid(out)
+    summary = out.read_text().splitlines()[-1]
+    assert "reconnects 0" not in summary, summary
+    scans = ranges_records(read_records(out))
+    assert len(scans) >= 10 and {len(s.ranges) for s in scans} == {720}
