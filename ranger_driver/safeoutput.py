@@ -164,7 +164,9 @@ class SafeOutput:
                     " (--force replaces it once the new data starts)"
                 )
             self._check_target_free()
-        self.path = target + PARTIAL_SUFFIX
+        # a symlinked target: the file it points at is replaced, the link stays
+        self._final = os.path.realpath(target) if os.path.islink(target) else target
+        self.path = self._final + PARTIAL_SUFFIX
         try:
             # not O_TRUNC: the partial may be another run's, which the lock below detects
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
@@ -205,13 +207,13 @@ class SafeOutput:
         if self.committed:
             return
         try:
-            os.replace(self.path, self.target)
+            os.replace(self.path, self._final)
         except OSError as exc:
             raise OutputError(
                 f"{self.target}: cannot rename {self.path} over it: {exc.strerror or exc}"
             ) from None
         self.committed = True
-        self.path = self.target
+        self.path = self._final
 
     def close(self) -> None:
         """Release the lock; a partial never committed is removed (the target untouched)."""

@@ -79,6 +79,16 @@ def test_safe_output_commits_by_rename_and_cleans_up_on_failure(tmp_path):
     assert target.read_bytes() == b"new" and not Path(f"{target}.partial").exists()
 
 
+def test_a_symlinked_target_keeps_its_link(tmp_path):
+    real = tmp_path / "real.log"
+    real.write_bytes(b"old")
+    link = tmp_path / "link.log"
+    link.symlink_to(real)
+    with SafeOutput(str(link), force=True) as out:
+        Path(out.path).write_bytes(b"new")
+    assert link.is_symlink() and real.read_bytes() == b"new"
+
+
 def test_a_directory_or_a_missing_directory_is_a_usage_error(tmp_path):
     with pytest.raises(OutputError, match="is a directory"):
         SafeOutput(str(tmp_path))
