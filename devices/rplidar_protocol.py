@@ -414,9 +414,6 @@ def varbit_encode(mm: np.ndarray) -> np.ndarray:
     return code
 
 
-_PRED_INVALID = (0x1FF, -512)
-
-
 def _ultra_offset_exact(dist_mm: np.ndarray) -> np.ndarray:
     dq2 = np.asarray(dist_mm, dtype=np.int64) * 4
     k = 98361 // np.maximum(dq2, 1)
@@ -434,28 +431,44 @@ def ultra_angle_offset(dist_mm: np.ndarray) -> np.ndarray:
     In the SDK's fixed point: k = 98361 // dist_q2; offset = 8 deg (as rad·2^16) - 64k -
     k^3 // 98304, truncated, for distances of at least 50 mm; 7.5 deg below.
     """
-    d = np.clip(np.asarray(dist_mm, dtype=np.int64), 0, _ULTRA_OFFSET.size - 1)
+    d = np.asarray(dist_mm)
+    if d.size and (d.min() < 0 or d.max() >= _ULTRA_OFFSET.size):
+        d = np.minimum(np.maximum(d, 0), _ULTRA_OFFSET.size - 1)
     return _ULTRA_OFFSET[d]
+
+
+_VBS_MM32 = _VBS_MM.astype(np.int32)
+_VBS_SHIFT32 = _VBS_SHIFT.astype(np.int32)
 
 
 def _ultra_distances(cab: np.ndarray, next_first: np.ndarray) -> np.ndarray:
     """(n, 32) cabin words + (n,) next capsule's first cabin -> (n, 96) mm, 0 = invalid."""
-    cab = cab.astype(np.int64)
-    major_code = cab & 0xFFF
-    p1 = ((cab >> 12) & 0x3FF) - (((cab >> 12) & 0x200) << 1)
-    p2 = ((cab >> 22) & 0x3FF) - (((cab >> 22) & 0x200) << 1)
-    nxt = np.concatenate([major_code[:, 1:], (next_first.astype(np.int64) & 0xFFF)[:, None]], 1)
-    major, s1 = varbit_decode(major_code)
-    nmajor, s2 = varbit_decode(nxt)
+    n = cab.shape[0]
+    words = np.ascontiguousarray(cab, dtype=np.uint32)
+    major_code = (words & 0xFFF).astype(np.intp)
+    # the two predictions are signed 10-bit fields: shift them to the top, then back down
+    p1 = (words << 10).view(np.int32) >> 22
+    p2 = words.view(np.int32) >> 22
+    nxt = np.empty_like(major_code)
+    nxt[:, :-1] = major_code[:, 1:]
+    nxt[:, -1] = np.asarray(next_first, dtype=np.uint32) & 0xFFF
+    major, s1 = _VBS_MM32[major_code], _VBS_SHIFT32[major_code]
+    nmajor, s2 = _VBS_MM32[nxt], _VBS_SHIFT32[nxt]
     borrow = (major == 0) & (nmajor != 0)
-    base1 = np.where(borrow, nmajor, major)
-    s1 = np.where(borrow, s2, s1)
+    if borrow.any():
+        base1 = np.where(borrow, nmajor, major)
+        s1 = np.where(borrow, s2, s1)
+    else:
+        base1 = major
+    out = np.empty((n, 32, 3), dtype=np.int64)
+    out[:, :, 0] = major
     d1 = base1 + (p1 << s1)
+    d1[(p1 == 0x1FF) | (p1 == -512)] = 0
     d2 = nmajor + (p2 << s2)
-    d1 = np.where((p1 == _PRED_INVALID[0]) | (p1 == _PRED_INVALID[1]), 0, d1)
-    d2 = np.where((p2 == _PRED_INVALID[0]) | (p2 == _PRED_INVALID[1]), 0, d2)
-    out = np.stack([major, np.maximum(d1, 0), np.maximum(d2, 0)], axis=2)
-    return out.reshape(cab.shape[0], 96)
+    d2[(p2 == 0x1FF) | (p2 == -512)] = 0
+    np.maximum(d1, 0, out=out[:, :, 1])
+    np.maximum(d2, 0, out=out[:, :, 2])
+    return out.reshape(n, 96)
 
 
 def encode_ultra(start_deg: float, dist_mm: np.ndarray, next_first_mm: int, *, new_scan=False):
