@@ -60,7 +60,13 @@ class MissingExtra(Exception):
 
 
 class ExportError(Exception):
-    """A scan cannot be exported as asked (no config, a shape the format cannot hold)."""
+    """A scan cannot be exported as asked (no config, a shape the format cannot hold);
+    ``line`` is the log line of its range record, ``message`` what is wrong."""
+
+    def __init__(self, line: int, message: str) -> None:
+        super().__init__(f"line {line}: {message}")
+        self.line = line
+        self.message = message
 
 
 def topic_for(index: int) -> str:
@@ -81,8 +87,9 @@ def stamp_ns(time: float) -> int:
 def _config(scan: LogScan) -> Any:
     if scan.config is None:
         raise ExportError(
-            f"line {scan.line}: scan of index {scan.index} has no config (no 4:5 record"
-            " before it): its angles are unknown"
+            scan.line,
+            f"scan of index {scan.index} has no config (no 4:5 record before it):"
+            " its angles are unknown",
         )
     return scan.config
 
@@ -175,10 +182,11 @@ class CsvExporter:
             self._text.write(",".join(head) + "\n")
         elif shape != self._shape:
             raise ExportError(
-                f"line {scan.line}: scan of {n} beams"
+                scan.line,
+                f"scan of {n} beams"
                 f"{' with' if shape[1] else ' without'} intensities, but the CSV's columns"
                 f" are for {self._shape[0]}{' with' if self._shape[1] else ' without'}"
-                " (export one device with --index, or use --format npz)"
+                " (export one device with --index, or use --format npz)",
             )
         row = [f"{scan.time:.3f}", str(scan.index)]
         row += [repr(v) for v in (cfg.min_angle, cfg.max_angle, scan.angle_increment())]

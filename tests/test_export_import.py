@@ -285,3 +285,35 @@ def test_export_then_import_gives_back_the_same_values(tmp_path: Path) -> None:
     data = [ln for ln in log.read_text().splitlines() if " 001 00" in ln]
     assert data == [ln for ln in back.read_text().splitlines() if " 001 00" in ln]
     assert math.isfinite(b[0].angle_increment())
+
+
+def test_export_of_a_scan_without_config_names_its_line(tmp_path: Path, capsys) -> None:
+    log = tmp_path / "noconf.log"
+    with LogWriter(str(log)) as w:
+        w.write_scan(Scan(5.0, np.ones(10)))
+    assert main(["export", str(log), "-o", str(tmp_path / "n.npz"), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "noconf.log:9: scan of index 0 has no config" in err
+    assert not list(tmp_path.glob("n.npz*"))
+
+
+def test_import_needs_a_topic_when_the_bag_has_several(tmp_path: Path, capsys) -> None:
+    pytest.importorskip("rosbags", reason="the optional 'ros' extra is not installed")
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    bag = tmp_path / "two"
+    with Writer(bag, version=8) as w:
+        for topic in ("/front", "/rear"):
+            conn = w.add_connection(topic, "sensor_msgs/msg/LaserScan", typestore=store)
+            msg = _laser_scan(store, 0, 8)
+            w.write(conn, 1, store.serialize_cdr(msg, "sensor_msgs/msg/LaserScan"))
+    out = tmp_path / "o.log"
+    assert main(["import", str(bag), "-o", str(out)]) == 2
+    assert (
+        "several LaserScan topics (/front, /rear); choose one with --topic"
+        in capsys.readouterr().err
+    )
+    assert main(["import", str(bag), "-o", str(out), "--topic", "/rear"]) == 0
+    assert "1 scans from /rear" in capsys.readouterr().out

@@ -102,9 +102,11 @@ def run(args: argparse.Namespace) -> int:
         text = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
         print(f"{prog}: {getattr(exc, 'filename', None) or args.output}: {text}", file=sys.stderr)
         return 2
-    except (LogFormatError, ExportError) as exc:
-        where = "" if isinstance(exc, LogFormatError) else f"{args.log}:"
-        print(f"{prog}: {where}{exc}", file=sys.stderr)
+    except LogFormatError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 1
+    except ExportError as exc:
+        print(f"{prog}: {args.log}:{exc.line}: {exc.message}", file=sys.stderr)
         return 1
     finally:
         progress.close()
