@@ -37,6 +37,7 @@ every frame is stamped with the time of the read that brought it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections import deque
@@ -55,6 +56,7 @@ from ranger_driver.devices.frames import (
     invalid_reason,
     make_decoder,
 )
+from ranger_driver.devices.rangefinder_config import ConfigError, ConfigProtocol, load_config
 
 __all__ = [
     "FrameSpec",
@@ -89,16 +91,31 @@ def list_presets() -> list[str]:
     return sorted(f.name[: -len(".toml")] for f in files if f.name.endswith(".toml"))
 
 
-def load_preset_table(name: str) -> dict[str, Any]:
-    """The raw ``[rangefinder]`` table of preset ``name``; KeyError lists the known presets."""
+def load_preset_doc(name: str) -> dict[str, Any]:
+    """The whole TOML document of preset ``name``; KeyError lists the known presets."""
     known = list_presets()
     if name not in known:
         raise KeyError(f"unknown rangefinder preset {name!r} (known: {', '.join(known)})")
     text = resources.files(PRESET_PACKAGE).joinpath(f"{name}.toml").read_text(encoding="utf-8")
     try:
-        doc = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise FrameSpecError(f"presets/{name}.toml", "toml", str(exc)) from None
+
+
+def load_preset_config(name: str) -> ConfigProtocol | None:
+    """The configuration protocol of preset ``name`` (its ``[config]`` table), if any."""
+    return load_config(load_preset_doc(name).get("config"), f"presets/{name}.toml")
+
+
+#: start-up settings a ``[rangefinder]`` table may ask for (sent through the preset's
+#: ``[config]`` protocol), besides ``init`` (commands, or one raw list of byte values)
+START_UP_SETTINGS = ("frame_rate", "output_format", "output")
+
+
+def load_preset_table(name: str) -> dict[str, Any]:
+    """The raw ``[rangefinder]`` table of preset ``name``; KeyError lists the known presets."""
+    doc = load_preset_doc(name)
     table = doc.get("rangefinder")
     if not isinstance(table, dict):
         raise FrameSpecError(f"presets/{name}.toml", "rangefinder", "missing table")
@@ -119,6 +136,7 @@ def spec_from_settings(settings: dict[str, Any]) -> FrameSpec:
         raise ValueError("rangefinder settings need 'preset' or a 'rangefinder' table")
     if custom is not None and not isinstance(custom, dict):
         raise FrameSpecError(source, "rangefinder", "expected a table")
+    custom, start_up = _start_up_commands(preset, custom, source)
     if preset is not None:
         table = dict(load_preset_table(str(preset)))
         table.update(custom or {})  # a custom table may override single preset keys
@@ -129,7 +147,40 @@ def spec_from_settings(settings: dict[str, Any]) -> FrameSpec:
         spec = load_frame_spec(custom, source)  # type: ignore[arg-type]
     if settings.get("min_range") is not None or settings.get("max_range") is not None:
         spec = with_range(spec, settings.get("min_range"), settings.get("max_range"))
+    if start_up:
+        spec = dataclasses.replace(spec, init=spec.init + tuple(start_up))
     return spec
+
+
+def _start_up_commands(
+    preset: Any, custom: dict[str, Any] | None, source: str
+) -> tuple[dict[str, Any] | None, list[bytes]]:
+    """Take the start-up settings (``START_UP_SETTINGS``, a raw ``init`` byte list) out of
+    a user's ``[rangefinder]`` table: the table left for the frame description, and the
+    commands to send at start-up (the settings in the preset's protocol, then the raw
+    bytes)."""
+    if not custom:
+        return custom, []
+    table = dict(custom)
+    wanted = {k: table.pop(k) for k in START_UP_SETTINGS if k in table}
+    commands: list[bytes] = []
+    if wanted:
+        config = load_preset_config(str(preset)) if preset is not None else None
+        if config is None:
+            keys = ", ".join(wanted)
+            raise FrameSpecError(source, "rangefinder", f"{keys}: this sensor has no "
+                                 "configuration protocol (a preset with a [config] table)")  # fmt: skip
+        try:
+            commands = config.start_up(wanted)
+        except ConfigError as exc:
+            raise FrameSpecError(source, "rangefinder", str(exc)) from None
+    raw = table.get("init")
+    if isinstance(raw, list) and raw and all(isinstance(b, int) for b in raw):
+        if not all(0 <= b <= 255 for b in raw):
+            raise FrameSpecError(source, "rangefinder.init", "byte values must be 0..255")
+        commands.append(bytes(raw))
+        del table["init"]
+    return table, commands
 
 
 class RangefinderAdapter(Adapter):

@@ -9,6 +9,16 @@ values whose low byte equals the header byte every 7th frame (the Benewake
 stream: bit flips, dropped and inserted bytes (per byte probabilities), and
 header bytes written into the frame's unused bytes (``header_in_payload``).
 
+Realism from the preset's ``[fake]`` table (serial-rangefinders.md section 2):
+``strength_max`` caps the strength (TFmini 0..3000), ``unreliable_value`` is the
+distance a weak reading carries (0xFFFF TFmini/-S, 0 on the Plus), ``mode_byte``
+and ``temperature`` fill bytes 6/7 as the unit does, ``no_too_far`` drops the
+out-of-range marker a sensor does not define. A preset's ``[config]`` protocol
+(``devices.rangefinder_config``) is answered: settings echo (4257: status 0x01,
+0xFF for an unknown instruction, only inside configuration mode), and take effect
+on save (5a) or on leaving configuration mode (4257): ``frame_rate`` (0 = trigger
+mode: no stream), ``output`` off/on; ``output_format`` is kept, the frames stay.
+
 Sans-I/O like the adapters: a host (``fakes.pty``) calls ``receive``,
 ``output`` and ``next_deadline`` with its clock.
 """
@@ -25,8 +35,19 @@ from pathlib import Path
 from typing import Any
 
 from ranger_driver.devices.frame_spec import FrameSpec, load_frame_spec
-from ranger_driver.devices.frames import clean_value, encode_frame, make_decoder
-from ranger_driver.devices.rangefinder import list_presets, load_preset
+from ranger_driver.devices.frames import clean_value, encode_frame, invalid_reason, make_decoder
+from ranger_driver.devices.rangefinder import (
+    list_presets,
+    load_preset,
+    load_preset_config,
+    load_preset_doc,
+)
+from ranger_driver.devices.rangefinder_config import (
+    ConfigProtocol,
+    frame_5a,
+    frame_4257,
+    parse_commands,
+)
 
 SPECIAL_EVERY = 25
 SPECIAL_PHASE = 12
@@ -42,6 +63,14 @@ def _preset(name: str) -> FrameSpec:
 
 def _spec(preset: str | FrameSpec) -> FrameSpec:
     return preset if isinstance(preset, FrameSpec) else _preset(preset)
+
+
+@lru_cache(maxsize=64)
+def traits(spec: FrameSpec) -> dict[str, Any]:
+    """The ``[fake]`` table of the spec's preset (empty for a custom description)."""
+    if spec.model not in list_presets():
+        return {}
+    return dict(load_preset_doc(spec.model).get("fake", {}))
 
 
 def _wire_max(spec: FrameSpec) -> int:
@@ -79,7 +108,8 @@ def _strength_span(spec: FrameSpec) -> tuple[int, int] | None:
         return None
     top = (1 << (8 * spec.binary.strength.width)) - 1
     lo = (spec.strength_min or 0) + 1
-    hi = min(spec.strength_max if spec.strength_max is not None else 30000, 30000, top - 1)
+    cap = traits(spec).get("strength_max", 30000)
+    hi = min(spec.strength_max if spec.strength_max is not None else cap, cap, top - 1)
     return lo, max(lo, hi)
 
 
@@ -95,7 +125,13 @@ def special_values(spec: FrameSpec) -> tuple[tuple[str, int | None, int | None],
     for v in sorted(spec.invalid_values):
         if v <= _wire_max(spec):
             out.append(("marker", v, None))
-    if spec.invalid_at_or_above is not None and spec.invalid_at_or_above <= _wire_max(spec):
+    fake = traits(spec)
+    too_far = not fake.get("no_too_far", False)
+    if (
+        too_far
+        and spec.invalid_at_or_above is not None
+        and spec.invalid_at_or_above <= _wire_max(spec)
+    ):
         far = _wire_max(spec)
         while far in spec.invalid_values and far > spec.invalid_at_or_above:
             far -= 1
@@ -105,8 +141,11 @@ def special_values(spec: FrameSpec) -> tuple[tuple[str, int | None, int | None],
     if _strength_span(spec) is not None:
         for s in sorted(spec.strength_invalid_values):
             out.append(("saturated", None, s))
-        if spec.strength_min:
-            out.append(("weak", None, spec.strength_min - 1))
+        if spec.strength_min:  # a weak reading carries the sensor's unreliable marker
+            weak, s = fake.get("unreliable_value"), spec.strength_min - 1
+            # named as the adapter's rules name it (a marker value is checked first)
+            why = "weak" if weak is None else invalid_reason(spec, weak, s) or "weak"
+            out.append((why, weak, s))
         if spec.strength_max is not None:
             out.append(("saturated", None, spec.strength_max + 1))
     if _accepts_negative(spec):
@@ -207,8 +246,16 @@ class RangefinderFake:
         faults: FaultKnobs | None = None,
         frequency: float | None = None,
         record: bool = False,
+        config: ConfigProtocol | None = None,
     ) -> None:
         self.spec = spec
+        self.config = config
+        self.streaming = True  # False in trigger mode (frame rate 0) or with output off
+        self.output_format: str | None = None
+        self.config_mode = False  # 4257: between enter and exit
+        self._pending: dict[str, int] = {}  # settings received, applied on save / exit
+        self._cfg_rx = bytearray()
+        self._replies = bytearray()
         self.seed = seed
         self.faults = faults or FaultKnobs()
         self.frequency = frequency or spec.frequency or 10.0
@@ -235,6 +282,8 @@ class RangefinderFake:
         self.start(now)
         if len(self.received) < 65536:
             self.received += data[: 65536 - len(self.received)]
+        if self.config is not None:
+            self._configure(data, now)
         poll = self.spec.poll
         if not self.polled or poll is None:
             return
@@ -249,22 +298,76 @@ class RangefinderFake:
 
     def output(self, now: float) -> bytes:
         self.start(now)
-        out = bytearray()
+        out = bytearray(self._replies)
+        self._replies.clear()
         if self.polled:
             while self._pending_polls:
                 self._pending_polls -= 1
                 out += self._frame()
             return bytes(out)
-        while self.frame_time(self.index) <= now:
+        while self.streaming and self.frame_time(self.index) <= now:
             out += self._frame()
         return bytes(out)
 
     def next_deadline(self) -> float | None:
-        if self._t0 is None:
-            return 0.0  # not powered up yet: ask to be polled at once
+        if self._t0 is None or self._replies:
+            return 0.0  # not powered up yet, or a reply to send: at once
         if self.polled:
             return self._poll_time if self._pending_polls else None
-        return self.frame_time(self.index)
+        return self.frame_time(self.index) if self.streaming else None
+
+    # --- configuration protocol -----------------------------------------------------------
+    def _configure(self, data: bytes, now: float) -> None:
+        config = self.config
+        assert config is not None
+        self._cfg_rx += data
+        by_command = {s.command: s for s in config.settings.values()}
+        for cmd in parse_commands(config.frame, self._cfg_rx):
+            if config.frame == "5a":
+                if cmd.command == config.save:
+                    self._apply(now)
+                    self._replies += frame_5a(cmd.command, b"\x00")
+                elif cmd.command in by_command:
+                    setting = by_command[cmd.command]
+                    self._pending[setting.name] = int.from_bytes(cmd.payload, "little")
+                    self._replies += cmd.raw  # settings echo
+                elif cmd.command == 0x01:  # firmware version
+                    self._replies += frame_5a(0x01, bytes([1, 6, 2]))
+                continue
+            p8 = cmd.payload[2]
+            if (cmd.command, p8) == config.enter:
+                self.config_mode = True
+            elif (cmd.command, p8) == config.exit and self.config_mode:
+                self.config_mode = False
+                self._apply(now)
+            elif not self.config_mode:
+                continue  # outside configuration mode the unit ignores instructions
+            elif cmd.command in by_command:
+                setting = by_command[cmd.command]
+                number = cmd.word() if setting.param == "word" else p8
+                self._pending[setting.name] = number
+            else:
+                self._replies += frame_4257(cmd.command, status=0xFF)[:4] + cmd.raw[4:]
+                continue
+            self._replies += bytes([0x42, 0x57, 0x02, 0x01]) + cmd.raw[4:]
+
+    def _apply(self, now: float) -> None:
+        """Settings received take effect (5a: on save; 4257: on leaving configuration)."""
+        assert self.config is not None
+        for name, number in self._pending.items():
+            setting = self.config.settings[name]
+            if name == "frame_rate":
+                hz = 1000.0 / number if setting.period_ms and number else float(number)
+                self.streaming = hz > 0
+                if hz > 0:
+                    self.frequency = hz
+                    self._t0 = now - (self.index - 1) / hz  # next frame: one period on
+            elif name == "output":
+                self.streaming = bool(number)
+            elif name == "output_format":
+                names = {v: k for k, v in setting.values.items()}
+                self.output_format = names.get(number, str(number))
+        self._pending.clear()
 
     # --- helpers --------------------------------------------------------------------------
     def frame_time(self, index: int) -> float:
@@ -291,7 +394,18 @@ class RangefinderFake:
             return (b.header * b.length)[: b.length]
         # Unused bytes are not zero on real units (temperature, mode), which is
         # what catches a checksum that skips them.
-        return bytes(self._rng.randrange(256) for _ in range(b.length))
+        filler = bytearray(self._rng.randrange(256) for _ in range(b.length))
+        fake = traits(self.spec)
+        mode = fake.get("mode_byte")
+        if mode is not None:
+            raw = profile(self.spec, self.index - 1, self.seed)[0]
+            far = raw >= mode["long_from"] and raw < (self.spec.invalid_at_or_above or 1 << 32)
+            filler[mode["offset"]] = mode["long"] if far else mode["short"]
+        temp = fake.get("temperature")
+        if temp is not None:
+            raw_t = (temp["celsius"] + 256) * 8
+            filler[temp["offset"] : temp["offset"] + 2] = raw_t.to_bytes(2, "little")
+        return bytes(filler)
 
     def _damage(self, frame: bytes) -> bytes:
         f = self.faults
@@ -391,8 +505,12 @@ def make_device(args: argparse.Namespace | dict[str, Any]) -> RangefinderFake:
     else:
         spec = _preset(str(_get(args, "preset", "tfmini")))
     frequency = _get(args, "frequency", None)
+    config = None
+    if not isinstance(spec_arg, FrameSpec) and table is None and not spec_arg:
+        config = load_preset_config(str(_get(args, "preset", "tfmini")))
     return RangefinderFake(
         spec,
+        config=config,
         seed=int(_get(args, "seed", 0)),
         frequency=float(frequency) if frequency is not None else None,
         faults=FaultKnobs(

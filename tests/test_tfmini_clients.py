@@ -1,0 +1,213 @@
+"""TFmini configuration clients against the fake, and the fake's realistic fields (issue 18
+item 3).
+
+From serial-rangefinders.md section 2 (written from the notes, no third-party code):
+- "Command frames" (TFmini-S, TFmini Plus): ``5A LEN ID payload CHK``, CHK the low byte
+  of the sum; frame rate ``5A 06 03 LL HH CS`` (1000 Hz = ``5A 06 03 E8 03 4E``) and
+  output format ``5A 05 05 01 65`` echo; save ``5A 04 11 6F`` answers ``5A 05 11 00 CS``
+  with a computed sum; changes take effect only after save.
+- "Original TFmini configuration": 8-byte ``42 57 02 00 P16 P8 CODE`` frames, the reply
+  ``42 57 02 STATUS ...`` (0x01 ok, 0xFF bad instruction) echoing bytes 4..7; enter
+  configuration mode is ``42 57 02 00 00 00 01 02``.
+- "Bytes 6/7 by model" and "Invalid-reading rules": TFmini byte 6 is the distance mode
+  (0x02 short, 0x07 long), strength 0..3000; a weak reading carries 0xFFFF (TFmini,
+  TFmini-S) or distance 0 (TFmini Plus); the TFmini-S defines 0xFFFF/0xFFFE/0xFFFC only.
+The TFmini's output-period instruction (0x07, ms) follows the maker's user manual; the
+notes do not list it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import serial
+from hypothesis import given
+from hypothesis import strategies as st
+
+from ranger_driver.devices.frame_spec import FrameSpecError
+from ranger_driver.devices.rangefinder import create, load_preset, load_preset_config
+from ranger_driver.devices.rangefinder_config import (
+    frame_5a,
+    frame_4257,
+    parse_commands,
+)
+from ranger_driver.fakes.pty import PtyHost
+from ranger_driver.fakes.rangefinder import make_device
+
+T0 = 100.0
+
+
+class Client:
+    """Bytes to the fake, what it answered, on a simulated clock."""
+
+    def __init__(self, preset: str) -> None:
+        self.fake = make_device({"preset": preset})
+        self.fake.start(T0)
+        self.now = T0
+        self.fake.output(self.now)
+
+    def send(self, data: bytes) -> bytes:
+        self.fake.receive(data, self.now)
+        return self.fake.output(self.now)  # replies come before any due frame
+
+    def frames_in(self, seconds: float, step: float = 0.0005) -> int:
+        n = 0
+        end = self.now + seconds
+        while self.now < end:
+            self.now += step
+            n += self.fake.output(self.now).count(b"\x59\x59") and 1
+        return n
+
+
+@pytest.mark.parametrize("preset", ["tfmini-s", "tfmini-plus"])
+def test_5a_frame_rate_round_trip_takes_effect_on_save(preset: str) -> None:
+    c = Client(preset)
+    assert 90 <= c.frames_in(1.0) <= 101  # 100 Hz at power-up
+    rate = bytes.fromhex("5A 06 03 E8 03 4E")  # 1000 Hz, the manual's example
+    assert c.send(rate) == rate
+    assert 90 <= c.frames_in(1.0) <= 101  # not yet: only after save
+    assert c.send(bytes.fromhex("5A 04 11 6F")) == bytes.fromhex("5A 05 11 00 70")
+    assert c.frames_in(0.1) >= 90
+    assert c.send(frame_5a(0x03, (0).to_bytes(2, "little"))) == bytes.fromhex("5A 06 03 00 00 63")
+    c.send(frame_5a(0x11))
+    assert c.frames_in(0.5) == 0  # frame rate 0: trigger mode, no stream
+    assert c.send(bytes.fromhex("5A 05 05 01 65")) == bytes.fromhex("5A 05 05 01 65")
+    c.send(frame_5a(0x11))
+    assert c.fake.output_format == "cm"
+    version = c.send(bytes.fromhex("5A 04 01 5F"))
+    assert version[:3] == bytes.fromhex("5A 07 01") and version[-1] == sum(version[:-1]) & 0xFF
+
+
+def test_5a_frame_with_a_bad_checksum_is_ignored() -> None:
+    c = Client("tfmini-s")
+    assert c.send(bytes.fromhex("5A 06 03 E8 03 4F")) == b""
+
+
+def test_tfmini_4257_enter_set_exit_round_trip() -> None:
+    c = Client("tfmini")
+    period_10ms = frame_4257(0x07, p16=10)
+    assert c.send(period_10ms) == b""  # outside configuration mode: ignored
+    enter = bytes.fromhex("42 57 02 00 00 00 01 02")
+    assert c.send(enter) == bytes.fromhex("42 57 02 01 00 00 01 02")
+    assert c.send(period_10ms) == bytes.fromhex("42 57 02 01 0A 00 00 07")
+    assert c.send(frame_4257(0x06, p8=1)) == bytes.fromhex("42 57 02 01 00 00 01 06")
+    assert c.send(frame_4257(0x55)) == bytes.fromhex("42 57 02 FF 00 00 00 55")
+    period_2ms = frame_4257(0x07, p16=2)
+    assert c.send(period_2ms)[3] == 0x01
+    assert 90 <= c.frames_in(1.0) <= 101  # applied when leaving configuration mode
+    assert c.send(frame_4257(0x02, p8=0)) == bytes.fromhex("42 57 02 01 00 00 00 02")
+    assert 450 <= c.frames_in(1.0) <= 501  # 2 ms period: 500 Hz
+    assert c.fake.output_format == "standard"
+
+
+def test_tfmini_s_echo_over_a_pty_among_the_data_frames() -> None:
+    fake = make_device({"preset": "tfmini-s"})
+    with PtyHost(fake) as host, serial.Serial(host.path, 115200, timeout=0.2) as port:
+        port.write(bytes.fromhex("5A 05 05 06 6A"))  # output format mm
+        got = b""
+        deadline = time.monotonic() + 5
+        while bytes.fromhex("5A 05 05 06 6A") not in got:
+            assert time.monotonic() < deadline, got[-40:]
+            got += port.read(4096)
+
+
+@pytest.mark.parametrize(
+    ("preset", "settings", "sent"),
+    [
+        ("tfmini-s", {"frame_rate": 250, "output_format": "cm"},
+         ["5A 06 03 FA 00 5D", "5A 05 05 01 65", "5A 04 11 6F"]),
+        ("tfmini-plus", {"output": "on", "init": [0x5A, 0x04, 0x11, 0x6F]},
+         ["5A 05 07 01 67", "5A 04 11 6F", "5A 04 11 6F"]),
+        ("tfmini", {"frame_rate": 50, "output_format": "standard"},
+         ["42 57 02 00 00 00 01 02", "42 57 02 00 14 00 00 07", "42 57 02 00 00 00 01 06",
+          "42 57 02 00 00 00 00 02"]),
+    ],
+)  # fmt: skip
+def test_adapter_sends_the_start_up_configuration_the_user_asks_for(preset, settings, sent):
+    adapter = create({"preset": preset, "rangefinder": settings})
+    adapter.start(T0)
+    assert adapter.data_to_send() == b"".join(bytes.fromhex(s) for s in sent)
+
+
+@pytest.mark.parametrize(("preset", "rate"), [("tfmini-s", 250), ("tfmini", 50)])
+def test_start_up_frame_rate_reaches_the_fake(preset: str, rate: int) -> None:
+    fake = make_device({"preset": preset})
+    adapter = create({"preset": preset, "rangefinder": {"frame_rate": rate}})
+    fake.start(T0)
+    adapter.start(T0)
+    fake.receive(adapter.data_to_send(), T0)
+    assert fake.frequency == rate
+
+
+@pytest.mark.parametrize(
+    ("preset", "settings", "message"),
+    [
+        ("tfmini-s", {"frame_rate": 5000}, "frame_rate: 5000 outside 0..1000"),
+        ("tfmini-s", {"output_format": "inches"}, "'inches' is not one of cm, pixhawk, mm"),
+        ("maxbotix-lv", {"frame_rate": 10}, "no configuration protocol"),
+        ("tfmini", {"init": [0x42, 300]}, "byte values must be 0..255"),
+    ],
+)
+def test_bad_start_up_settings_are_clear_errors(preset, settings, message) -> None:
+    with pytest.raises(FrameSpecError, match=message):
+        create({"preset": preset, "rangefinder": settings})
+
+
+def _frames(preset: str, n: int) -> list[bytes]:
+    fake = make_device({"preset": preset})
+    fake.start(0.0)
+    data = fake.output(n / fake.frequency - 1e-6)
+    return [data[i : i + 9] for i in range(0, len(data), 9)]
+
+
+def test_tfmini_fields_are_realistic() -> None:
+    spec = load_preset("tfmini")
+    for frame in _frames("tfmini", 600):
+        dist = int.from_bytes(frame[2:4], "little")
+        strength = int.from_bytes(frame[4:6], "little")
+        assert frame[6] in (0x02, 0x07)
+        assert strength <= 3000
+        if strength < spec.strength_min:
+            assert dist == 0xFFFF  # weak: the unreliable marker, never a distance
+
+
+@pytest.mark.parametrize(("preset", "marker"), [("tfmini-s", 0xFFFF), ("tfmini-plus", 0)])
+def test_weak_readings_carry_the_unreliable_marker(preset: str, marker: int) -> None:
+    spec = load_preset(preset)
+    seen = set()
+    for frame in _frames(preset, 1200):
+        dist = int.from_bytes(frame[2:4], "little")
+        strength = int.from_bytes(frame[4:6], "little")
+        temp = int.from_bytes(frame[6:8], "little") / 8 - 256
+        assert temp == 32
+        seen.add(dist)
+        if strength < spec.strength_min:
+            assert dist == marker
+    assert 0xFFFD not in seen
+
+
+@given(st.binary(max_size=200))
+def test_command_parsers_never_crash_on_garbage(data: bytes) -> None:
+    for frame in ("5a", "4257"):
+        buf = bytearray(data)
+        parse_commands(frame, buf)
+        assert len(buf) <= len(data)
+
+
+@given(st.integers(0, 255), st.binary(max_size=8), st.binary(max_size=20))
+def test_5a_frames_round_trip_after_garbage(ident: int, payload: bytes, junk: bytes) -> None:
+    raw = frame_5a(ident, payload)
+    (cmd,) = parse_commands("5a", bytearray(junk.replace(b"\x5a", b"") + raw))
+    assert (cmd.command, cmd.payload) == (ident, payload)
+
+
+@given(st.integers(0, 255), st.integers(0, 0xFFFF), st.integers(0, 255))
+def test_4257_frames_round_trip(code: int, p16: int, p8: int) -> None:
+    (cmd,) = parse_commands("4257", bytearray(frame_4257(code, p16=p16, p8=p8)))
+    assert (cmd.command, cmd.word(), cmd.payload[2]) == (code, p16, p8)
+
+
+def test_every_benewake_preset_with_a_protocol_loads() -> None:
+    for preset in ("tfmini", "tfmini-s", "tfmini-plus"):
+        assert load_preset_config(preset) is not None
