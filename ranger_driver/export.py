@@ -207,57 +207,59 @@ class NpzExporter:
     ``range_min``, ``range_max`` (one per scan) and ``ranges``/``intensities`` (scans x
     beams, NaN-padded past each scan's count; intensities only if the log has any).
 
-    Rows go to scratch files in ``scratch_dir`` as they come (flat memory); ``finish``
-    packs them into the archive in chunks.
+    Rows go to scratch files in ``scratch_dir`` as they come, and ``finish`` packs them
+    into the archive in chunks: memory stays flat however many scans there are.
     """
 
     _COLUMNS = ("time", "index", "count", "angle_min", "angle_increment", "range_min", "range_max")
+    _INTEGER = ("index", "count")
 
     def __init__(self, out: IO[bytes], scratch_dir: str | None = None) -> None:
         self._out = out
         self._scratch = tempfile.TemporaryDirectory(dir=scratch_dir, prefix=".export-")
-        self._cols = {name: [] for name in self._COLUMNS}  # type: dict[str, list[float]]
         self._files: dict[str, IO[bytes]] = {}
         self._width = 0
         self._rows = 0
-        self._segments: list[int] = []  # width of the rows written so far, per change
 
-    def _matrix(self, name: str) -> IO[bytes]:
+    def _file(self, name: str) -> IO[bytes]:
         f = self._files.get(name)
         if f is None:
-            f = self._files[name] = open(os.path.join(self._scratch.name, name), "w+b")
-            if self._rows:  # intensities first seen after some scans: NaN rows before
-                for width in self._segments[: self._rows]:
-                    f.write(np.full(width, np.nan).tobytes())
+            path = os.path.join(self._scratch.name, name)
+            f = self._files[name] = open(path, "w+b")
+            if name == "intensities" and self._rows:
+                # intensities first seen after some scans: NaN rows for those before
+                for n in self._column("count")[: self._rows].astype(np.int64).tolist():
+                    f.write(np.full(n, np.nan).tobytes())
         return f
+
+    def _column(self, name: str) -> np.ndarray:
+        """One per-scan column, read from its scratch file without loading the others."""
+        if self._rows == 0:
+            return np.zeros(0)
+        f = self._files["columns"]
+        f.flush()
+        table = np.memmap(f.name, np.float64, "r", shape=(self._rows, len(self._COLUMNS)))
+        return table[:, self._COLUMNS.index(name)]
 
     def add(self, scan: LogScan) -> None:
         cfg = _config(scan)
-        values = (
-            scan.time,
-            scan.index,
-            scan.ranges.size,
-            cfg.min_angle,
-            scan.angle_increment(),
-            cfg.min_range,
-            cfg.max_range,
-        )
-        for name, v in zip(self._COLUMNS, values, strict=True):
-            self._cols[name].append(v)
         n = scan.ranges.size
+        row = (scan.time, scan.index, n, cfg.min_angle, scan.angle_increment())
+        row += (cfg.min_range, cfg.max_range)
+        self._file("columns").write(np.array(row, np.float64).tobytes())
         self._width = max(self._width, n)
-        self._segments.append(n)
-        self._matrix("ranges").write(scan.ranges.tobytes())
+        self._file("ranges").write(scan.ranges.tobytes())
         if scan.intensities is not None or "intensities" in self._files:
-            row = scan.intensities if scan.intensities is not None else np.full(n, np.nan)
-            self._matrix("intensities").write(np.asarray(row, np.float64).tobytes())
+            values = scan.intensities if scan.intensities is not None else np.full(n, np.nan)
+            self._file("intensities").write(np.asarray(values, np.float64).tobytes())
         self._rows += 1
 
-    def _padded_rows(self, name: str) -> Iterable[bytes]:
+    def _padded_rows(self, name: str, counts: np.ndarray) -> Iterable[bytes]:
         f = self._files[name]
+        f.flush()
         f.seek(0)
         block: list[bytes] = []
-        for n in self._segments:
+        for n in counts.tolist():
             row = np.full(self._width, np.nan)
             row[:n] = np.frombuffer(f.read(8 * n), np.float64)
             block.append(row.tobytes())
@@ -267,24 +269,31 @@ class NpzExporter:
         if block:
             yield b"".join(block)
 
+    def _member(self, z: zipfile.ZipFile, name: str, shape: tuple[int, ...], dtype: type) -> Any:
+        member = z.open(f"{name}.npy", "w", force_zip64=True)
+        header = {
+            "descr": np.lib.format.dtype_to_descr(np.dtype(dtype)),
+            "fortran_order": False,
+            "shape": shape,
+        }
+        np.lib.format.write_array_header_1_0(member, header)
+        return member
+
     def finish(self) -> None:
+        self._file("columns")
         with zipfile.ZipFile(self._out, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as z:
-            for name, values in self._cols.items():
-                dtype = np.int64 if name in ("index", "count") else np.float64
-                with z.open(f"{name}.npy", "w", force_zip64=True) as member:
-                    np.lib.format.write_array(member, np.asarray(values, dtype=dtype))
+            for name in self._COLUMNS:
+                dtype = np.int64 if name in self._INTEGER else np.float64
+                column = self._column(name)
+                with self._member(z, name, (self._rows,), dtype) as member:
+                    for start in range(0, self._rows, 65536):
+                        member.write(column[start : start + 65536].astype(dtype).tobytes())
+            counts = self._column("count").astype(np.int64)
             for name in ("ranges", "intensities"):
-                if name not in self._files:
-                    continue
-                header = {
-                    "descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
-                    "fortran_order": False,
-                    "shape": (self._rows, self._width),
-                }
-                with z.open(f"{name}.npy", "w", force_zip64=True) as member:
-                    np.lib.format.write_array_header_1_0(member, header)
-                    for chunk in self._padded_rows(name):
-                        member.write(chunk)
+                if name in self._files:
+                    with self._member(z, name, (self._rows, self._width), np.float64) as member:
+                        for chunk in self._padded_rows(name, counts):
+                            member.write(chunk)
         for f in self._files.values():
             f.close()
         self._scratch.cleanup()

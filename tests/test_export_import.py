@@ -317,3 +317,13 @@ def test_import_needs_a_topic_when_the_bag_has_several(tmp_path: Path, capsys) -
     )
     assert main(["import", str(bag), "-o", str(out), "--topic", "/rear"]) == 0
     assert "1 scans from /rear" in capsys.readouterr().out
+
+
+def test_export_npz_of_a_log_without_scans(tmp_path: Path) -> None:
+    log, out = tmp_path / "empty.log", tmp_path / "e.npz"
+    with LogWriter(str(log)) as w:
+        w.write_config(1.0, CONFIG)
+    assert main(["export", str(log), "-o", str(out), "-q"]) == 0
+    with np.load(out) as z:
+        assert z["time"].shape == (0,) and z["count"].dtype == np.int64
+        assert "ranges" not in z
