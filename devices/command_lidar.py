@@ -200,8 +200,10 @@ class CommandLidarAdapter(Adapter):
         starts: np.ndarray,
         now: float,
         device_time: int | None = None,
+        rates: dict[int, float] | None = None,
     ) -> None:
-        """SampleBatches of consecutive samples, split at revolution starts."""
+        """SampleBatches of consecutive samples, split at revolution starts; ``rates``: the
+        revolution rate the device reports at some of those starts (YDLIDAR zero packets)."""
         n = values.size
         if n == 0:
             return
@@ -226,6 +228,7 @@ class CommandLidarAdapter(Adapter):
                     wire_delay=after * period + tail,
                     revolution_start=a in marked,
                     sample_period=period,
+                    rev_rate=(rates or {}).get(a) or None,
                 )
             )
 

@@ -30,6 +30,8 @@ from ranger_driver.devices.events import DeviceInfo, DeviceWarning, SensorSpec
 from ranger_driver.devices.options import boolean, integer, string
 from ranger_driver.devices.ydlidar_models import MODELS, YdlidarModel, find_model, model_for_byte
 
+TOF_FREQUENCY_OFFSET = 3.0  # Hz a TOF unit's zero packet reports below its real rate (SDK)
+
 
 @dataclass(frozen=True, slots=True)
 class YdlidarSettings(AdapterSettings):
@@ -144,8 +146,16 @@ class YdlidarAdapter(CommandLidarAdapter):
         for item in self.decoder.feed(data):
             if isinstance(item, yp.Packets):
                 if self._state == "streaming":
+                    # a zero packet reports the last revolution's rate (TOF units 3 Hz low,
+                    # which the SDK adds back)
+                    extra = TOF_FREQUENCY_OFFSET if self.model.tof else 0.0
+                    rates = {
+                        int(s): f + extra
+                        for s, f in zip(item.starts, item.frequencies, strict=False)
+                        if f > 0
+                    }
                     self._batches(
-                        item.angles, item.values, None, item.starts, now, item.device_time
+                        item.angles, item.values, None, item.starts, now, item.device_time, rates
                     )
             elif isinstance(item, yp.Reply):
                 self._reply(item, now)

@@ -192,8 +192,9 @@ class Reply:
 
 @dataclass(frozen=True, slots=True)
 class Skipped:
-    """Bytes dropped: ``sync`` (no header), ``checksum``, ``length`` (LSN 0 or too large),
-    ``angle`` (check bit clear), ``timestamp`` (AA 66 with a bad check)."""
+    """Bytes dropped: ``sync`` (no header, or one whose sample count or angle check bits
+    are impossible), ``checksum`` (a packet that fails its check, and what was skipped to
+    the next header), ``timestamp`` (AA 66 with a bad check)."""
 
     reason: str
     count: int

@@ -26,6 +26,7 @@ import numpy as np
 
 from ranger_driver.devices import ydlidar_protocol as yp
 from ranger_driver.devices.rplidar_protocol import encode_descriptor
+from ranger_driver.devices.ydlidar import TOF_FREQUENCY_OFFSET
 from ranger_driver.devices.ydlidar_models import MODELS, YdlidarModel, find_model
 from ranger_driver.fakes.faults import FaultConfig, fault_config_from_args
 from ranger_driver.fakes.spinning import (
@@ -40,7 +41,6 @@ REPLY_LATENCY = 0.001
 RESET_BUSY = 0.2
 MIN_CHUNK = 0.004
 FAST_BATCH = 4096
-TOF_FREQUENCY_OFFSET = 3.0  # TOF units report (frequency - 3 Hz); the SDK adds it back
 
 
 @dataclass
@@ -242,7 +242,9 @@ class YdlidarFake:
     def _zero_packet(self, turns: float, rev: int) -> bytes:
         fsa = self._quantised(np.array([turns]))
         mm = self._measure(fsa, rev)
-        freq = self.spinner.rate
+        # the rate of the revolution that just ended, as a unit measures it
+        t1, t0 = self.spinner.time_of(float(rev)), self.spinner.time_of(float(rev - 1))
+        freq = 1.0 / (t1 - t0) if t0 is not None and t1 is not None and t1 > t0 else 0.0
         if self.model.tof:
             freq = max(0.0, freq - TOF_FREQUENCY_OFFSET)
         packet = yp.encode_packet(
