@@ -263,3 +263,30 @@ def test_ydlidar_replay_gives_the_same_batches(model):
 def test_ydlidar_unknown_model_lists_the_models():
     with pytest.raises(ValueError, match="models: X2, X4, G4, TG15, TG30"):
         create_adapter("ydlidar", {"model": "T-mini"})
+
+
+def test_dtr_on_a_port_without_modem_lines_is_a_debug_note(caplog):
+    """A pty refuses the modem-line ioctl (ENOTTY): the session's DTR step must not fail."""
+    import logging
+    import os
+    import pty
+
+    from ranger_driver.session import send_pending
+    from ranger_driver.transport import SerialTransport
+
+    master, slave = pty.openpty()
+    try:
+        transport = SerialTransport(os.ttyname(slave), 115200)
+        adapter = create_adapter("rplidar", {"model": "A1"})
+        adapter.start(0.0)
+        with caplog.at_level(logging.DEBUG, logger="ranger_driver.transport"):
+            send_pending(adapter, transport)  # STOP, then DTR cleared (motor on)
+            adapter.stop(0.1)
+            send_pending(adapter, transport)  # STOP, then DTR asserted (motor off)
+        assert transport.dtr is True
+        assert all(r.levelno == logging.DEBUG for r in caplog.records)
+        assert os.read(master, 64).startswith(rp.encode_request(rp.CMD_STOP))
+        transport.close()
+    finally:
+        os.close(master)
+        os.close(slave)
