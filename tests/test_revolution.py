@@ -333,3 +333,14 @@ def test_a_raw_dump_without_any_clock_is_timed_by_the_sample_period():
     ]
     _, scans = run(batches, s)
     assert [x.timestamp for x in scans] == pytest.approx([7.36, 7.72])
+
+
+def test_bins_and_zero_offset_from_the_config_file():
+    from ranger_driver.config import parse_config
+
+    config = parse_config({"scan": {"bins": 1080}, "geometry": {"zero_offset": 0.25}})
+    settings = config.assembly_settings()
+    assert (settings.bins, settings.zero_offset) == (1080, 0.25)
+    asm = RevolutionAssembler(settings)
+    asm.set_spec(SPEC)
+    assert asm.bins == 1080
