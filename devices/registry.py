@@ -210,7 +210,11 @@ register(
     Family(
         "sick",
         "ranger_driver.devices.sick_adapter",
-        keys={"device.variant": string, "device.units": choice("mm", "cm")},
+        keys={
+            "device.variant": string,
+            "device.units": choice("mm", "cm"),
+            "device.sick_mean": integer(2, 250),
+        },
         default_baud=9600,
         implied_by=("device.variant",),
         fake="ranger_driver.fakes.sick",

@@ -97,6 +97,7 @@ from ranger_driver.devices.sick_lms import (
     request_baud,
     request_config,
     request_installation_mode,
+    request_mode,
     request_start_stream,
     request_status,
     request_stop_stream,
@@ -121,6 +122,10 @@ ACKED_RETRIES = 3  # extra tries for a request the LMS acknowledged but answered
 PROBE_ROUNDS = 2  # extra rounds of TRIES probes at a rate that showed signs of the LMS
 BAUD_SETTLE = 0.1  # after a commanded rate change (sicktoolbox sleeps 0.25 s)
 _START_STREAM = request_start_stream()
+MODE_STREAM_MEAN = 0x26  # sick-lms200.md section 3: sample size (1 byte)
+REPLY_MEAN = 0xB6  # what mode 0x26 streams: sample size, count word, values
+MODE_STREAM_SUBRANGE = 0x27  # sick-lms200.md section 3: start, stop (u16, 1-based)
+REPLY_SUBRANGE = 0xB7  # what mode 0x27 streams: start, stop, count word, values
 RESET_WAIT = 3.0  # after the 0x91 reset confirmation, before hunting again
 STALE_GAP = 0.2  # a partial telegram with no byte for this long will never complete
 
@@ -140,6 +145,8 @@ class SickSettings(AdapterSettings):
     min_angle: float | None = None
     max_angle: float | None = None
     model: str | None = None
+    #: stream the mean of every ``mean`` scans (mode 0x26) instead of each scan
+    mean: int | None = None
 
     @property
     def variant(self) -> tuple[int, int]:
@@ -203,6 +210,8 @@ def settings_from(settings: Mapping[str, Any]) -> SickSettings:
     Keys: ``variant`` ("180,0.5" style, default) or ``angle`` + ``resolution``;
     ``units`` ("mm" | "cm"); ``baud`` (9600, 19200, 38400, 500000);
     ``intensities`` (bool); ``password`` (8 ASCII characters);
+    ``sick_mean`` (2..250: stream means of that many scans, mode 0x26; not with
+    ``min_angle``/``max_angle``, which stream a subrange with mode 0x27);
     ``measuring_mode`` (int, 0x00..0x06 or 0x0F; default 0x01 with
     intensities, else 0x00); ``reset`` (bool: once the rate is found, send
     0x10, wait ``RESET_WAIT`` s and hunt again, the LMS being back at 9600;
@@ -268,6 +277,12 @@ def settings_from(settings: Mapping[str, Any]) -> SickSettings:
     if lo is not None and hi is not None and lo >= hi:
         raise ValueError(f"min_angle ({lo}) must be less than max_angle ({hi})")
     model = settings.get("model")
+    mean = settings.get("sick_mean")
+    if mean is not None and (lo is not None or hi is not None):
+        raise ValueError(
+            "sick_mean with min_angle/max_angle: means of a subrange (mode 0x28) "
+            "are not supported; log the whole field or drop the angle limits"
+        )
     return SickSettings(
         variant[0],
         variant[1],
@@ -280,6 +295,7 @@ def settings_from(settings: Mapping[str, Any]) -> SickSettings:
         None if lo is None else float(lo),
         None if hi is None else float(hi),
         None if model is None else str(model),
+        mean,
     )
 
 
@@ -378,6 +394,8 @@ class SickLmsAdapter(Adapter):
         self._mode = self.settings.mode
         self._reset_done = False
         self._phase = "unknown"  # passive: where the recorded session is (see _follow)
+        self._stream_request = _START_STREAM  # 0x24, or 0x27 for a subrange
+        self._telegram_index: int | None = None  # the last real-time telegram index seen
 
     # --- Adapter interface -----------------------------------------------------------
     @property
@@ -572,7 +590,12 @@ class SickLmsAdapter(Adapter):
     def _handle_telegram(self, tel: Telegram, now: float) -> None:
         self._rate_evidence = True
         try:
-            reply = parse_reply(tel)
+            if tel.code == REPLY_SUBRANGE:
+                reply: Reply = _parse_subrange(tel)
+            elif tel.code == REPLY_MEAN:
+                reply = _parse_mean(tel)
+            else:
+                reply = parse_reply(tel)
         except SickFormatError as exc:
             if not self._hunting:
                 self._emit(Rejected("format", str(exc), tel.offset))
@@ -585,7 +608,7 @@ class SickLmsAdapter(Adapter):
                     return  # live, the adapter ignores scans while it sets the LMS up
                 if self._phase == "configured":
                     self._phase = "streaming"
-            elif req is not None and req.data == _START_STREAM:
+            elif req is not None and req.data == self._stream_request:
                 # the A0 was lost but the stream it acknowledges is here: mode 0x24 is on
                 self._exchange.answer(ModeReply(0, reply.status), now)
             self._on_scan(reply, tel, now)
@@ -642,7 +665,17 @@ class SickLmsAdapter(Adapter):
         if (tel.status or 0) & 0x07 >= 3:
             self._emit(Rejected("status", f"scan with status 0x{tel.status:02X}", tel.offset))
             return
+        self._count_lost(scan, tel)
         n = scan.words.size
+        first, last = crop_steps(self.settings, self._variant)
+        if isinstance(scan, _SubrangeScan):
+            if self.passive or (scan.first, scan.last) == (first, last):
+                first, last = scan.first, scan.last
+                self._emit_frame(scan, first, last, now, cropped=True)
+            else:
+                got = f"{scan.first + 1}..{scan.last + 1}"
+                self._emit(Rejected("count", f"subrange {got}, asked {first + 1}..{last + 1}"))
+            return
         if self.passive:
             if not self._passive_spec(n, scan.units):
                 self._emit(Rejected("count", f"scan of {n} values fits no LMS variant", tel.offset))
@@ -661,19 +694,38 @@ class SickLmsAdapter(Adapter):
                 Rejected("units", f"scan in {scan.units}, configured {self._units}", tel.offset)
             )
             return
+        self._emit_frame(scan, first, last, now, cropped=False)
+
+    def _emit_frame(
+        self, scan: ScanReply, first: int, last: int, now: float, *, cropped: bool
+    ) -> None:
+        """One frame of steps ``first``..``last`` (``cropped``: the scan holds just those)."""
         ranges, flags = split_words(scan.words, self._mode)
         values = np.where(ranges >= error_threshold(RANGE_BITS[self._mode]), 0, ranges)
         intensities = flags if self.settings.intensities else None
-        first, last = crop_steps(self.settings, self._variant)
+        cut = slice(None) if cropped else slice(first, last + 1)
         self._emit(
             DeviceFrame(
-                values=values[first : last + 1].astype(np.int64),
-                intensities=None if intensities is None else intensities[first : last + 1],
+                values=values[cut].astype(np.int64),
+                intensities=None if intensities is None else intensities[cut],
                 arrival=now,
                 first_step=first,
                 cluster=1,
             )
         )
+
+    def _count_lost(self, scan: ScanReply, tel: Telegram) -> None:
+        """Real-time indices (config availability flag 0x02): each telegram index skipped
+        is a scan telegram lost between the LMS and us, counted as one ``lost`` reject."""
+        if scan.realtime_index is None:
+            return
+        index = scan.realtime_index >> 8  # the second byte: the telegram index
+        last, self._telegram_index = self._telegram_index, index
+        if last is None:
+            return
+        for k in range((index - last - 1) % 256):
+            lost = (last + 1 + k) % 256
+            self._emit(Rejected("lost", f"scan telegram {lost} never arrived", tel.offset))
 
     def _passive_spec(self, n: int, units: str) -> bool:
         """Follow the stream's count and unit; False when the count fits no variant."""
@@ -944,11 +996,23 @@ class SickLmsAdapter(Adapter):
             )
             return
         self._mode, self._units = mode, units
+        first, last = crop_steps(self.settings, self._variant)
+        what = "continuous output (0x20 0x24)"
+        self._stream_request = _START_STREAM
+        if (first, last) != (0, VARIANTS[self._variant] - 1):
+            # as Player's sicklms200: any subrange streams with mode 0x27, 1-based indices
+            span = (first + 1).to_bytes(2, "little") + (last + 1).to_bytes(2, "little")
+            self._stream_request = request_mode(MODE_STREAM_SUBRANGE, span)
+            what = f"subrange output (0x20 0x27, values {first + 1}..{last + 1})"
+        if self.settings.mean:
+            self._stream_request = request_mode(MODE_STREAM_MEAN, bytes([self.settings.mean]))
+            what = f"mean values of {self.settings.mean} scans (0x20 0x26)"
+        self._telegram_index = None
         self._ask(
-            request_start_stream(),
+            self._stream_request,
             REPLY_MODE,
             MODE_TIMEOUT,
-            "continuous output (0x20 0x24)",
+            what,
             self._on_stream,
             self._lost,
             now,
@@ -976,6 +1040,38 @@ class SickLmsAdapter(Adapter):
         self._hunting = False
         self._state = "failed"
         self._emit(DeviceFailure(message))
+
+
+@dataclass(frozen=True, slots=True)
+class _SubrangeScan(ScanReply):
+    """A B7 scan: the values of steps ``first``..``last`` (0-based) only."""
+
+    first: int = 0
+    last: int = 0
+
+
+def _parse_subrange(tel: Telegram) -> _SubrangeScan:
+    """B7 (mode 0x27): start, stop (u16, 1-based), count word, values, [real-time indices]."""
+    data = tel.data
+    if len(data) < 6:
+        raise SickFormatError(f"B7 reply of {len(data)} data bytes (expected >= 6)")
+    start, stop = int.from_bytes(data[0:2], "little"), int.from_bytes(data[2:4], "little")
+    scan = parse_reply(Telegram(tel.address, 0xB0, data[4:], tel.status, tel.offset))
+    assert isinstance(scan, ScanReply)
+    if not 1 <= start <= stop or scan.words.size != stop - start + 1:
+        raise SickFormatError(f"B7 subrange {start}..{stop} carries {scan.words.size} values")
+    return _SubrangeScan(
+        scan.words, scan.units, scan.realtime_index, scan.status, start - 1, stop - 1
+    )
+
+
+def _parse_mean(tel: Telegram) -> ScanReply:
+    """B6 (mode 0x26): sample size, count word, values, [real-time indices]."""
+    if len(tel.data) < 3:
+        raise SickFormatError(f"B6 reply of {len(tel.data)} data bytes (expected >= 3)")
+    scan = parse_reply(Telegram(tel.address, 0xB0, tel.data[1:], tel.status, tel.offset))
+    assert isinstance(scan, ScanReply)
+    return scan
 
 
 def _describe(reply: Reply) -> str:

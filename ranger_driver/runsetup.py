@@ -29,6 +29,9 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     dev.add_argument("--model", help="sensor model (Hokuyo; fallback when PP is missing)")
     dev.add_argument("--preset", help="rangefinder preset (e.g. tfmini)")
     dev.add_argument("--variant", help="SICK LMS variant, e.g. 180,0.5")
+    dev.add_argument(
+        "--sick-mean", type=int, metavar="N", help="SICK LMS: log the mean of every N scans"
+    )
     dev.add_argument("--scan-mode", metavar="NAME", help="RPLIDAR scan mode (default: typical)")
     dev.add_argument("--motor-pwm", type=int, metavar="DUTY", help="RPLIDAR A2/A3 motor PWM")
     dev.add_argument("--motor-rpm", type=int, metavar="RPM", help="RPLIDAR S-series motor speed")
@@ -99,6 +102,7 @@ FLAG_KEYS = {
     "scan_mode": "device.scan_mode",
     "motor_pwm": "device.motor_pwm",
     "motor_rpm": "device.motor_rpm",
+    "sick_mean": "device.sick_mean",
 }
 
 

@@ -28,7 +28,7 @@ import serial
 
 from ranger_driver.devices import sick_lms as lms
 from ranger_driver.fakes.pty import PtyHost
-from ranger_driver.fakes.sick import FakeSickLms, partial_words, scene_words
+from ranger_driver.fakes.sick import FakeSickLms, mean_words, partial_words, scene_words
 
 
 def _telegrams(port: serial.Serial, codes: set[int], timeout: float) -> list[lms.Telegram]:
@@ -202,3 +202,101 @@ def test_mode_0x2a_streams_partial_scans_with_their_index() -> None:
     with pytest.raises(lms.SickFormatError, match="partial-scan index"):
         for telegram in parts:
             lms.parse_reply(telegram)  # the 0x24 decoder refuses them, as section 5 advises
+
+
+# --- the adapter side (sick-lms200.md section 4: Player's subrange; section 5: indices) ---
+
+
+def _run(settings: dict, fake: FakeSickLms, seconds: float, step: float = 0.005):
+    """Adapter and fake on one simulated clock (no rate hunt: the fake starts at the
+    adapter's first rate and the line follows what the adapter asks for)."""
+    from ranger_driver.devices.sick_adapter import create
+
+    adapter = create(settings, passive=False)
+    events: list = []
+    now, line = 0.0, None
+    adapter.start(now)
+    while now < seconds:
+        if adapter.wanted_baud != line:
+            line = adapter.wanted_baud
+            fake.line_speed(line)
+            adapter.tick(now)
+        out = adapter.data_to_send()
+        if out:
+            fake.receive(out, now)
+        data = fake.output(now)
+        if data:
+            adapter.receive_data(data, now)
+        else:
+            adapter.tick(now)
+        events += adapter.next_events()
+        now += step
+    return adapter, events
+
+
+def test_the_adapter_streams_a_subrange_with_mode_0x27() -> None:
+    import math
+
+    from ranger_driver.devices.events import DeviceFrame
+
+    fake = FakeSickLms(variant=(180, 50))
+    settings = {"variant": "180,0.5", "min_angle": math.radians(-45), "max_angle": math.radians(45)}
+    _, events = _run(settings, fake, 12.0)
+    assert fake.stream_mode == 0x27
+    frames = [e for e in events if isinstance(e, DeviceFrame)]
+    assert len(frames) >= 3
+    for frame, index in zip(frames, fake.scans_sent[-len(frames) :], strict=True):
+        assert frame.first_step == 90 and frame.values.size == 181  # -45..45 deg
+        raw = scene_words((180, 50), index, 0)[90:271] & 0x1FFF
+        np.testing.assert_array_equal(frame.values, np.where(raw >= 0x1FF7, 0, raw))
+
+
+def test_the_adapter_counts_gaps_in_the_realtime_telegram_index_as_lost() -> None:
+    from ranger_driver.devices.events import DeviceFrame, Rejected
+
+    fake = FakeSickLms(variant=(180, 100))
+    fake.block[lms.CONFIG_AVAILABILITY] |= 0x02  # as if 0x77 had enabled them before
+    adapter, events = _run({"variant": "180,1"}, fake, 10.0)
+    frames = [e for e in events if isinstance(e, DeviceFrame)]
+    assert frames and not [e for e in events if isinstance(e, Rejected)]
+    made_before = fake._telegrams
+    # the host stops reading for 10 s: the fake keeps 1 s of scans, the rest is lost
+    more: list = []
+    for k in range(100):
+        t = 20.0 + k * 0.005
+        data = fake.output(t)
+        if data:
+            adapter.receive_data(data, t)
+        more += adapter.next_events()
+    made = fake._telegrams - made_before
+    delivered = len([e for e in more if isinstance(e, DeviceFrame)])
+    lost = [e for e in more if isinstance(e, Rejected) and e.reason == "lost"]
+    assert lost and len(lost) == made - delivered
+
+
+def test_the_adapter_logs_means_with_mode_0x26() -> None:
+    from ranger_driver.devices.events import DeviceFrame
+
+    fake = FakeSickLms(variant=(180, 100))
+    _, events = _run({"variant": "180,1", "sick_mean": 4}, fake, 14.0)
+    assert fake.stream_mode == 0x26
+    frames = [e for e in events if isinstance(e, DeviceFrame)]
+    assert len(frames) >= 2
+    for frame, last in zip(frames, fake.scans_sent[-len(frames) :], strict=True):
+        scans = [scene_words((180, 100), i, 0) for i in range(last - 3, last + 1)]
+        raw = mean_words(scans) & 0x1FFF
+        np.testing.assert_array_equal(frame.values, np.where(raw >= 0x1FF7, 0, raw))
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"sick_mean": 1}, "sick_mean"),
+        ({"sick_mean": 4, "min_angle": -0.5}, "mode 0x28"),
+    ],
+)
+def test_bad_mean_settings(settings: dict, message: str) -> None:
+    from ranger_driver.devices.registry import family
+
+    with pytest.raises(ValueError, match=message):
+        family("sick").settings(settings)
