@@ -11,7 +11,9 @@ errors naming the key, e.g. ``scan.cluster: expected an integer, got "two"``):
                bins (rotating lidars: bins per revolution)
     [geometry] pose = [x, y, z, roll, pitch, yaw], size = [w, l, h],
                zero_offset (rotating lidars: mounting yaw, radians)
-    [log]      path, records ("plain"|"stamped"|"both"), host, robot, index
+    [log]      path, records ("plain"|"stamped"|"both"), host, robot, index,
+               rotate_size (bytes, or "10M"), rotate_time (seconds), keep (parts),
+               fsync (seconds, or "off")
     [rangefinder]  a custom frame description, checked by the rangefinder adapter (a family's
                free-form table)
 """
@@ -33,12 +35,38 @@ from ranger_driver.devices.options import (
     choice,
     integer,
     number,
+    positive,
     string,
     vector,
 )
 from ranger_driver.model import Geometry, Pose, Size
 
 RECORD_CHOICES = ("plain", "stamped", "both")
+
+
+def _size(key: str, value: Any) -> int:
+    """A byte count: an integer, or text with a K/M/G suffix (``"100M"``)."""
+    import argparse
+
+    from ranger_driver.rotation import parse_size
+
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+        return value
+    if isinstance(value, str):
+        try:
+            return parse_size(value)
+        except argparse.ArgumentTypeError as exc:
+            raise OptionError(f"{key}: {exc}") from None
+    raise OptionError(f"{key}: expected a size such as 10M or a byte count >= 1, got {value!r}")
+
+
+def _fsync(key: str, value: Any) -> float | str:
+    """Seconds between fsyncs (0: after every write) or ``"off"``."""
+    if value == "off":
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+        raise OptionError(f'{key}: expected seconds >= 0 or "off", got {value!r}')
+    return number(key, value)
 
 
 class ConfigError(Exception):
@@ -65,6 +93,10 @@ def _schema() -> dict[str, dict[str, Check]]:
         "log.host": integer(0, 2**32 - 1),
         "log.robot": integer(0, 2**32 - 1),
         "log.index": integer(0, 99),  # the format's 2-digit index field (%02u)
+        "log.rotate_size": _size,
+        "log.rotate_time": positive,
+        "log.keep": integer(1, 10**9),
+        "log.fsync": _fsync,
     }
     schema: dict[str, dict[str, Check]] = {}
     for key, check in keys.items():

@@ -171,7 +171,8 @@ class LogWriter:
 
     ``target`` is a path (``.gz`` suffix of ``name`` or the path: gzip), ``"-"`` for stdout,
     or a binary stream.
-    ``lines_written`` counts the lines written after the ``##`` header block.
+    ``lines_written`` counts the lines written after the ``##`` header block;
+    ``bytes_written`` every byte handed to the writer (before gzip), header included.
     """
 
     def __init__(
@@ -198,6 +199,7 @@ class LogWriter:
         #: the name in messages (``name``: the target a partial file will be renamed to)
         self.path = name or _target_name(target)
         self.lines_written = 0
+        self.bytes_written = 0
         self._fsync_interval = fsync_interval
         self._last_fsync = time.monotonic()
         self._closed = False
@@ -268,6 +270,8 @@ class LogWriter:
                 held.append(data)
             self._held_lines += lines
             return
+        # counted when handed to the sink (held lines come back here at release)
+        self.bytes_written += sum(map(len, data)) if type(data) is list else len(data)
         try:
             if type(data) is list:
                 self._sink.write_parts(data)

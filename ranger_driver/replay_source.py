@@ -8,6 +8,10 @@ Transport contract, so a replay goes through exactly the code a live port
 does: reads return recorded device -> host chunks with their recorded times
 and never wait; writes are swallowed.
 
+A rotated capture (``log --capture cap.cap`` with rotation: ``cap-0001.cap``, ...) is
+opened by the name given to ``--capture``: its parts are read one after another, as the
+one session they recorded (the metadata is the first part's).
+
 Timing: our captures carry absolute host times (``start_time`` is ignored);
 flexiport times are relative to the log's start and get ``start_time``
 added; raw bytes have no timing and all carry ``start_time``.
@@ -75,6 +79,7 @@ class ReplaySource:
         start_time_ns: int = 0,
         *,
         skip_corrupt: bool = False,
+        parts: list[Path] | None = None,
     ) -> None:
         self.path = Path(path)
         self.skip_corrupt = skip_corrupt
@@ -84,9 +89,11 @@ class ReplaySource:
         self.bytes_done = 0
         self.metadata: dict[str, Any] = {}
         if fmt == "capture":
-            with CaptureReader(self.path) as reader:  # header errors surface at open
-                self.metadata = reader.metadata
-            self.paths = [self.path]
+            self.paths = list(parts) if parts else [self.path]
+            for i, part in enumerate(self.paths):
+                with CaptureReader(part) as reader:  # header errors surface at open
+                    if i == 0:
+                        self.metadata = reader.metadata
         elif fmt == "flexiport":
             log = FlexiportLog(self.path, start_time_ns=start_time_ns)  # layout errors at open
             self.paths = [f.path for f in log.files]
@@ -109,13 +116,15 @@ class ReplaySource:
         return self._iter_raw()
 
     def _iter_capture(self) -> Iterator[Chunk]:
-        reader = CaptureReader(
-            self.path, on_warning=self.warnings.append, skip_corrupt=self.skip_corrupt
-        )
-        self.bytes_done = reader.header_size
-        for chunk in reader:
-            self.bytes_done += CHUNK_OVERHEAD + len(chunk.data)
-            yield chunk
+        for path in self.paths:
+            reader = CaptureReader(
+                path, on_warning=self.warnings.append, skip_corrupt=self.skip_corrupt
+            )
+            with reader:
+                self.bytes_done += reader.header_size
+                for chunk in reader:
+                    self.bytes_done += CHUNK_OVERHEAD + len(chunk.data)
+                    yield chunk
 
     def _iter_flexiport(self) -> Iterator[Chunk]:
         log = FlexiportLog(
@@ -156,6 +165,19 @@ def open_replay(
     if fmt not in FORMATS:
         raise ValueError(f"unknown capture format {fmt!r}; choose from {', '.join(FORMATS)}")
     p = Path(path)
+    if fmt in ("auto", "capture") and not p.exists():
+        from ranger_driver.rotation import find_parts, part_name
+
+        parts = find_parts(p)
+        if parts and parts[0].name != Path(part_name(str(p), 1)).name:
+            raise ValueError(
+                f"{p}: the first part is missing (oldest on disk: {parts[0].name}, deleted"
+                " by --keep?); a rotated capture replays from its first part"
+            )
+        if parts:
+            return ReplaySource(
+                p, "capture", seconds_to_ns(start_time), skip_corrupt=skip_corrupt, parts=parts
+            )
     if fmt == "flexiport":
         companion_paths(p)[0].stat()  # a clear FileNotFoundError before anything else
     elif not (fmt == "auto" and Path(f"{p}.logr").exists()) and not p.exists():

@@ -37,6 +37,7 @@ from helpers import (
 
 from ranger_driver.capture import CaptureReader, repair_capture
 from ranger_driver.cli import main as cli_main
+from ranger_driver.rotation import find_parts
 
 MODEL = "UTM-30LX"
 KILL_RUNS = 10
@@ -197,6 +198,30 @@ def test_disk_full_stops_the_device_exits_1_and_keeps_the_log_whole(
     ranges, intensities, _ = logged(log)
     assert len(ranges) >= 5
     match_scene(MODEL, fake.rows(), ranges, intensities)
+
+
+def test_disk_full_while_rotating_keeps_every_part_whole(fake, small_disk, tmp_path, capsys):
+    log, cap = small_disk / "parts.log", tmp_path / "parts.cap"
+    proc, err = start_cli(
+        "log", fake.path, "--intensities", "--duration", "60", "-o", str(log),
+        "--rotate-size", "40K", "--capture", str(cap), workdir=tmp_path,
+    )  # fmt: skip
+    try:
+        assert proc.wait(timeout=60) == 1, err.read_text()
+    finally:
+        stop_process(proc)
+    text = err.read_text()
+    assert "No space left" in text and "device stopped" in text, text
+    parts = find_parts(log)
+    assert len(parts) >= 2, parts
+    assert not list(small_disk.glob("*.partial"))
+    for part in parts:
+        assert _assert_checks_up_to_last_whole_line(part, capsys) == "valid", part
+        ranges, intensities, _ = logged(part)
+        assert ranges, part
+        match_scene(MODEL, fake.rows(), ranges, intensities)
+    chunks = [c for part in find_parts(cap) for c in CaptureReader(str(part))]
+    assert [c.data for c in chunks if c.direction == "w"][-1] == b"QT\n"
 
 
 def test_output_directory_removed_mid_run_is_an_error_not_silent_loss(fake, tmp_path):

@@ -139,10 +139,15 @@ def _print_summary(path: str, s: Summary, reader: LogReader) -> None:
     print(f"config (4:5) seen: {'yes' if s.records['4:5'] else 'no'}", end="")
     print(" (in stamped records)" if s.config and not s.records["4:5"] else "")
     ended = _ends_with_run_comment(path)
-    print(
-        "end-of-run comment: "
-        + ("yes (the run finished)" if ended else "no (the run was killed, or not by us)")
-    )
+    from ranger_driver.rotation import END_OF_PART
+
+    if not ended and _last_line(path).startswith(END_OF_PART):
+        print("end-of-run comment: no, end of a part (the run goes on in the next part)")
+    else:
+        print(
+            "end-of-run comment: "
+            + ("yes (the run finished)" if ended else "no (the run was killed, or not by us)")
+        )
 
 
 END_OF_RUN = b"# end of run:"

@@ -31,6 +31,13 @@ from ranger_driver.console import warn
 from ranger_driver.devicesetup import default_baud, make_adapter_factory, start_url_fake
 from ranger_driver.logsetup import finish_log, open_writer
 from ranger_driver.logwriter import LogWriteError
+from ranger_driver.rotation import (
+    RotatingCapture,
+    RotatingLog,
+    RotationPolicy,
+    parse_size,
+    refuse_existing_parts,
+)
 from ranger_driver.runsetup import add_run_arguments, resolve_config
 from ranger_driver.safeoutput import OutputError, OutputGroup, check_distinct
 from ranger_driver.session import LiveSession, ScanPipeline, SessionError
@@ -47,6 +54,38 @@ def _backoff(text: str) -> tuple[float, float]:
     if not (math.isfinite(hi) and 0 < lo <= hi):
         raise argparse.ArgumentTypeError(f"{text!r}: expected 0 < MIN <= MAX")
     return lo, hi
+
+
+def _fsync_seconds(text: str) -> float | str:
+    if text.strip().lower() in ("off", "never", "none"):
+        return "off"
+    return nonnegative_float(text)
+
+
+#: ``--fsync`` default for a regular file (a power cut loses at most this much)
+DEFAULT_FSYNC = 1.0
+
+
+def _fsync_interval(config, in_place: bool = False) -> float | None:
+    """The fsync period (``--fsync``/``log.fsync``), or 1 s for a regular file; never for
+    stdout/pipes (``in_place`` outputs) or ``off``."""
+    fsync = config.get("log.fsync")
+    if fsync == "off" or in_place:
+        return None
+    return DEFAULT_FSYNC if fsync is None else fsync
+
+
+def _rotation(config, out: str) -> RotationPolicy | None:
+    """The rotation settings as a policy (None: one file); ConfigError names a bad mix."""
+    size, seconds, keep = (config.get(f"log.{k}") for k in ("rotate_size", "rotate_time", "keep"))
+    if size is None and seconds is None:
+        if keep is not None:
+            raise ConfigError("--keep: needs --rotate-size or --rotate-time (parts to keep)")
+        return None
+    if out == "-" or os.path.exists(out) and not os.path.isfile(out):
+        flag = "--rotate-size" if size is not None else "--rotate-time"
+        raise ConfigError(f"{flag}: rotation needs a file output, not {out}")
+    return RotationPolicy(size=size, seconds=seconds, keep=keep)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,9 +122,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--fsync",
-        type=nonnegative_float,
+        type=_fsync_seconds,
         metavar="S",
-        help="fsync the log every S seconds (default: never)",
+        help="fsync the log and capture at most every S seconds (0: after every write;"
+        " off: never); default 1 for files, never for stdout and pipes",
+    )
+    parser.add_argument(
+        "--rotate-size",
+        type=parse_size,
+        metavar="SIZE",
+        help="write numbered parts (OUT-0001.log, ...): a new one once a part reaches SIZE"
+        " (bytes, or K/M/G)",
+    )
+    parser.add_argument(
+        "--rotate-time",
+        type=positive_seconds,
+        metavar="S",
+        help="write numbered parts: a new one every S seconds of scans (SIGHUP: at once)",
+    )
+    parser.add_argument(
+        "--keep",
+        type=positive_int,
+        metavar="N",
+        help="with rotation: delete the oldest parts beyond N (log and capture)",
     )
     parser.add_argument(
         "--no-calibrate",
@@ -98,9 +157,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
 
 
-def _open_capture(path: str, config, url: str, start_ns: int, args):
-    from ranger_driver.capture import CaptureWriter
-
+def _capture_metadata(config, url: str, start_ns: int, args) -> dict:
     metadata = {
         "url": url,
         "adapter": config.get("device.adapter"),
@@ -112,7 +169,7 @@ def _open_capture(path: str, config, url: str, start_ns: int, args):
         "tool": f"ranger-driver {__version__}",
     }
     json.dumps(metadata)  # fail early on anything not serialisable
-    return CaptureWriter(path, metadata)
+    return metadata
 
 
 #: bench/bench_live.py sets this to a file path to measure read-to-written latency
@@ -175,13 +232,19 @@ class StatusLine:
             sys.stderr.flush()
 
 
-def _open_outputs(args: argparse.Namespace, out: str, url: str):
-    """The log's and the capture's safe outputs (refused before anything is changed)."""
+def _open_outputs(args: argparse.Namespace, out: str, url: str, rotating: bool):
+    """The log's and the capture's safe outputs (refused before anything is changed).
+    Rotated outputs are opened part by part later (their parts are checked here)."""
     check_distinct(
         [("config", getattr(args, "config", None)), ("port", url)],
         [("log", out), ("capture", args.capture)],
     )
     group = OutputGroup(force=args.force)
+    if rotating:
+        refuse_existing_parts(out, args.force, "log")
+        if args.capture:
+            refuse_existing_parts(args.capture, args.force, "capture")
+        return group, None, None
     log_out = group.add(out, "log")
     cap_out = group.add(args.capture, "capture") if args.capture else None
     return group, log_out, cap_out
@@ -198,9 +261,10 @@ def run(args: argparse.Namespace) -> int:
         out = config.get("log.path")
         if not out:
             raise ConfigError("no output: give -o OUT or log.path")
+        policy = _rotation(config, out)
         make_adapter = make_adapter_factory(config)
         baud = default_baud(config)
-        group, log_out, cap_out = _open_outputs(args, out, url)
+        group, log_out, cap_out = _open_outputs(args, out, url, policy is not None)
         port = url
         if url.startswith("fake://"):
             fake = start_url_fake(url)
@@ -229,17 +293,42 @@ def run(args: argparse.Namespace) -> int:
     start_wall = transport.clock.now_ns()
     deadline = start_wall / 1e9 + args.duration if args.duration else None
     try:
-        writer = open_writer(config, log_out.path, fsync_interval=args.fsync, name=out)
-    except (OSError, LogWriteError) as exc:
+        if policy is None:
+            fsync = _fsync_interval(config, log_out.in_place)
+            writer = open_writer(config, log_out.path, fsync_interval=fsync, name=out)
+        else:
+            fsync = _fsync_interval(config)  # parts are regular files
+
+            def make_part(path: str, name: str):
+                return open_writer(config, path, fsync_interval=fsync, name=name)
+
+            writer = RotatingLog(out, policy, make_part, force=args.force)
+            group.outputs.append(writer)
+    except (OSError, LogWriteError, OutputError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
         transport.close()
         cleanup()
         return 2
     capture = None
     try:
-        if cap_out is not None:
-            capture = _open_capture(cap_out.path, config, url, start_wall, args)
-    except (OSError, TypeError, ValueError) as exc:
+        if args.capture:
+            metadata = _capture_metadata(config, url, start_wall, args)
+            if policy is None:
+                from ranger_driver.capture import CaptureWriter
+
+                fsync = _fsync_interval(config, cap_out.in_place)
+                capture = CaptureWriter(cap_out.path, metadata, fsync_interval=fsync)
+            else:
+                capture = RotatingCapture(
+                    args.capture,
+                    metadata,
+                    force=args.force,
+                    keep=policy.keep,
+                    fsync_interval=fsync,
+                )
+                group.outputs.append(capture)
+                writer.on_rotate = capture.rotate
+    except (OSError, TypeError, ValueError, OutputError) as exc:
         warn(f"{args.capture}: cannot write the capture: {exc}")
         transport.close()
         writer.close()
@@ -302,7 +391,14 @@ def run(args: argparse.Namespace) -> int:
     def on_signal(signum, frame):
         session.request_stop()
 
+    def on_hangup(signum, frame):
+        # logrotate's postrotate / systemctl reload: the next scan begins a new part
+        # (one file without rotation: the run goes on rather than dying of SIGHUP)
+        if isinstance(writer, RotatingLog):
+            writer.request_rotate()
+
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    old[signal.SIGHUP] = signal.signal(signal.SIGHUP, on_hangup)
     status = 0
     t0 = time.monotonic()
     # Everything made so far (modules, tables) lives for the whole run: out of the collector's
@@ -352,6 +448,9 @@ def run(args: argparse.Namespace) -> int:
         group.close()
     if not args.quiet:
         warn(f"{report.summary()} (elapsed {time.monotonic() - t0:.1f} s, start-up included)")
+        if isinstance(writer, RotatingLog) and writer.part_names:
+            names = writer.part_names
+            warn(f"parts: {names[0]}" + (f" .. {names[-1]} ({len(names)})" if names[1:] else ""))
     return status
 
 

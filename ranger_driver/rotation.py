@@ -1,0 +1,443 @@
+"""Rotated outputs: a long run's log (and capture) written as numbered parts.
+
+``-o scans.log`` with rotation writes ``scans-0001.log``, ``scans-0002.log``, ... (the
+first part numbered too; ``scans.log.gz`` gives ``scans-0001.log.gz``, each part its own
+gzip stream). A new part begins before a scan when the current part holds at least one
+scan and has reached the size (log bytes as written, before gzip) or the time (the scans'
+stamps, so a replay cuts at the same scans), or when :meth:`RotatingLog.request_rotate`
+was called (SIGHUP). Every part is a whole log: the ``##`` header, then the header records
+of every device of the run (its 4:1 and latest 4:5), then data; no scan is in two parts.
+A part that the run goes on from ends with the comment ``# end of part N: ...``; the last
+part ends with the run's own ``# end of run:`` comment.
+
+:func:`join_parts` gives the one log the parts make: the first part whole, then each later
+part without its ``##`` header and head header records, ``# end of part`` comments left
+out. ``replay`` of the run's capture writes exactly that log, byte for byte.
+
+Each part goes through :class:`~ranger_driver.safeoutput.SafeOutput` (``.partial`` until
+its first scan, refused when it exists unless ``force``, locked while written). ``keep``
+deletes the oldest parts of the run beyond that many.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ranger_driver.model import Geometry, RangerConfig, Scan
+from ranger_driver.safeoutput import OutputError, OutputExists, SafeOutput
+
+_SIZE = re.compile(r"\s*(\d+(?:\.\d+)?)\s*([KMG]?)i?B?\s*", re.IGNORECASE)
+_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30}
+
+
+def parse_size(text: str) -> int:
+    """``--rotate-size``: bytes, or K/M/G (powers of 1024), e.g. ``500K``, ``1.5G``."""
+    match = _SIZE.fullmatch(text)
+    if not match:
+        raise argparse.ArgumentTypeError(
+            f"expected a size such as 10M (bytes, or a K/M/G suffix), got {text!r}"
+        )
+    size = int(float(match.group(1)) * _UNITS[match.group(2).upper()])
+    if size < 1:
+        raise argparse.ArgumentTypeError(f"expected a size of at least 1 byte, got {text!r}")
+    return size
+
+
+def _split(target: str) -> tuple[str, str]:
+    """``dir/scans.log.gz`` -> (``dir/scans``, ``.log.gz``): where the part number goes."""
+    head, name = os.path.split(target)
+    gz = ".gz" if name.endswith(".gz") and len(name) > 3 else ""
+    base = name[: len(name) - len(gz)]
+    dot = base.rfind(".")
+    stem, ext = (base[:dot], base[dot:]) if dot > 0 else (base, "")
+    return os.path.join(head, stem), ext + gz
+
+
+def part_name(target: str, number: int) -> str:
+    """The name of part ``number`` (1, 2, ...) of ``target``: ``scans-0001.log``."""
+    stem, ext = _split(target)
+    return f"{stem}-{number:04d}{ext}"
+
+
+def find_parts(target: str | os.PathLike[str]) -> list[Path]:
+    """The parts of ``target`` on disk, in part order (empty when there are none)."""
+    stem, ext = _split(os.fspath(target))
+    folder = Path(os.path.dirname(stem) or ".")
+    pattern = re.compile(re.escape(os.path.basename(stem)) + r"-(\d{4,})" + re.escape(ext) + "$")
+    found = []
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return []
+    for entry in entries:
+        match = pattern.match(entry.name)
+        if match:
+            found.append((int(match.group(1)), entry))
+    return [path for _, path in sorted(found)]
+
+
+END_OF_PART = b"# end of part "
+
+
+def _head_record(line: bytes) -> bool:
+    """A 4:1 or 4:5 line (time host robot ranger index 004 001|005 ...)."""
+    fields = line.split(None, 7)
+    return len(fields) > 6 and fields[5] == b"004" and fields[6] in (b"001", b"005")
+
+
+def join_parts(paths: list[str | os.PathLike[str]]) -> bytes:
+    """The one log that rotated parts make (what ``replay`` of their capture writes)."""
+    out: list[bytes] = []
+    for number, path in enumerate(paths):
+        opener = gzip.open if os.fspath(path).endswith(".gz") else open
+        with opener(path, "rb") as fh:
+            lines = fh.read().splitlines(keepends=True)
+        i = 0
+        if number:
+            while i < len(lines) and lines[i].startswith(b"##"):
+                i += 1
+            while i < len(lines) and _head_record(lines[i]):
+                i += 1
+        out += (line for line in lines[i:] if not line.startswith(END_OF_PART))
+    return b"".join(out)
+
+
+def refuse_existing_parts(target: str, force: bool, label: str) -> None:
+    """OutputExists when parts of ``target`` are on disk (a new run would mix with them)."""
+    parts = find_parts(target)
+    if parts and not force:
+        raise OutputExists(
+            f"{parts[0]}: exists ({len(parts)} part(s) of {target} on disk); not replacing"
+            " them (--force replaces each part as the new run reaches it)"
+        )
+
+
+@dataclass
+class RotationPolicy:
+    """When to begin a new part: ``size`` bytes, ``seconds`` of scan stamps (None = no
+    limit); ``keep``: how many of the run's parts stay on disk (None = all)."""
+
+    size: int | None = None
+    seconds: float | None = None
+    keep: int | None = None
+
+
+@dataclass
+class DeviceHeader:
+    """One device's header records as written: its 4:1 line and its latest 4:5 line."""
+
+    index: int
+    geometry: bytes = b""
+    config: bytes = b""
+
+
+@dataclass
+class _Parts:
+    """The run's parts of one output: their SafeOutputs and the names kept on disk."""
+
+    target: str
+    label: str
+    force: bool
+    keep: int | None
+    number: int = 0
+    current: SafeOutput | None = None
+    names: list[str] = field(default_factory=list)
+
+    def open_next(self) -> SafeOutput:
+        self.number += 1
+        name = part_name(self.target, self.number)
+        self.current = SafeOutput(name, force=self.force, label=f"{self.label} part")
+        self.names.append(name)
+        return self.current
+
+    def close_current(self) -> None:
+        if self.current is not None:
+            self.current.close()
+            if not self.current.committed:
+                self.names.remove(self.current.target)  # never had data: removed
+            self.current = None
+
+    def prune(self) -> None:
+        """Delete the oldest parts beyond ``keep`` (the current one counts)."""
+        if self.keep is None:
+            return
+        while len(self.names) > self.keep:
+            old = self.names.pop(0)
+            try:
+                os.unlink(old)
+            except FileNotFoundError:
+                pass
+
+
+class RotatingLog:
+    """A LogWriter look-alike (what ScanPipeline and the log command call) that writes
+    parts. ``make_writer(path, name)`` opens one part's LogWriter; ``on_rotate(number)``
+    is called once a new part has begun (the capture follows it).
+
+    Each part is committed (renamed from ``.partial``) at its own first scan. It is also an
+    output for :class:`~ranger_driver.safeoutput.OutputGroup` (``target``, ``committed``,
+    ``commit``, ``vanished``, ``close``), beside the run's capture.
+    """
+
+    def __init__(
+        self,
+        target: str,
+        policy: RotationPolicy,
+        make_writer: Callable[[str, str], Any],
+        *,
+        force: bool = False,
+        on_rotate: Callable[[int], None] | None = None,
+    ) -> None:
+        refuse_existing_parts(target, force, "log")
+        self.target = target
+        self.policy = policy
+        self.on_rotate = on_rotate
+        self._make_writer = make_writer
+        self._parts = _Parts(target, "log", force, policy.keep)
+        #: the header records of each device, written at the head of every part
+        self.headers: list[DeviceHeader] = []
+        self.lines_written = 0
+        self._rotate_requested = False
+        self._holding = False
+        self._part_scans = 0
+        self._part_t0 = 0.0
+        self._lines_before = 0  # lines of the parts already closed
+        self._writer = self._open_part()
+
+    # -- parts --------------------------------------------------------------------------
+
+    @property
+    def part(self) -> int:
+        """The number of the part being written (1, 2, ...)."""
+        return self._parts.number
+
+    @property
+    def path(self) -> str:
+        out = self._parts.current
+        return out.target if out is not None else self.target
+
+    @property
+    def part_names(self) -> list[str]:
+        """The parts of this run still on disk, oldest first."""
+        return list(self._parts.names)
+
+    def _open_part(self) -> Any:
+        out = self._parts.open_next()
+        try:
+            writer = self._make_writer(out.path, out.target)
+        except BaseException:
+            self._parts.close_current()
+            raise
+        for device in self.headers:
+            writer.write_block(device.geometry + device.config)
+        self._part_scans = 0
+        return writer
+
+    def request_rotate(self) -> None:
+        """Begin a new part before the next scan (SIGHUP); safe to call from a handler."""
+        self._rotate_requested = True
+
+    def _due(self, scan: Scan) -> bool:
+        if self._part_scans == 0:
+            return False
+        if self._rotate_requested:
+            return True
+        policy = self.policy
+        if policy.size is not None and self._writer.bytes_written >= policy.size:
+            return True
+        return policy.seconds is not None and scan.timestamp - self._part_t0 >= policy.seconds
+
+    def _rotate(self) -> None:
+        self._rotate_requested = False
+        old = self._writer
+        following = part_name(self.target, self._parts.number + 1)
+        old.write_comment(
+            f"end of part {self._parts.number}: the run goes on in {os.path.basename(following)}"
+        )
+        self._lines_before += old.lines_written
+        old.close()  # flushed (and synced) whole: the scan boundary is the part's end
+        self._parts.close_current()
+        self._writer = self._open_part()
+        if self._holding:
+            self._writer.hold()
+        self._parts.prune()
+        if self.on_rotate is not None:
+            self.on_rotate(self._parts.number)
+
+    # -- the LogWriter calls --------------------------------------------------------------
+
+    def _device(self, index: int) -> DeviceHeader:
+        for device in self.headers:
+            if device.index == index:
+                return device
+        device = DeviceHeader(index)
+        self.headers.append(device)
+        return device
+
+    def write_geometry(self, timestamp: float, geometry: Geometry) -> None:
+        line = self._writer.format_geometry(timestamp, geometry)
+        self._device(self._writer.index).geometry = line
+        self._writer.write_block(line)
+
+    def write_config(self, timestamp: float, config: RangerConfig) -> None:
+        line = self._writer.format_config(timestamp, config)
+        self._device(self._writer.index).config = line
+        self._writer.write_block(line)
+
+    def write_scan(self, scan: Scan, records: Any = "plain", geometry=None, config=None) -> int:
+        if self._due(scan):
+            self._rotate()
+        lines = self._writer.write_scan(scan, records, geometry, config)
+        if self._part_scans == 0:
+            self._part_t0 = scan.timestamp
+            out = self._parts.current
+            if out is not None and not out.committed:
+                self._writer.flush()  # the part's first scan is on disk: now it is a part
+                out.commit()
+                if self._holding:
+                    self._writer.hold()
+        self._part_scans += 1
+        return lines
+
+    def write_comment(self, text: str) -> None:
+        self._writer.write_comment(text)
+
+    def write_block(self, data: bytes) -> None:
+        self._writer.write_block(data)
+
+    def hold(self) -> None:
+        self._holding = True
+        self._writer.hold()
+
+    def release(self) -> None:
+        self._holding = False
+        self._writer.release()
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    @property
+    def closed(self) -> bool:
+        return self._writer.closed
+
+    def close(self) -> None:
+        """Close the current part (idempotent): its writer, then its SafeOutput, which
+        removes it when it never got a scan (the OutputGroup's close comes here too)."""
+        self.lines_written = self._lines_before + self._writer.lines_written
+        try:
+            self._writer.close()
+        finally:
+            self._parts.close_current()
+
+    # -- the OutputGroup calls ------------------------------------------------------------
+
+    @property
+    def committed(self) -> bool:
+        out = self._parts.current
+        return out is None or out.committed
+
+    def commit(self) -> None:
+        out = self._parts.current
+        if out is not None:
+            out.commit()
+
+    def vanished(self) -> str | None:
+        out = self._parts.current
+        return out.vanished() if out is not None else None
+
+
+class RotatingCapture:
+    """A CaptureWriter look-alike that begins a new capture part whenever the log does
+    (:meth:`rotate`), so capture part N holds the bytes read while log part N was being
+    written. Each part is a whole capture (header with the run's metadata and ``part``);
+    replaying the parts in order is replaying the run."""
+
+    def __init__(
+        self,
+        target: str,
+        metadata: dict[str, Any],
+        *,
+        force: bool = False,
+        keep: int | None = None,
+        fsync_interval: float | None = None,
+    ) -> None:
+        from ranger_driver.capture import encode_header
+
+        refuse_existing_parts(target, force, "capture")
+        encode_header(metadata)  # a bad metadata dict fails before any file exists
+        self.target = target
+        self._metadata = metadata
+        self._fsync = fsync_interval
+        self._parts = _Parts(target, "capture", force, keep)
+        self._writer = self._open_part()
+
+    def _open_part(self):
+        from ranger_driver.capture import CaptureWriter
+
+        out = self._parts.open_next()
+        meta = dict(self._metadata, part=self._parts.number)
+        try:
+            return CaptureWriter(out.path, meta, fsync_interval=self._fsync)
+        except BaseException:
+            self._parts.close_current()
+            raise
+
+    @property
+    def part_names(self) -> list[str]:
+        return list(self._parts.names)
+
+    def rotate(self, number: int | None = None) -> None:
+        """Close the current part and begin the next one (committed at once: a later
+        part is only opened once the log's first part holds a scan)."""
+        self._writer.close()
+        self._parts.current.commit()  # type: ignore[union-attr]
+        self._parts.close_current()
+        self._writer = self._open_part()
+        self._parts.current.commit()  # type: ignore[union-attr]
+        self._parts.prune()
+
+    def write_chunk(self, direction: str, time_ns: int, data: bytes) -> None:
+        self._writer.write_chunk(direction, time_ns, data)
+
+    def close(self) -> None:
+        """Close the current part (idempotent; removed when the run never committed it)."""
+        try:
+            self._writer.close()
+        finally:
+            self._parts.close_current()
+
+    # -- the OutputGroup calls ------------------------------------------------------------
+
+    @property
+    def committed(self) -> bool:
+        out = self._parts.current
+        return out is None or out.committed
+
+    def commit(self) -> None:
+        out = self._parts.current
+        if out is not None:
+            out.commit()
+
+    def vanished(self) -> str | None:
+        out = self._parts.current
+        return out.vanished() if out is not None else None
+
+
+__all__ = [
+    "DeviceHeader",
+    "OutputError",
+    "RotatingCapture",
+    "RotatingLog",
+    "RotationPolicy",
+    "find_parts",
+    "join_parts",
+    "parse_size",
+    "part_name",
+]
