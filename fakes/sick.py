@@ -93,7 +93,6 @@ from ranger_driver.devices.sick_lms import (
     reply_config_write,
     reply_incorrect,
     reply_mode,
-    reply_scan,
     reply_type,
     reply_variant,
     scan_rate,
@@ -468,9 +467,7 @@ class FakeSickLms:
                 head = start.to_bytes(2, "little") + stop.to_bytes(2, "little")
                 telegram = self._values_telegram(REPLY_SUBRANGE, head, words[start - 1 : stop])
             else:
-                telegram = reply_scan(
-                    words, self.units, status=self.status, realtime_index=self._realtime()
-                )
+                telegram = self._values_telegram(REPLY_SCAN, b"", words)
         self._telegrams += 1
         self._revolution += self._revolutions_per_telegram()
         data, intact = self._faulty(telegram)
@@ -486,9 +483,10 @@ class FakeSickLms:
             return None
         return (self._revolution & 0xFF) | ((self._telegrams & 0xFF) << 8)
 
-    def _values_telegram(self, code: int, head: bytes, words: np.ndarray) -> bytes:
-        """B6/B7: ``head``, the count word, the value words, [real-time indices]."""
-        count = words.size | (UNIT_CODES[self.units] << 14)
+    def _values_telegram(self, code: int, head: bytes, words: np.ndarray, part: int = 0) -> bytes:
+        """B0/B6/B7: ``head``, the count word (partial-scan index ``part`` in bits 11-12),
+        the value words, [real-time indices]."""
+        count = words.size | (part << 11) | (UNIT_CODES[self.units] << 14)
         data = head + count.to_bytes(2, "little") + words.astype("<u2").tobytes()
         realtime = self._realtime()
         if realtime is not None:
@@ -501,12 +499,7 @@ class FakeSickLms:
             self.variant[0], part, index, self.seed, units=self.units,
             measuring_mode=self.measuring_mode,
         )  # fmt: skip
-        count = words.size | (part << 11) | (UNIT_CODES[self.units] << 14)
-        data = count.to_bytes(2, "little") + words.astype("<u2").tobytes()
-        realtime = self._realtime()
-        if realtime is not None:
-            data += realtime.to_bytes(2, "little")
-        return encode_reply(REPLY_SCAN, data, status=self.status)
+        return self._values_telegram(REPLY_SCAN, b"", words, part)
 
     def _start_stream(self, t: float, mode: int = MODE_STREAM_ALL, args: tuple = ()) -> None:
         if not self._streaming or (mode, args) != (self._stream_mode, self._stream_args):
