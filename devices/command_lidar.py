@@ -80,6 +80,7 @@ class CommandLidarAdapter(Adapter):
         self.packet_bytes = 0
         self.lag_samples = 0  # samples a decoder holds back (capsule modes: one capsule)
         self.want_quality = False
+        self._contiguous = False  # nothing lost since the last batch went out
 
     # --- Adapter --------------------------------------------------------------------------
     @property
@@ -118,6 +119,7 @@ class CommandLidarAdapter(Adapter):
     def _drop_for(self, t: float, seconds: float) -> None:
         """Bytes arriving before ``t + seconds`` are dropped (called from ``sent``)."""
         self._drop_until = t + seconds
+        self._contiguous = False
 
     def _ask(
         self,
@@ -162,6 +164,7 @@ class CommandLidarAdapter(Adapter):
         self._emit(DeviceFailure(message, runtime=runtime))
 
     def _reject(self, reason: str, detail: str, offset: int | None) -> None:
+        self._contiguous = False
         self.rejects[reason] += 1
         self._emit(Rejected(reason, detail, offset))
 
@@ -229,8 +232,10 @@ class CommandLidarAdapter(Adapter):
                     revolution_start=a in marked,
                     sample_period=period,
                     rev_rate=(rates or {}).get(a) or None,
+                    contiguous=self._contiguous or a > 0,
                 )
             )
+        self._contiguous = True
 
 
 def _health_text(status: int, code: int) -> str:

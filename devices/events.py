@@ -99,6 +99,9 @@ class SampleBatch:
     revolution_start: bool = False
     sample_period: float = 0.0
     rev_rate: float | None = None
+    #: the adapter lost nothing between the previous batch and this one (every byte in
+    #: between decoded): the head cannot have turned unseen, whatever the arrival times say
+    contiguous: bool = False
 
 
 @dataclass(frozen=True, slots=True)

@@ -93,12 +93,16 @@ class Revolution:
     stamp: float
     device_time: int | None
     rate: float
+    #: every batch of it came contiguous (the adapter lost nothing): no gap test needed
+    lossless: bool = False
 
 
 class _Turn:
     """The revolution being collected."""
 
-    __slots__ = ("parts", "count", "complete", "stamp", "device_time", "rates", "timed")
+    __slots__ = (
+        "parts", "count", "complete", "stamp", "device_time", "rates", "timed", "lossless"
+    )  # fmt: skip
 
     def __init__(self, complete: bool) -> None:
         self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]] = []
@@ -108,6 +112,7 @@ class _Turn:
         self.device_time: int | None = None
         self.rates: list[float] = []
         self.timed = False  # the stamp comes from the device clock (fixed by the first part)
+        self.lossless = True  # every part after the first came contiguous
 
 
 class RevolutionAssembler:
@@ -195,6 +200,8 @@ class RevolutionAssembler:
             if lo == hi:
                 continue
             if lo in starts:
+                if lo == 0 and not batch.contiguous:
+                    self._turn.lossless = False  # its tail may be what was lost
                 t_first = base[0] + lo * batch.sample_period
                 finished = self._finish(batch.arrival, t_first)
                 if finished is not None:
@@ -222,7 +229,7 @@ class RevolutionAssembler:
         """True when so much time passed since the previous batch (packets lost, the link
         silent) that the head went past angle 0 unseen, a mark with it: the angles alone
         cannot tell a gap of a turn and a bit from a bit."""
-        if self._last_end is None or self._last_angle is None:
+        if self._last_end is None or self._last_angle is None or batch.contiguous:
             return False
         rate = batch.rev_rate or (self.spec.scan_rate if self.spec is not None else 0.0)
         gap = t_first - self._last_end
@@ -301,6 +308,8 @@ class RevolutionAssembler:
             turn.stamp = min(turn.stamp, t_batch + (lo - turn.count) * period)
         if batch.rev_rate:
             turn.rates.append(batch.rev_rate)
+        if turn.parts and lo == 0 and not batch.contiguous:
+            turn.lossless = False
         q = quality[lo:hi] if quality is not None else None
         turn.parts.append((angles[lo:hi], values[lo:hi], q, valid[lo:hi]))
         turn.count += hi - lo
@@ -329,8 +338,9 @@ class RevolutionAssembler:
         else:
             rate = self.spec.scan_rate if self.spec is not None else 0.0
         return Revolution(
-            angles, values, quality, valid, arrival, turn.stamp, turn.device_time, rate
-        )
+            angles, values, quality, valid, arrival, turn.stamp, turn.device_time, rate,
+            lossless=turn.lossless,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ scans
 
@@ -388,7 +398,7 @@ class RevolutionAssembler:
 
             raise AssemblyError("samples arrived before the sensor was described (no SensorSpec)")
         self._update_config(rev.rate)
-        if self._has_gap(rev.angles):
+        if not rev.lossless and self._has_gap(rev.angles):
             self.incomplete += 1
         n = self.bins
         keep = np.flatnonzero(rev.valid)
