@@ -131,6 +131,11 @@ _REFUSALS = frozenset(("01", "02", "03", "04", "05", "06", "07")) | frozenset(
     "0" + c for c in "ABCDEFGHI"
 )
 _NOT_A_REPLY = frozenset(("garbage", "overflow"))
+#: %ST codes (scip.md 5.15)
+LASER_STATES = {
+    "000": "standby", "001": "booting", "002": "time adjust", "003": "single scan",
+    "004": "multi scan", "005": "sleep", "006": "waking", "900": "error detected",
+}  # fmt: skip
 _SCAN_COMMANDS = frozenset(("GD", "GS", "GE", "MD", "MS", "ME", "G"))
 _PHASE_STATE = {
     "idle": "opening",
@@ -599,6 +604,17 @@ class HokuyoAdapter(Adapter):
             stat = parse_ii(ev.fields).status
             if stat and not any(stat.startswith(h) for h in HEALTHY_STAT):
                 self._emit(DeviceWarning(f"II reports STAT {stat!r}"))
+        model = lookup(self._product)
+        if model is not None and model.state_commands:  # UST: the laser state, for `info`
+            self._go("st", b"%ST\n", now)
+            return
+        self._calibrate(now)
+
+    def _st_answered(self, ev: Reply | InfoReply, now: float) -> None:
+        if isinstance(ev, Reply) and is_ok(ev.status) and ev.lines:
+            code = ev.lines[0].decode("latin-1")
+            meaning = LASER_STATES.get(code, "unstable" if code.startswith("1") else "?")
+            self._emit(DeviceInfo({"%ST": f"{code} {meaning}"}, kind="state"))
         self._calibrate(now)
 
     # --- TM calibration (live): TM0, TM_SAMPLES x TM1, TM2 ------------------------------------
@@ -836,6 +852,7 @@ _STEPS: dict[str, _Step] = {
     "vv": _Step("VV", "_answered_going_on", "_unanswered_going_on", then="_send_pp"),
     "pp": _Step("PP", "_pp_answered", "_after_pp"),
     "ii": _Step("II", "_ii_answered", "_unanswered_going_on", then="_calibrate"),
+    "st": _Step("%ST", "_st_answered", "_unanswered_going_on", 1, then="_calibrate"),
     "cal0": _Step("TM", "_tm0_answered", "_tm0_unanswered", 1, matcher=_tm_echo("0")),
     "cal1": _Step("TM", "_tm1_answered", "_tm1_unanswered", 1, matcher=_tm_echo("1")),
     "cal2": _Step("TM", "_tm2_done", "_tm2_unanswered", 1, matcher=_tm_echo("2")),

@@ -165,3 +165,13 @@ def test_units_without_the_command_answer_0e(model: str, command: bytes) -> None
             assert c.ask(command).status == b"0E"
         finally:
             c.close()
+
+
+@pytest.mark.parametrize(("model", "shown"), [("UST-10LX", True), ("UTM-30LX", False)])
+def test_info_shows_the_laser_state_where_the_unit_has_st(model: str, shown: bool, capsys) -> None:
+    from ranger_driver import cli
+
+    with TcpHost(HokuyoFake(model)) as host:
+        assert cli.main(["info", host.path, "--timeout", "20"]) == 0
+    out = capsys.readouterr().out
+    assert ("[state]\n  %ST   000 standby" in out) == shown, out

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 #: SCIP 2.0 command names the parser recognises in an echo line.
 SCIP2_COMMANDS = (
-    "VV PP II BM QT RS RT RB TM SS CR HS DB GD GS GE MD MS ME HD HE ND NE GF GG MF MG"
+    "VV PP II BM QT RS RT RB TM SS CR HS DB GD GS GE MD MS ME HD HE ND NE GF GG MF MG %ST %SL"
 ).split()
 INFO_COMMANDS = frozenset(("VV", "PP", "II"))
 SCAN_WIDTH = {"GD": 3, "GS": 2, "GE": 3, "MD": 3, "MS": 2, "ME": 3}
