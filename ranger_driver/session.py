@@ -103,6 +103,12 @@ class CaptureSink(Protocol):
     def write_chunk(self, direction: str, time_ns: int, data: bytes) -> None: ...
 
 
+#: distinct device warnings kept (and printed) in a run; later new ones are dropped
+MAX_WARNINGS = 100
+#: device info fields kept (an XV-11's numbered banner lines could come for days)
+MAX_INFO = 200
+
+
 @dataclass
 class RunReport:
     """What happened in a run, for the end-of-run summary and the log's closing comment."""
@@ -111,7 +117,7 @@ class RunReport:
     lines: int = 0
     frames: int = 0
     rejected: Counter = field(default_factory=Counter)
-    warnings: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # distinct, at most MAX_WARNINGS
     reconnects: int = 0
     watchdog_restarts: int = 0
     bytes_in: int = 0
@@ -232,11 +238,17 @@ class ScanPipeline:
             elif isinstance(event, Rejected):
                 self.report.rejected[event.reason] += 1
             elif isinstance(event, DeviceWarning):
-                if event.message not in self.report.warnings:
+                # each message once: a device that warns every scan for days must not
+                # grow the list (nor the console); a bounded number of distinct ones
+                warnings = self.report.warnings
+                if event.message not in warnings and len(warnings) < MAX_WARNINGS:
                     self.warn(f"warning: {event.message}")
-                self.report.warnings.append(event.message)
+                    warnings.append(event.message)
             elif isinstance(event, DeviceInfo):
-                self.report.info.update(event.fields)
+                info = self.report.info
+                for key, value in event.fields.items():
+                    if key in info or len(info) < MAX_INFO:  # banner text in line noise
+                        info[key] = value
             elif isinstance(event, DeviceFailure):
                 self.failure = event.message
                 self.failure_runtime = event.runtime
