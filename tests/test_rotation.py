@@ -343,3 +343,13 @@ def test_bad_rotation_keys_in_the_config_exit_2_naming_the_key(
     proc = run_cli("log", "--config", config)
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr
+
+
+def test_replay_of_a_capture_without_its_first_part_exits_2(tmp_path: Path) -> None:
+    from ranger_driver.capture import CaptureWriter
+
+    with CaptureWriter(tmp_path / "cap-0002.cap", {"part": 2}) as w:
+        w.write_chunk("r", 1, b"data")
+    proc = run_cli("replay", tmp_path / "cap.cap", "-o", tmp_path / "out.log")
+    assert proc.returncode == 2, proc.stderr
+    assert "the first part is missing (oldest on disk: cap-0002.cap" in proc.stderr
