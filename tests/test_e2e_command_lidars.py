@@ -207,7 +207,7 @@ def test_unplug_and_replug_keeps_logging(fakes, tmp_path):
     fake = fakes.start("rplidar", "--model", "C1", "--link", str(link),
                        "--disconnect-every", "2", "--reappear-after", "0.5")  # fmt: skip
     log = tmp_path / "replug.log"
-    proc = run_cli("log", str(link), "--adapter", "rplidar", "--model", "C1", "--duration", "5",
+    proc = run_cli("log", str(link), "--adapter", "rplidar", "--model", "C1", "--duration", "8",
                    "-o", log, "--quiet")  # fmt: skip
     fake.stop_cleanly()
     assert proc.returncode == 0, proc.stderr
