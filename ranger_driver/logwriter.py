@@ -256,12 +256,17 @@ class LogWriter:
         """Write what was gathered since :meth:`hold` (whole lines, in one write)."""
         held, self._held = self._held, None
         if held:
-            self._emit(held, self._held_lines)
+            if self._closed:
+                raise LogWriteError(self.path, "write to a closed log writer")
+            self._write_out(held, self._held_lines)
 
     def _emit(self, data: bytes | list[bytes], lines: int) -> None:
         """Hand whole lines (bytes, or a list of pieces that make them) to the sink."""
         if self._closed:
             raise LogWriteError(self.path, "write to a closed log writer")
+        # counted as written, held or not: the same lines give the same count however
+        # they were batched (rotation by size cuts a replay where it cut the live run)
+        self.bytes_written += sum(map(len, data)) if type(data) is list else len(data)
         held = self._held
         if held is not None:
             if type(data) is list:
@@ -270,8 +275,9 @@ class LogWriter:
                 held.append(data)
             self._held_lines += lines
             return
-        # counted when handed to the sink (held lines come back here at release)
-        self.bytes_written += sum(map(len, data)) if type(data) is list else len(data)
+        self._write_out(data, lines)
+
+    def _write_out(self, data: bytes | list[bytes], lines: int) -> None:
         try:
             if type(data) is list:
                 self._sink.write_parts(data)

@@ -50,6 +50,31 @@ def parse_size(text: str) -> int:
     return size
 
 
+def add_rotation_arguments(parser: argparse.ArgumentParser, what: str = "scans") -> None:
+    """``--rotate-size``, ``--rotate-time`` and ``--keep`` (for ``log`` and ``replay``)."""
+    from ranger_driver.commands.argtypes import positive_int, positive_seconds
+
+    parser.add_argument(
+        "--rotate-size",
+        type=parse_size,
+        metavar="SIZE",
+        help="write numbered parts (OUT-0001.log, ...): a new one once a part reaches SIZE"
+        " (bytes, or K/M/G)",
+    )
+    parser.add_argument(
+        "--rotate-time",
+        type=positive_seconds,
+        metavar="S",
+        help=f"write numbered parts: a new one every S seconds of {what}",
+    )
+    parser.add_argument(
+        "--keep",
+        type=positive_int,
+        metavar="N",
+        help="with rotation: delete the oldest parts beyond N",
+    )
+
+
 def _split(target: str) -> tuple[str, str]:
     """``dir/scans.log.gz`` -> (``dir/scans``, ``.log.gz``): where the part number goes."""
     head, name = os.path.split(target)
@@ -127,6 +152,22 @@ class RotationPolicy:
     size: int | None = None
     seconds: float | None = None
     keep: int | None = None
+
+
+def policy_for(
+    size: int | None, seconds: float | None, keep: int | None, out: str
+) -> RotationPolicy | None:
+    """The rotation settings as a policy (None: one file); ConfigError names a bad mix."""
+    from ranger_driver.config import ConfigError
+
+    if size is None and seconds is None:
+        if keep is not None:
+            raise ConfigError("--keep: needs --rotate-size or --rotate-time (parts to keep)")
+        return None
+    if out == "-" or os.path.exists(out) and not os.path.isfile(out):
+        flag = "--rotate-size" if size is not None else "--rotate-time"
+        raise ConfigError(f"{flag}: rotation needs a file output, not {out}")
+    return RotationPolicy(size=size, seconds=seconds, keep=keep)
 
 
 @dataclass
@@ -257,10 +298,9 @@ class RotatingLog:
     def _rotate(self) -> None:
         self._rotate_requested = False
         old = self._writer
-        following = part_name(self.target, self._parts.number + 1)
-        old.write_comment(
-            f"end of part {self._parts.number}: the run goes on in {os.path.basename(following)}"
-        )
+        # no file name in it: a replay into other names writes the same bytes
+        n = self._parts.number
+        old.write_comment(f"end of part {n}: the run goes on in part {n + 1}")
         self._lines_before += old.lines_written
         old.close()  # flushed (and synced) whole: the scan boundary is the part's end
         self._parts.close_current()

@@ -286,12 +286,19 @@ def test_log_rotates_by_size_and_its_capture_replays_to_the_joined_parts(tmp_pat
     assert total == 40
     run_ok("replay", cap, "-o", tmp_path / "replayed.log", "--quiet")
     assert (tmp_path / "replayed.log").read_bytes() == join_parts(parts)
+    # with the live run's rotation, the replay writes the live parts themselves
+    run_ok("replay", cap, "-o", tmp_path / "again.log", "--rotate-size", "100K", "--quiet")
+    again = find_parts(tmp_path / "again.log")
+    assert [p.read_bytes() for p in again] == [p.read_bytes() for p in parts]
 
 
 def test_log_rotates_by_time(tmp_path: Path) -> None:
-    out = tmp_path / "scans.log"
-    log_from(FAKE, out, "--rotate-time", "0.5", "--scans", "100")  # 2.5 s of 40 Hz scans
+    out, cap = tmp_path / "scans.log", tmp_path / "cap.cap"
+    log_from(FAKE, out, "--rotate-time", "0.5", "--scans", "100", "--capture", cap)  # 2.5 s
     parts = find_parts(out)
+    run_ok("replay", cap, "-o", tmp_path / "again.log", "--rotate-time", "0.5", "--quiet")
+    again = find_parts(tmp_path / "again.log")
+    assert [p.read_bytes() for p in again] == [p.read_bytes() for p in parts]
     assert 4 <= len(parts) <= 6, parts
     stamps = [t for p in parts for t in _stamps(p)]
     assert len(stamps) == 100 and stamps == sorted(stamps)

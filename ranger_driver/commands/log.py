@@ -35,7 +35,8 @@ from ranger_driver.rotation import (
     RotatingCapture,
     RotatingLog,
     RotationPolicy,
-    parse_size,
+    add_rotation_arguments,
+    policy_for,
     refuse_existing_parts,
 )
 from ranger_driver.runsetup import add_run_arguments, resolve_config
@@ -76,16 +77,8 @@ def _fsync_interval(config, in_place: bool = False) -> float | None:
 
 
 def _rotation(config, out: str) -> RotationPolicy | None:
-    """The rotation settings as a policy (None: one file); ConfigError names a bad mix."""
-    size, seconds, keep = (config.get(f"log.{k}") for k in ("rotate_size", "rotate_time", "keep"))
-    if size is None and seconds is None:
-        if keep is not None:
-            raise ConfigError("--keep: needs --rotate-size or --rotate-time (parts to keep)")
-        return None
-    if out == "-" or os.path.exists(out) and not os.path.isfile(out):
-        flag = "--rotate-size" if size is not None else "--rotate-time"
-        raise ConfigError(f"{flag}: rotation needs a file output, not {out}")
-    return RotationPolicy(size=size, seconds=seconds, keep=keep)
+    keys = ("rotate_size", "rotate_time", "keep")
+    return policy_for(*(config.get(f"log.{k}") for k in keys), out)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -127,25 +120,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="fsync the log and capture at most every S seconds (0: after every write;"
         " off: never); default 1 for files, never for stdout and pipes",
     )
-    parser.add_argument(
-        "--rotate-size",
-        type=parse_size,
-        metavar="SIZE",
-        help="write numbered parts (OUT-0001.log, ...): a new one once a part reaches SIZE"
-        " (bytes, or K/M/G)",
-    )
-    parser.add_argument(
-        "--rotate-time",
-        type=positive_seconds,
-        metavar="S",
-        help="write numbered parts: a new one every S seconds of scans (SIGHUP: at once)",
-    )
-    parser.add_argument(
-        "--keep",
-        type=positive_int,
-        metavar="N",
-        help="with rotation: delete the oldest parts beyond N (log and capture)",
-    )
+    add_rotation_arguments(parser, "scans (SIGHUP: at once); the capture follows")
     parser.add_argument(
         "--no-calibrate",
         action="store_const",

@@ -5,6 +5,10 @@ device->host bytes, feeds the device->host chunks with their recorded times
 to the same adapter (in passive mode: it sends nothing), assembler and log
 writer that live logging uses. The same capture gives the same log, byte for
 byte; a capture made by ``log --capture`` replays to the log that run wrote.
+A rotated capture (``cap-0001.cap``, ...; give the ``--capture`` name) replays
+from its first part to the live parts joined into one log; with the live run's
+``--rotate-size``/``--rotate-time`` it writes the live parts themselves (a
+SIGHUP's cut is not recorded: those parts are only equal joined).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from ranger_driver.config import ConfigError, parse_config
 from ranger_driver.console import warn
 from ranger_driver.devicesetup import make_adapter_factory
 from ranger_driver.logsetup import finish_log, open_writer
+from ranger_driver.rotation import RotatingLog, add_rotation_arguments, policy_for
 from ranger_driver.runsetup import add_run_arguments, resolve_config
 from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct
 from ranger_driver.session import ScanPipeline, run_replay
@@ -47,6 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="epoch seconds added to relative times (flexiport, raw); default 0",
     )
     parser.add_argument("--scans", type=positive_int, metavar="N", help="stop after N scans")
+    add_rotation_arguments(parser, "scan stamps")
     add_run_arguments(parser)
 
 
@@ -214,16 +220,31 @@ def run(args: argparse.Namespace) -> int:
             [("capture", str(p)) for p in source.paths] + [("config", args.config)],
             [("log", out)],
         )
-        output = SafeOutput(out, force=args.force, label="log")
+        policy = policy_for(args.rotate_size, args.rotate_time, args.keep, out)
+        if policy is None:
+            output = SafeOutput(out, force=args.force, label="log")
+        else:
+            output = RotatingLog(
+                out,
+                policy,
+                lambda path, name: open_writer(config, path, flush_lines=False, name=name),
+                force=args.force,
+            )
     except (ConfigError, OutputError) as exc:
         warn(str(exc))
+        return 2
+    except (OSError, LogWriteError) as exc:  # the first part's header
+        warn(f"{out}: cannot write the log: {exc}")
         return 2
     max_scans = args.scans if args.scans is not None else metadata.get("scans")
     deadline = None
     if metadata.get("duration") and metadata.get("start_ns"):
         deadline = metadata["start_ns"] / 1e9 + metadata["duration"]
     try:
-        writer = open_writer(config, output.path, flush_lines=False, name=out)
+        if isinstance(output, RotatingLog):
+            writer = output  # its first part is open: parts are committed at their first scan
+        else:
+            writer = open_writer(config, output.path, flush_lines=False, name=out)
     except (OSError, LogWriteError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
         output.close()
