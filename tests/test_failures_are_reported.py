@@ -62,6 +62,17 @@ def test_fake_link_refuses_a_users_file_and_removes_only_its_own_link(fakes, tmp
     assert not os.path.lexists(link)
 
 
+def test_fake_truth_file_never_replaces_a_users_file(tmp_path):
+    """Found by the argument fuzz: ``fake hokuyo --truth FILE`` truncated FILE."""
+    mine = tmp_path / "garbage"
+    mine.write_bytes(b"precious\x00\x01")
+    res = run_cli("fake", "hokuyo", "--truth", mine)
+    assert res.returncode == 2, res.stderr
+    assert f"--truth {mine}: exists (10 bytes)" in res.stderr
+    assert "Traceback" not in res.stderr
+    assert mine.read_bytes() == b"precious\x00\x01"
+
+
 # -- item 5: nothing is not success -----------------------------------------------------
 
 

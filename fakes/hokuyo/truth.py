@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 from typing import IO
@@ -39,7 +40,15 @@ class TruthWriter:
     def __init__(self, path: str) -> None:
         self.path = path
         self.wall_offset = time.time() - time.monotonic()
-        self._file: IO[str] | None = open(path, "w", encoding="ascii")
+        try:
+            # never over a file that is there already: it may be a user's, not an old truth
+            self._file: IO[str] | None = open(path, "x", encoding="ascii")
+        except FileExistsError:
+            size = os.path.getsize(path) if os.path.isfile(path) else 0
+            raise ValueError(
+                f"--truth {path}: exists ({size} bytes); the truth file is never overwritten:"
+                " remove it or name another"
+            ) from None
         self._file.write(self.TRUTH_HEADER)
         self._file.flush()
 
