@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from ranger_driver.model import Geometry, RangerConfig, Scan
-from ranger_driver.safeoutput import OutputError, OutputExists, SafeOutput
+from ranger_driver.safeoutput import OutputExists, SafeOutput
 
 _SIZE = re.compile(r"\s*(\d+(?:\.\d+)?)\s*([KMG]?)i?B?\s*", re.IGNORECASE)
 _UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30}
@@ -472,12 +472,14 @@ class RotatingCapture:
 
 __all__ = [
     "DeviceHeader",
-    "OutputError",
     "RotatingCapture",
     "RotatingLog",
     "RotationPolicy",
+    "add_rotation_arguments",
     "find_parts",
     "join_parts",
     "parse_size",
     "part_name",
+    "policy_for",
+    "refuse_existing_parts",
 ]
