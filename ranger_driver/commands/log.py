@@ -117,8 +117,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--fsync",
         type=_fsync_seconds,
         metavar="S",
-        help="fsync the log and capture at most every S seconds (0: after every write;"
-        " off: never); default 1 for files, never for stdout and pipes",
+        help="fsync the log and capture at the first write S seconds after the last fsync"
+        " (0: after every write; off: never); default 1 for files, never for stdout and pipes",
     )
     add_rotation_arguments(parser, "scans (SIGHUP: at once); the capture follows")
     parser.add_argument(
