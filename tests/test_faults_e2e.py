@@ -206,24 +206,38 @@ def test_five_percent_corrupted_replies_are_all_rejected_and_counted(fakes, tmp_
 
 
 def test_a_stalled_stream_is_restarted_by_the_watchdog(fakes, tmp_path):
-    # stalls at 1.6-2.2 and 3.2-3.8 s of fake time; the run (from ~0.5 s) ends before the next
+    # The fake goes silent for 0.6 s every 1.6 s. The run is stopped once two restarts have
+    # brought scans back (not after a fixed time: on a loaded machine start-up alone can
+    # take longer than the first stall-free stretch), while the stream is flowing.
     fake = _hokuyo(fakes, "--stall-every", "1.6", "--stall-for", "0.6")
     out, cap = tmp_path / "stall.log", tmp_path / "stall.cap"
-    proc = run_cli(
-        "log", fake.path, "--duration", "3.6", "--intensities", "-o", str(out),
-        "--capture", str(cap),
+    proc, err = start_cli(
+        "log", fake.path, "--duration", "120", "--intensities", "-o", out,
+        "--capture", cap, workdir=tmp_path,
     )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    try:
+        wait_for(
+            lambda: err.read_text().count("restarting the stream") >= 2 or proc.poll() is not None,
+            90,
+            "two watchdog restarts",
+        )
+        before = count_scans(out)
+        wait_for(lambda: count_scans(out) > before or proc.poll() is not None, 30, "scans again")
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0, err.read_text()
+    finally:
+        stop_process(proc)
+    stderr = err.read_text()
     counters = fake.stop_cleanly()
     assert counters["stalled_messages"] > 0
     _assert_intact(out)
     summary = run_summary(out)
     restarts = summary["watchdog_restarts"]
-    assert restarts >= 2 and proc.stderr.count("restarting the stream") == restarts
+    assert restarts >= 2 and stderr.count("restarting the stream") == restarts
     assert summary["reconnects"] == 0
     sent = _written(cap)
-    # each restart re-ran the open sequence up to ME; on a slow start the run may end in a
-    # third stall, right after its restart began, before that restart's ME
+    # each restart re-ran the open sequence up to ME; on a loaded machine the stop may come
+    # in a later stall, right after its restart began, before that restart's ME
     resumed = sum(d.startswith(b"ME") for d in sent) - 1
     assert resumed in (restarts, restarts - 1)
     ranges, intensities, times = logged(out)
