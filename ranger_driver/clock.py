@@ -272,10 +272,13 @@ class HostSteps:
         self.since_ns = 0
         self._last_mono: int | None = None
 
-    def observe(self, wall_minus_mono_ns: int, mono_ns: int | None = None) -> int:
+    def observe(
+        self, wall_minus_mono_ns: int, mono_ns: int | None = None, width_ns: int = 0
+    ) -> int:
         """Feed one sample of (wall - monotonic) in ns taken at ``mono_ns``; return
-        :attr:`step_ns`."""
-        if abs(wall_minus_mono_ns - self._used) > self.threshold_ns:
+        :attr:`step_ns`. ``width_ns``: how far apart the two clocks were read (a sample taken
+        across a preemption is off by up to that much, and proves a step only beyond it)."""
+        if abs(wall_minus_mono_ns - self._used) > self.threshold_ns + max(0, width_ns):
             self._used = int(wall_minus_mono_ns)
             self.steps += 1
             if mono_ns is not None:

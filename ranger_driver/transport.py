@@ -42,9 +42,9 @@ class TransportError(Exception):
         self.usage = usage
 
 
-def _sample_clocks() -> tuple[int, int]:
-    """(monotonic ns, wall - monotonic ns), read close together: a pair taken across a
-    preemption is read again (the narrowest of three tries is kept)."""
+def _sample_clocks() -> tuple[int, int, int]:
+    """(monotonic ns, wall - monotonic ns, width ns), read close together: a pair taken
+    across a preemption is read again (the narrowest of three tries is kept)."""
     best: tuple[int, int, int] | None = None
     for _ in range(3):
         m1 = time.monotonic_ns()
@@ -54,7 +54,7 @@ def _sample_clocks() -> tuple[int, int]:
             best = (m2 - m1, m2, wall - (m1 + m2) // 2)
         if m2 - m1 < 100_000:
             break
-    return best[1], best[2]
+    return best[1], best[2], best[0]
 
 
 class HostClock:
@@ -66,7 +66,7 @@ class HostClock:
     _shared: HostClock | None = None
 
     def __init__(self) -> None:
-        _, diff = _sample_clocks()
+        _, diff, _ = _sample_clocks()
         self._steps = HostSteps(diff)
 
     @classmethod
@@ -78,8 +78,8 @@ class HostClock:
         return cls._shared
 
     def now_ns(self) -> int:
-        mono, diff = _sample_clocks()
-        self._steps.observe(diff, mono)
+        mono, diff, width = _sample_clocks()
+        self._steps.observe(diff, mono, width)
         return mono + self._steps.epoch_ns
 
     @property

@@ -220,6 +220,8 @@ def test_host_steps_follow_only_jumps_of_more_than_a_millisecond() -> None:
     assert steps.observe(5_001_100_000) == 1_100_000 and steps.steps == 1
     assert steps.observe(5_001_000_000) == 1_100_000
     assert steps.observe(4_930_000_000) == -70_000_000 and steps.step_ns == -70_000_000
+    # a sample read across a 5 ms preemption proves nothing within its width
+    assert steps.observe(4_925_000_000, width_ns=5_000_000) == -70_000_000
 
 
 @pytest.mark.parametrize(
