@@ -41,12 +41,14 @@ import dataclasses
 import math
 import tomllib
 from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
 import numpy as np
 
-from ranger_driver.devices.adapter import Adapter
+from ranger_driver.devices.adapter import Adapter, AdapterSettings
 from ranger_driver.devices.events import DeviceFrame, SensorSpec, Stopped
 from ranger_driver.devices.frame_spec import FrameSpec, FrameSpecError, load_frame_spec, with_range
 from ranger_driver.devices.frames import (
@@ -56,12 +58,15 @@ from ranger_driver.devices.frames import (
     invalid_reason,
     make_decoder,
 )
+from ranger_driver.devices.options import Check, positive, string
 from ranger_driver.devices.rangefinder_config import ConfigError, ConfigProtocol, load_config
+from ranger_driver.devices.registry import family
 
 __all__ = [
     "FrameSpec",
     "FrameSpecError",
     "RangefinderAdapter",
+    "RangefinderSettings",
     "create",
     "encode_frame",
     "invalid_reason",
@@ -70,6 +75,7 @@ __all__ = [
     "load_frame_spec",
     "load_preset",
     "load_preset_table",
+    "settings_from",
     "spec_from_settings",
 ]
 
@@ -127,15 +133,46 @@ def load_preset(name: str) -> FrameSpec:
     return load_frame_spec(load_preset_table(name), f"presets/{name}.toml", model=name)
 
 
-def spec_from_settings(settings: dict[str, Any]) -> FrameSpec:
-    """Build the FrameSpec an adapter settings dict asks for (see ``create``)."""
-    preset = settings.get("preset")
-    custom = settings.get("rangefinder")
-    source = str(settings.get("source", "settings"))
-    if preset is None and custom is None:
-        raise ValueError("rangefinder settings need 'preset' or a 'rangefinder' table")
-    if custom is not None and not isinstance(custom, dict):
+@dataclass(frozen=True, slots=True)
+class RangefinderSettings(AdapterSettings):
+    """The adapter's options, built once (``settings_from``).
+
+    ``preset`` (name) and/or ``rangefinder`` (a ``[rangefinder]`` table; with a preset its
+    keys override the preset's), ``min_range``/``max_range`` (metres, override the valid
+    range), ``poll_interval`` (s, for polled sensors), ``source`` (the file named in errors).
+    """
+
+    preset: str | None = None
+    rangefinder: Mapping[str, Any] | None = None
+    min_range: float | None = None
+    max_range: float | None = None
+    poll_interval: float | None = None
+    source: str = "settings"
+
+    def __post_init__(self) -> None:
+        if self.preset is None and self.rangefinder is None:
+            raise ValueError("rangefinder settings need 'preset' or a 'rangefinder' table")
+
+
+#: options set by the program rather than the configuration (tests, benchmarks)
+_OPTIONS: dict[str, Check] = {"poll_interval": positive, "source": string}
+
+
+def settings_from(values: Mapping[str, Any]) -> RangefinderSettings:
+    """Settings from values (short key names, see ``RangefinderSettings``); the frame
+    description itself is checked when the adapter is built. ValueError names a bad key."""
+    checks = {**family("rangefinder").checks(), **_OPTIONS}
+    return RangefinderSettings.build(values, checks, "rangefinder setting")
+
+
+def spec_from_settings(settings: RangefinderSettings | Mapping[str, Any]) -> FrameSpec:
+    """Build the FrameSpec the settings ask for (see ``RangefinderSettings``)."""
+    if not isinstance(settings, RangefinderSettings):
+        settings = settings_from(settings)
+    preset, source, custom = settings.preset, settings.source, settings.rangefinder
+    if custom is not None and not isinstance(custom, Mapping):
         raise FrameSpecError(source, "rangefinder", "expected a table")
+    custom = dict(custom) if custom is not None else None
     custom, start_up = _start_up_commands(preset, custom, source)
     if preset is not None:
         table = dict(load_preset_table(str(preset)))
@@ -145,8 +182,8 @@ def spec_from_settings(settings: dict[str, Any]) -> FrameSpec:
         )
     else:
         spec = load_frame_spec(custom, source)  # type: ignore[arg-type]
-    if settings.get("min_range") is not None or settings.get("max_range") is not None:
-        spec = with_range(spec, settings.get("min_range"), settings.get("max_range"))
+    if settings.min_range is not None or settings.max_range is not None:
+        spec = with_range(spec, settings.min_range, settings.max_range)
     if start_up:
         spec = dataclasses.replace(spec, init=spec.init + tuple(start_up))
     return spec
@@ -354,14 +391,11 @@ class RangefinderAdapter(Adapter):
             emit(r)
 
 
-def create(settings: dict[str, Any], *, passive: bool = False) -> RangefinderAdapter:
-    """Build the adapter from settings.
-
-    Keys: ``preset`` (name) and/or ``rangefinder`` (a ``[rangefinder]``
-    table; with a preset its keys override the preset's), ``min_range`` /
-    ``max_range`` (metres, override the valid range), ``poll_interval`` (s,
-    for polled sensors), ``source`` (file name for error messages). Other
-    keys are ignored.
-    """
+def create(
+    settings: RangefinderSettings | Mapping[str, Any], *, passive: bool = False
+) -> RangefinderAdapter:
+    """Build the adapter from its settings (or from values, see ``settings_from``)."""
+    if not isinstance(settings, RangefinderSettings):
+        settings = settings_from(settings)
     spec = spec_from_settings(settings)
-    return RangefinderAdapter(spec, passive=passive, poll_interval=settings.get("poll_interval"))
+    return RangefinderAdapter(spec, passive=passive, poll_interval=settings.poll_interval)

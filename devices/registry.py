@@ -72,11 +72,9 @@ class Family:
         keys = {**COMMON_KEYS, **self.keys}
         return {key.split(".", 1)[1]: check for key, check in keys.items()}
 
-    def settings(self, values: Mapping[str, Any]) -> Any:
-        """The family's typed settings from adapter values; ValueError names a bad key.
-        (A module without ``settings_from`` takes the values as they are, a dict.)"""
-        build = getattr(self.load(), "settings_from", dict)
-        return build(values)
+    def settings(self, values: Mapping[str, Any]) -> AdapterSettings:
+        """The family's typed settings from adapter values; ValueError names a bad key."""
+        return self.load().settings_from(values)
 
     def create(self, settings: Any, *, passive: bool = False) -> Adapter:
         return self.load().create(settings, passive=passive)
@@ -144,21 +142,11 @@ def adapter_factory(
     settings = fam.settings(values)
 
     def make(restart: Restart | None = None) -> Adapter:
-        chosen = settings
-        if restart is not None:
-            chosen = _restarted(settings, restart)
+        chosen = settings if restart is None else settings.restarted(restart)
         return fam.create(chosen, passive=passive)
 
     make()  # settings that only the adapter can judge (a frame description) fail here
     return make
-
-
-def _restarted(settings: Any, restart: Restart) -> Any:
-    if isinstance(settings, AdapterSettings):
-        return settings.restarted(restart)
-    # a family whose settings are still a mapping: the restart as keys it may know
-    extra = {"hunt": False, "baud": restart.baud} if restart.baud else {"hunt": False}
-    return {**settings, **extra, **({"reset": True} if restart.reset else {})}
 
 
 def _model_baud(module: str) -> Callable[[Mapping[str, Any]], int]:
