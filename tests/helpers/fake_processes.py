@@ -22,7 +22,9 @@ from ranger_driver.fakes.hokuyo import read_truth
 
 from .cli import CLI, cli_env
 
-START_TIMEOUT = 20.0  # s for a fake to print its pty path (a cold interpreter imports numpy)
+#: s for a fake to print its pty path: a cold interpreter imports numpy, and on a loaded
+#: machine that alone has taken over 20 s (a wait on a condition: no cost when it is quick)
+START_TIMEOUT = 60.0
 STOP_TIMEOUT = 10.0  # s for a fake to exit after SIGTERM
 
 
