@@ -35,6 +35,11 @@ START_PHASE = 0.37e-3
 
 
 class _SimClock:
+    """Simulated host time; its wall clock is never stepped."""
+
+    step_ns = 0
+    step_since_ns = 0
+
     def __init__(self) -> None:
         self.t = T0
 

@@ -62,9 +62,20 @@ class SessionError(Exception):
 
 
 class HostTime(Protocol):
-    """The clock a transport stamps its reads and writes with."""
+    """The clock a transport stamps its reads and writes with (``transport.HostClock``).
+
+    ``now_ns`` is monotonic; ``step_ns`` is how far the wall clock has been stepped since
+    the run began, counted from ``now_ns`` time ``step_since_ns`` (both 0 for a clock that
+    never steps).
+    """
 
     def now_ns(self) -> int: ...
+
+    @property
+    def step_ns(self) -> int: ...
+
+    @property
+    def step_since_ns(self) -> int: ...
 
 
 class Transport(Protocol):
@@ -376,10 +387,10 @@ class LiveSession:
         """A host clock step seen by the transport's clock: recorded (before the read's data,
         so a replay applies it at the same point) and added to the stamps from here on."""
         clock = self.transport.clock
-        step = getattr(clock, "step_ns", 0)
+        step = clock.step_ns
         if step != self._host_step:
             self._host_step = step
-            since = getattr(clock, "step_since_ns", self.transport.last_read_ns)
+            since = clock.step_since_ns
             if self.capture is not None:
                 event = clock_event(step, since)
                 self.capture.write_chunk("e", self.transport.last_read_ns, event)

@@ -36,6 +36,10 @@ class SteppedClock:
     def step_ns(self) -> int:
         return STEP_NS if self.t - T0 >= STEP_AT else 0
 
+    @property
+    def step_since_ns(self) -> int:
+        return round((T0 + STEP_AT) * 1e9)
+
 
 class ScriptedTransport:
     """The fake Hokuyo behind a port, read every 5 ms of simulated time."""
