@@ -217,7 +217,28 @@ class _Parts:
                 pass
 
 
-class RotatingLog:
+class _PartOutput:
+    """What :class:`~ranger_driver.safeoutput.OutputGroup` calls on a rotating output: the
+    current part's state (``_parts`` is the subclass's :class:`_Parts`)."""
+
+    _parts: _Parts
+
+    @property
+    def committed(self) -> bool:
+        out = self._parts.current
+        return out is None or out.committed
+
+    def commit(self) -> None:
+        out = self._parts.current
+        if out is not None:
+            out.commit()
+
+    def vanished(self) -> str | None:
+        out = self._parts.current
+        return out.vanished() if out is not None else None
+
+
+class RotatingLog(_PartOutput):
     """A LogWriter look-alike (what ScanPipeline and the log command call) that writes
     parts. ``make_writer(path, name)`` opens one part's LogWriter; ``on_rotate(number)``
     is called once a new part has begun (the capture follows it).
@@ -376,24 +397,8 @@ class RotatingLog:
         finally:
             self._parts.close_current()
 
-    # -- the OutputGroup calls ------------------------------------------------------------
 
-    @property
-    def committed(self) -> bool:
-        out = self._parts.current
-        return out is None or out.committed
-
-    def commit(self) -> None:
-        out = self._parts.current
-        if out is not None:
-            out.commit()
-
-    def vanished(self) -> str | None:
-        out = self._parts.current
-        return out.vanished() if out is not None else None
-
-
-class RotatingCapture:
+class RotatingCapture(_PartOutput):
     """A CaptureWriter look-alike that begins a new capture part whenever the log does
     (:meth:`rotate`), so capture part N holds the bytes read while log part N was being
     written. Each part is a whole capture (header with the run's metadata and ``part``);
@@ -452,22 +457,6 @@ class RotatingCapture:
             self._writer.close()
         finally:
             self._parts.close_current()
-
-    # -- the OutputGroup calls ------------------------------------------------------------
-
-    @property
-    def committed(self) -> bool:
-        out = self._parts.current
-        return out is None or out.committed
-
-    def commit(self) -> None:
-        out = self._parts.current
-        if out is not None:
-            out.commit()
-
-    def vanished(self) -> str | None:
-        out = self._parts.current
-        return out.vanished() if out is not None else None
 
 
 __all__ = [
