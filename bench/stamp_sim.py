@@ -20,7 +20,7 @@ from ranger_driver.assembler import ScanAssembler
 from ranger_driver.devices.hokuyo import create
 from ranger_driver.fakes.hokuyo import HokuyoFake
 from ranger_driver.fakes.timing import TimingConfig
-from ranger_driver.session import LiveSession, ScanPipeline
+from ranger_driver.session import LiveSession, NullWriter, ScanPipeline
 
 T0 = 1_765_000_000.0
 HOST_FLOOR = 50e-6
@@ -104,17 +104,6 @@ class SimTransport:
         pass
 
 
-class _Discard:
-    def write_geometry(self, *args) -> None:
-        pass
-
-    def write_config(self, *args) -> None:
-        pass
-
-    def write_scan(self, *args) -> int:
-        return 1
-
-
 @dataclass
 class SimRun:
     """Per logged scan: true host time of its first step, its stamp, after warm-up."""
@@ -165,7 +154,7 @@ def sim_run(
         ScanAssembler() if clock_factory is None else ScanAssembler(clock_factory=clock_factory)
     )
     got: list[tuple[int, float]] = []
-    pipeline = ScanPipeline(assembler, _Discard(), deadline=T0 + seconds, warn=lambda m: None)
+    pipeline = ScanPipeline(assembler, NullWriter(), deadline=T0 + seconds, warn=lambda m: None)
     pipeline.on_scan = lambda scan: got.append((scan.device_timestamp, scan.timestamp))
     LiveSession(
         lambda: transport,

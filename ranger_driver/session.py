@@ -37,7 +37,7 @@ from ranger_driver.devices.events import (
     SensorSpec,
     Stopped,
 )
-from ranger_driver.model import Scan
+from ranger_driver.model import Geometry, RangerConfig, Scan
 from ranger_driver.revolution import RevolutionAssembler
 from ranger_driver.transport import TransportError
 
@@ -114,6 +114,45 @@ class CaptureSink(Protocol):
     def write_chunk(self, direction: str, time_ns: int, data: bytes) -> None: ...
 
 
+class ScanWriter(Protocol):
+    """What the pipeline writes scans to (``logwriter.LogWriter``, ``rotation.RotatingLog``).
+
+    ``write_scan`` returns the number of lines written. Between ``hold`` and ``release``
+    the lines of several scans are gathered and handed to the OS in one write.
+    """
+
+    def write_geometry(self, timestamp: float, geometry: Geometry) -> None: ...
+
+    def write_config(self, timestamp: float, config: RangerConfig) -> None: ...
+
+    def write_scan(
+        self, scan: Scan, records: str, geometry: Geometry, config: RangerConfig
+    ) -> int: ...
+
+    def hold(self) -> None: ...
+
+    def release(self) -> None: ...
+
+
+class NullWriter:
+    """A ScanWriter that writes nothing (benchmarks and tests that only look at stamps)."""
+
+    def write_geometry(self, timestamp: float, geometry: Geometry) -> None:
+        pass
+
+    def write_config(self, timestamp: float, config: RangerConfig) -> None:
+        pass
+
+    def write_scan(self, scan: Scan, records: str, geometry: Geometry, config: RangerConfig) -> int:
+        return 1
+
+    def hold(self) -> None:
+        pass
+
+    def release(self) -> None:
+        pass
+
+
 #: distinct device warnings kept (and printed) in a run; later new ones are dropped
 MAX_WARNINGS = 100
 #: device info fields kept (an XV-11's numbered banner lines could come for days)
@@ -162,7 +201,7 @@ class ScanPipeline:
     def __init__(
         self,
         assembler: ScanAssembler,
-        writer,
+        writer: ScanWriter,
         *,
         records: str = "plain",
         max_scans: int | None = None,
@@ -189,8 +228,6 @@ class ScanPipeline:
         #: benchmarks only (bench/bench_live.py): called with each written frame's arrival
         #: time right after its lines were handed to the OS
         self.latency_probe: Callable[[float], None] | None = None
-        # writers that can gather several scans' lines into one write (LogWriter.hold)
-        self._hold: Callable[[], None] | None = getattr(writer, "hold", None)
         self._held_arrivals: list[float] | None = None
 
     @property
@@ -217,11 +254,11 @@ class ScanPipeline:
         """
         if not isinstance(events, list):
             events = list(events)
-        if len(events) < 2 or self._hold is None:
+        if len(events) < 2:
             self._dispatch(events)
             return
         self._held_arrivals = []
-        self._hold()
+        self.writer.hold()
         try:
             self._dispatch(events)
         finally:

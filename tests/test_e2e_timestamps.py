@@ -126,7 +126,7 @@ def test_calibrated_live_run_replays_to_the_same_stamps(tmp_path):
     from ranger_driver.assembler import ScanAssembler
     from ranger_driver.capture import CaptureReader
     from ranger_driver.devices.hokuyo import TM_SAMPLES, create
-    from ranger_driver.session import ScanPipeline, run_replay
+    from ranger_driver.session import NullWriter, ScanPipeline, run_replay
 
     fakes = FakeProcesses(tmp_path)
     try:
@@ -145,18 +145,8 @@ def test_calibrated_live_run_replays_to_the_same_stamps(tmp_path):
     assert live.read_bytes() == again.read_bytes()
 
     # the replay calibrated as the live run did: TM1 answers paired with the recorded sends
-    class Discard:
-        def write_geometry(self, *args):
-            pass
-
-        def write_config(self, *args):
-            pass
-
-        def write_scan(self, *args):
-            return 1
-
     assembler = ScanAssembler()
-    run_replay(chunks, create({}, passive=True), ScanPipeline(assembler, Discard(), warn=print))
+    run_replay(chunks, create({}, passive=True), ScanPipeline(assembler, NullWriter(), warn=print))
     latency = assembler.clock.path_latency
     # A UTM-30LX finishes its revolution 18.8 ms after step 0 and the path adds under 5 ms;
     # in 3 s the drift is not known yet (100 ppm: up to 0.3 ms) and where in its tick the

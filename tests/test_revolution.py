@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from ranger_driver.assembler import AssemblySettings, ScanAssembler
 from ranger_driver.devices.events import SampleBatch, SensorSpec
 from ranger_driver.revolution import RevolutionAssembler, default_bins
-from ranger_driver.session import ScanPipeline
+from ranger_driver.session import NullWriter, ScanPipeline
 
 SPEC = SensorSpec(
     model="TEST", unit=0.001, min_value=20, max_value=12000, scan_rate=10.0, samples_per_rev=360
@@ -282,12 +282,9 @@ def test_without_a_device_clock_the_earliest_packet_bounds_the_stamp():
     assert [s.timestamp for s in scans] == pytest.approx([50.1, 50.2, 50.3])
 
 
-class _Writer:
+class _Writer(NullWriter):
     def __init__(self):
         self.scans, self.configs = [], []
-
-    def write_geometry(self, t, g):
-        pass
 
     def write_config(self, t, c):
         self.configs.append(c)
