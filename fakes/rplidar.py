@@ -29,6 +29,7 @@ import argparse
 import math
 import struct
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -40,20 +41,16 @@ from ranger_driver.devices.rplidar_models import (
     ScanMode,
     find_model,
 )
-from ranger_driver.fakes.faults import FaultConfig, fault_config_from_args
-from ranger_driver.fakes.spinning import (
-    HEALTH_STATES,
-    FaultPlumbing,
-    SceneSampler,
-    Spinner,
-    add_spinning_arguments,
+from ranger_driver.fakes.command_fake import (
+    FAST_BATCH,
+    REPLY_LATENCY,
+    CommandLidarFake,
+    fake_options,
+    lookup,
 )
+from ranger_driver.fakes.spinning import add_spinning_arguments
 
-REPLY_LATENCY = 0.001
-RESET_BUSY = 0.2  # seconds a unit ignores requests after RESET
 BANNER_DELAY = 0.05
-MIN_CHUNK = 0.004  # stream output leaves at most this often (USB-serial style chunks)
-FAST_BATCH = 4096  # at most this many samples generated per step
 
 
 @dataclass
@@ -69,59 +66,25 @@ def _serial(model: RplidarModel, seed: int) -> bytes:
     return rng.integers(0, 256, size=16, dtype=np.uint8).tobytes()
 
 
-class RplidarFake:
+class RplidarFake(CommandLidarFake):
     """Sans-I/O fake RPLIDAR; see the module docstring."""
 
     def __init__(
         self,
         model: RplidarModel | str = "A1",
         *,
-        seed: int = 0,
-        motor: bool = True,
-        health: str = "good",
-        error_code: int = 0x0005,
         running: str | None = None,
-        jitter: bool = True,
-        faults: FaultConfig | None = None,
+        **options: Any,
     ) -> None:
-        self.model = find_model(model) if isinstance(model, str) else model
-        if health not in HEALTH_STATES:
-            raise ValueError(f"health {health!r}: expected one of {', '.join(HEALTH_STATES)}")
-        self.seed = seed
-        self.health = health
-        self.error_code = error_code
-        self.jitter = jitter
-        self.motor_on = motor
+        """``options``: the keywords of ``CommandLidarFake`` (seed, motor, health, ...)."""
+        super().__init__(find_model(model) if isinstance(model, str) else model, **options)
         self.pwm = DEFAULT_PWM
         self.rpm = round(self.model.scan_rate * 60)
         self.running = self.model.mode(running) if running else None
-        self.scene = SceneSampler(
-            round(self.model.min_range * 1000), round(self.model.max_range * 1000),
-            self.model.scan_rate, seed,
-        )  # fmt: skip
-        self.faults = FaultPlumbing(faults)
-        self._started = False
-        self._inbuf = bytearray()
-        self._backlog = bytearray()  # stream measured before a command changed the state
-        self._replies: list[tuple[float, bytes]] = []
         self._stream: _Stream | None = None
-        self._busy_until = 0.0
-        self._last_out = -math.inf
-        self._line_baud: int | None = None
-        self.spinner: Spinner | None = None
-        self.revolutions = 0
-        self.packets = 0
-        self.replies_sent = 0
-        self.resets = 0
-        self.requests_ignored = 0
 
-    # --- helpers -------------------------------------------------------------------------
-    def _ensure(self, now: float) -> None:
-        if self._started:
-            return
-        self._started = True
-        self.faults.start(now)
-        self.spinner = Spinner(self._rate(), now, jitter=self.jitter, seed=self.seed)
+    # --- protocol ----------------------------------------------------------------------------
+    def _on_start(self, now: float) -> None:
         if self.running is not None:
             self._start_stream(self.running, now, reply=False)
 
@@ -133,35 +96,11 @@ class RplidarFake:
             return m.scan_rate * min(self.pwm, 1023) / DEFAULT_PWM if self.motor_on else 0.0
         return self.rpm / 60.0 if self.motor_on else 0.0
 
-    def set_motor(self, on: bool, now: float) -> None:
-        """The fake's own motor switch (a pty cannot carry DTR)."""
-        self._ensure(now)
-        self._backlog += self._advance(now)
-        self.motor_on = on
-        self.spinner.set_rate(now, self._rate())
-
-    def _reply(self, now: float, data: bytes) -> None:
-        self._replies.append((now + REPLY_LATENCY, data))
-        self.replies_sent += 1
-
-    def _health_status(self) -> int:
-        return {"good": 0, "warning": 1}.get(self.health, 2)
-
-    # --- FakeDevice ----------------------------------------------------------------------
-    def receive(self, data: bytes, now: float) -> None:
-        self._ensure(now)
-        if self.faults.injector.force_garbage:
-            return  # at the wrong bit rate the unit reads junk
-        self._backlog += self._advance(now)
-        self._inbuf += data
-        for req in rp.parse_requests(self._inbuf):
-            self._handle(req, now)
+    def _requests(self, buf: bytearray) -> list[rp.Request]:
+        return rp.parse_requests(buf)
 
     def _handle(self, req: rp.Request, now: float) -> None:
         cmd = req.cmd
-        if now < self._busy_until:
-            self.requests_ignored += 1
-            return
         if cmd in (rp.CMD_SET_MOTOR_PWM, rp.CMD_SET_MOTOR_RPM) and len(req.payload) >= 2:
             value = struct.unpack_from("<H", req.payload)[0]
             if cmd == rp.CMD_SET_MOTOR_PWM and self.model.motor == "pwm":
@@ -177,11 +116,7 @@ class RplidarFake:
             self._stream = None
             return
         if cmd == rp.CMD_RESET:
-            self._stream = None
-            self.resets += 1
-            self._busy_until = now + RESET_BUSY
-            if self.health == "error":
-                self.health = "good"
+            self._reset(now)
             banner = (
                 f"RP LIDAR System.\r\nFirmware Ver {self.model.firmware[0]}."
                 f"{self.model.firmware[1]:02d} - rc1, HW Ver {self.model.hardware}\r\n"
@@ -264,21 +199,13 @@ class RplidarFake:
     # --- the stream --------------------------------------------------------------------------
     def _advance(self, now: float) -> bytes:
         """Generate the stream due by ``now`` (returned, before faults)."""
-        s = self._stream
-        if s is None or self.spinner is None:
-            return b""
-        if self.spinner.rate <= 0:
-            s.t_next = max(s.t_next, now)  # a stopped head measures nothing
+        s = self._turning_stream(now)
+        if s is None:
             return b""
         period = s.mode.us_per_sample * 1e-6
         if s.mode.answer_type == rp.ANS_NODE:
-            n = int((now - s.t_next) / period)
-            if n <= 0:
-                return b""
-            n = min(n, FAST_BATCH)
-            t = s.t_next + period * np.arange(n)
-            s.t_next += period * n
-            return self._nodes(s, t)
+            t = self._due_times(s, now, period)
+            return self._nodes(s, t) if t.size else b""
         k = rp.CAPSULE_SAMPLES[s.mode.answer_type]
         # a capsule leaves when its last sample is measured: k periods after its start
         m = int((now - s.t_next) / (k * period))
@@ -365,77 +292,15 @@ class RplidarFake:
         self.faults.corrupt_packets(out, rp.STREAM_SIZES[kind], 2)
         return bytes(out)
 
-    def output(self, now: float) -> bytes:
-        self._ensure(now)
-        if self.faults.injector.due_reboot(now):
-            self._power_cycle(now)
-        out = bytearray()
-        if self._backlog:  # measured before the command that came since: it left first
-            out += self.faults.apply(bytes(self._backlog), now)
-            self._backlog.clear()
-        stream = self._advance(now)
-        due = [r for r in self._replies if r[0] <= now]
-        self._replies = [r for r in self._replies if r[0] > now]
-        for _, data in due:
-            out += self.faults.apply(data, now)
-        if stream:
-            out += self.faults.apply(stream, now)
-        if out:
-            self._last_out = now
-        return bytes(out)
-
-    def next_deadline(self) -> float | None:
-        times = [r[0] for r in self._replies]
-        if self._backlog:
-            times.append(self._last_out + MIN_CHUNK)
-        s = self._stream
-        if s is not None and self.spinner is not None and self.spinner.rate > 0:
-            period = s.mode.us_per_sample * 1e-6
-            k = 1 if s.mode.answer_type == rp.ANS_NODE else rp.CAPSULE_SAMPLES[s.mode.answer_type]
-            times.append(max(s.t_next + k * period, self._last_out + MIN_CHUNK))
-        for t in (self.faults.injector.next_timer(), self.faults.injector.next_disconnect()):
-            if t is not None:
-                times.append(t)
-        return min(times) if times else None
+    def _next_stream_time(self, s: _Stream) -> float:
+        period = s.mode.us_per_sample * 1e-6
+        k = 1 if s.mode.answer_type == rp.ANS_NODE else rp.CAPSULE_SAMPLES[s.mode.answer_type]
+        return s.t_next + k * period
 
     def _power_cycle(self, now: float) -> None:
-        self._stream = None
-        self._replies.clear()
-        self._inbuf.clear()
         self.pwm = DEFAULT_PWM
         self.rpm = round(self.model.scan_rate * 60)
-        self.spinner.set_rate(now, self._rate())
-        self.resets += 1
-
-    # --- optional host hooks ---------------------------------------------------------------
-    def line_speed(self, baud: int) -> None:
-        self._line_baud = baud
-        self.faults.injector.force_garbage = baud != self.model.baud
-
-    def wants_disconnect(self, now: float) -> float | None:
-        self._ensure(now)
-        return self.faults.injector.due_disconnect(now)
-
-    def link_down(self, now: float) -> None:
-        self._ensure(now)
-        self._advance(now)
-        self._replies.clear()
-        self._inbuf.clear()
-        self._backlog.clear()
-
-    def link_up(self, now: float) -> None:
-        self._ensure(now)
-        self._advance(now)  # measured while the link was down: lost
-
-    def counters(self) -> dict[str, int]:
-        return {
-            "revolutions": self.revolutions,
-            "packets": self.packets,
-            "replies": self.replies_sent,
-            "resets": self.resets,
-            "ignored": self.requests_ignored,
-            **self.faults.counters(),
-        }
+        super()._power_cycle(now)
 
 
 def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
@@ -447,22 +312,7 @@ def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def make_device(args: argparse.Namespace) -> RplidarFake:
-    try:
-        model = find_model(args.model)
-    except KeyError as exc:
-        raise ValueError(exc.args[0]) from None
+    model = lookup(find_model, args.model)
     if args.running:
-        try:
-            model.mode(args.running)
-        except KeyError as exc:
-            raise ValueError(exc.args[0]) from None
-    return RplidarFake(
-        model,
-        seed=args.seed,
-        motor=args.motor,
-        health=args.health,
-        error_code=args.error_code,
-        running=args.running,
-        jitter=not args.no_jitter,
-        faults=fault_config_from_args(args),
-    )
+        lookup(model.mode, args.running)
+    return RplidarFake(model, running=args.running, **fake_options(args))

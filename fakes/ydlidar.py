@@ -19,8 +19,8 @@ so the fake spins unless ``--motor off``. Knobs as for the fake RPLIDAR.
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -28,19 +28,13 @@ from ranger_driver.devices import ydlidar_protocol as yp
 from ranger_driver.devices.rplidar_protocol import encode_descriptor
 from ranger_driver.devices.ydlidar import TOF_FREQUENCY_OFFSET
 from ranger_driver.devices.ydlidar_models import MODELS, YdlidarModel, find_model
-from ranger_driver.fakes.faults import FaultConfig, fault_config_from_args
-from ranger_driver.fakes.spinning import (
-    HEALTH_STATES,
-    FaultPlumbing,
-    SceneSampler,
-    Spinner,
-    add_spinning_arguments,
+from ranger_driver.fakes.command_fake import (
+    REPLY_LATENCY,
+    CommandLidarFake,
+    fake_options,
+    lookup,
 )
-
-REPLY_LATENCY = 0.001
-RESET_BUSY = 0.2
-MIN_CHUNK = 0.004
-FAST_BATCH = 4096
+from ranger_driver.fakes.spinning import add_spinning_arguments
 
 
 @dataclass
@@ -50,62 +44,27 @@ class _Stream:
     pending_raw: list = field(default_factory=list)  # (turns, rev) of measured samples
 
 
-class YdlidarFake:
+class YdlidarFake(CommandLidarFake):
     """Sans-I/O fake YDLIDAR; see the module docstring."""
 
     def __init__(
         self,
         model: YdlidarModel | str = "X4",
-        *,
-        seed: int = 0,
-        motor: bool = True,
-        health: str = "good",
-        error_code: int = 0x0005,
-        jitter: bool = True,
-        faults: FaultConfig | None = None,
+        **options: Any,
     ) -> None:
-        self.model = find_model(model) if isinstance(model, str) else model
-        if health not in HEALTH_STATES:
-            raise ValueError(f"health {health!r}: expected one of {', '.join(HEALTH_STATES)}")
-        self.seed = seed
-        self.health = health
-        self.error_code = error_code
-        self.jitter = jitter
-        self.motor_on = motor
-        self.scene = SceneSampler(
-            round(self.model.min_range * 1000),
-            round(self.model.max_range * 1000),
-            self.model.scan_rate,
-            seed,
-        )
-        self.faults = FaultPlumbing(faults)
-        self._started = False
+        """``options``: the keywords of ``CommandLidarFake`` (seed, motor, health, ...)."""
+        super().__init__(find_model(model) if isinstance(model, str) else model, **options)
         self._t_boot = 0.0
-        self._inbuf = bytearray()
-        self._backlog = bytearray()  # stream measured before a command changed the state
-        self._replies: list[tuple[float, bytes]] = []
         self._stream: _Stream | None = None
-        self._busy_until = 0.0
-        self._last_out = -math.inf
-        self._last_turns: float | None = None
-        self._rev_start_time: dict[int, float] = {}
-        self.spinner: Spinner | None = None
-        self.revolutions = 0
-        self.packets = 0
-        self.replies_sent = 0
-        self.resets = 0
-        self.requests_ignored = 0
 
-    # --- helpers -------------------------------------------------------------------------
-    def _ensure(self, now: float) -> None:
-        if self._started:
-            return
-        self._started = True
+    # --- protocol ----------------------------------------------------------------------------
+    def _on_start(self, now: float) -> None:
         self._t_boot = now
-        self.faults.start(now)
-        self.spinner = Spinner(self._rate(), now, jitter=self.jitter, seed=self.seed)
         if self.model.one_way:
             self._start_stream(now)
+
+    def _deaf(self) -> bool:
+        return self.model.one_way
 
     def _rate(self) -> float:
         if not self.motor_on:
@@ -114,45 +73,17 @@ class YdlidarFake:
             return 0.0
         return self.model.scan_rate
 
-    def set_motor(self, on: bool, now: float) -> None:
-        """The fake's own motor switch (a pty cannot carry DTR)."""
-        self._ensure(now)
-        self._backlog += self._advance(now)
-        self.motor_on = on
-        self.spinner.set_rate(now, self._rate())
-
-    def _reply(self, now: float, data: bytes) -> None:
-        self._replies.append((now + REPLY_LATENCY, data))
-        self.replies_sent += 1
-
-    def _health_status(self) -> int:
-        return {"good": 0, "warning": 1}.get(self.health, 2)
-
-    # --- FakeDevice ----------------------------------------------------------------------
-    def receive(self, data: bytes, now: float) -> None:
-        self._ensure(now)
-        if self.faults.injector.force_garbage or self.model.one_way:
-            return
-        self._backlog += self._advance(now)
-        self._inbuf += data
-        for cmd in yp.parse_commands(self._inbuf):
-            self._handle(cmd, now)
+    def _requests(self, buf: bytearray) -> list[int]:
+        return yp.parse_commands(buf)
 
     def _handle(self, cmd: int, now: float) -> None:
-        if now < self._busy_until:
-            self.requests_ignored += 1
-            return
         if cmd in (yp.CMD_STOP, yp.CMD_FORCE_STOP):
             self._stream = None
             self.spinner.set_rate(now, self._rate())
             return
         if cmd in (yp.CMD_RESET, 0x40):
-            self._stream = None
+            self._reset(now)
             self.spinner.set_rate(now, self._rate())
-            self.resets += 1
-            self._busy_until = now + RESET_BUSY
-            if self.health == "error":
-                self.health = "good"
             return
         if self._stream is not None:
             self.requests_ignored += 1
@@ -182,19 +113,12 @@ class YdlidarFake:
 
     # --- the stream --------------------------------------------------------------------------
     def _advance(self, now: float) -> bytes:
-        s = self._stream
-        if s is None or self.spinner is None:
+        s = self._turning_stream(now)
+        if s is None:
             return b""
-        if self.spinner.rate <= 0:
-            s.t_next = max(s.t_next, now)
+        t = self._due_times(s, now, 1.0 / self.model.sample_rate)
+        if not t.size:
             return b""
-        period = 1.0 / self.model.sample_rate
-        n = int((now - s.t_next) / period)
-        if n <= 0:
-            return b""
-        n = min(n, FAST_BATCH)
-        t = s.t_next + period * np.arange(n)
-        s.t_next += period * n
         turns = np.asarray(self.spinner.turns(t), dtype=np.float64)
         if s.pending_raw:
             turns = np.concatenate([np.asarray(s.pending_raw), turns])
@@ -269,76 +193,12 @@ class YdlidarFake:
         self.faults.corrupt_packets(packet, len(packet), 2)
         return bytes(packet)
 
-    def output(self, now: float) -> bytes:
-        self._ensure(now)
-        if self.faults.injector.due_reboot(now):
-            self._power_cycle(now)
-        out = bytearray()
-        if self._backlog:  # measured before the command that came since: it left first
-            out += self.faults.apply(bytes(self._backlog), now)
-            self._backlog.clear()
-        stream = self._advance(now)
-        due = [r for r in self._replies if r[0] <= now]
-        self._replies = [r for r in self._replies if r[0] > now]
-        for _, data in due:
-            out += self.faults.apply(data, now)
-        if stream:
-            out += self.faults.apply(stream, now)
-        if out:
-            self._last_out = now
-        return bytes(out)
-
-    def next_deadline(self) -> float | None:
-        times = [r[0] for r in self._replies]
-        if self._backlog:
-            times.append(self._last_out + MIN_CHUNK)
-        s = self._stream
-        if s is not None and self.spinner is not None and self.spinner.rate > 0:
-            period = 1.0 / self.model.sample_rate
-            times.append(max(s.t_next + period, self._last_out + MIN_CHUNK))
-        for t in (self.faults.injector.next_timer(), self.faults.injector.next_disconnect()):
-            if t is not None:
-                times.append(t)
-        return min(times) if times else None
+    def _next_stream_time(self, s: _Stream) -> float:
+        return s.t_next + 1.0 / self.model.sample_rate
 
     def _power_cycle(self, now: float) -> None:
-        self._stream = None
-        self._replies.clear()
-        self._inbuf.clear()
-        self._t_boot = now
-        self.resets += 1
-        self.spinner.set_rate(now, self._rate())
-        if self.model.one_way:
-            self._start_stream(now)
-
-    # --- optional host hooks ---------------------------------------------------------------
-    def line_speed(self, baud: int) -> None:
-        self.faults.injector.force_garbage = baud != self.model.baud
-
-    def wants_disconnect(self, now: float) -> float | None:
-        self._ensure(now)
-        return self.faults.injector.due_disconnect(now)
-
-    def link_down(self, now: float) -> None:
-        self._ensure(now)
-        self._advance(now)
-        self._replies.clear()
-        self._inbuf.clear()
-        self._backlog.clear()
-
-    def link_up(self, now: float) -> None:
-        self._ensure(now)
-        self._advance(now)  # measured while the link was down: lost
-
-    def counters(self) -> dict[str, int]:
-        return {
-            "revolutions": self.revolutions,
-            "packets": self.packets,
-            "replies": self.replies_sent,
-            "resets": self.resets,
-            "ignored": self.requests_ignored,
-            **self.faults.counters(),
-        }
+        super()._power_cycle(now)
+        self._on_start(now)
 
 
 def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
@@ -347,16 +207,4 @@ def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def make_device(args: argparse.Namespace) -> YdlidarFake:
-    try:
-        model = find_model(args.model)
-    except KeyError as exc:
-        raise ValueError(exc.args[0]) from None
-    return YdlidarFake(
-        model,
-        seed=args.seed,
-        motor=args.motor,
-        health=args.health,
-        error_code=args.error_code,
-        jitter=not args.no_jitter,
-        faults=fault_config_from_args(args),
-    )
+    return YdlidarFake(lookup(find_model, args.model), **fake_options(args))
