@@ -1,5 +1,6 @@
 """What the fakes of spinning lidars share: the head's rotation with speed jitter, the room
-scene sampled at device angles, and the output pacing and fault plumbing.
+scene sampled at device angles, and the fault plumbing (output pacing of the command-driven
+fakes is in ``fakes.command_fake``).
 
 Angles are device degrees, clockwise seen from above. The scene is the one
 the fake Hokuyo sees (``fakes.scene``), tabulated at 1/64 degree over a full
