@@ -130,6 +130,9 @@ class StreamingFake:
         return self._due(packet, t_last) + self.batch
 
     def wants_disconnect(self, now: float) -> float | None:
+        # the host may ask before any output: the schedule counts from the fake's start, not
+        # from time 0 (which made the first unplug fire at once and the link vanish at start)
+        self.start(now)
         return self.faults.injector.due_disconnect(now)
 
     def line_speed(self, baud: int) -> None:
