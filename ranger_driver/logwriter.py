@@ -207,6 +207,7 @@ class LogWriter:
         # identity, not equality: Pose(-0.0) == Pose(0.0) but they print differently.
         self._tail: tuple[object, object, bytes] = (None, None, fmt.format_stamped_tail(None, None))
         self._header_rest: dict[tuple[int, ...], bytes] = {}
+        self._header_rests = {index: self._header_rest}  # per index (see use_index)
         self._held: list[bytes] | None = None  # see hold()
         self._held_lines = 0
         self._sink: _FdSink | _StreamSink = self._open(target, flush_lines)
@@ -242,6 +243,14 @@ class LogWriter:
             raise LogWriteError(
                 self.path, f"cannot open for writing: {exc.strerror or exc}", exc.errno
             ) from exc
+
+    def use_index(self, index: int) -> None:
+        """Write the lines that follow as device ``index`` (one log of several devices)."""
+        if index != self.index:
+            if not isinstance(index, int) or not 0 <= index <= fmt.MAX_INDEX:
+                raise ValueError(f"index must be an integer 0..{fmt.MAX_INDEX}, got {index!r}")
+            self.index = index
+            self._header_rest = self._header_rests.setdefault(index, {})
 
     # -- output -------------------------------------------------------------------------
 

@@ -271,6 +271,7 @@ class RotatingLog(_PartOutput):
         self._part_scans = 0
         self._part_t0 = 0.0
         self._lines_before = 0  # lines of the parts already closed
+        self._index: int | None = None  # see use_index
         self._writer = self._open_part()
 
     # -- parts --------------------------------------------------------------------------
@@ -299,8 +300,16 @@ class RotatingLog(_PartOutput):
             raise
         for device in self.headers:
             writer.write_block(device.geometry + device.config)
+        if self._index is not None:
+            writer.use_index(self._index)
         self._part_scans = 0
         return writer
+
+    def use_index(self, index: int) -> None:
+        """Write the lines that follow as device ``index`` (one log of several devices);
+        every part begins with the header records of every device seen so far."""
+        self._index = index
+        self._writer.use_index(index)
 
     def request_rotate(self) -> None:
         """Begin a new part before the next scan (SIGHUP); safe to call from a handler."""

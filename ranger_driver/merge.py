@@ -1,0 +1,216 @@
+"""One log for several devices: every device's scans merged into one writer in stamp order.
+
+Each device's ``ScanPipeline`` writes to its own :class:`DeviceView` of one
+:class:`MergedLog`. A view holds each scan (with its device's 4:1/4:5 lines when they
+are new) together with the recorded arrival time of the read that brought it; the
+merged log hands held scans to the one underlying writer (``LogWriter`` or
+``RotatingLog``, switched to the scan's device index with ``use_index``).
+
+The release rule depends only on the inputs and their recorded times, so a replay of
+the run's capture writes the same bytes:
+
+- the merge clock ``T`` is the latest recorded arrival fed by any device (or a recorded
+  release tick: :meth:`MergedLog.advance`);
+- while a held scan has ``arrival + hold <= T``, the held scan with the smallest key is
+  written. The key is the scan's stamp made monotonic per device (a device's own scans
+  are never reordered), ties broken by device index, then by order of arrival;
+- :meth:`MergedLog.finish` writes whatever is still held, in key order.
+
+A device whose scans come later than the hold is not dropped: its scans are written
+older than the line before them, and :attr:`MergedLog.late` counts those (beyond 1 ms).
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from ranger_driver.model import Geometry, RangerConfig, Scan
+
+#: how long a scan is held to be ordered among the other devices' scans (seconds)
+HOLD = 0.2
+#: a written line older than the one before it by more than this counts as late
+LATE_SLACK = 0.001
+#: the capture event of a live tick that released held scans (every device silent)
+RELEASE_EVENT = json.dumps({"event": "release"}).encode()
+
+
+@dataclass(order=True)
+class _Held:
+    key: float
+    device: int
+    seq: int
+    arrival: float = field(compare=False)
+    scan: Scan = field(compare=False)
+    records: str = field(compare=False)
+    geometry: Geometry = field(compare=False)
+    config: RangerConfig = field(compare=False)
+    #: (timestamp, Geometry) and (timestamp, RangerConfig) to write before the scan
+    head: list[tuple[str, float, Any]] = field(compare=False, default_factory=list)
+
+
+def scan_lines(scan: Scan, records: str) -> int:
+    """How many lines ``LogWriter.write_scan`` writes for ``scan``."""
+    return (1 + (scan.intensities is not None)) * (2 if records == "both" else 1)
+
+
+class MergedLog:
+    """The one writer of a multi-device run; :meth:`view` gives each device its writer.
+
+    ``writer`` is a ``LogWriter`` or ``RotatingLog`` (anything with ``use_index`` and the
+    ``ScanWriter`` calls); ``on_late(message)`` is called once, at the first late scan.
+    """
+
+    def __init__(
+        self,
+        writer: Any,
+        *,
+        hold: float = HOLD,
+        on_late: Callable[[str], None] | None = None,
+    ) -> None:
+        self.writer = writer
+        self.hold = hold
+        self.on_late = on_late
+        self.clock = -math.inf
+        #: scans written older than the line before them by more than LATE_SLACK
+        self.late = 0
+        self.written = 0
+        self._heap: list[_Held] = []
+        self._seq = itertools.count()
+        self._last_stamp = -math.inf
+        self._views: dict[int, DeviceView] = {}
+
+    def view(self, index: int) -> DeviceView:
+        """The ScanWriter of device ``index`` (one per index)."""
+        if index in self._views:
+            raise ValueError(f"device index {index} has a view already")
+        view = self._views[index] = DeviceView(self, index)
+        return view
+
+    @property
+    def held(self) -> int:
+        """How many scans are waiting to be written."""
+        return len(self._heap)
+
+    def due(self, now: float) -> bool:
+        """Whether a merge clock of ``now`` would release a held scan (a live tick asks)."""
+        return any(h.arrival + self.hold <= now for h in self._heap)
+
+    def advance(self, now: float) -> None:
+        """Move the merge clock to ``now`` (if later) and write every scan now due."""
+        if now > self.clock:
+            self.clock = now
+        heap = self._heap
+        limit = self.clock - self.hold
+        # the smallest key goes first while ANY held scan is due: a due scan waits for no
+        # one, and the scans before it in stamp order go before it
+        due = sum(h.arrival <= limit for h in heap)
+        while due:
+            held = heapq.heappop(heap)
+            due -= held.arrival <= limit
+            self._write(held)
+
+    def finish(self) -> None:
+        """Write every held scan in key order (the end of the run)."""
+        heap = self._heap
+        while heap:
+            self._write(heapq.heappop(heap))
+
+    def _push(self, held: _Held) -> None:
+        heapq.heappush(self._heap, held)
+
+    def _write(self, held: _Held) -> None:
+        writer = self.writer
+        writer.use_index(held.device)
+        for kind, stamp, value in held.head:
+            if kind == "geometry":
+                writer.write_geometry(stamp, value)
+            else:
+                writer.write_config(stamp, value)
+        writer.write_scan(held.scan, held.records, held.geometry, held.config)
+        stamp = held.scan.timestamp
+        if stamp < self._last_stamp - LATE_SLACK:
+            self.late += 1
+            if self.late == 1 and self.on_late is not None:
+                self.on_late(
+                    f"device {held.device}: a scan came {self._last_stamp - stamp:.3f} s older"
+                    f" than the line before it (its latency exceeds the {self.hold} s hold);"
+                    " such scans are written out of order, counted at the end"
+                )
+        self._last_stamp = max(self._last_stamp, stamp)
+        self.written += 1
+
+    # -- what the log command calls on the run's writer ----------------------------------
+
+    def write_comment(self, text: str) -> None:
+        """A comment after every held scan (the run's closing comments)."""
+        self.finish()
+        self.writer.write_comment(text)
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def close(self) -> None:
+        """Write what is held, then close the underlying writer."""
+        try:
+            self.finish()
+        finally:
+            self.writer.close()
+
+
+class DeviceView:
+    """One device's ScanWriter: holds its scans in the merged log until they are due.
+
+    :meth:`arrived` is called with the recorded time of each read of this device before
+    its bytes are decoded: it moves the merge clock (writing what is due) and stamps the
+    scans that read brings.
+    """
+
+    def __init__(self, merged: MergedLog, index: int) -> None:
+        self.merged = merged
+        self.index = index
+        self.arrival = -math.inf
+        self._key = -math.inf
+        self._head: list[tuple[str, float, Any]] = []
+
+    def arrived(self, t: float) -> None:
+        self.merged.advance(t)
+        self.arrival = t
+
+    def write_geometry(self, timestamp: float, geometry: Geometry) -> None:
+        self._head.append(("geometry", timestamp, geometry))
+
+    def write_config(self, timestamp: float, config: RangerConfig) -> None:
+        self._head.append(("config", timestamp, config))
+
+    def write_scan(self, scan: Scan, records: str, geometry: Geometry, config: RangerConfig) -> int:
+        self._key = max(self._key, scan.timestamp)
+        head, self._head = self._head, []
+        self.merged._push(
+            _Held(
+                self._key,
+                self.index,
+                next(self.merged._seq),
+                self.arrival,
+                scan,
+                records,
+                geometry,
+                config,
+                head,
+            )
+        )
+        return scan_lines(scan, records)
+
+    def hold(self) -> None:
+        pass  # every scan is held anyway
+
+    def release(self) -> None:
+        pass
+
+
+__all__ = ["HOLD", "RELEASE_EVENT", "DeviceView", "MergedLog", "scan_lines"]
