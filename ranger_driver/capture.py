@@ -8,7 +8,7 @@ being written. The layout is specified in ``docs/capture-format.md``; in short
 
     file header
       0   8  magic           b"\\x89RDCAP\\r\\n"
-      8   2  version         u16 = 1
+      8   2  version         u16 = 1 (one device) or 2 (several: a device byte per chunk)
       10  2  flags           u16 = 0 (reserved)
       12  4  metadata length u32 = M
       16  M  metadata        UTF-8 JSON object
@@ -23,6 +23,11 @@ being written. The layout is specified in ``docs/capture-format.md``; in short
       9   4  length          u32 = L (at most MAX_CHUNK)
       13  L  data
       13+L 4 CRC32           u32 over bytes 0 .. 13+L of this chunk
+    version 2 (a run of several devices) has one more byte after the direction:
+      1   1  device          u8: the position in metadata["devices"]; 255 = the run
+                             itself (b"e" {"event": "release"}: a live tick wrote the
+                             merged log's held scans)
+      and the other fields follow one byte later (a chunk costs 18 bytes)
 
 Damage rules of the reader:
 
@@ -54,13 +59,21 @@ from typing import IO, Any, BinaryIO
 
 MAGIC = b"\x89RDCAP\r\n"
 VERSION = 1
+#: the version of a capture of several devices: every chunk carries a device byte
+MULTI_VERSION = 2
+VERSIONS = (VERSION, MULTI_VERSION)
+#: the device byte of a chunk that belongs to the run, not to one device
+RUN_DEVICE = 255
 MAX_CHUNK = 1 << 24  # 16 MiB: longer writes are split, longer lengths are corruption
 MAX_METADATA = 1 << 24
 
 _PREAMBLE = struct.Struct("<8sHHI")  # magic, version, flags, metadata length
 _CHUNK_HEAD = struct.Struct("<cqI")  # direction, time_ns, length
+_MULTI_HEAD = struct.Struct("<cBqI")  # direction, device, time_ns, length (version 2)
+_HEADS = {VERSION: _CHUNK_HEAD, MULTI_VERSION: _MULTI_HEAD}
 _CRC = struct.Struct("<I")
 CHUNK_OVERHEAD = _CHUNK_HEAD.size + _CRC.size
+MULTI_CHUNK_OVERHEAD = _MULTI_HEAD.size + _CRC.size
 DIRECTIONS = ("r", "w", "e")
 _DIRECTION_BYTES = {b"r": "r", b"w": "w", b"e": "e"}
 
@@ -71,13 +84,15 @@ class Chunk:
 
     ``direction`` is ``'r'`` (device -> host) or ``'w'`` (host -> device);
     ``time_ns`` is host wall time in ns since the epoch; ``offset`` is where the
-    chunk's record starts in the file it came from.
+    chunk's record starts in the file it came from; ``device`` is the device's position
+    in the metadata's ``devices`` (0 in a one-device capture; ``RUN_DEVICE``: the run's).
     """
 
     direction: str
     time_ns: int
     data: bytes
     offset: int
+    device: int = 0
 
 
 class CaptureFormatError(ValueError):
@@ -98,22 +113,32 @@ def _tool_version() -> str:
     return __version__
 
 
-def encode_header(metadata: dict[str, Any]) -> bytes:
+def encode_header(metadata: dict[str, Any], version: int = VERSION) -> bytes:
     """The file header for ``metadata`` (which must be JSON-serialisable)."""
+    if version not in VERSIONS:
+        raise ValueError(f"capture version must be one of {VERSIONS}, not {version!r}")
     body = json.dumps(metadata, sort_keys=True, separators=(",", ":")).encode("utf-8")
     if len(body) > MAX_METADATA:
         raise ValueError(f"capture metadata is {len(body)} bytes; at most {MAX_METADATA}")
-    head = _PREAMBLE.pack(MAGIC, VERSION, 0, len(body)) + body
+    head = _PREAMBLE.pack(MAGIC, version, 0, len(body)) + body
     return head + _CRC.pack(zlib.crc32(head[8:]))
 
 
-def encode_chunk(direction: str, time_ns: int, data: bytes) -> bytes:
-    """One chunk record (header, data, CRC). ``data`` must fit in ``MAX_CHUNK``."""
+def encode_chunk(direction: str, time_ns: int, data: bytes, device: int | None = None) -> bytes:
+    """One chunk record (header, data, CRC). ``data`` must fit in ``MAX_CHUNK``.
+    ``device`` None: the version-1 layout; a number 0..255: version 2's, with that
+    device byte."""
     if direction not in DIRECTIONS:
         raise ValueError(f"direction must be 'r', 'w' or 'e', not {direction!r}")
     if len(data) > MAX_CHUNK:
         raise ValueError(f"chunk of {len(data)} bytes; at most {MAX_CHUNK}")
-    rec = _CHUNK_HEAD.pack(direction.encode("ascii"), time_ns, len(data)) + data
+    d = direction.encode("ascii")
+    if device is None:
+        rec = _CHUNK_HEAD.pack(d, time_ns, len(data)) + data
+    else:
+        if not 0 <= device <= RUN_DEVICE:
+            raise ValueError(f"device byte must be 0..{RUN_DEVICE}, not {device!r}")
+        rec = _MULTI_HEAD.pack(d, device, time_ns, len(data)) + data
     return rec + _CRC.pack(zlib.crc32(rec))
 
 
@@ -125,7 +150,8 @@ class CaptureWriter:
     and a power cut loses at most what came after the last fsync
     (``fsync_interval`` seconds; None = never, 0 = after every chunk).
     ``metadata`` gets ``format``, ``start_time_ns`` and ``tool_version``
-    filled in when absent.
+    filled in when absent. ``version`` 2 (``MULTI_VERSION``) writes a capture of
+    several devices: ``write_chunk``'s ``device`` goes into every chunk.
     """
 
     def __init__(
@@ -135,15 +161,17 @@ class CaptureWriter:
         *,
         fsync_interval: float | None = None,
         clock: Callable[[], float] = time.monotonic,
+        version: int = VERSION,
     ) -> None:
         self.path = Path(path)
+        self.version = version
         meta = dict(metadata)
         meta.setdefault("format", "ranger-driver capture")
         meta.setdefault("start_time_ns", time.time_ns())
         meta.setdefault("tool_version", _tool_version())
         meta.setdefault("extras", {})
         self.metadata = meta
-        header = encode_header(meta)  # before opening: a bad metadata dict leaves no file
+        header = encode_header(meta, version)  # before opening: a bad metadata dict leaves no file
         self._fsync_interval = fsync_interval
         self._clock = clock
         self._file: io.FileIO | None = open(self.path, "wb", buffering=0)
@@ -166,15 +194,22 @@ class CaptureWriter:
                 os.fsync(self._file.fileno())
                 self._last_sync = now
 
-    def write_chunk(self, direction: str, time_ns: int, data: bytes) -> None:
-        """Append ``data`` seen at ``time_ns`` going ``direction`` ('r' or 'w')."""
+    def write_chunk(self, direction: str, time_ns: int, data: bytes, device: int = 0) -> None:
+        """Append ``data`` seen at ``time_ns`` going ``direction`` ('r' or 'w'); ``device``
+        is recorded in a version-2 capture (and must be 0 in a version-1 one)."""
         data = bytes(data)
+        if self.version == VERSION:
+            if device:
+                raise ValueError(f"{self.path}: a version-1 capture has no device {device}")
+            dev = None
+        else:
+            dev = device
         if len(data) <= MAX_CHUNK:
-            self._write_all(encode_chunk(direction, time_ns, data))
+            self._write_all(encode_chunk(direction, time_ns, data, dev))
             self.chunks_written += 1
             return
         for i in range(0, len(data), MAX_CHUNK):
-            self._write_all(encode_chunk(direction, time_ns, data[i : i + MAX_CHUNK]))
+            self._write_all(encode_chunk(direction, time_ns, data[i : i + MAX_CHUNK], dev))
             self.chunks_written += 1
 
     def close(self) -> None:
@@ -196,6 +231,21 @@ class CaptureWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class DeviceCapture:
+    """One device's CaptureSink in a capture of several devices: its chunks carry its
+    device byte, and each is written under ``lock`` (the devices' threads share the
+    file; the run holds the same re-entrant lock while it decodes a chunk)."""
+
+    def __init__(self, capture: Any, device: int, lock: Any) -> None:
+        self.capture = capture
+        self.device = device
+        self.lock = lock
+
+    def write_chunk(self, direction: str, time_ns: int, data: bytes) -> None:
+        with self.lock:
+            self.capture.write_chunk(direction, time_ns, data, self.device)
 
 
 def is_capture(path: str | os.PathLike[str]) -> bool:
@@ -263,6 +313,9 @@ class CaptureReader:
             self.close()
             raise
         self.end_offset = self.header_size
+        self._head = _HEADS[self.version]
+        #: bytes of a chunk besides its data (17, or 18 with a device byte)
+        self.chunk_overhead = self._head.size + _CRC.size
 
     def _file_size(self) -> int:
         pos = self._file.tell()
@@ -285,8 +338,10 @@ class CaptureReader:
                 f"file header cut short: expected {_PREAMBLE.size} bytes, the file ends here",
             )
         _, version, _flags, meta_len = _PREAMBLE.unpack(pre)
-        if version != VERSION:
-            raise self._error(8, f"expected format version {VERSION}, found {version}")
+        if version not in VERSIONS:
+            raise self._error(
+                8, f"expected format version {VERSION} or {MULTI_VERSION}, found {version}"
+            )
         if meta_len > MAX_METADATA or _PREAMBLE.size + meta_len + _CRC.size > self.size:
             raise self._error(
                 12,
@@ -365,11 +420,12 @@ class CaptureReader:
     def _chunk_ok_at(self, offset: int) -> bool:
         f = self._file
         f.seek(offset)
-        head = _read_exact(f, _CHUNK_HEAD.size)
-        if len(head) < _CHUNK_HEAD.size:
+        head_struct = self._head
+        head = _read_exact(f, head_struct.size)
+        if len(head) < head_struct.size:
             return False
-        _, _, length = _CHUNK_HEAD.unpack(head)
-        if length > MAX_CHUNK or offset + CHUNK_OVERHEAD + length > self.size:
+        length = head_struct.unpack(head)[-1]
+        if length > MAX_CHUNK or offset + self.chunk_overhead + length > self.size:
             return False
         rest = _read_exact(f, length + _CRC.size)
         return _CRC.unpack_from(rest, length)[0] == zlib.crc32(rest[:length], zlib.crc32(head))
@@ -392,11 +448,16 @@ class CaptureReader:
         """The chunk at ``offset`` and where the next one starts (None: stop)."""
         f = self._file
         f.seek(offset)
-        head = _read_exact(f, _CHUNK_HEAD.size)
-        if len(head) < _CHUNK_HEAD.size:
-            what = f"expected a {_CHUNK_HEAD.size}-byte chunk header, file ends after {len(head)}"
+        head_struct = self._head
+        head = _read_exact(f, head_struct.size)
+        if len(head) < head_struct.size:
+            what = f"expected a {head_struct.size}-byte chunk header, file ends after {len(head)}"
             return None, self._damage(offset, what)
-        dbyte, time_ns, length = _CHUNK_HEAD.unpack(head)
+        if head_struct is _CHUNK_HEAD:
+            dbyte, time_ns, length = head_struct.unpack(head)
+            device = 0
+        else:
+            dbyte, device, time_ns, length = head_struct.unpack(head)
         direction = _DIRECTION_BYTES.get(dbyte)
         if direction is None:
             what = f"expected direction b'r', b'w' or b'e', found {dbyte!r}"
@@ -415,7 +476,8 @@ class CaptureReader:
         data = rest[:length]
         if _CRC.unpack_from(rest, length)[0] != zlib.crc32(data, zlib.crc32(head)):
             return None, self._damage(offset, "CRC32 mismatch")
-        return Chunk(direction, time_ns, data, offset), offset + CHUNK_OVERHEAD + length
+        chunk = Chunk(direction, time_ns, data, offset, device)
+        return chunk, offset + self.chunk_overhead + length
 
     def close(self) -> None:
         if self._owns and not self._file.closed:
@@ -450,8 +512,11 @@ def repair_capture(path: str | os.PathLike[str], *, skip_corrupt: bool = False) 
     try:
         with open(tmp, "wb") as fout:
             fout.write(header)
+            device = None if reader.version == VERSION else 0
             for chunk in reader:
-                fout.write(encode_chunk(chunk.direction, chunk.time_ns, chunk.data))
+                if device is not None:
+                    device = chunk.device
+                fout.write(encode_chunk(chunk.direction, chunk.time_ns, chunk.data, device))
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)

@@ -25,7 +25,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
-from ranger_driver.capture import CHUNK_OVERHEAD, CaptureReader, Chunk, is_capture
+from ranger_driver.capture import CaptureReader, Chunk, is_capture
 from ranger_driver.flexiport import FlexiportLog, companion_paths, looks_like_flexiport
 
 FORMATS = ("auto", "capture", "flexiport", "raw")
@@ -123,7 +123,7 @@ class ReplaySource:
             with reader:
                 self.bytes_done += reader.header_size
                 for chunk in reader:
-                    self.bytes_done += CHUNK_OVERHEAD + len(chunk.data)
+                    self.bytes_done += reader.chunk_overhead + len(chunk.data)
                     yield chunk
 
     def _iter_flexiport(self) -> Iterator[Chunk]:

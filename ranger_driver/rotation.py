@@ -411,7 +411,8 @@ class RotatingCapture(_PartOutput):
     """A CaptureWriter look-alike that begins a new capture part whenever the log does
     (:meth:`rotate`), so capture part N holds the bytes read while log part N was being
     written. Each part is a whole capture (header with the run's metadata and ``part``);
-    replaying the parts in order is replaying the run."""
+    replaying the parts in order is replaying the run. ``version`` 2: a capture of several
+    devices (a device byte per chunk), every part of it."""
 
     def __init__(
         self,
@@ -421,12 +422,14 @@ class RotatingCapture(_PartOutput):
         force: bool = False,
         keep: int | None = None,
         fsync_interval: float | None = None,
+        version: int = 1,
     ) -> None:
         from ranger_driver.capture import encode_header
 
         refuse_existing_parts(target, force, "capture")
-        encode_header(metadata)  # a bad metadata dict fails before any file exists
+        encode_header(metadata, version)  # a bad metadata dict fails before any file exists
         self.target = target
+        self.version = version
         self._metadata = metadata
         self._fsync = fsync_interval
         self._parts = _Parts(target, "capture", force, keep)
@@ -438,7 +441,7 @@ class RotatingCapture(_PartOutput):
         out = self._parts.open_next()
         meta = dict(self._metadata, part=self._parts.number)
         try:
-            return CaptureWriter(out.path, meta, fsync_interval=self._fsync)
+            return CaptureWriter(out.path, meta, fsync_interval=self._fsync, version=self.version)
         except BaseException:
             self._parts.close_current()
             raise
@@ -457,8 +460,8 @@ class RotatingCapture(_PartOutput):
         self._parts.current.commit()  # type: ignore[union-attr]
         self._parts.prune()
 
-    def write_chunk(self, direction: str, time_ns: int, data: bytes) -> None:
-        self._writer.write_chunk(direction, time_ns, data)
+    def write_chunk(self, direction: str, time_ns: int, data: bytes, device: int = 0) -> None:
+        self._writer.write_chunk(direction, time_ns, data, device)
 
     def close(self) -> None:
         """Close the current part (idempotent; removed when the run never committed it)."""

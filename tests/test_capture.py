@@ -246,7 +246,7 @@ def _header(version=1, meta=b"{}", length=None, crc=None) -> bytes:
         (b"", 0, "expected the capture magic"),
         (b"PK\x03\x04 not a capture at all", 0, "expected the capture magic"),
         (MAGIC + b"\x01", 9, "file header cut short: expected 16 bytes"),
-        (_header(version=2), 8, "expected format version 1, found 2"),
+        (_header(version=3), 8, "expected format version 1 or 2, found 3"),
         (_header(length=10_000), 12, "metadata length 10000 does not fit"),
         (_header(crc=0), 18, "header CRC32 mismatch"),
         (_header(meta=b"[1, 2]"), 16, "metadata must be a JSON object"),
