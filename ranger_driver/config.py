@@ -16,10 +16,15 @@ errors naming the key, e.g. ``scan.cluster: expected an integer, got "two"``):
                fsync (seconds, or "off")
     [rangefinder]  a custom frame description, checked by the rangefinder adapter (a family's
                free-form table)
+    [[device]] several devices in one run (``log`` only), one table each: url, index, and
+               any [device]/[scan]/[geometry] key by its short name (``cluster = 2``) or
+               dotted (``scan.cluster = 2``), and a ``rangefinder`` table; the top-level
+               tables are every device's defaults (see ``runsetup.resolve_devices``)
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -187,6 +192,11 @@ def parse_config(table: dict[str, Any], source: str = "config") -> RunConfig:
     """Validate a TOML table; ConfigError messages start with ``source``."""
     config = RunConfig()
     for section, body in table.items():
+        if section == "device" and isinstance(body, list):
+            raise ConfigError(
+                f"{source}: [[device]] tables (several devices) are read by `ranger-driver log`"
+                " only; this command takes one device, in [device]"
+            )
         if section in TABLES:
             if not isinstance(body, dict):
                 raise ConfigError(f"{source}: [{section}] must be a table")
@@ -219,6 +229,11 @@ def load_config(path: str | Path | None) -> RunConfig:
     """Read and validate a TOML file; no path gives the defaults."""
     if path is None:
         return RunConfig()
+    return parse_config(read_table(path), str(path))
+
+
+def read_table(path: str | Path) -> dict[str, Any]:
+    """A TOML file's table, unchecked; ConfigError when it cannot be read or parsed."""
     try:
         with open(path, "rb") as fh:
             table = tomllib.load(fh)
@@ -230,4 +245,86 @@ def load_config(path: str | Path | None) -> RunConfig:
         raise ConfigError(
             f"{path}: not valid TOML: byte {exc.start} is not UTF-8 text (a binary file?)"
         ) from None
-    return parse_config(table, str(path))
+    return table
+
+
+#: the sections whose keys a ``[[device]]`` table may set (and ``log.index``)
+DEVICE_SECTIONS = ("device", "scan", "geometry")
+
+
+def device_keys() -> dict[str, str]:
+    """Short name -> "section.name" of every key a ``[[device]]`` table takes. A name in
+    two sections has no short form (it must be written dotted)."""
+    owners: dict[str, list[str]] = {}
+    for section in DEVICE_SECTIONS:
+        for name in SCHEMA[section]:
+            owners.setdefault(name, []).append(f"{section}.{name}")
+    keys = {name: found[0] for name, found in owners.items() if len(found) == 1}
+    keys["index"] = "log.index"
+    return keys
+
+
+def split_devices(table: dict[str, Any], source: str) -> tuple[dict[str, Any], list | None]:
+    """(the top-level tables, the ``[[device]]`` tables or None when there are none)."""
+    devices = table.get("device")
+    if not isinstance(devices, list):
+        return table, None
+    if not devices:
+        raise ConfigError(f"{source}: device = [] lists no device; write [[device]] tables")
+    return {k: v for k, v in table.items() if k != "device"}, devices
+
+
+def parse_device(body: Any, where: str) -> RunConfig:
+    """One ``[[device]]`` table's own values and tables, checked; ``where`` names the device
+    in every message (``robot.toml: [[device]] 2 (/dev/ttyUSB0)``)."""
+    if not isinstance(body, dict):
+        raise ConfigError(f"{where}: expected a [[device]] table, got {body!r}")
+    short = device_keys()
+    config = RunConfig()
+
+    def put(written: str, key: str, value: Any) -> None:
+        section, name = key.split(".")
+        if section == "log" and name != "index":
+            raise ConfigError(
+                f"{where}: {written} is one for the whole run: set it in [log] or by its flag"
+            )
+        check = SCHEMA.get(section, {}).get(name)
+        if check is None:
+            unknown(written)
+        if key in config.values:
+            raise ConfigError(f"{where}: {key} given twice ({written})")
+        try:
+            config.values[key] = _checked(check, written, value)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+
+    def unknown(written: str) -> None:
+        if written.removeprefix("log.") in SCHEMA["log"]:
+            raise ConfigError(
+                f"{where}: {written} is one for the whole run: set it in [log] or by its flag"
+            )
+        near = difflib.get_close_matches(written, [*short, *_dotted()], n=1)
+        hint = f' (did you mean "{near[0]}"?)' if near else f" (known: {', '.join(short)})"
+        raise ConfigError(f'{where}: unknown key "{written}"{hint}')
+
+    for name, value in body.items():
+        if name in TABLES:
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: {name} must be a table")
+            config.tables[name] = value
+        elif name in (*DEVICE_SECTIONS, "log") and isinstance(value, dict):
+            for sub, item in value.items():  # dotted: scan.cluster = 2
+                put(f"{name}.{sub}", f"{name}.{sub}", item)
+        elif name in short:
+            put(name, short[name], value)
+        else:
+            unknown(name)
+    try:
+        config.check_angles()
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    return config
+
+
+def _dotted() -> list[str]:
+    return [f"{s}.{n}" for s in DEVICE_SECTIONS for n in SCHEMA[s]] + ["log.index"]

@@ -2,17 +2,29 @@
 
 Each flag maps onto a configuration key (``FLAG_KEYS``); ``resolve_config``
 reads the file, puts the flags on top and settles the adapter family (named,
-implied by the keys, or by a ``fake://KIND`` URL). The device side of a run
+implied by the keys, or by a ``fake://KIND`` URL); ``resolve_devices`` does the same
+per device for a `log` run of several (URLs, or ``[[device]]`` tables). The device side of a run
 is in ``devicesetup``, the log's in ``logsetup``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+from collections.abc import Callable
 
 from ranger_driver.assembler import INVALID_POLICIES, TIMESTAMP_MODES
 from ranger_driver.commands.argtypes import finite_float, nonnegative_float
-from ranger_driver.config import RECORD_CHOICES, ConfigError, RunConfig, load_config
+from ranger_driver.config import (
+    RECORD_CHOICES,
+    ConfigError,
+    RunConfig,
+    load_config,
+    parse_config,
+    parse_device,
+    read_table,
+    split_devices,
+)
 from ranger_driver.devices import registry
 from ranger_driver.fakes import serve
 from ranger_driver.logformat import DEFAULT_HOST, DEFAULT_ROBOT
@@ -110,27 +122,203 @@ FLAG_KEYS = {
 }
 
 
-def resolve_config(args: argparse.Namespace) -> RunConfig:
-    """The config file, then flags on top; ConfigError names the key at fault."""
-    config = load_config(getattr(args, "config", None))
-    for attr, key in FLAG_KEYS.items():
+def resolve_config(args: argparse.Namespace, table: dict | None = None) -> RunConfig:
+    """The config file (or its ``table``, already read), then flags on top; ConfigError
+    names the key at fault."""
+    path = getattr(args, "config", None)
+    if table is None:
+        config = load_config(path)
+    else:
+        config = parse_config(table, str(path) if path else "config")
+    _set_flags(config, args, FLAG_KEYS)
+    config.check_angles()
+    _settle_adapter(config, lambda key: "--" + key.split(".", 1)[1].replace("_", "-"))
+    return config
+
+
+def _set_flags(config: RunConfig, args: argparse.Namespace, keys: dict[str, str]) -> None:
+    for attr, key in keys.items():
         value = getattr(args, attr, None)
         if isinstance(value, list):
             value = list(value)
         config.set(key, value)
-    config.check_angles()
+
+
+def _settle_adapter(config: RunConfig, spelled: Callable[[str], str]) -> None:
+    """Settle ``device.adapter``: named, implied by a ``fake://KIND`` URL or by the keys;
+    a key exclusive to another family is an error (``spelled(key)`` names it)."""
     url = config.get("device.url") or ""
     if url.startswith(serve.SCHEME):
         # fake://rangefinder?preset=tfmini implies the adapter and preset the fake speaks
-        for key, value in serve.url_settings(url).items():
+        try:
+            implied = serve.url_settings(url)
+        except ValueError as exc:
+            raise ConfigError(f"{url}: not a valid URL: {exc}") from None
+        for key, value in implied.items():
             config.values.setdefault(key, value)
     fam = config.family()
     config.values.setdefault("device.adapter", fam.name)
     for other in registry.FAMILIES.values():
         for key in other.exclusive_keys:
             if key in config.values and key not in fam.keys:
-                name = key.split(".", 1)[1].replace("_", "-")
                 raise ConfigError(
-                    f"--{name}: a {other.name} setting; the {fam.name} adapter has none"
+                    f"{spelled(key)}: a {other.name} setting; the {fam.name} adapter has none"
                 )
+
+
+#: flags that name one device: refused when the run has several
+_ONE_DEVICE_FLAGS = {"url": "device.url", "index": "log.index"}
+_DEVICE_FLAGS = {a: k for a, k in FLAG_KEYS.items() if a not in _ONE_DEVICE_FLAGS}
+
+
+def resolve_devices(args: argparse.Namespace) -> list[RunConfig]:
+    """One RunConfig per device of a `log` run, in the order given.
+
+    The devices are the URLs on the command line (``args.urls``; index 0, 1, ... in
+    order) or the config file's ``[[device]]`` tables (index: the table's ``index``,
+    else its position). Each device starts from the file's top-level tables, takes its
+    ``[[device]]`` keys over them, and the command-line flags over both (a flag applies
+    to every device). Run-wide keys (``[log]`` but ``index``) are the same in every
+    config. With one device this is ``[resolve_config(args)]``.
+
+    ConfigError (exit 2) names the device (its position, from 1, and URL) and the key:
+    an index twice, two devices on one port (symlinks resolved), an unknown key, a key of
+    another adapter family, URLs given both on the command line and as ``[[device]]``.
+    """
+    path = getattr(args, "config", None)
+    return devices_from(args, read_table(path) if path else {}, str(path) if path else "config")
+
+
+def devices_from(args: argparse.Namespace, table: dict, source: str) -> list[RunConfig]:
+    """``resolve_devices`` for a config file's ``table`` (read from ``source``)."""
+    urls = _urls(args)
+    top, tables = split_devices(table, source)
+    if tables is None and len(urls) <= 1:
+        single = argparse.Namespace(**vars(args))
+        single.url = urls[0] if urls else None
+        return [resolve_config(single, table)]
+    if tables is not None and urls:
+        raise ConfigError(
+            f"{' '.join(urls)}: the devices are given twice, as URLs and as [[device]] tables"
+            f" in {source}: use one (drop the URLs, or the [[device]] tables)"
+        )
+    defaults = parse_config(top, source)
+    several = len(urls) > 1 or len(tables or ()) > 1
+    if several:
+        _refuse_one_device_keys(args, defaults, source)
+    if tables is None:
+        devices = [(f"URL {i + 1} ({url})", _url_device(url)) for i, url in enumerate(urls)]
+    else:
+        devices = [(_table_label(i, body), body) for i, body in enumerate(tables)]
+        devices = [(label, parse_device(body, f"{source}: {label}")) for label, body in devices]
+    configs = []
+    for position, (label, own) in enumerate(devices):
+        where = label if tables is None else f"{source}: {label}"
+        configs.append(_device_config(args, defaults, own, position, several, where))
+    _refuse_shared(configs, [label for label, _ in devices], "" if tables is None else source)
+    return configs
+
+
+def _urls(args: argparse.Namespace) -> list[str]:
+    urls = getattr(args, "urls", None)
+    if urls is None:
+        url = getattr(args, "url", None)
+        urls = [url] if url else []
+    return list(urls)
+
+
+def _url_device(url: str) -> RunConfig:
+    config = RunConfig()
+    config.values["device.url"] = url
     return config
+
+
+def _table_label(position: int, body: object) -> str:
+    url = body.get("url") if isinstance(body, dict) else None
+    return f"[[device]] {position + 1}" + (f" ({url})" if isinstance(url, str) else "")
+
+
+def _refuse_one_device_keys(args: argparse.Namespace, defaults: RunConfig, source: str) -> None:
+    if getattr(args, "index", None) is not None:
+        raise ConfigError(
+            "--index: the run has several devices; give each its index in a [[device]] table"
+            " (URLs on the command line are 0, 1, ... in order)"
+        )
+    if "log.index" in defaults.values:
+        raise ConfigError(
+            f"{source}: log.index: the run has several devices; give each its index in a"
+            " [[device]] table (URLs on the command line are 0, 1, ... in order)"
+        )
+
+
+def _device_config(
+    args: argparse.Namespace,
+    defaults: RunConfig,
+    own: RunConfig,
+    position: int,
+    several: bool,
+    where: str,
+) -> RunConfig:
+    config = RunConfig(dict(defaults.values), {**defaults.tables, **own.tables})
+    config.values.update(own.values)
+    try:
+        _set_flags(config, args, _DEVICE_FLAGS if several else FLAG_KEYS)
+        if "log.index" not in config.values:
+            config.set("log.index", position)
+        if not config.get("device.url"):
+            raise ConfigError("no url: give each device its port or URL")
+        config.check_angles()
+        _settle_adapter(config, lambda key: _spelled(key, own, args))
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    return config
+
+
+def _spelled(key: str, own: RunConfig, args: argparse.Namespace) -> str:
+    """A key as the user gave it: its flag, else the key (a device's or the file's)."""
+    attr = next((a for a, k in FLAG_KEYS.items() if k == key), None)
+    if key not in own.values and attr and getattr(args, attr, None) is not None:
+        return "--" + attr.replace("_", "-")
+    return key
+
+
+def _refuse_shared(configs: list[RunConfig], labels: list[str], source: str) -> None:
+    """Two devices with one index, or on one port, are a ConfigError naming both."""
+    prefix = f"{source}: " if source else ""
+    indexes: dict[int, int] = {}
+    ports: dict[str, int] = {}
+    for i, config in enumerate(configs):
+        index = config.get("log.index")
+        if index in indexes:
+            first = labels[indexes[index]]
+            raise ConfigError(f"{prefix}index {index} given twice: {first} and {labels[i]}")
+        indexes[index] = i
+        port = port_identity(config.get("device.url"))
+        if port is None:
+            continue
+        if port in ports:
+            first = labels[ports[port]]
+            raise ConfigError(f"{prefix}{first} and {labels[i]} are one port ({port})")
+        ports[port] = i
+
+
+def port_identity(url: str) -> str | None:
+    """What two devices must not share: a path with its symlinks resolved
+    (``/dev/serial/by-id/...`` -> ``/dev/ttyACM0``), another URL's text; None for a
+    ``fake://`` URL, which starts its own fake (unless it names its ``link=`` path)."""
+    if url.startswith(serve.SCHEME):
+        try:
+            link = serve.parse_url(url)[1].get("link")
+        except ValueError:
+            return url
+        return _real_path(link) if link else None
+    if "://" in url:
+        return url
+    return _real_path(url)
+
+
+def _real_path(path: str) -> str:
+    try:
+        return os.path.realpath(path)
+    except (OSError, ValueError):  # a NUL byte in the text
+        return path
