@@ -2,17 +2,36 @@
 
 The adapter uses this table for the defaults (baud, typical scan mode, motor
 control, the SensorSpec's range limits and nominal samples per revolution)
-and the fake emulates each entry. Scan-mode tables follow what
-GET_LIDAR_CONF reports on these units (mode ids, answer types, µs per
-sample); values the vendor does not publish (C1/S-series tables) are
-plausible choices that respect the link's bandwidth, not measurements.
+and the fake emulates each entry: it offers exactly these modes. Where
+units' GET_LIDAR_CONF answers have been published, the tables are those
+answers (mode ids, names, answer types, µs per sample, max distance, the
+typical mode):
+
+- A1 (firmware 1.29): Standard 508 µs / Express 254 / Boost 127 /
+  Sensitivity 127 (typical) / Stability 201, 12 m, as in the protocol notes;
+- A2 (firmware 1.24): Standard, Express, Boost at 2, 4, 8 k samples/s, 12 m;
+- S1 (firmware 1.28): Standard 244 µs, DenseBoost 108 µs (typical), 40 m;
+- C1: Standard at 5 k samples/s, 16 m; S2: DenseBoost at 32 k samples/s,
+  30 m (what ROS drivers print on open).
+
+Not published: the A2's typical mode, the A3 table (its datasheet's rates:
+16 k samples/s enhanced, 10 k outdoor), the C1's dense mode and the S2's
+Standard mode. The S2's ultra-dense mode (answer 0x86, which the protocol
+notes give for the S2/S3) has no published name or id: ``UltraDense``/2 is
+this project's label.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ranger_driver.devices.rplidar_protocol import ANS_CAPSULE, ANS_DENSE, ANS_NODE, ANS_ULTRA
+from ranger_driver.devices.rplidar_protocol import (
+    ANS_CAPSULE,
+    ANS_DENSE,
+    ANS_NODE,
+    ANS_ULTRA,
+    ANS_ULTRA_DENSE,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,9 +87,11 @@ MODELS: dict[str, RplidarModel] = {
     for m in (
         RplidarModel(
             "A1", 0x18, 7, (1, 29), 115200, "dtr", 5.5, 0.15, 12.0,
-            (_std(500, 12), ScanMode(1, "Express", ANS_CAPSULE, 250, 12),
-             ScanMode(2, "Boost", ANS_ULTRA, 125, 12)),
-            "Standard",
+            (_std(508, 12), ScanMode(1, "Express", ANS_CAPSULE, 254, 12),
+             ScanMode(2, "Boost", ANS_ULTRA, 127, 12),
+             ScanMode(3, "Sensitivity", ANS_ULTRA, 127, 12),
+             ScanMode(4, "Stability", ANS_ULTRA, 201, 12)),
+            "Sensitivity",
         ),
         RplidarModel(
             "A2", 0x28, 5, (1, 27), 115200, "pwm", 10.0, 0.15, 12.0,
@@ -88,17 +109,18 @@ MODELS: dict[str, RplidarModel] = {
         ),
         RplidarModel(
             "C1", 0x41, 18, (1, 2), 460800, "pwm", 10.0, 0.05, 12.0,
-            (_std(200, 12), ScanMode(1, "DenseBoost", ANS_DENSE, 200, 12)),
+            (_std(200, 16), ScanMode(1, "DenseBoost", ANS_DENSE, 200, 16)),
             "DenseBoost",
         ),
         RplidarModel(
-            "S1", 0x61, 18, (1, 4), 256000, "rpm", 10.0, 0.1, 40.0,
-            (_std(250, 40), ScanMode(1, "DenseBoost", ANS_DENSE, 108.7, 40)),
+            "S1", 0x61, 18, (1, 28), 256000, "rpm", 10.0, 0.1, 40.0,
+            (_std(244, 40), ScanMode(1, "DenseBoost", ANS_DENSE, 108, 40)),
             "DenseBoost",
         ),
         RplidarModel(
-            "S2", 0x71, 18, (1, 1), 1000000, "rpm", 10.0, 0.05, 30.0,
-            (_std(62.5, 30), ScanMode(1, "DenseBoost", ANS_DENSE, 31.25, 30)),
+            "S2", 0x71, 18, (1, 2), 1000000, "rpm", 10.0, 0.05, 30.0,
+            (_std(62.5, 30), ScanMode(1, "DenseBoost", ANS_DENSE, 31.25, 30),
+             ScanMode(2, "UltraDense", ANS_ULTRA_DENSE, 31.25, 30)),
             "DenseBoost",
         ),
     )

@@ -15,7 +15,10 @@ packets of that size until STOP:
   ``RESYNC_NODES`` nodes also pass;
 - 0x82 legacy express capsule, 84 B: 16 cabins of two mm distances with
   1/8 degree angle offsets; 0x85 dense capsule, 84 B: 40 mm distances;
-  0x84 ultra capsule, 132 B: 32 cabins of three variable-scale distances.
+  0x84 ultra capsule, 132 B: 32 cabins of three variable-scale distances;
+  0x86 ultra-dense capsule, 170 B: a u32 timestamp and u16 status before the
+  start angle, then 32 cabins of two 20-bit samples (2-bit scale, distance,
+  quality).
   Capsules carry an 8-bit XOR checksum split over the sync nibbles, so every
   one-byte corruption is caught. A capsule's samples are spread between its
   start angle and the next capsule's, so each is decoded when the next one
@@ -59,13 +62,16 @@ ANS_NODE = 0x81
 ANS_CAPSULE = 0x82
 ANS_ULTRA = 0x84
 ANS_DENSE = 0x85
+ANS_ULTRA_DENSE = 0x86
 
 #: packet size of each streaming answer type
-STREAM_SIZES = {ANS_NODE: 5, ANS_CAPSULE: 84, ANS_ULTRA: 132, ANS_DENSE: 84}
+STREAM_SIZES = {ANS_NODE: 5, ANS_CAPSULE: 84, ANS_ULTRA: 132, ANS_DENSE: 84, ANS_ULTRA_DENSE: 170}
 #: packet size of the single answers whose size is fixed
 SINGLE_SIZES = {ANS_INFO: 20, ANS_HEALTH: 3, ANS_SAMPLERATE: 4, ANS_ACC_BOARD_FLAG: 4}
 #: samples per capsule of each capsule type
-CAPSULE_SAMPLES = {ANS_CAPSULE: 32, ANS_DENSE: 40, ANS_ULTRA: 96}
+CAPSULE_SAMPLES = {ANS_CAPSULE: 32, ANS_DENSE: 40, ANS_ULTRA: 96, ANS_ULTRA_DENSE: 64}
+#: byte offset of the start-angle word where it is not 2 (ultra-dense: after timestamp, status)
+START_AT = {ANS_ULTRA_DENSE: 8}
 
 CONF_MODE_COUNT = 0x70
 CONF_US_PER_SAMPLE = 0x71
@@ -348,9 +354,9 @@ def capsule_checksum_ok(rows: np.ndarray) -> np.ndarray:
     return sync & (np.bitwise_xor.reduce(rows[:, 2:], axis=1) == want)
 
 
-def _capsule_header(body: bytes, start_q6: int, new_scan: bool) -> bytes:
+def _capsule_header(body: bytes, start_q6: int, new_scan: bool, prefix: bytes = b"") -> bytes:
     word = (start_q6 % FULL_TURN_Q6) | (0x8000 if new_scan else 0)
-    rest = struct.pack("<H", word) + body
+    rest = prefix + struct.pack("<H", word) + body
     cs = _xor(rest)
     return bytes((0xA0 | (cs & 0xF), 0x50 | (cs >> 4))) + rest
 
@@ -501,8 +507,65 @@ def encode_ultra(start_deg: float, dist_mm: np.ndarray, next_first_mm: int, *, n
     return packet, decoded
 
 
-def _capsule_start(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    word = rows[:, 2].astype(np.int64) | (rows[:, 3].astype(np.int64) << 8)
+# Ultra-dense sample words: bits 1..0 the scale s; the distance field from bit 2, 10 + s bits
+# wide, in steps of s + 2 mm above a base; the quality's top 8 - s bits above it.
+_UD_MASK = np.array([0x3FF, 0x7FF, 0xFFF, 0x1FFF], dtype=np.int64)
+_UD_STEP = np.array([2, 3, 4, 5], dtype=np.int64)
+_UD_BASE = np.array([0, 2046, 8187, 24567], dtype=np.int64)
+ULTRA_DENSE_MAX_MM = 24567 + 0x1FFF * 5
+
+
+def ultra_dense_words(cabins: np.ndarray) -> np.ndarray:
+    """(n, 160) cabin bytes -> (n, 64) 20-bit samples: each cabin is u16, u16, then a byte
+    whose low nibble tops the first sample and high nibble the second."""
+    c = np.ascontiguousarray(cabins, dtype=np.uint8).reshape(-1, 32, 5).astype(np.int64)
+    w = np.empty((c.shape[0], 32, 2), dtype=np.int64)
+    w[:, :, 0] = c[:, :, 0] | (c[:, :, 1] << 8) | ((c[:, :, 4] & 0xF) << 16)
+    w[:, :, 1] = c[:, :, 2] | (c[:, :, 3] << 8) | ((c[:, :, 4] >> 4) << 16)
+    return w.reshape(c.shape[0], 64)
+
+
+def ultra_dense_decode(words: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """20-bit ultra-dense samples -> (mm, quality 0..255); 0 mm = no return."""
+    w = np.asarray(words, dtype=np.int64)
+    s = w & 3
+    mm = ((w >> 2) & _UD_MASK[s]) * _UD_STEP[s] + _UD_BASE[s]
+    return mm, (w >> (12 + s)) << s
+
+
+def encode_ultra_dense(
+    start_deg: float,
+    dist_mm: np.ndarray,
+    quality: np.ndarray | None = None,
+    *,
+    new_scan: bool = False,
+    timestamp: int = 0,
+    status: int = 0,
+) -> tuple[bytes, np.ndarray]:
+    """Ultra-dense capsule for 64 mm distances (0 = none) and qualities 0..255.
+
+    Returns (bytes, the 64 distances a decoder will read): each is rounded to its scale's
+    step (2 mm up to 2046 mm, then 3, 4, 5 mm) and capped at ULTRA_DENSE_MAX_MM.
+    """
+    d = np.clip(np.asarray(dist_mm, dtype=np.int64).reshape(64), 0, ULTRA_DENSE_MAX_MM)
+    q = np.full(64, 0xBC) if quality is None else np.asarray(quality, dtype=np.int64)
+    q = np.where(d > 0, np.clip(q, 0, 255), 0)
+    s = np.searchsorted(_UD_BASE[1:], d, side="left")
+    field = np.minimum((d - _UD_BASE[s] + _UD_STEP[s] // 2) // _UD_STEP[s], _UD_MASK[s])
+    words = s | (field << 2) | ((q >> s) << (12 + s))
+    cab = np.empty((32, 5), dtype=np.uint8)
+    cab[:, 0] = words[0::2] & 0xFF
+    cab[:, 1] = (words[0::2] >> 8) & 0xFF
+    cab[:, 2] = words[1::2] & 0xFF
+    cab[:, 3] = (words[1::2] >> 8) & 0xFF
+    cab[:, 4] = (words[0::2] >> 16) | ((words[1::2] >> 16) << 4)
+    prefix = struct.pack("<IH", timestamp & 0xFFFFFFFF, status & 0xFFFF)
+    packet = _capsule_header(cab.tobytes(), round(start_deg * 64), new_scan, prefix)
+    return packet, ultra_dense_decode(words)[0]
+
+
+def _capsule_start(rows: np.ndarray, at: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    word = rows[:, at].astype(np.int64) | (rows[:, at + 1].astype(np.int64) << 8)
     return (word & 0x7FFF) / 64.0, (word >> 15).astype(bool)
 
 
@@ -510,8 +573,9 @@ def decode_capsules(
     answer_type: int, rows: np.ndarray, next_rows: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Capsules ``rows`` (n, size) with their successors ``next_rows`` -> (angles, mm), (n, k)."""
-    omega, _ = _capsule_start(rows)
-    omega_next, _ = _capsule_start(next_rows)
+    at = START_AT.get(answer_type, 2)
+    omega, _ = _capsule_start(rows, at)
+    omega_next, _ = _capsule_start(next_rows, at)
     return _decode_capsules(answer_type, rows, next_rows[:, 4:8], omega, omega_next - omega)
 
 
@@ -545,6 +609,9 @@ def _decode_capsules(
         first = np.ascontiguousarray(next_first).view("<u4")[:, 0]
         dist = _ultra_distances(cab, first)
         angles = raw - ultra_angle_offset(dist)
+    elif answer_type == ANS_ULTRA_DENSE:
+        dist, _ = ultra_dense_decode(ultra_dense_words(rows[:, 10:170]))
+        angles = raw
     else:
         raise ValueError(f"answer type 0x{answer_type:02X} is not a capsule type")
     return np.mod(angles, 360.0), dist
@@ -750,7 +817,7 @@ class ReplyDecoder:
     def _emit_capsules(self, rows: np.ndarray, out: list[Item]) -> None:
         if self._prev is not None:
             rows = np.concatenate([self._prev[None, :], rows])
-        omega, new_scan = _capsule_start(rows)
+        omega, new_scan = _capsule_start(rows, START_AT.get(self._type, 2))
         # a capsule flagged "new scan" restarts decoding: the cached one before it is dropped
         if new_scan[1:].any() or (new_scan[0] and self._prev is None):
             first = int(np.flatnonzero(new_scan)[-1])

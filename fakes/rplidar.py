@@ -3,7 +3,7 @@
 Byte-exact to the vendor protocol: requests ``A5 cmd [len payload xor]``,
 7-byte descriptors, GET_INFO/GET_HEALTH/GET_SAMPLERATE/GET_LIDAR_CONF/
 GET_ACC_BOARD_FLAG replies, SCAN/FORCE_SCAN standard nodes and EXPRESS_SCAN
-in the model's modes (legacy express, dense and ultra capsules), STOP,
+in the model's modes (legacy express, dense, ultra and ultra-dense capsules), STOP,
 RESET (with the boot banner a unit prints), motor PWM (accessory board:
 A2/A3) and RPM (S series). While a scan streams, only STOP, RESET, a new
 scan and motor commands are obeyed, as on a unit: a client that does not
@@ -268,8 +268,9 @@ class RplidarFake(CommandLidarFake):
             dth = (3 * np.arange(k)[None, :] + np.arange(rows)[:, None]) % 24
             mm, _ = self.scene.sample(np.mod(raw - dth / 8.0, 360.0).ravel(), revs)
             mm = np.minimum(mm, 16383)
-        elif kind == rp.ANS_DENSE:
-            mm, _ = self.scene.sample(np.mod(raw, 360.0).ravel(), revs)
+        elif kind in (rp.ANS_DENSE, rp.ANS_ULTRA_DENSE):
+            mm, strength = self.scene.sample(np.mod(raw, 360.0).ravel(), revs)
+            quality = np.round(strength * 255).reshape(rows, k)
         else:
             mm, _ = self.scene.sample_corrected(
                 raw.ravel(), revs, lambda d: -rp.ultra_angle_offset(d)
@@ -281,6 +282,11 @@ class RplidarFake(CommandLidarFake):
                 packet = rp.encode_capsule(omega[i], mm[i], dth[i], new_scan=s.new_scan)
             elif kind == rp.ANS_DENSE:
                 packet = rp.encode_dense(omega[i], mm[i], new_scan=s.new_scan)
+            elif kind == rp.ANS_ULTRA_DENSE:
+                stamp = round(starts[i] * 1e6)  # the unit's µs clock
+                packet, _ = rp.encode_ultra_dense(
+                    omega[i], mm[i], quality[i], new_scan=s.new_scan, timestamp=stamp
+                )
             else:
                 packet, _ = rp.encode_ultra(omega[i], mm[i], int(mm[i + 1, 0]), new_scan=s.new_scan)
             s.new_scan = False

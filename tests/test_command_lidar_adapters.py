@@ -16,6 +16,7 @@ from ranger_driver.devices.events import (
     SensorSpec,
 )
 from ranger_driver.devices.registry import create_adapter
+from ranger_driver.devices.rplidar_models import MODELS as RP_MODELS
 from ranger_driver.fakes.faults import FaultConfig
 from ranger_driver.fakes.rplidar import RplidarFake
 from ranger_driver.fakes.ydlidar import YdlidarFake
@@ -92,7 +93,7 @@ def same_batches(a: list[SampleBatch], b: list[SampleBatch]) -> None:
 @pytest.mark.parametrize(
     ("model", "mode", "answer"),
     [
-        ("A1", "Standard", rp.ANS_NODE),
+        ("A1", "Sensitivity", rp.ANS_ULTRA),
         ("A2", "Boost", rp.ANS_ULTRA),
         ("A3", "Sensitivity", rp.ANS_ULTRA),
         ("C1", "DenseBoost", rp.ANS_DENSE),
@@ -123,6 +124,30 @@ def test_rplidar_opens_in_the_typical_mode_and_streams(model, mode, answer):
         assert tail.endswith(motor[model])
     else:
         assert link.adapter.wanted_dtr is True  # DTR asserted: motor stopped
+
+
+@pytest.mark.parametrize("model", list(RP_MODELS))
+def test_rplidar_reads_every_mode_the_unit_reports(model):
+    """GET_LIDAR_CONF walks the fake's modes: exactly the model table's, each decodable."""
+    link = Link(create_adapter("rplidar", {"model": model}), RplidarFake(model))
+    link.run(1.0)
+    want = RP_MODELS[model].modes
+    assert link.adapter.modes == {m.id: m for m in want}
+    assert link.adapter.typical_id == RP_MODELS[model].typical_mode.id
+    assert {m.answer_type for m in want} <= set(rp.STREAM_SIZES)
+
+
+@pytest.mark.parametrize(
+    ("model", "mode"),
+    [(m, mode.name) for m in RP_MODELS for mode in RP_MODELS[m].modes],
+)
+def test_rplidar_streams_every_mode_of_every_model(model, mode):
+    link = Link(create_adapter("rplidar", {"model": model, "scan_mode": mode}), RplidarFake(model))
+    events = link.run(1.2)
+    (spec,) = of(events, SensorSpec)
+    assert spec.extra["scan mode"] == mode
+    assert sum(b.revolution_start for b in of(events, SampleBatch)) >= 3
+    assert not of(events, Rejected)
 
 
 def test_rplidar_motor_commands_on_open():
@@ -196,11 +221,12 @@ def test_rplidar_replay_of_the_recording_gives_the_same_batches(model):
 
 
 def test_rplidar_wire_delay_and_sample_period():
-    link = Link(create_adapter("rplidar", {"model": "A1"}), RplidarFake("A1"))
+    adapter = create_adapter("rplidar", {"model": "A1", "scan_mode": "Standard"})
+    link = Link(adapter, RplidarFake("A1"))
     batches = of(link.run(1.0), SampleBatch)
     b = batches[-1]
-    assert b.sample_period == pytest.approx(500e-6)
-    assert b.wire_delay >= (b.values.size - 1) * 500e-6 + 5 * 10 / 115200 - 1e-12
+    assert b.sample_period == pytest.approx(508e-6)
+    assert b.wire_delay >= (b.values.size - 1) * 508e-6 + 5 * 10 / 115200 - 1e-12
 
 
 # --- YDLIDAR ------------------------------------------------------------------------------

@@ -78,26 +78,31 @@ def logged(log: Path) -> tuple[list[np.ndarray], list[ConfigRecord]]:
     return scans, configs
 
 
-CASES = [("rplidar", m) for m in RP_MODELS] + [("ydlidar", m) for m in YD_MODELS]
+CASES = [("rplidar", m, None) for m in RP_MODELS] + [("ydlidar", m, None) for m in YD_MODELS]
+# the capsule kinds no typical mode uses: ultra-dense (S2)
+CASES += [("rplidar", "S2", "UltraDense")]
 
 
-@pytest.mark.parametrize(("family", "model"), CASES)
-def test_fake_log_check_matches_the_scene(fakes, tmp_path, family, model):
+@pytest.mark.parametrize(("family", "model", "scan_mode"), CASES)
+def test_fake_log_check_matches_the_scene(fakes, tmp_path, family, model, scan_mode):
     table = RP_MODELS if family == "rplidar" else YD_MODELS
     m = table[model]
     fake = fakes.start(family, "--model", model)
     log = tmp_path / f"{family}-{model}.log"
-    log_from(fake.path, log, "--adapter", family, "--model", model, "--scans", "4")
+    extra = ("--scan-mode", scan_mode) if scan_mode else ()
+    log_from(fake.path, log, "--adapter", family, "--model", model, "--scans", "4", *extra)
     fake.stop_cleanly()
     check_valid(log)
     scans, configs = logged(log)
     assert len(scans) == 4
     if family == "rplidar":
-        mode = m.typical_mode
+        mode = m.mode(scan_mode) if scan_mode else m.typical_mode
         nominal = m.samples_per_rev(mode)
         tol = 0.0005 if mode.answer_type == 0x81 else 0.0015
         if mode.answer_type == 0x84:  # ultra capsules: variable-scale distances (<= 8 mm here)
             tol = 0.0085
+        if mode.answer_type == 0x86:  # ultra-dense: steps of 2..5 mm, rounded to nearest
+            tol = 0.004
     else:
         nominal = m.samples_per_rev
         tol = 0.0015

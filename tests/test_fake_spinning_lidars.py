@@ -70,6 +70,8 @@ def test_rplidar_identity_health_rates_and_modes():
         ("A3", rp.express_request(3), 16000),
         ("C1", rp.express_request(1), 5000),
         ("S2", rp.express_request(1), 32000),
+        ("S2", rp.express_request(2), 32000),  # ultra-dense capsules
+        ("A1", rp.express_request(4), 4975),  # Stability: 201 us per sample
     ],
 )
 def test_rplidar_rates_and_revolutions(model, request_bytes, rate):

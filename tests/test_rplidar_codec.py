@@ -50,6 +50,7 @@ def test_canonical_descriptors():
     assert stream(rp.ANS_CAPSULE, b"")[:7] == bytes.fromhex("A5 5A 54 00 00 40 82")
     assert stream(rp.ANS_ULTRA, b"")[:7] == bytes.fromhex("A5 5A 84 00 00 40 84")
     assert stream(rp.ANS_DENSE, b"")[:7] == bytes.fromhex("A5 5A 54 00 00 40 85")
+    assert stream(rp.ANS_ULTRA_DENSE, b"")[:7] == bytes.fromhex("A5 5A AA 00 00 40 86")
     d = rp.parse_descriptor(scan)
     assert (d.size, d.streaming, d.answer_type) == (5, True, 0x81)
 
@@ -172,6 +173,67 @@ def test_ultra_invalid_predictions():
 # --- decoder behaviour ----------------------------------------------------------------------
 
 
+def test_ultra_dense_scales_of_the_document():
+    # 20-bit words: bits 1..0 the scale; mm = field * (scale + 2) + the scale's base
+    words = np.array([
+        (500 << 2) | 0,            # scale 0: 500 * 2 = 1000 mm
+        (0x3FF << 2) | 0,          # scale 0 at its top: 2046 mm
+        (100 << 2) | 1,            # scale 1: 100 * 3 + 2046 = 2346 mm
+        (1000 << 2) | 2,           # scale 2: 1000 * 4 + 8187 = 12187 mm
+        (10 << 2) | 3,             # scale 3: 10 * 5 + 24567 = 24617 mm
+        (0xAB << 12) | (500 << 2),  # scale 0 quality: the top 8 bits
+        (0x55 << 13) | (100 << 2) | 1,  # scale 1 quality: 7 bits, shifted back up
+    ])  # fmt: skip
+    mm, quality = rp.ultra_dense_decode(words)
+    assert mm.tolist() == [1000, 2046, 2346, 12187, 24617, 1000, 2346]
+    assert quality[5:].tolist() == [0xAB, 0xAA]
+
+
+def test_ultra_dense_capsule_layout():
+    # sync/checksum pair, u32 timestamp, u16 status, u16 start angle (S bit), 32 cabins of
+    # (u16, u16, u8: the high nibbles of the two samples); the checksum covers bytes 2..169
+    cabins = bytes((0xD0, 0x07, 0x91, 0x01, 0x00)) + bytes(5 * 31)  # 1000 mm, 2346 mm
+    rest = struct.pack("<IHH", 0x01020304, 0, 0x8000 | 640) + cabins
+    cs = 0
+    for b in rest:
+        cs ^= b
+    packet = bytes((0xA0 | (cs & 0xF), 0x50 | (cs >> 4))) + rest
+    made, mm = rp.encode_ultra_dense(
+        10.0, np.r_[1000, 2346, np.zeros(62)], np.zeros(64), new_scan=True,
+        timestamp=0x01020304,
+    )  # fmt: skip
+    assert made == packet and mm[:3].tolist() == [1000, 2346, 0]
+    nxt, _ = rp.encode_ultra_dense(20.0, np.zeros(64))
+    angles, dist = rp.decode_capsules(
+        rp.ANS_ULTRA_DENSE,
+        np.frombuffer(packet, np.uint8)[None],
+        np.frombuffer(nxt, np.uint8)[None],
+    )
+    assert dist[0, :2].tolist() == [1000, 2346]
+    assert angles[0, :2].tolist() == [10.0, 10.0 + 10.0 / 64]  # step = delta / 64
+
+
+def test_ultra_dense_keeps_raw_distances_unlike_the_sdk_s_smoothing():
+    # Document vs vendor source: the reference document gives the ultra-dense distance as
+    # the scale formula alone; the Slamtec SDK (handler_capsules.cpp) also averages a
+    # scale-0 distance with the sample before it when they differ by at most 2 mm. That is
+    # a filter, not the wire format: this decoder reports what the unit sent.
+    caps = [rp.encode_ultra_dense(a, np.r_[1000, 1002, np.full(62, 1500)])[0] for a in (0, 5)]
+    items = rp.ReplyDecoder().feed(stream(rp.ANS_ULTRA_DENSE, b"".join(caps)))
+    _, mm = samples_of(items)
+    assert mm[:2].tolist() == [1000, 1002]  # the SDK would report 1000, 1001
+
+
+def test_ultra_dense_round_trip_rounds_to_the_scale_step():
+    d = np.array([0, 1, 2045, 2046, 2047, 5000, 8187, 8190, 20000, 24567, 30001, 99999] * 6)[:64]
+    d = np.r_[d, np.zeros(64 - d.size, dtype=np.int64)]
+    _, mm = rp.encode_ultra_dense(0.0, d)
+    step = np.select([d <= 2046, d <= 8187, d <= 24567], [2, 3, 4], 5)
+    ok = np.minimum(d, rp.ULTRA_DENSE_MAX_MM)
+    assert (np.abs(mm - ok) <= step // 2 + 1).all()
+    assert mm[d == 0].tolist() == [0] * int((d == 0).sum())
+
+
 def test_single_replies_and_a_stream_left_running():
     dec = rp.ReplyDecoder()
     junk = rp.encode_nodes(np.array([1.0, 2.0]), np.array([4000, 4004]), [10, 10], [0, 0])
@@ -267,6 +329,10 @@ def capsule_stream(kind: int, n: int, seed: int) -> tuple[list[bytes], list[np.n
         elif kind == rp.ANS_DENSE:
             d = base[i]
             caps.append(rp.encode_dense(start, d, new_scan=i == 0))
+        elif kind == rp.ANS_ULTRA_DENSE:
+            q = rng.integers(0, 256, k)
+            packet, d = rp.encode_ultra_dense(start, base[i] * 7, q, new_scan=i == 0, timestamp=i)
+            caps.append(packet)
         else:
             smooth = np.clip(base[i, 0] + np.cumsum(rng.integers(-20, 21, k)), 0, 20000)
             nxt = int(base[i + 1, 0]) if i < n else 0
@@ -276,7 +342,7 @@ def capsule_stream(kind: int, n: int, seed: int) -> tuple[list[bytes], list[np.n
     return caps, dists
 
 
-@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_DENSE, rp.ANS_ULTRA])
+@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_DENSE, rp.ANS_ULTRA, rp.ANS_ULTRA_DENSE])
 @given(seed=st.integers(0, 2**32 - 1), data=st.data())
 @settings(max_examples=25, deadline=None)
 def test_capsules_round_trip_in_any_chunking_with_garbage_before(kind, seed, data):
@@ -297,7 +363,7 @@ def test_capsules_round_trip_in_any_chunking_with_garbage_before(kind, seed, dat
         assert mm.size == 96 * 5
 
 
-@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_DENSE, rp.ANS_ULTRA])
+@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_DENSE, rp.ANS_ULTRA, rp.ANS_ULTRA_DENSE])
 def test_every_one_byte_corruption_of_a_capsule_is_caught(kind):
     caps, _ = capsule_stream(kind, 3, 7)
     size = rp.STREAM_SIZES[kind]
@@ -314,7 +380,7 @@ def test_every_one_byte_corruption_of_a_capsule_is_caught(kind):
 @given(st.binary(max_size=600))
 @settings(max_examples=150, deadline=None)
 def test_garbage_never_crashes(blob):
-    for kind in (None, rp.ANS_NODE, rp.ANS_CAPSULE, rp.ANS_ULTRA, rp.ANS_DENSE):
+    for kind in (None, rp.ANS_NODE, rp.ANS_CAPSULE, rp.ANS_ULTRA, rp.ANS_DENSE, rp.ANS_ULTRA_DENSE):
         dec = rp.ReplyDecoder()
         prefix = b"" if kind is None else stream(kind, b"")
         items = dec.feed(prefix + blob)
@@ -332,3 +398,16 @@ def test_request_parser_never_crashes_and_round_trips(blob):
     buf = bytearray(blob.replace(b"\xa5", b"") + rp.express_request(2) + b"\xa5\x25")
     reqs = rp.parse_requests(buf)
     assert reqs[-2:] == [rp.Request(rp.CMD_EXPRESS_SCAN, bytes((2, 0, 0, 0, 0))), rp.Request(0x25)]
+
+
+def test_ultra_dense_fed_one_byte_at_a_time_after_garbage():
+    caps, dists = capsule_stream(rp.ANS_ULTRA_DENSE, 6, 11)
+    raw = b"\x13\xa5\x5a\xa5" + stream(rp.ANS_ULTRA_DENSE, b"".join(caps))
+    dec = rp.ReplyDecoder()
+    items = [i for b in raw for i in dec.feed(bytes((b,)))]
+    angles, mm = samples_of(items)
+    assert mm.tolist() == np.concatenate(dists[:-1]).tolist()
+    omega = np.round(np.arange(7) * 360.0 * 64 / 2000 * 64) / 64  # q6 start angles
+    delta = np.diff(omega)
+    want = (omega[:6, None] + delta[:, None] * np.arange(64)[None, :] / 64).ravel() % 360
+    np.testing.assert_allclose(angles, want, atol=1e-9)
