@@ -14,6 +14,8 @@ Every command that writes a file (``log -o``/``--capture``, ``replay -o``, ``plo
 
 :func:`check_distinct` refuses a command whose outputs are one of its inputs, or each
 other (``os.path.samefile`` for files that exist, resolved paths otherwise).
+:func:`report_failure` prints why a one-shot command (``plot``, ``export``, ``import``)
+failed and gives its exit status.
 
 Targets that are not regular files (``-``, ``/dev/null``, a FIFO) are written in place:
 there is nothing to protect and nothing to rename.
@@ -26,7 +28,7 @@ import fcntl
 import os
 import stat
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from types import TracebackType
 
 PARTIAL_SUFFIX = ".partial"
@@ -302,3 +304,35 @@ class OutputGroup:
 
 def _note(message: str) -> None:
     print(f"ranger-driver: {message}", file=sys.stderr, flush=True)
+
+
+def report_failure(
+    prog: str,
+    exc: BaseException,
+    *,
+    unnamed: str,
+    target: str,
+    statuses: Sequence[tuple[type[BaseException] | tuple[type[BaseException], ...], int]] = (),
+) -> int:
+    """Print on stderr how a one-shot command writing ``target`` failed, as ``prog: message``,
+    and return its exit status; an error it does not know is raised again.
+
+    ``statuses`` gives the command's own errors their status (the message is the error's
+    text), checked in order before the common ones: an unusable output (OutputError, whose
+    text names it) and a system error (OSError), both status 2. An OSError is named by its
+    file: ``unnamed`` when it has none, ``target`` for the partial file written in its stead.
+    """
+    for kinds, status in statuses:
+        if isinstance(exc, kinds):
+            print(f"{prog}: {exc}", file=sys.stderr)
+            return status
+    if isinstance(exc, OutputError):
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+    if isinstance(exc, OSError):
+        name = exc.filename or unnamed
+        if name in (target + PARTIAL_SUFFIX, os.path.realpath(target) + PARTIAL_SUFFIX):
+            name = target
+        print(f"{prog}: {name}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    raise exc

@@ -23,6 +23,7 @@ from ranger_driver.safeoutput import (
     OutputGroup,
     SafeOutput,
     check_distinct,
+    report_failure,
 )
 
 FAKE = "fake://hokuyo?model=UTM-30LX"
@@ -264,3 +265,24 @@ def test_two_loggers_on_one_output(tmp_path):
     assert first.returncode == 0, first.stderr.read()
     assert b"\0" not in out.read_bytes()
     assert cli.main(["check", str(out)]) == 0
+
+
+def test_report_failure_names_the_file_and_gives_the_status(capsys, tmp_path) -> None:
+    target = str(tmp_path / "out.png")
+    partial = OSError(28, "No space left on device", target + ".partial")
+
+    def report(exc: BaseException) -> int:
+        return report_failure(
+            "prog", exc, unnamed="in.log", target=target, statuses=((KeyError, 1),)
+        )
+
+    assert report(partial) == 2
+    assert capsys.readouterr().err == f"prog: {target}: No space left on device\n"
+    assert report(OSError(5, "Input/output error")) == 2
+    assert capsys.readouterr().err == "prog: in.log: Input/output error\n"
+    assert report(OutputExists(f"{target}: exists")) == 2
+    assert capsys.readouterr().err == f"prog: {target}: exists\n"
+    assert report(KeyError("k")) == 1
+    assert capsys.readouterr().err == "prog: 'k'\n"
+    with pytest.raises(ZeroDivisionError):
+        report(ZeroDivisionError())

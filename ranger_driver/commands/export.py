@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         make_exporter,
     )
     from ranger_driver.logreader import LogFormatError, LogReader
-    from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct
+    from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct, report_failure
     from ranger_driver.scans import scans_of
 
     prog = "ranger-driver export"
@@ -95,19 +95,17 @@ def run(args: argparse.Namespace) -> int:
                     if scans % 256 == 0:
                         progress.update(reader.position())
                 exporter.finish()
-    except MissingExtra as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
-    except (OutputError, OSError) as exc:
-        text = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
-        print(f"{prog}: {getattr(exc, 'filename', None) or args.output}: {text}", file=sys.stderr)
-        return 2
-    except LogFormatError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 1
     except ExportError as exc:
         print(f"{prog}: {args.log}:{exc.line}: {exc.message}", file=sys.stderr)
         return 1
+    except Exception as exc:
+        return report_failure(
+            prog,
+            exc,
+            unnamed=args.output,
+            target=args.output,
+            statuses=((MissingExtra, 2), (LogFormatError, 1)),
+        )
     finally:
         progress.close()
     print(f"wrote {args.output}: {scans} scans ({fmt})")

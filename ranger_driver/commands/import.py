@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from ranger_driver.logwriter import LogWriteError, LogWriter
     from ranger_driver.model import Geometry, Pose, Size
     from ranger_driver.rosimport import ImportError_, read_bag_scans
-    from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct
+    from ranger_driver.safeoutput import SafeOutput, check_distinct, report_failure
 
     prog = "ranger-driver import"
     geometry = Geometry.single_element(Pose(*(args.pose or ())), Size(*(args.size or ())))
@@ -77,19 +77,17 @@ def run(args: argparse.Namespace) -> int:
                     log.write_scan(bag_scan.scan)
                     scans += 1
                     nonfinite += bag_scan.nonfinite
-    except MissingExtra as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
-    except (ImportError_, OutputError) as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
     except (ValueError, LogWriteError) as exc:
         print(f"{prog}: {args.bag}: message {scans}: {exc}", file=sys.stderr)
         return 1
-    except OSError as exc:
-        name = exc.filename or args.bag
-        print(f"{prog}: {name}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+    except Exception as exc:
+        return report_failure(
+            prog,
+            exc,
+            unnamed=args.bag,
+            target=args.output,
+            statuses=((MissingExtra, 2), (ImportError_, 2)),
+        )
     note = f", {nonfinite} non-finite ranges written as 0" if nonfinite else ""
     print(
         f"wrote {args.output}: {scans} scans from {first.topic}, {configs} config"

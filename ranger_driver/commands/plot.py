@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import re
-import sys
 
 from ranger_driver.commands.argtypes import finite_float, int_range
 
@@ -61,18 +60,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ranger_driver.logreader import LogFormatError
-    from ranger_driver.plot import MissingMatplotlib, PlotError, image_format, render
-    from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct
+    from ranger_driver.plot import PlotError, image_format, render
+    from ranger_driver.safeoutput import SafeOutput, check_distinct, report_failure
 
     try:
         check_distinct([("log", args.log)], [("plot", args.output)])
         image = image_format(args.output)
-        out = SafeOutput(args.output, force=args.force, label="plot")
-    except (MissingMatplotlib, PlotError, OutputError) as exc:
-        print(f"ranger-driver plot: {exc}", file=sys.stderr)
-        return 2
-    try:
-        with out:
+        with SafeOutput(args.output, force=args.force, label="plot") as out:
             render(
                 args.log,
                 out.path,
@@ -83,23 +77,13 @@ def run(args: argparse.Namespace) -> int:
                 lenient=args.lenient,
                 image=image,
             )
-    except MissingMatplotlib as exc:
-        print(f"ranger-driver plot: {exc}", file=sys.stderr)
-        return 2
-    except LogFormatError as exc:
-        print(f"ranger-driver plot: {exc}", file=sys.stderr)
-        return 1
-    except PlotError as exc:
-        print(f"ranger-driver plot: {exc}", file=sys.stderr)
-        return 2
-    except OutputError as exc:
-        print(f"ranger-driver plot: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        name = exc.filename or args.log
-        if name == out.path:
-            name = args.output
-        print(f"ranger-driver plot: {name}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+    except Exception as exc:
+        return report_failure(
+            "ranger-driver plot",
+            exc,
+            unnamed=args.log,
+            target=args.output,
+            statuses=((PlotError, 2), (LogFormatError, 1)),
+        )
     print(f"wrote {args.output} ({args.mode}, {image}, {args.size[0]}x{args.size[1]})")
     return 0
