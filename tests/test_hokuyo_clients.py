@@ -55,6 +55,13 @@ class ScipClient:
         assert msg.status == b"00" and msg.checks_ok, msg
         return msg.lines[0].decode()
 
+    def run(self, *script: tuple[bytes, bytes, str]) -> None:
+        """Each ``(command, status, state)``: the command gets that status, then the laser
+        state (``%ST``) is that."""
+        for command, status, state in script:
+            assert self.ask(command).status == status, command
+            assert self.state() == state, command
+
     def closed_within(self, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -69,6 +76,12 @@ class ScipClient:
     def close(self) -> None:
         self.sock.close()
 
+    def __enter__(self) -> ScipClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
 
 @pytest.fixture
 def ust():
@@ -77,8 +90,7 @@ def ust():
 
 
 def test_ust_client_start_up_state_time_sync_and_scans(ust) -> None:
-    c = ScipClient(ust.port)
-    try:
+    with ScipClient(ust.port) as c:
         assert c.state() == "000"  # standby: no QT or TM2 needed
         assert c.ask(b"TM0").status == b"00"
         assert c.state() == "002"
@@ -94,64 +106,43 @@ def test_ust_client_start_up_state_time_sync_and_scans(ust) -> None:
         assert c.state() == "004"
         assert c.ask(b"QT").echo == b"QT"
         assert c.state() == "000"
-    finally:
-        c.close()
 
 
 def test_a_client_that_finds_the_unit_in_time_adjust_leaves_it(ust) -> None:
-    c = ScipClient(ust.port)
-    try:
-        assert c.ask(b"TM0").status == b"00"
-    finally:
-        c.close()
-    again = ScipClient(ust.port)  # a new client: the unit is still adjusting its clock
-    try:
+    with ScipClient(ust.port) as c:
+        c.run((b"TM0", b"00", "002"))
+    with ScipClient(ust.port) as again:  # a new client: the unit is still adjusting its clock
         assert again.state() == "002"
-        assert again.ask(b"TM2").status == b"00"
-        assert again.state() == "000"
-    finally:
-        again.close()
+        again.run((b"TM2", b"00", "000"))
 
 
-def test_sleep(ust) -> None:
-    c = ScipClient(ust.port)
-    try:
-        assert c.ask(b"%SL").status == b"00"
-        assert c.state() == "005"
-        assert c.ask(b"BM").status == b"00"  # switching the laser on wakes it
-        assert c.state() == "003"
-    finally:
-        c.close()
+@pytest.mark.parametrize(
+    "script",
+    [
+        pytest.param([(b"%SL", b"00", "005"), (b"BM", b"00", "003")], id="BM wakes from sleep"),
+        pytest.param([(b"BM", b"00", "003"), (b"RB", b"01", "003")], id="one RB changes nothing"),
+    ],
+)
+def test_commands_change_the_laser_state(ust, script) -> None:
+    with ScipClient(ust.port) as c:
+        c.run(*script)
 
 
 def test_reboot_needs_two_rb_within_1_s_then_the_socket_closes(ust) -> None:
-    c = ScipClient(ust.port)
-    try:
-        assert c.ask(b"BM").status == b"00"
-        assert c.ask(b"RB").status == b"01"
-        assert c.state() == "003"  # one RB changes nothing
-        assert c.ask(b"RB").status == b"00"
-        assert c.state() == "001"
+    with ScipClient(ust.port) as c:
+        c.run((b"BM", b"00", "003"), (b"RB", b"01", "003"), (b"RB", b"00", "001"))
         assert c.closed_within(5.0)
-    finally:
-        c.close()
     assert ust.device.reboots == 1
-    back = ScipClient(ust.port)
-    try:
+    with ScipClient(ust.port) as back:
         assert back.state() == "000"  # rebooted to standby, laser off
-    finally:
-        back.close()
 
 
 def test_a_second_rb_after_the_window_starts_over(ust) -> None:
-    c = ScipClient(ust.port)
-    try:
+    with ScipClient(ust.port) as c:
         assert c.ask(b"RB").status == b"01"
         time.sleep(1.2)  # let the 1 s window pass (the behaviour under test is the window)
         assert c.ask(b"RB").status == b"01"
         assert c.state() == "000"
-    finally:
-        c.close()
 
 
 @pytest.mark.parametrize(
@@ -160,11 +151,8 @@ def test_a_second_rb_after_the_window_starts_over(ust) -> None:
 )
 def test_units_without_the_command_answer_0e(model: str, command: bytes) -> None:
     with TcpHost(HokuyoFake(model)) as host:
-        c = ScipClient(host.port)
-        try:
+        with ScipClient(host.port) as c:
             assert c.ask(command).status == b"0E"
-        finally:
-            c.close()
 
 
 @pytest.mark.parametrize(("model", "shown"), [("UST-10LX", True), ("UTM-30LX", False)])
