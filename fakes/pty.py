@@ -445,10 +445,12 @@ class TcpHost(_Host):
         ready = _wait(readers, writers, self.device.next_deadline())
         if self._wake_r in ready:
             self._drain_wake()
-        if self._listen.fileno() in ready:
-            self._accept()
+        # the old client's end first: a client that closes and connects again is not the
+        # second client of a single-socket unit
         if client >= 0 and client in ready and self._client is not None:
             self._read()
+        if self._listen.fileno() in ready:
+            self._accept()
 
     def _accept(self) -> None:
         assert self._listen is not None
