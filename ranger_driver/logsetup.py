@@ -23,13 +23,28 @@ def open_writer(config: RunConfig, out: str, **options: Any) -> Any:
     )
 
 
+def device_summary(index: int, report: Any) -> str:
+    """The end-of-run text of one device of a run of several (``ranger INDEX: ...``)."""
+    return f"ranger {index}: {report.summary()}"
+
+
 def finish_log(writer: Any, report: Any, *, summary: bool) -> bool:
     """Append the end-of-run comment (when ``summary``) and close; False if that failed."""
+    return _finish(writer, [report.summary()] if summary else [])
+
+
+def finish_devices_log(writer: Any, reports: list[tuple[int, Any]], *, summary: bool) -> bool:
+    """``finish_log`` for a run of several devices: one ``end of run`` comment per device
+    (``reports``: (index, report) in device order), after every scan still held."""
+    return _finish(writer, [device_summary(i, r) for i, r in reports] if summary else [])
+
+
+def _finish(writer: Any, texts: list[str]) -> bool:
     from ranger_driver.logwriter import LogWriteError
 
     try:
-        if summary:
-            writer.write_comment(f"end of run: {report.summary()}")
+        for text in texts:
+            writer.write_comment(f"end of run: {text}")
         writer.close()
     except (OSError, LogWriteError) as exc:
         warn(f"cannot finish the log: {exc}")

@@ -15,6 +15,7 @@ rule is what makes a replay of a capture stop exactly where the live run did.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from collections import Counter
@@ -359,6 +360,11 @@ class LiveSession:
     a fresh adapter for each connection (the open sequence re-runs with the
     same settings, so capabilities such as intensities are kept), and with a
     ``Restart`` when the watchdog restarts the stream on the same link.
+
+    In a run of several devices (one session per device, each in its own thread)
+    ``lock`` is held from the capture of a read to the pipeline's handling of its
+    events, so the capture's chunk order is the merged writer's input order, and
+    ``on_read(t)`` is called with each read's time before its bytes are decoded.
     """
 
     def __init__(
@@ -376,7 +382,11 @@ class LiveSession:
         first_scan_grace: float = 2.0,
         watchdog_floor: float = 0.5,
         warn: Callable[[str], None] = warn,
+        lock: contextlib.AbstractContextManager | None = None,
+        on_read: Callable[[float], None] | None = None,
     ) -> None:
+        self.lock = lock if lock is not None else contextlib.nullcontext()
+        self.on_read = on_read
         self.open_transport = open_transport
         self.make_adapter = make_adapter
         self.pipeline = pipeline
@@ -563,17 +573,20 @@ class LiveSession:
                     if stopping_since is None:
                         self._pace()
                     data, t = self.transport.read(self._read_timeout())
-                    self._follow_host_clock()
-                    if data:
-                        self._last_data = t
-                        pipeline.report.bytes_in += len(data)
-                        if self.capture is not None:
-                            self.capture.write_chunk("r", self.transport.last_read_ns, data)
-                        self.adapter.receive_data(data, t)
-                    else:
-                        self.adapter.tick(t)
-                    frames_before = pipeline.report.frames
-                    pipeline.handle(self.adapter.next_events())
+                    with self.lock:
+                        self._follow_host_clock()
+                        if data:
+                            self._last_data = t
+                            pipeline.report.bytes_in += len(data)
+                            if self.capture is not None:
+                                self.capture.write_chunk("r", self.transport.last_read_ns, data)
+                            if self.on_read is not None:
+                                self.on_read(t)
+                            self.adapter.receive_data(data, t)
+                        else:
+                            self.adapter.tick(t)
+                        frames_before = pipeline.report.frames
+                        pipeline.handle(self.adapter.next_events())
                     if stopping_since is None and pipeline.failure and pipeline.report.frames:
                         # The device streamed in this run, so it is there: a re-open that
                         # fails (a hung unit, a stall longer than the reply timeouts) is
@@ -628,15 +641,29 @@ def _event(data: bytes) -> dict:
     return event if isinstance(event, dict) else {}
 
 
-def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> RunReport:
-    """Feed recorded device->host chunks (objects with .direction, .time_ns, .data).
+class ReplayFeed:
+    """One device's side of a replay: its recorded chunks into its passive adapter and
+    pipeline, as the live run fed them (``on_read`` as in :class:`LiveSession`).
 
     Host->device chunks are not fed as data (the adapter is passive) but reported through
     ``Adapter.sent`` with their recorded times, as the live run did; a recorded stop
     event fixes the stop time as it was in the live run.
     """
-    started = False
-    for chunk in chunks:
+
+    def __init__(
+        self,
+        adapter: Adapter,
+        pipeline: ScanPipeline,
+        on_read: Callable[[float], None] | None = None,
+    ) -> None:
+        self.adapter = adapter
+        self.pipeline = pipeline
+        self.on_read = on_read
+        self._started = False
+
+    def feed(self, chunk) -> None:
+        """One chunk (an object with .direction, .time_ns, .data)."""
+        adapter, pipeline = self.adapter, self.pipeline
         if chunk.direction == "e":
             event = _event(chunk.data)
             if event.get("event") == "stop" and pipeline.stop_time is None:
@@ -644,18 +671,27 @@ def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> Ru
             elif event.get("event") == "clock" and isinstance(event.get("step_ns"), int):
                 since = event.get("since_ns", chunk.time_ns)
                 pipeline.wall.set(event["step_ns"] / 1e9, since / 1e9)
-            continue
+            return
         if chunk.direction == "w":
             # the live run's request times (Hokuyo TM1 calibration pairs answers with them)
             adapter.sent(chunk.data, chunk.time_ns / 1e9)
-            continue
+            return
         if chunk.direction != "r":
-            continue
+            return
         t = chunk.time_ns / 1e9
-        if not started:
+        if not self._started:
             adapter.start(t)
-            started = True
+            self._started = True
         pipeline.report.bytes_in += len(chunk.data)
+        if self.on_read is not None:
+            self.on_read(t)
         adapter.receive_data(chunk.data, t)
         pipeline.handle(adapter.next_events())
+
+
+def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> RunReport:
+    """Feed recorded chunks (objects with .direction, .time_ns, .data) of one device."""
+    feed = ReplayFeed(adapter, pipeline).feed
+    for chunk in chunks:
+        feed(chunk)
     return pipeline.report

@@ -1,10 +1,16 @@
-"""`ranger-driver log URL -o OUT`: log a live scanner (or a built-in fake) to a Player ranger log.
+"""`ranger-driver log URL [URL ...] -o OUT`: log live scanners (or built-in fakes) to one Player log.
 
-Opens the port, runs the adapter's open sequence, streams scans through the
-assembler into the log writer, and stops the device cleanly on exit,
+Opens each port, runs the adapter's open sequence, streams scans through the
+assembler into the log writer, and stops the devices cleanly on exit,
 SIGINT or SIGTERM. With ``--capture FILE`` every byte in both directions is
 recorded with its host time, so ``ranger-driver replay FILE`` gives the same
 log again.
+
+Several devices (URLs, or ``[[device]]`` tables) are index 0, 1, ... of one log: each
+has its own session (transport, adapter, reconnect, watchdog) in its own thread, and
+their scans go through one merged writer (``merge.MergedLog``) in stamp order. A
+thread per device was chosen over one selector loop by measurement
+(``bench/bench_multi.py``): the live session's read loop is reused as it is.
 """
 
 from __future__ import annotations
@@ -16,7 +22,10 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
+from dataclasses import dataclass, field
+from typing import Any
 
 from ranger_driver import __version__
 from ranger_driver.assembler import ScanAssembler
@@ -29,8 +38,9 @@ from ranger_driver.commands.argtypes import (
 from ranger_driver.config import ConfigError
 from ranger_driver.console import warn
 from ranger_driver.devicesetup import default_baud, make_adapter_factory, start_url_fake
-from ranger_driver.logsetup import finish_log, open_writer
+from ranger_driver.logsetup import device_summary, finish_devices_log, finish_log, open_writer
 from ranger_driver.logwriter import LogWriteError
+from ranger_driver.merge import RELEASE_EVENT, MergedLog
 from ranger_driver.rotation import (
     RotatingCapture,
     RotatingLog,
@@ -39,10 +49,10 @@ from ranger_driver.rotation import (
     policy_for,
     refuse_existing_parts,
 )
-from ranger_driver.runsetup import add_run_arguments, resolve_config
+from ranger_driver.runsetup import add_run_arguments, resolve_devices
 from ranger_driver.safeoutput import OutputError, OutputGroup, check_distinct
 from ranger_driver.session import LiveSession, ScanPipeline, SessionError
-from ranger_driver.transport import SerialTransport, TransportError
+from ranger_driver.transport import HostClock, SerialTransport, TransportError
 
 HELP = "log a scanner to a Player ranger log"
 
@@ -83,10 +93,16 @@ def _rotation(config, out: str) -> RotationPolicy | None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "url", nargs="?", help="port or URL: /dev/ttyACM0, socket://host:10940, fake://hokuyo?..."
+        "urls",
+        nargs="*",
+        metavar="URL",
+        help="port or URL: /dev/ttyACM0, socket://host:10940, fake://hokuyo?...;"
+        " several: one log of several devices, index 0, 1, ... in order",
     )
     limits = parser.add_mutually_exclusive_group()
-    limits.add_argument("--scans", type=positive_int, metavar="N", help="stop after N scans")
+    limits.add_argument(
+        "--scans", type=positive_int, metavar="N", help="stop after N scans (of each device)"
+    )
     limits.add_argument(
         "--duration",
         type=positive_seconds,
@@ -132,17 +148,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
 
 
-def _capture_metadata(config, url: str, start_ns: int, args) -> dict:
-    metadata = {
+def _device_metadata(config, url: str) -> dict:
+    return {
         "url": url,
         "adapter": config.get("device.adapter"),
         "settings": config.adapter_settings(),
         "config": {k: v for k, v in config.values.items() if k != "log.path"},
+    }
+
+
+def _capture_metadata(devices: list[_Device], start_ns: int, args) -> dict:
+    """One device: its url, adapter, settings and config at the top (version 1); several:
+    a ``devices`` list of those with each one's index (version 2)."""
+    run = {
         "start_ns": start_ns,
         "scans": args.scans,
         "duration": args.duration,
         "tool": f"ranger-driver {__version__}",
     }
+    if len(devices) == 1:
+        metadata = {**_device_metadata(devices[0].config, devices[0].url), **run}
+    else:
+        listed = [{**_device_metadata(d.config, d.url), "index": d.index} for d in devices]
+        metadata = {"devices": listed, **run}
     json.dumps(metadata)  # fail early on anything not serialisable
     return metadata
 
@@ -207,11 +235,11 @@ class StatusLine:
             sys.stderr.flush()
 
 
-def _open_outputs(args: argparse.Namespace, out: str, url: str, rotating: bool):
+def _open_outputs(args: argparse.Namespace, out: str, urls: list[str], rotating: bool):
     """The log's and the capture's safe outputs (refused before anything is changed).
     Rotated outputs are opened part by part later (their parts are checked here)."""
     check_distinct(
-        [("config", getattr(args, "config", None)), ("port", url)],
+        [("config", getattr(args, "config", None))] + [("port", url) for url in urls],
         [("log", out), ("capture", args.capture)],
     )
     group = OutputGroup(force=args.force)
@@ -225,105 +253,259 @@ def _open_outputs(args: argparse.Namespace, out: str, url: str, rotating: bool):
     return group, log_out, cap_out
 
 
-def run(args: argparse.Namespace) -> int:
-    fake = None
-    group = None
-    try:
-        config = resolve_config(args)
+@dataclass
+class _Device:
+    """One device of the run: its configuration, port, session and outcome."""
+
+    position: int
+    config: Any
+    url: str
+    make_adapter: Any
+    baud: int
+    index: int = 0
+    port: str = ""
+    fake: Any = None
+    transport: Any = None
+    pipeline: Any = None
+    session: Any = None
+    report: Any = None
+    status: int = 0
+    #: a failure of the run's outputs (the log or capture): it stops every device
+    fatal: bool = False
+    latest: list = field(default_factory=list)
+
+    def open_transport(self, same_as: SerialTransport | None = None) -> SerialTransport:
+        return SerialTransport(self.port, self.baud, same_as=same_as)
+
+    def reopen(self) -> SerialTransport:
+        """The transport opened before the run first, then a fresh one per reconnect."""
+        if self.transport is not None:
+            first, self.transport = self.transport, None
+            self.latest = [first]
+            return first
+        self.latest[0] = self.open_transport(same_as=self.latest[0])
+        return self.latest[0]
+
+    @property
+    def label(self) -> str:
+        return f"device {self.index} ({self.url})"
+
+
+def _setup_devices(args: argparse.Namespace) -> list[_Device]:
+    """One _Device per configured device (ConfigError on a bad one)."""
+    configs = resolve_devices(args)
+    devices = []
+    for position, config in enumerate(configs):
         url = config.get("device.url")
         if not url:
             raise ConfigError("no URL: give one on the command line or as device.url")
+        devices.append(
+            _Device(
+                position,
+                config,
+                url,
+                make_adapter_factory(config),
+                default_baud(config),
+                index=config.get("log.index", 0),
+            )
+        )
+    if len(devices) > 1 and args.view:
+        raise ConfigError("--view: shows one device; this run has several")
+    return devices
+
+
+def _stop_fakes(devices: list[_Device]) -> None:
+    for dev in devices:
+        if dev.fake:
+            dev.fake.stop()
+            dev.fake = None
+
+
+def _open_writer(config, out: str, policy, log_out, group, args):
+    if policy is None:
+        fsync = _fsync_interval(config, log_out.in_place)
+        return open_writer(config, log_out.path, fsync_interval=fsync, name=out)
+    fsync = _fsync_interval(config)  # parts are regular files
+
+    def make_part(path: str, name: str):
+        return open_writer(config, path, fsync_interval=fsync, name=name)
+
+    writer = RotatingLog(out, policy, make_part, force=args.force)
+    group.outputs.append(writer)
+    return writer
+
+
+def _open_capture(config, metadata: dict, policy, cap_out, group, writer, args, version: int):
+    if policy is None:
+        from ranger_driver.capture import CaptureWriter
+
+        fsync = _fsync_interval(config, cap_out.in_place)
+        return CaptureWriter(cap_out.path, metadata, fsync_interval=fsync, version=version)
+    capture = RotatingCapture(
+        args.capture,
+        metadata,
+        force=args.force,
+        keep=policy.keep,
+        fsync_interval=_fsync_interval(config),
+        version=version,
+    )
+    group.outputs.append(capture)
+    writer.on_rotate = capture.rotate
+    return capture
+
+
+def _run_device(dev: _Device, stop_all, capture_name: str | None) -> None:
+    """Run one device's session to its end; its outcome goes into ``dev`` (a failure of
+    the log or capture also stops every other device through ``stop_all``)."""
+    session, pipeline = dev.session, dev.pipeline
+    try:
+        dev.report = session.run()
+        return
+    except LogWriteError as exc:  # the session already sent the stop command
+        warn(f"cannot write the log: {exc}; device stopped")
+        dev.status, dev.fatal = 1, True
+    except OutputError as exc:
+        warn(f"{exc}; device stopped")
+        dev.status, dev.fatal = 1, True
+    except OSError as exc:  # the capture file (the log's errors are LogWriteError)
+        warn(f"{capture_name}: cannot write the capture: {exc.strerror or exc}; device stopped")
+        dev.status, dev.fatal = 1, True
+    except SessionError as exc:
+        report = pipeline.report
+        if report.frames == 0 and not (isinstance(exc.__cause__, TransportError) or exc.runtime):
+            # The device never gave a scan: a wrong port, bit rate or device kind, which
+            # retrying cannot fix (exit 2, like a port that does not exist).
+            warn(f"{exc} (port {dev.port}; --baud sets the first rate tried)")
+            dev.status = 2
+        else:
+            warn(str(exc))
+            dev.status = 1
+    dev.report = pipeline.report
+    if dev.fatal:
+        stop_all()
+
+
+#: how often the main thread of a run of several devices looks for held scans to release
+TICK = 0.05
+
+
+def _run_threads(devices: list[_Device], merged: MergedLog, capture, lock, name) -> None:
+    """A thread per device; this thread releases the merged log's held scans while every
+    device is silent (recorded as a release event, so a replay releases them there too)."""
+    from ranger_driver.capture import RUN_DEVICE
+
+    def stop_all() -> None:
+        for dev in devices:
+            dev.session.request_stop()
+
+    threads = [
+        threading.Thread(target=_run_device, args=(d, stop_all, name), name=d.label, daemon=True)
+        for d in devices
+    ]
+    for thread in threads:
+        thread.start()
+    clock = HostClock.shared()
+    failed = False
+    while any(thread.is_alive() for thread in threads):
+        for thread in threads:
+            if thread.is_alive():
+                thread.join(TICK)
+                break
+        if failed:
+            continue
+        with lock:
+            now_ns = clock.now_ns()
+            if not merged.due(now_ns / 1e9):
+                continue
+            try:
+                if capture is not None:
+                    capture.write_chunk("e", now_ns, RELEASE_EVENT, RUN_DEVICE)
+                merged.advance(now_ns / 1e9)
+            except (LogWriteError, OSError) as exc:
+                warn(f"cannot write the log: {exc}; devices stopped")
+                devices[0].status, devices[0].fatal = 1, True
+                failed = True
+                stop_all()
+
+
+def run(args: argparse.Namespace) -> int:
+    devices: list[_Device] = []
+    group = None
+    try:
+        devices = _setup_devices(args)
+        config = devices[0].config  # the run-wide log.* keys are the same in every config
         out = config.get("log.path")
         if not out:
             raise ConfigError("no output: give -o OUT or log.path")
         policy = _rotation(config, out)
-        make_adapter = make_adapter_factory(config)
-        baud = default_baud(config)
-        group, log_out, cap_out = _open_outputs(args, out, url, policy is not None)
-        port = url
-        if url.startswith("fake://"):
-            fake = start_url_fake(url)
-            port = fake.path
+        group, log_out, cap_out = _open_outputs(
+            args, out, [d.url for d in devices], policy is not None
+        )
+        for dev in devices:
+            dev.port = dev.url
+            if dev.url.startswith("fake://"):
+                dev.fake = start_url_fake(dev.url)
+                dev.port = dev.fake.path
     except (ConfigError, OutputError) as exc:
         warn(str(exc))
         if group is not None:
             group.close()
+        _stop_fakes(devices)
         return 2
 
     def cleanup() -> None:
         group.close()
-        if fake:
-            fake.stop()
+        _stop_fakes(devices)
 
-    def open_transport(same_as: SerialTransport | None = None) -> SerialTransport:
-        return SerialTransport(port, baud, same_as=same_as)
+    def close_transports() -> None:
+        for dev in devices:
+            if dev.transport is not None:
+                dev.transport.close()
 
+    several = len(devices) > 1
     try:
-        transport = open_transport()
+        for dev in devices:
+            dev.transport = dev.open_transport()
     except TransportError as exc:
         warn(str(exc))
+        close_transports()
         cleanup()
         return 2 if exc.usage else 1
 
-    start_wall = transport.clock.now_ns()
+    start_wall = devices[0].transport.clock.now_ns()
     deadline = start_wall / 1e9 + args.duration if args.duration else None
     try:
-        if policy is None:
-            fsync = _fsync_interval(config, log_out.in_place)
-            writer = open_writer(config, log_out.path, fsync_interval=fsync, name=out)
-        else:
-            fsync = _fsync_interval(config)  # parts are regular files
-
-            def make_part(path: str, name: str):
-                return open_writer(config, path, fsync_interval=fsync, name=name)
-
-            writer = RotatingLog(out, policy, make_part, force=args.force)
-            group.outputs.append(writer)
+        writer = _open_writer(config, out, policy, log_out, group, args)
     except (OSError, LogWriteError, OutputError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
-        transport.close()
+        close_transports()
         cleanup()
         return 2
     capture = None
     try:
         if args.capture:
-            metadata = _capture_metadata(config, url, start_wall, args)
-            if policy is None:
-                from ranger_driver.capture import CaptureWriter
-
-                fsync = _fsync_interval(config, cap_out.in_place)
-                capture = CaptureWriter(cap_out.path, metadata, fsync_interval=fsync)
-            else:
-                capture = RotatingCapture(
-                    args.capture,
-                    metadata,
-                    force=args.force,
-                    keep=policy.keep,
-                    fsync_interval=fsync,
-                )
-                group.outputs.append(capture)
-                writer.on_rotate = capture.rotate
+            metadata = _capture_metadata(devices, start_wall, args)
+            capture = _open_capture(
+                config, metadata, policy, cap_out, group, writer, args, 2 if several else 1
+            )
     except (OSError, TypeError, ValueError, OutputError) as exc:
         warn(f"{args.capture}: cannot write the capture: {exc}")
-        transport.close()
+        close_transports()
         writer.close()
         cleanup()
         return 2
 
-    pipeline = ScanPipeline(
-        ScanAssembler(config.assembly_settings()),
-        writer,
-        records=config.get("log.records", "plain"),
-        max_scans=args.scans,
-        deadline=deadline,
-    )
+    lock = threading.RLock() if several else None
+    merged = MergedLog(writer, on_late=warn) if several else None
     view = None
     if args.view:
         from ranger_driver.liveview import LiveView
 
         view = LiveView()
-    status_line = StatusLine(not (args.view or args.quiet), args.scans, args.duration)
+    quiet = args.view or args.quiet or several
+    status_line = StatusLine(not quiet, args.scans, args.duration)
     watch_next = [0.0]
+    first_pipeline: list[ScanPipeline] = []
 
     def on_scan(scan) -> None:
         if not group.committed:
@@ -337,34 +519,46 @@ def run(args: argparse.Namespace) -> int:
             if why is not None:
                 raise LogWriteError(out, why.split(": ", 1)[1])
         if view is not None:
-            view.update(scan, pipeline.report)
-        status_line.update(pipeline.report)
+            view.update(scan, first_pipeline[0].report)
+        status_line.update(first_pipeline[0].report)
 
-    pipeline.on_scan = on_scan
-    first = [transport]
+    for dev in devices:
+        if several:
+            from ranger_driver.capture import DeviceCapture
 
-    latest = [transport]
-
-    def reopen() -> SerialTransport:
-        if first:
-            return first.pop()
-        latest[0] = open_transport(same_as=latest[0])
-        return latest[0]
-
-    session = LiveSession(
-        reopen,
-        make_adapter,
-        pipeline,
-        capture=capture,
-        reconnect=not args.no_reconnect,
-        backoff=args.backoff,
-        watchdog_periods=args.watchdog,
-    )
-    if os.environ.get(LATENCY_ENV):
-        pipeline.latency_probe = _latency_probe(os.environ[LATENCY_ENV], session)
+            device_writer = merged.view(dev.index)
+            sink = DeviceCapture(capture, dev.position, lock) if capture is not None else None
+            on_read = device_writer.arrived
+        else:
+            device_writer, sink, on_read = writer, capture, None
+        dev.pipeline = ScanPipeline(
+            ScanAssembler(dev.config.assembly_settings()),
+            device_writer,
+            records=config.get("log.records", "plain"),
+            max_scans=args.scans,
+            deadline=deadline,
+            on_scan=on_scan,
+        )
+        first_pipeline.append(dev.pipeline)
+        dev.session = LiveSession(
+            dev.reopen,
+            dev.make_adapter,
+            dev.pipeline,
+            capture=sink,
+            reconnect=not args.no_reconnect,
+            backoff=args.backoff,
+            watchdog_periods=args.watchdog,
+            lock=lock,
+            on_read=on_read,
+        )
+    if os.environ.get(LATENCY_ENV) and not several:
+        devices[0].pipeline.latency_probe = _latency_probe(
+            os.environ[LATENCY_ENV], devices[0].session
+        )
 
     def on_signal(signum, frame):
-        session.request_stop()
+        for dev in devices:
+            dev.session.request_stop()
 
     def on_hangup(signum, frame):
         # logrotate's postrotate / systemctl reload: the next scan begins a new part
@@ -374,55 +568,67 @@ def run(args: argparse.Namespace) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     old[signal.SIGHUP] = signal.signal(signal.SIGHUP, on_hangup)
-    status = 0
     t0 = time.monotonic()
     # Everything made so far (modules, tables) lives for the whole run: out of the collector's
     # sight, a full collection no longer walks it, which kept a scan waiting for milliseconds.
     gc.freeze()
     try:
-        report = session.run()
-    except LogWriteError as exc:  # the session already sent the stop command
-        warn(f"cannot write the log: {exc}; device stopped")
-        report, status = pipeline.report, 1
-    except OutputError as exc:
-        warn(f"{exc}; device stopped")
-        report, status = pipeline.report, 1
-    except OSError as exc:  # the capture file (the log's errors are LogWriteError)
-        warn(f"{args.capture}: cannot write the capture: {exc.strerror or exc}; device stopped")
-        report, status = pipeline.report, 1
-    except SessionError as exc:
-        report = pipeline.report
-        if report.frames == 0 and not (isinstance(exc.__cause__, TransportError) or exc.runtime):
-            # The device never gave a scan: a wrong port, bit rate or device kind, which
-            # retrying cannot fix (exit 2, like a port that does not exist).
-            warn(f"{exc} (port {port}; --baud sets the first rate tried)")
-            status = 2
+        if several:
+            _run_threads(devices, merged, capture, lock, args.capture)
         else:
-            warn(str(exc))
-            status = 1
+            _run_device(devices[0], lambda: None, args.capture)
     finally:
         status_line.close()
         for s, handler in old.items():
             signal.signal(s, handler)
-        if fake:
-            fake.stop()
-        if capture is not None:
-            capture.close()
-    lost = getattr(report, "lost", None)
-    if lost and status == 0:
-        warn(lost)
+        _stop_fakes(devices)
+    return _finish(args, devices, writer, merged, capture, group, out, t0)
+
+
+def _finish(args, devices: list[_Device], writer, merged, capture, group, out: str, t0) -> int:
+    """The end of a run: held scans, the capture, the log's closing comments, the report."""
+    status = max(dev.status for dev in devices)
+    if merged is not None:
+        try:
+            merged.finish()  # before the capture closes: a last rotation may begin a part
+        except LogWriteError as exc:
+            warn(f"cannot write the log: {exc}")
+            status = 1
+    if capture is not None:
+        capture.close()
+    for dev in devices:
+        lost = dev.report.lost
+        if lost and status == 0:
+            warn(lost if merged is None else f"{dev.label}: {lost}")
+            status = 1
+    scans = sum(dev.report.scans for dev in devices)
+    if merged is None:
+        ok = finish_log(writer, devices[0].report, summary=status == 0 or scans > 0)
+    else:
+        reports = [(dev.index, dev.report) for dev in devices]
+        ok = finish_devices_log(writer, reports, summary=status == 0 or scans > 0)
+    if not ok:
         status = 1
-    if not finish_log(writer, report, summary=status == 0 or report.scans > 0):
-        status = 1
-    if report.scans == 0:
-        group.close()  # nothing was logged: the partial files go, the targets stay as they were
+    group.close()  # nothing logged: the partial files go, the targets stay as they were
+    if scans == 0:
         if status == 0:
             warn("no scans were logged; " + _untouched(args, out))
             status = 1
-    else:
-        group.close()
+    elif merged is not None:
+        for dev in devices:
+            if dev.report.scans == 0 and status == 0:
+                warn(f"{dev.label}: no scans were logged")
+                status = 1
     if not args.quiet:
-        warn(f"{report.summary()} (elapsed {time.monotonic() - t0:.1f} s, start-up included)")
+        elapsed = f"(elapsed {time.monotonic() - t0:.1f} s, start-up included)"
+        if merged is None:
+            warn(f"{devices[0].report.summary()} {elapsed}")
+        else:
+            for dev in devices:
+                warn(f"{dev.url}: {device_summary(dev.index, dev.report)}")
+            if merged.late:
+                warn(f"{merged.late} scans were written older than the line before them")
+            warn(elapsed)
         if isinstance(writer, RotatingLog) and writer.part_names:
             names = writer.part_names
             warn(f"parts: {names[0]}" + (f" .. {names[-1]} ({len(names)})" if names[1:] else ""))

@@ -9,6 +9,10 @@ A rotated capture (``cap-0001.cap``, ...; give the ``--capture`` name) replays
 from its first part to the live parts joined into one log; with the live run's
 ``--rotate-size``/``--rotate-time`` it writes the live parts themselves (a
 SIGHUP's cut is not recorded: those parts are only equal joined).
+
+A capture of several devices (version 2) routes each chunk to its device's adapter and
+pipeline, in file order, through the same merged writer as the live run (its recorded
+release ticks included), so the merged log comes out byte for byte.
 """
 
 from __future__ import annotations
@@ -21,16 +25,17 @@ import time
 from collections.abc import Iterable, Iterator
 
 from ranger_driver.assembler import DEVICE_ONLY, ScanAssembler
-from ranger_driver.capture import MAGIC, CaptureFormatError, Chunk
+from ranger_driver.capture import MAGIC, RUN_DEVICE, CaptureFormatError, Chunk
 from ranger_driver.commands.argtypes import finite_float, positive_int
 from ranger_driver.config import ConfigError, parse_config
 from ranger_driver.console import warn
 from ranger_driver.devicesetup import make_adapter_factory
-from ranger_driver.logsetup import finish_log, open_writer
+from ranger_driver.logsetup import finish_devices_log, finish_log, open_writer
+from ranger_driver.merge import MergedLog
 from ranger_driver.rotation import RotatingLog, add_rotation_arguments, policy_for
 from ranger_driver.runsetup import add_run_arguments, resolve_config
 from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct
-from ranger_driver.session import ScanPipeline, run_replay
+from ranger_driver.session import ReplayFeed, ScanPipeline, run_replay
 
 HELP = "replay a captured serial stream into a Player ranger log"
 FORMATS = ("auto", "capture", "flexiport", "raw")
@@ -191,6 +196,46 @@ def _nothing_replayed(args, source, adapter: str) -> str:
     )
 
 
+class _MultiReplay:
+    """The devices of a version-2 capture: each device's passive adapter and pipeline,
+    writing through one merged writer; chunks are routed by their device byte."""
+
+    def __init__(self, configs: list, indexes: list[int], writer, pipeline_for) -> None:
+        self.merged = MergedLog(writer, on_late=warn)
+        self.indexes = indexes
+        self.pipelines: list[ScanPipeline] = []
+        self.feeds: list[ReplayFeed] = []
+        for config, index in zip(configs, indexes, strict=True):
+            view = self.merged.view(index)
+            pipeline = pipeline_for(config, view)
+            self.pipelines.append(pipeline)
+            make_adapter = make_adapter_factory(config, passive=True)
+            self.feeds.append(ReplayFeed(make_adapter(), pipeline, view.arrived))
+
+    def run(self, chunks: Iterable[Chunk]) -> None:
+        feeds, merged = self.feeds, self.merged
+        for chunk in chunks:
+            if chunk.device < len(feeds):
+                feeds[chunk.device].feed(chunk)
+            elif chunk.device == RUN_DEVICE and chunk.direction == "e":
+                merged.advance(chunk.time_ns / 1e9)  # a live tick's release
+        merged.finish()
+
+    @property
+    def reports(self) -> list:
+        return [(i, p.report) for i, p in zip(self.indexes, self.pipelines, strict=True)]
+
+
+def _device_configs(metadata: dict, args: argparse.Namespace) -> tuple[list, list[int]]:
+    """The recorded devices' configurations (this command's flags on top) and indexes."""
+    devices = metadata.get("devices")
+    if not isinstance(devices, list) or not all(isinstance(d, dict) for d in devices):
+        raise ConfigError(f"{args.capture}: metadata 'devices' must be a list of objects")
+    configs = [_config_from_capture(device, args) for device in devices]
+    indexes = [d.get("index", i) for i, d in enumerate(devices)]
+    return configs, indexes
+
+
 def run(args: argparse.Namespace) -> int:
     from ranger_driver.logwriter import LogWriteError
     from ranger_driver.replay_source import open_replay
@@ -211,7 +256,12 @@ def run(args: argparse.Namespace) -> int:
     output = None
     try:
         metadata = source.metadata or {}
-        config = _config_from_capture(metadata, args) if metadata else resolve_config(args)
+        configs: list = []
+        if "devices" in metadata:
+            configs, indexes = _device_configs(metadata, args)
+            config = configs[0]  # the run-wide log keys are the same in every device's
+        else:
+            config = _config_from_capture(metadata, args) if metadata else resolve_config(args)
         out = config.get("log.path") if args.output is None else args.output
         if not out:
             raise ConfigError("no output: give -o OUT")
@@ -253,20 +303,33 @@ def run(args: argparse.Namespace) -> int:
     if source.format == "raw" and assembly.timestamps == "device":
         # a raw dump has no host times: stamps follow the device clock from --start-time
         assembly = dataclasses.replace(assembly, timestamps=DEVICE_ONLY)
-    pipeline = ScanPipeline(
-        ScanAssembler(assembly),
-        writer,
-        records=config.get("log.records", "plain"),
-        max_scans=max_scans,
-        deadline=deadline,
-    )
 
     def on_scan(scan) -> None:
         if not output.committed:
             writer.flush()  # the first scan is on disk: now it may replace the target
             output.commit()
 
-    pipeline.on_scan = on_scan
+    def pipeline_for(config, device_writer, assembly=assembly) -> ScanPipeline:
+        return ScanPipeline(
+            ScanAssembler(assembly),
+            device_writer,
+            records=config.get("log.records", "plain"),
+            max_scans=max_scans,
+            deadline=deadline,
+            on_scan=on_scan,
+        )
+
+    multi = None
+    if configs:
+        multi = _MultiReplay(
+            configs,
+            indexes,
+            writer,
+            lambda config, view: pipeline_for(config, view, config.assembly_settings()),
+        )
+        pipeline = multi.pipelines[0]
+    else:
+        pipeline = pipeline_for(config, writer)
     progress = _Progress(getattr(source, "total_bytes", 0) or 0, not args.quiet)
     t0 = time.monotonic()
     status = 0
@@ -274,25 +337,33 @@ def run(args: argparse.Namespace) -> int:
         chunks = progress.wrap(source, pipeline)
         if source.format == "raw":
             chunks = _coalesce_raw(chunks)
-        report = run_replay(chunks, make_adapter(), pipeline)
+        if multi is None:
+            report = run_replay(chunks, make_adapter(), pipeline)
+        else:
+            multi.run(chunks)
+            report = _total(multi)
     except LogWriteError as exc:
         warn(f"cannot write the log: {exc}")
-        report, status = pipeline.report, 1
+        report, status = (_total(multi) if multi else pipeline.report), 1
     except OutputError as exc:
         warn(str(exc))
-        report, status = pipeline.report, 1
+        report, status = (_total(multi) if multi else pipeline.report), 1
     except CaptureFormatError as exc:
         hint = "" if args.skip_corrupt else " (--skip-corrupt steps over damaged chunks)"
         warn(_message(args.capture, exc) + hint)
-        report, status = pipeline.report, 1
+        report, status = (_total(multi) if multi else pipeline.report), 1
     except (OSError, ValueError) as exc:
         warn(_message(args.capture, exc))
-        report, status = pipeline.report, 1
+        report, status = (_total(multi) if multi else pipeline.report), 1
     finally:
         progress.close()
     for message in getattr(source, "warnings", []):
         warn(f"warning: {message}")
-    if not finish_log(writer, report, summary=status == 0 and report.scans > 0):
+    if multi is None:
+        ok = finish_log(writer, report, summary=status == 0 and report.scans > 0)
+    else:
+        ok = finish_devices_log(writer, multi.reports, summary=status == 0 and report.scans > 0)
+    if not ok:
         status = 1
     output.close()  # no scan: the partial goes and the target stays as it was
     if report.scans == 0 and status == 0:
@@ -303,3 +374,21 @@ def run(args: argparse.Namespace) -> int:
         rate = report.scans / elapsed if elapsed > 0 else 0.0
         warn(f"{report.summary()} (elapsed {elapsed:.2f} s, {rate:.0f} scans/s)")
     return status
+
+
+def _total(multi: _MultiReplay):
+    """One report of every device's scans (the replay's own summary line)."""
+    from ranger_driver.session import RunReport
+
+    total = RunReport()
+    for _, report in multi.reports:
+        total.scans += report.scans
+        total.lines += report.lines
+        total.frames += report.frames
+        total.rejected.update(report.rejected)
+        total.bytes_in += report.bytes_in
+    firsts = [r.first_time for _, r in multi.reports if r.first_time is not None]
+    if firsts:
+        total.first_time = min(firsts)
+        total.last_time = max(r.last_time for _, r in multi.reports if r.last_time is not None)
+    return total
