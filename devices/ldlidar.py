@@ -30,7 +30,6 @@ from ranger_driver.devices.spinning import (
     PacketFramer,
     SpinningAdapter,
     module_functions,
-    u16,
 )
 
 HEADER = 0x54
@@ -92,8 +91,10 @@ def _position_tables(n: int) -> np.ndarray:
     return table
 
 
-_POSITIONS = _position_tables(SIZE - 1)
-_COLUMNS = np.arange(SIZE - 1)
+#: the position tables flattened, with the CRC byte itself as a 47th position whose entry
+#: is the byte: the XOR over a whole good packet is then 0
+_FLAT = np.append(_position_tables(SIZE - 1), np.arange(256, dtype=np.uint8)).reshape(-1)
+_BASE = (np.arange(SIZE) * 256).astype(np.intp)
 
 
 def crc8_rows(rows: np.ndarray, n: int = SIZE - 1) -> np.ndarray:
@@ -103,7 +104,7 @@ def crc8_rows(rows: np.ndarray, n: int = SIZE - 1) -> np.ndarray:
         for col in range(n):
             c = CRC_TABLE[c ^ rows[:, col]]
         return c
-    return np.bitwise_xor.reduce(_POSITIONS[_COLUMNS, rows[:, :n]], axis=1)
+    return np.bitwise_xor.reduce(_FLAT[rows[:, :n] + _BASE[:n]], axis=1)
 
 
 def command(cmd_id: int, value: int = 0) -> bytes:
@@ -157,12 +158,10 @@ def encode_info(speed: int, product: int, sn: int, hw: int, fw: int) -> bytes:
     return body + bytes([crc8(body)])
 
 
-def _header_ok(rows: np.ndarray) -> np.ndarray:
-    return (rows[:, 0] == HEADER) & (rows[:, 1] == DATA)
-
-
-def _check(rows: np.ndarray) -> np.ndarray:
-    return crc8_rows(rows, SIZE - 1) == rows[:, SIZE - 1]
+def check_rows(rows: np.ndarray) -> np.ndarray:
+    """Whether each row (k x 47 bytes) carries its CRC: the XOR of every byte's position
+    table entry, the CRC byte's own included, is 0."""
+    return np.bitwise_xor.reduce(_FLAT[rows + _BASE], axis=1) == 0
 
 
 def _other(buf: bytes, p: int) -> tuple[int, object] | None:
@@ -190,22 +189,43 @@ def _other(buf: bytes, p: int) -> tuple[int, object] | None:
     return size, DeviceInfo(fields, kind="info")
 
 
+#: a data packet as a record: the fields are views of the rows, no byte shuffling
+PACKET = np.dtype(
+    [
+        ("head", "u1", 2),
+        ("speed", "<u2"),
+        ("start", "<u2"),
+        ("points", [("distance", "<u2"), ("intensity", "u1")], POINTS),
+        ("end", "<u2"),
+        ("timestamp", "<u2"),
+        ("crc", "u1"),
+    ]
+)
+_STEPS = np.arange(POINTS, dtype=np.float64)
+
+
 def decode_rows(rows: np.ndarray) -> Decoded:
     """Data packets (k x 47 bytes, checked) -> their 12 k samples in order."""
     k = rows.shape[0]
-    speed = u16(rows, 2)
-    start = u16(rows, 4)
-    end = u16(rows, 42)
-    pts = rows[:, 6:42].reshape(k, POINTS, 3)
-    dist = (pts[:, :, 0].astype(np.int64) | (pts[:, :, 1].astype(np.int64) << 8)).reshape(-1)
-    quality = pts[:, :, 2].astype(np.int64).reshape(-1)
-    span = (end - start) % 36000
-    step = span / (POINTS - 1)
-    angles = ((start[:, None] + step[:, None] * np.arange(POINTS)) / 100.0).reshape(-1)
-    mean_speed = float(speed.mean())
-    period = float(step.mean()) / 100.0 / mean_speed if mean_speed > 0 else 0.0
+    packets = rows.view(PACKET)[:, 0]
+    start = packets["start"]
+    points = packets["points"]
+    step = np.remainder(np.subtract(packets["end"], start, dtype=np.float64), 36000.0)
+    step /= POINTS - 1
+    angles = step[:, None] * _STEPS
+    angles += start[:, None]
+    angles /= 100.0
+    speed = int(packets["speed"].sum())
+    mean_speed = speed / k
+    period = float(step.sum()) / k / 100.0 / mean_speed if speed > 0 else 0.0
     return Decoded(
-        angles, dist, quality, None, period, mean_speed / 360.0, int(u16(rows[:1], 44)[0])
+        angles.reshape(-1),
+        points["distance"].astype(np.int64).reshape(-1),
+        points["intensity"].astype(np.int64).reshape(-1),
+        None,
+        period,
+        mean_speed / 360.0,
+        int(packets["timestamp"][0]),
     )
 
 
@@ -219,7 +239,7 @@ class LdLidarAdapter(SpinningAdapter):
     stop_command = STOP
 
     def make_framer(self) -> PacketFramer:
-        return PacketFramer(SIZE, HEADER, _header_ok, _check, other=_other)
+        return PacketFramer(SIZE, HEADER, bytes([DATA]), check_rows, other=_other)
 
     clock_modulus = CLOCK_MODULUS
 

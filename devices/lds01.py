@@ -24,10 +24,11 @@ from ranger_driver.devices.spinning import (
     LidarModel,
     PacketFramer,
     SpinningAdapter,
-    degree_timing,
-    indexed_header,
+    degree_table,
+    degrees,
+    index_bytes,
     module_functions,
-    u16,
+    turn_timing,
 )
 
 SYNC = 0xFA
@@ -44,14 +45,18 @@ MODELS: dict[str, LidarModel] = {
     ),
 }
 
-HEADER_OK = indexed_header(SYNC, FIRST_INDEX, PACKETS)
+INDICES = index_bytes(FIRST_INDEX, PACKETS)
+_ANGLES = degree_table(FIRST_INDEX, PACKETS, READINGS)
+#: the sum-8 rule holds when bytes 0..39 and check byte 40 (column 0) or 41 (column 1) add
+#: up to 0xFF modulo 256: one uint8 product (it wraps) gives both sums of every row
+_SUMS = np.zeros((SIZE, 2), dtype=np.uint8)
+_SUMS[:40] = 1
+_SUMS[40, 0] = _SUMS[41, 1] = 1
+#: the two sums of a row read as one little-endian u16 -> whether either is 0xFF
+_EITHER_FF = np.zeros(1 << 16, dtype=bool)
+_EITHER_FF[0xFF::256] = _EITHER_FF[0xFF00:] = True
 START = b"b"
 STOP = b"e"
-
-
-def checksum_rows(rows: np.ndarray) -> np.ndarray:
-    """The sum-8 rule over bytes 0..39 of every row."""
-    return (0xFF - rows[:, :40].sum(axis=1, dtype=np.int64)) & 0xFF
 
 
 def checksum(packet: bytes) -> int:
@@ -67,14 +72,22 @@ def encode_packet(index: int, rpm10: int, intensities, ranges) -> bytes:
     return bytes(body) + bytes([c, c])
 
 
+def check_rows(rows: np.ndarray) -> np.ndarray:
+    """Whether each row (k x 42 bytes) passes the sum-8 rule with byte 40 or byte 41."""
+    return _EITHER_FF[(rows @ _SUMS).view("<u2")[:, 0]]
+
+
 def decode_rows(rows: np.ndarray) -> Decoded:
-    """Packets (k x 42 bytes) -> their 6 k samples."""
+    """Packets (k x 42 bytes) -> their 6 k samples.
+
+    Every field is a little-endian u16 at an even offset, so the row is 21 words: the
+    speed, then 6 x (intensity, range, reserved); one conversion gives them all, and the
+    intensities and ranges are strided views of it."""
     k = rows.shape[0]
-    angles, period, rate = degree_timing(rows, FIRST_INDEX, READINGS, u16(rows, 2) / 10.0)
-    words = rows[:, 4:40].reshape(k, READINGS, 6).astype(np.int64)
-    intensity = (words[:, :, 0] | (words[:, :, 1] << 8)).reshape(-1)
-    ranges = (words[:, :, 2] | (words[:, :, 3] << 8)).reshape(-1)
-    return Decoded(angles, ranges, intensity, None, period, rate, None)
+    words = rows.view("<u2")
+    readings = words[:, 2:20].astype(np.int64).reshape(-1)
+    period, rate = turn_timing(int(words[:, 1].sum()), k, 10.0)
+    return Decoded(degrees(rows, _ANGLES), readings[1::3], readings[0::3], None, period, rate, None)
 
 
 class Lds01Adapter(SpinningAdapter):
@@ -92,14 +105,13 @@ class Lds01Adapter(SpinningAdapter):
         super().__init__(settings, passive=passive)
 
     def make_framer(self) -> PacketFramer:
-        return PacketFramer(SIZE, SYNC, HEADER_OK, self._check)
+        return PacketFramer(SIZE, SYNC, INDICES, self._check)
 
     def _check(self, rows: np.ndarray) -> np.ndarray:
         if not self.checked:
             return np.ones(rows.shape[0], dtype=bool)
-        c = checksum_rows(rows)
-        ok = (c == rows[:, 40]) | (c == rows[:, 41])
-        if self.packets == 0 and not ok.any():
+        ok = check_rows(rows)
+        if self.packets == 0 and not ok[0] and not ok.any():
             self._failures += rows.shape[0] if ok.size else 0
             if self._failures >= UNCHECKED_AFTER:
                 self.checked = False

@@ -2,14 +2,20 @@
 
 Framing. These lidars stream fixed-size packets that start with a sync byte, carry a
 checksum and nothing else marks their ends. :class:`PacketFramer` finds them without a
-per-byte loop: from a sync byte it takes every whole packet at the packet stride as one
-numpy array, checks their headers and checksums in one go, and accepts the run up to the
-first bad one. A packet that fails its check is counted once (reason ``checksum``) and the
+per-byte loop: from a sync byte it checks the headers of every whole packet at the packet
+stride on the bytes themselves (strided slices and ``translate``), takes that run as one
+numpy array, checks the checksums in one go, and accepts the run up to the first bad
+packet. A packet that fails its check is counted once (reason ``checksum``) and the
 search restarts one byte after its start, so the stream is back in step within one packet
 (candidates inside the bad packet that also fail are part of that resync and not counted
 again). Bytes that start no packet are counted once per stretch (``sync``), unless the
 family claims them (the XV-11 boot banner). Packets of another kind (LDROBOT health
 packets) go to the family's ``other`` hook.
+
+Speed. A live read brings 50 ms of data, a dozen packets or so: there, each numpy call
+costs more than the work it does, so the families decode with few of them (one word view
+of the rows, one conversion, lookup tables built once, read-only angle slices for
+consecutive packets) instead of shuffling bytes.
 
 Adapter. :class:`SpinningAdapter` is the Adapter the three families share: it announces
 the model (``SensorSpec``, ``DeviceInfo``), queues the family's start command (if the model
@@ -113,18 +119,21 @@ class Other:
 
 @dataclass
 class PacketFramer:
-    """Fixed-size packets in a byte stream: vectorised framing, checking and resync.
+    """Fixed-size packets in a byte stream: framing, checking and resync without a per-byte
+    loop.
 
-    ``header_ok(rows)`` and ``check(rows)`` take a (k, size) uint8 array and return a bool
-    per row. ``other(buf, p)`` looks at a sync byte that starts no data packet: it returns
-    (bytes consumed, event) for a packet of another kind, (0, None) when there is none,
-    or None while it needs more bytes. ``claim(data)`` may take skipped bytes (True: they
-    are not garbage).
+    A data packet starts with ``sync`` and one of the bytes of ``second`` (its kind or
+    index byte). The headers of a run are checked on the bytes themselves (strided slices,
+    ``translate``: no array needed); ``check(rows)`` takes the run as a (k, size) uint8
+    array and returns a bool per row. ``other(buf, p)`` looks at a sync byte that starts no
+    data packet: it returns (bytes consumed, event) for a packet of another kind, (0, None)
+    when there is none, or None while it needs more bytes. ``claim(data)`` may take skipped
+    bytes (True: they are not garbage).
     """
 
     size: int
     sync: int
-    header_ok: Callable[[np.ndarray], np.ndarray]
+    second: bytes
     check: Callable[[np.ndarray], np.ndarray]
     other: Callable[[bytes, int], tuple[int, Any] | None] | None = None
     claim: Callable[[bytes], bool] | None = None
@@ -133,10 +142,12 @@ class PacketFramer:
     _offset: int = 0  # stream offset of _buf[0]
     _quiet_until: int = -1  # stream offset before which failed candidates are resync noise
     _sync_byte: bytes = b""
+    _second_map: bytes = b""  # translate table: 1 for a valid second byte, 0 otherwise
     _skip_end: int = -1  # stream offset where the last skipped stretch ended
 
     def __post_init__(self) -> None:
         self._sync_byte = bytes([self.sync])
+        self._second_map = bytes(1 if b in self.second else 0 for b in range(256))
 
     @property
     def fed(self) -> int:
@@ -147,9 +158,9 @@ class PacketFramer:
         """Add bytes; returns the runs of good packets and other packets, in stream order."""
         buf = self._buf + data if self._buf else bytes(data)
         out: list[Run | Other] = []
-        pos, end, size = 0, len(buf), self.size
+        pos, end, size, sync = 0, len(buf), self.size, self._sync_byte
         while pos < end:
-            p = buf.find(self._sync_byte, pos)
+            p = buf.find(sync, pos)
             if p < 0:
                 self._skip(buf, pos, end)
                 pos = end
@@ -159,7 +170,7 @@ class PacketFramer:
                 pos = p
             if end - p < 2:
                 break
-            if not self.header_ok(np.frombuffer(buf, np.uint8, 2, p).reshape(1, 2))[0]:
+            if not self._second_map[buf[p + 1]]:
                 found = self.other(buf, p) if self.other is not None else (0, None)
                 if found is None:
                     break  # another kind of packet, not complete yet
@@ -174,13 +185,13 @@ class PacketFramer:
             k = (end - p) // size
             if k == 0:
                 break  # a data packet, not complete yet
-            rows = np.frombuffer(buf, np.uint8, k * size, p).reshape(k, size)
-            heads = self.header_ok(rows)
-            r = k if heads.all() else int(np.argmin(heads))
-            ok = self.check(rows[:r])
-            good = r if ok.all() else int(np.argmin(ok))
+            r = self._good_headers(buf, p, k)
+            rows = np.frombuffer(buf, np.uint8, r * size, p).reshape(r, size)
+            good = self.check(rows).tobytes().find(b"\0")
+            if good < 0:
+                good = r
             if good:
-                out.append(Run(rows[:good].copy(), self._offset + p + good * size))
+                out.append(Run(rows[:good], self._offset + p + good * size))
             if good < r:
                 bad = self._offset + p + good * size
                 if bad >= self._quiet_until:
@@ -192,6 +203,16 @@ class PacketFramer:
         self._buf = buf[pos:]
         self._offset += pos
         return out
+
+    def _good_headers(self, buf: bytes, p: int, k: int) -> int:
+        """How many of the ``k`` packet slots from ``p`` on start with a data header (the
+        first does): the sync bytes and second bytes at the packet stride, as bytes."""
+        stop = p + k * self.size
+        heads = buf[p : stop : self.size]
+        r = k - len(heads.lstrip(self._sync_byte))
+        seconds = buf[p + 1 : stop : self.size].translate(self._second_map)
+        bad = seconds.find(b"\0", 0, r)
+        return r if bad < 0 else bad
 
     def _skip(self, buf: bytes, lo: int, hi: int) -> None:
         """Bytes that start no packet: garbage once per stretch, unless claimed or resync."""
@@ -205,25 +226,55 @@ class PacketFramer:
         self._skip_end = self._offset + hi  # a stretch counts once, however it was fed
 
 
-def indexed_header(sync: int, first: int, count: int) -> Callable[[np.ndarray], np.ndarray]:
-    """The header check of packets that begin with ``sync`` and an index byte in
-    ``first .. first + count - 1`` (LDS-01, XV-11)."""
-
-    def ok(rows: np.ndarray) -> np.ndarray:
-        index = rows[:, 1]
-        return (rows[:, 0] == sync) & (index >= first) & (index < first + count)
-
-    return ok
+def index_bytes(first: int, count: int) -> bytes:
+    """The index bytes ``first .. first + count - 1`` of packets that carry one (LDS-01,
+    XV-11): what ``PacketFramer.second`` takes."""
+    return bytes(range(first, first + count))
 
 
-def degree_timing(rows: np.ndarray, first: int, per: int, rpm: np.ndarray) -> tuple:
-    """For packets where packet p holds degrees ``p * per .. p * per + per - 1`` (index byte
-    ``first + p``) and the speed is ``rpm``: (angles, seconds per sample, turns per second)."""
-    index = rows[:, 1].astype(np.int64) - first
-    angles = (index[:, None] * per + np.arange(per)).reshape(-1).astype(np.float64)
-    mean_rpm = float(rpm.mean())
+@dataclass(frozen=True)
+class DegreeTable:
+    """The angles of packets where packet p holds degrees ``p * per .. p * per + per - 1``
+    (index byte ``first + p``, ``count`` packets a turn): ``by_index[b]`` the ``per`` angles of
+    index byte ``b``; ``turns`` two turns of angles in a row and ``indices`` two turns of
+    index bytes, so consecutive packets (the usual run) take a slice, no lookup."""
+
+    first: int
+    count: int
+    per: int
+    by_index: np.ndarray
+    turns: np.ndarray
+    indices: bytes
+
+
+def degree_table(first: int, count: int, per: int) -> DegreeTable:
+    """The read-only angle tables of an indexed family (LDS-01, XV-11)."""
+    by_index = np.zeros((256, per), dtype=np.float64)
+    one_turn = np.arange(count * per, dtype=np.float64)
+    by_index[first : first + count] = one_turn.reshape(count, per)
+    turns = np.concatenate([one_turn, one_turn])
+    for table in (by_index, turns):
+        table.flags.writeable = False
+    return DegreeTable(first, count, per, by_index, turns, index_bytes(first, count) * 2)
+
+
+def degrees(rows: np.ndarray, table: DegreeTable) -> np.ndarray:
+    """The angles of the samples of packets ``rows`` (k x size bytes, byte 1 the index), in
+    order: a read-only slice of ``table.turns`` when the packets are consecutive."""
+    k = rows.shape[0]
+    index = rows[:, 1].tobytes()
+    p = index[0] - table.first
+    if k <= table.count and table.indices[p : p + k] == index:
+        return table.turns[p * table.per : (p + k) * table.per]
+    return table.by_index[rows[:, 1]].reshape(-1)
+
+
+def turn_timing(speed_sum: int, packets: int, scale: float) -> tuple[float, float]:
+    """(seconds per sample, turns per second) from the sum of ``packets`` speed fields in
+    rpm x ``scale`` (one sample per degree)."""
+    mean_rpm = speed_sum / scale / packets if packets else 0.0
     period = 60.0 / (mean_rpm * 360.0) if mean_rpm > 0 else 0.0
-    return angles, period, mean_rpm / 60.0
+    return period, mean_rpm / 60.0
 
 
 def u16(rows: np.ndarray, col: int) -> np.ndarray:

@@ -27,10 +27,11 @@ from ranger_driver.devices.spinning import (
     LidarModel,
     PacketFramer,
     SpinningAdapter,
-    degree_timing,
-    indexed_header,
+    degree_table,
+    degrees,
+    index_bytes,
     module_functions,
-    u16,
+    turn_timing,
 )
 
 SYNC = 0xFA
@@ -50,19 +51,20 @@ MODELS: dict[str, LidarModel] = {
 }
 
 
-_WEIGHTS = np.left_shift(1, np.arange(9, -1, -1)).astype(np.int64)
+#: ``c = (c << 1) + w`` over the ten words of bytes 0..19 is their sum weighted 2**9 .. 2**0
+#: (no overflow in 64 bits); the eleventh word, the checksum itself, weighs 0
+_WEIGHTS = np.append(np.left_shift(1, np.arange(9, -1, -1)), 0).astype(np.int64)
 
 
 def checksum_rows(rows: np.ndarray) -> np.ndarray:
-    """The XV-11 fold over the ten words of bytes 0..19 of every row: ``c = (c << 1) + w``
-    for each word is the sum of the words weighted 2**9 .. 2**0 (no overflow in 64 bits)."""
-    words = np.ascontiguousarray(rows[:, :20]).view("<u2").astype(np.int64)
-    c = words @ _WEIGHTS
+    """The XV-11 fold over the ten words of bytes 0..19 of every row (k x 22 bytes)."""
+    c = np.ascontiguousarray(rows[:, :22]).view("<u2") @ _WEIGHTS
     return ((c & 0x7FFF) + (c >> 15)) & 0x7FFF
 
 
 def checksum(packet: bytes) -> int:
-    return int(checksum_rows(np.frombuffer(packet[:20], np.uint8).reshape(1, 20))[0])
+    row = np.frombuffer(bytes(packet[:20]) + b"\0\0", np.uint8).reshape(1, SIZE)
+    return int(checksum_rows(row)[0])
 
 
 def encode_reading(distance: int, strength: int, invalid: bool = False, weak: bool = False):
@@ -79,22 +81,40 @@ def encode_packet(index: int, speed64: int, readings) -> bytes:
     return body + bytes([c & 0xFF, c >> 8])
 
 
-HEADER_OK = indexed_header(SYNC, FIRST_INDEX, PACKETS)
+INDICES = index_bytes(FIRST_INDEX, PACKETS)
+_ANGLES = degree_table(FIRST_INDEX, PACKETS, READINGS)
+_WORD = np.arange(1 << 16)
+#: per distance word (distance[7:0], flags | distance[13:8]): the distance, and whether it
+#: is a range (no invalid flag, distance > 0)
+_DISTANCE = _WORD & 0x3FFF
+_VALID = ((_WORD & (INVALID << 8)) == 0) & (_DISTANCE > 0)
 
 
-def _check(rows: np.ndarray) -> np.ndarray:
-    return checksum_rows(rows) == u16(rows, 20)
+def check_rows(rows: np.ndarray) -> np.ndarray:
+    """Whether each row (k x 22 bytes) carries its own fold checksum."""
+    words = rows.view("<u2")
+    c = words @ _WEIGHTS
+    return (((c & 0x7FFF) + (c >> 15)) & 0x7FFF) == words[:, 10]
 
 
 def decode_rows(rows: np.ndarray) -> Decoded:
-    """Packets (k x 22 bytes) -> their 4 k samples (invalid ones flagged)."""
+    """Packets (k x 22 bytes) -> their 4 k samples (invalid ones flagged).
+
+    The row is 11 little-endian words: index, speed, 4 x (distance word, strength),
+    checksum; the distance words go through tables (distance, validity)."""
     k = rows.shape[0]
-    angles, period, rate = degree_timing(rows, FIRST_INDEX, READINGS, u16(rows, 2) / 64.0)
-    r = rows[:, 4:20].reshape(k, READINGS, 4).astype(np.int64)
-    dist = (r[:, :, 0] | ((r[:, :, 1] & 0x3F) << 8)).reshape(-1)
-    valid = ((r[:, :, 1] & INVALID) == 0).reshape(-1)
-    strength = (r[:, :, 2] | (r[:, :, 3] << 8)).reshape(-1)
-    return Decoded(angles, dist, strength, valid & (dist > 0), period, rate, None)
+    words = rows.view("<u2")
+    dist_words = words[:, 2:10:2]
+    period, rate = turn_timing(int(words[:, 1].sum()), k, 64.0)
+    return Decoded(
+        degrees(rows, _ANGLES),
+        _DISTANCE[dist_words].reshape(-1),
+        words[:, 3:10:2].astype(np.int64).reshape(-1),
+        _VALID[dist_words].reshape(-1),
+        period,
+        rate,
+        None,
+    )
 
 
 #: printable text (and line ends) of a banner: runs this long are not line noise
@@ -114,7 +134,7 @@ class Xv11Adapter(SpinningAdapter):
         super().__init__(settings, passive=passive)
 
     def make_framer(self) -> PacketFramer:
-        return PacketFramer(SIZE, SYNC, HEADER_OK, _check, claim=self._claim)
+        return PacketFramer(SIZE, SYNC, INDICES, check_rows, claim=self._claim)
 
     def _claim(self, data: bytes) -> bool:
         """Boot banner text between packets: its lines become DeviceInfo. The stretch is

@@ -1,0 +1,202 @@
+"""The rotating lidars' vectorised decoders against per-packet references written from the
+protocol notes: every sample's angle, value, quality and validity must be exactly what a
+plain per-packet decoder gives, whatever the chunking, the garbage between packets, the
+packet order (the table and slice shortcuts for consecutive packets) or a corrupted byte.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ranger_driver.devices import ldlidar, lds01, xv11
+from ranger_driver.devices.events import SampleBatch
+
+# --- per-packet references (one packet at a time, Python values) ---------------------------
+
+
+def ref_lds01(p: bytes) -> list[tuple]:
+    if p[0] != 0xFA or not 0xA0 <= p[1] < 0xA0 + 60:
+        return []
+    c = (0xFF - sum(p[:40])) & 0xFF
+    if c not in (p[40], p[41]):
+        return []
+    out = []
+    for j in range(6):
+        o = 4 + 6 * j
+        dist = p[o + 2] | (p[o + 3] << 8)
+        out.append((float((p[1] - 0xA0) * 6 + j), dist, p[o] | (p[o + 1] << 8), dist > 0))
+    return out
+
+
+def ref_xv11(p: bytes) -> list[tuple]:
+    if p[0] != 0xFA or not 0xA0 <= p[1] < 0xA0 + 90:
+        return []
+    c = 0
+    for w in range(10):
+        c = (c << 1) + (p[2 * w] | (p[2 * w + 1] << 8))
+    if ((c & 0x7FFF) + (c >> 15)) & 0x7FFF != p[20] | (p[21] << 8):
+        return []
+    out = []
+    for j in range(4):
+        o = 4 + 4 * j
+        dist = p[o] | ((p[o + 1] & 0x3F) << 8)
+        valid = not p[o + 1] & 0x80 and dist > 0
+        out.append((float((p[1] - 0xA0) * 4 + j), dist, p[o + 2] | (p[o + 3] << 8), valid))
+    return out
+
+
+def ref_ldlidar(p: bytes) -> list[tuple]:
+    if p[0] != 0x54 or p[1] != 0x2C or ldlidar.crc8(p[:46]) != p[46]:
+        return []
+    start = p[4] | (p[5] << 8)
+    end = p[42] | (p[43] << 8)
+    step = ((end - start) % 36000) / 11
+    out = []
+    for j in range(12):
+        dist = p[6 + 3 * j] | (p[7 + 3 * j] << 8)
+        out.append(((start + step * j) / 100.0, dist, p[8 + 3 * j], dist > 0))
+    return out
+
+
+def _lds01_packet(rng: np.random.Generator, index: int) -> bytes:
+    ranges = rng.integers(0, 4000, 6).tolist()
+    return lds01.encode_packet(
+        index, int(rng.integers(0, 4000)), rng.integers(0, 65536, 6).tolist(), ranges
+    )
+
+
+def _xv11_packet(rng: np.random.Generator, index: int) -> bytes:
+    readings = [
+        xv11.encode_reading(int(d), int(s), bool(bad), bool(weak))
+        for d, s, bad, weak in zip(
+            rng.integers(0, 16384, 4), rng.integers(0, 65536, 4), rng.random(4) < 0.2,
+            rng.random(4) < 0.2, strict=True,
+        )
+    ]  # fmt: skip
+    return xv11.encode_packet(index, int(rng.integers(0, 65536)), readings)
+
+
+def _ldlidar_packet(rng: np.random.Generator, index: int) -> bytes:
+    start = int(rng.integers(0, 36000))
+    end = int(rng.integers(0, 36000)) if rng.random() < 0.3 else (start + 11 * 80) % 36000
+    return ldlidar.encode_packet(
+        int(rng.integers(0, 5000)), start, end, rng.integers(0, 65536, 12).tolist(),
+        rng.integers(0, 256, 12).tolist(), index % 30000,
+    )  # fmt: skip
+
+
+#: module, packet size, packets a turn, packet maker, reference, settings
+STREAMING = {
+    "lds01": (lds01, 42, 60, _lds01_packet, ref_lds01, {"intensities": True}),
+    "xv11": (xv11, 22, 90, _xv11_packet, ref_xv11, {"intensities": True}),
+    "ldlidar": (ldlidar, 47, 60, _ldlidar_packet, ref_ldlidar, {"model": "LD06", "intensities": True}),
+}  # fmt: skip
+
+
+def _packets(name: str, seed: int, n: int, order: str) -> list[bytes]:
+    _, _, turn, make, _, _ = STREAMING[name]
+    rng = np.random.default_rng(seed)
+    first = int(rng.integers(0, turn))
+    if order == "consecutive":
+        indices = [(first + k) % turn for k in range(n)]
+    else:
+        indices = rng.integers(0, turn, n).tolist()
+    return [make(rng, i) for i in indices]
+
+
+def _decoded(name: str, chunks: list[bytes]) -> list[tuple]:
+    module, *_, settings_ = STREAMING[name]
+    adapter = module.create(settings_)
+    adapter.start(0.0)
+    out: list[tuple] = []
+    for k, chunk in enumerate(chunks):
+        adapter.receive_data(chunk, 1.0 + k * 0.01)
+        for e in adapter.next_events():
+            if isinstance(e, SampleBatch):
+                assert e.values.dtype == np.int64 and e.quality.dtype == np.int64
+                valid = e.values > 0 if e.valid is None else e.valid
+                out += zip(
+                    e.angles.tolist(), e.values.tolist(), e.quality.tolist(), valid.tolist(),
+                    strict=True,
+                )  # fmt: skip
+    return out
+
+
+def _reference(name: str, packets: list[bytes]) -> list[tuple]:
+    ref = STREAMING[name][4]
+    return [s for p in packets for s in ref(p)]
+
+
+def _cut(data: bytes, cuts: list[int]) -> list[bytes]:
+    edges = [0, *sorted({c % (len(data) + 1) for c in cuts}), len(data)]
+    return [data[a:b] for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+@pytest.mark.parametrize("name", STREAMING)
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 130),
+    order=st.sampled_from(["consecutive", "random"]),
+    cuts=st.lists(st.integers(0, 10**5), max_size=20),
+)
+def test_streaming_samples_equal_the_reference_in_any_chunking(name, seed, n, order, cuts):
+    packets = _packets(name, seed, n, order)
+    assert _decoded(name, _cut(b"".join(packets), cuts)) == _reference(name, packets)
+
+
+@pytest.mark.parametrize("name", STREAMING)
+def test_streaming_samples_equal_the_reference_cut_at_every_byte(name):
+    packets = _packets(name, 5, 4, "consecutive")
+    data = b"".join(packets)
+    want = _reference(name, packets)
+    for cut in range(len(data) + 1):
+        assert _decoded(name, [data[:cut], data[cut:]]) == want, cut
+
+
+@pytest.mark.parametrize("name", STREAMING)
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    junk=st.lists(st.binary(max_size=80), min_size=1, max_size=6),
+    cuts=st.lists(st.integers(0, 10**5), max_size=8),
+)
+def test_streaming_samples_with_garbage_equal_the_reference(name, seed, junk, cuts):
+    """Garbage between packets: the decoder's samples are those of the reference run over
+    the good packets, plus only what a false packet inside the garbage gives (which the
+    reference finds too when it scans the garbage at every offset)."""
+    packets = _packets(name, seed, len(junk), "consecutive")
+    data = b"".join(j + p for j, p in zip(junk, packets, strict=True))
+    got = _decoded(name, _cut(data, cuts))
+    good = _reference(name, packets)
+    it = iter(got)
+    assert all(s in it for s in good), "a good packet was lost or changed"
+    assert len(got) >= len(good)
+
+
+@pytest.mark.parametrize("name", STREAMING)
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), where=st.integers(0, 10**6), value=st.integers(0, 255))
+def test_streaming_one_byte_corruption_equals_the_reference(name, seed, where, value):
+    """One byte changed anywhere in a run of consecutive packets: the decoder keeps exactly
+    the packets the reference accepts (the corrupted one only when its check still holds),
+    in a single feed and byte by byte."""
+    size = STREAMING[name][1]
+    packets = _packets(name, seed, 6, "consecutive")
+    k, i = divmod(where % (6 * size), size)
+    bad = bytearray(packets[k])
+    bad[i] = value
+    packets[k] = bytes(bad)
+    data = b"".join(packets)
+    want = _reference(name, packets)
+    got = _decoded(name, [data])
+    if got != want:
+        # a corrupted header or length can make a false packet from bytes of two real ones;
+        # every real good packet is still there, in order
+        it = iter(got)
+        assert all(s in it for s in want)
+    else:
+        assert _decoded(name, [bytes([b]) for b in data]) == want
