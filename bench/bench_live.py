@@ -17,12 +17,20 @@ completed a reply to the moment its lines were written (p50, p99): ours from
 of both and the ratios. Targets: ours <= 1.0 x the C logger's CPU, our p99 within
 0.5 ms of its.
 
+What each does with the log: ours writes each scan's lines in one write() and, as by
+default for a file, fsyncs it once a second (``--fsync 1``: on a background thread, so
+the disk's milliseconds are not in a scan's latency); the C logger fflushes every line
+and never fsyncs. ``--baseline DIR`` runs a third logger in the same rounds: ours from
+another source tree (``DIR/ranger_driver``, e.g. ``git archive COMMIT ranger_driver |
+tar -x -C DIR``), with the same command, and prints its figures beside ours.
+
 ``--transport`` instead compares our logger on a UST-10LX (the fake, 40 Hz ME) over a
 pty and over loopback TCP (``socket://``), alternately: the CPU of both, then, in one
 more short run of each under ``strace -c`` (not timed: strace slows what it watches),
 the read()/recvfrom() calls per scan.
 
     python bench/bench_live.py [--rounds 3] [--duration 30] [--transport] [--keep DIR]
+                               [--baseline DIR]
 
 Other programs on the machine disturb the figures: run it on a machine as quiet as you
 can; alternating rounds and medians spread what remains over both loggers alike.
@@ -44,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, LogRun, run_command, run_log, wait_for
+from logproc import CLI, LogRun, run_command, wait_for
 
 from ranger_driver.transport import READ_SIZE
 
@@ -96,13 +104,26 @@ def latency_ms(path: Path) -> np.ndarray:
     return (pairs[:, 1] - pairs[:, 0]) * 1e3
 
 
-def ours(port: str, work: Path, duration: float, tag: str) -> tuple[LogRun, np.ndarray]:
-    out, lat = work / f"ours-{tag}.log", work / f"ours-{tag}.lat"
+def ours(
+    port: str, work: Path, duration: float, tag: str, tree: Path | None = None
+) -> tuple[LogRun, np.ndarray]:
+    """Our logger (from the source tree ``tree`` when given: run there, it is imported)."""
+    name = "base" if tree else "ours"
+    out, lat = work / f"{name}-{tag}.log", work / f"{name}-{tag}.lat"
     lat.unlink(missing_ok=True)
     env = dict(os.environ, RANGER_DRIVER_LATENCY_LOG=str(lat))
     argv = [port, "--intensities", "--records", "stamped"]
-    run = run_log([*argv, "--duration", str(duration), "-o", str(out), "-q"], out, env=env)
+    argv += ["--duration", str(duration), "-o", str(out), "-q"]
+    run = run_command([*CLI, "log", *argv], out, env=env, cwd=tree)
     return run, latency_ms(lat)
+
+
+def check_tree(tree: Path) -> None:
+    """Exit unless ``python -m ranger_driver`` run in ``tree`` imports the tree's copy."""
+    probe = "import ranger_driver, sys; sys.stdout.write(ranger_driver.__file__)"
+    got = subprocess.run([sys.executable, "-c", probe], cwd=tree, capture_output=True, text=True)
+    if not Path(got.stdout).resolve().is_relative_to(tree.resolve()):
+        sys.exit(f"benchmark: --baseline {tree}: imports {got.stdout or got.stderr!r}")
 
 
 def theirs(exe: Path, port: str, work: Path, duration: float, tag: str):
@@ -138,19 +159,31 @@ def _row(name: str, run: LogRun, ms: np.ndarray) -> tuple[float, float]:
     return cpu, float(p99)
 
 
-def side_by_side(work: Path, rounds: int, duration: float) -> None:
+WHAT = {
+    "ours": "ranger-driver log: one write() per scan, fsync every 1 s (the default for a file)",
+    "base": "ranger-driver log from the --baseline tree, the same command",
+    "C": "bench/live_logger.c: fprintf per value, fflush per line, no fsync",
+}
+
+
+def side_by_side(work: Path, rounds: int, duration: float, tree: Path | None) -> None:
     exe = build_c(work)
     fake = Fake(work, "UTM-30LX")
-    got: dict[str, list[tuple[float, float]]] = {"ours": [], "C": []}
+    names = ["ours", "C"] + (["base"] if tree else [])
+    for name in names:
+        print(f"{name:<5} {WHAT[name]}")
+    got: dict[str, list[tuple[float, float]]] = {n: [] for n in names}
     try:
         for k in range(rounds):
             print(f"round {k + 1}/{rounds}")
-            first_ours = k % 2 == 0  # alternate which one goes first
-            for name in ("ours", "C") if first_ours else ("C", "ours"):
-                if name == "ours":
-                    run, ms = ours(fake.path, work, duration, str(k))
-                else:
+            shift = k % len(names)  # rotate which one goes first
+            for name in names[shift:] + names[:shift]:
+                if name == "C":
                     run, ms = theirs(exe, fake.path, work, duration, str(k))
+                else:
+                    run, ms = ours(
+                        fake.path, work, duration, str(k), tree if name == "base" else None
+                    )
                 got[name].append(_row(name, run, ms))
     finally:
         fake.stop()
@@ -159,9 +192,11 @@ def side_by_side(work: Path, rounds: int, duration: float) -> None:
     print(f"medians over {rounds} rounds of {duration:g} s (UTM-30LX, 40 Hz ME):")
     for name, (cpu, p99) in med.items():
         print(f"  {name:<5} CPU {cpu:6.2f} % of a core   latency p99 {p99:.3f} ms")
-    (co, po), (cc, pc) = med["ours"], med["C"]
-    print(f"ratio ours / C: CPU {co / cc:.2f} (target <= 1.00); p99 ours - C: "
-          f"{po - pc:+.3f} ms (target <= +0.5 ms)")  # fmt: skip
+    cc, pc = med["C"]
+    for name in [n for n in names if n != "C"]:
+        co, po = med[name]
+        print(f"ratio {name} / C: CPU {co / cc:.2f} (target <= 1.00); p99 {name} - C: "
+              f"{po - pc:+.3f} ms (target <= +0.5 ms)")  # fmt: skip
 
 
 def transports(work: Path, rounds: int, duration: float) -> None:
@@ -197,15 +232,20 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0, help="seconds per run")
     ap.add_argument("--transport", action="store_true", help="UST-10LX over pty vs TCP")
     ap.add_argument("--keep", metavar="DIR", help="work in DIR and keep the files")
+    ap.add_argument("--baseline", metavar="DIR", type=Path, help="also run ours from DIR")
     args = ap.parse_args()
+    if args.baseline:
+        check_tree(args.baseline)
+    print(f"(load average at the start: {os.getloadavg()[0]:.2f})")
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_live."))
     work.mkdir(parents=True, exist_ok=True)
     try:
         if args.transport:
             transports(work, args.rounds, args.duration)
         else:
-            side_by_side(work, args.rounds, args.duration)
-        print(f"(load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+            side_by_side(work, args.rounds, args.duration, args.baseline)
+        load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+        print(f"(load average at the end: {load} (1, 5, 15 min) on {os.cpu_count()} cores)")
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)

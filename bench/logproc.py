@@ -85,11 +85,18 @@ def run_log(argv: list[str], out: Path, *, env: dict | None = None, first: int =
     return run_command([*CLI, "log", *argv], out, env=env, first=first)
 
 
-def run_command(cmd: list[str], out: Path, *, env: dict | None = None, first: int = 4096) -> LogRun:
-    """As ``run_log`` for any logging program ``cmd`` that writes ``out``."""
+def run_command(
+    cmd: list[str],
+    out: Path,
+    *,
+    env: dict | None = None,
+    first: int = 4096,
+    cwd: Path | None = None,
+) -> LogRun:
+    """As ``run_log`` for any logging program ``cmd`` that writes ``out`` (run in ``cwd``)."""
     out.unlink(missing_ok=True)  # a previous run's file would look like this run's first scans
     t0 = time.monotonic()
-    log = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
+    log = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, cwd=cwd)
     ended: list = []  # (status, rusage) once reaped: wait4 keeps the child's rusage
 
     def running() -> bool:

@@ -12,18 +12,17 @@ flag is 1. A missing geometry or config is therefore a lone ``0`` token.
 
 from __future__ import annotations
 
-import errno as errno_mod
 import gzip
 import math
 import os
 import sys
-import time
 from typing import BinaryIO, Literal
 
 import numpy as np
 
 from ranger_driver import logformat as fmt
 from ranger_driver.model import Geometry, RangerConfig, Scan
+from ranger_driver.safeoutput import PeriodicSync, fsync_fd
 
 Records = Literal["plain", "stamped", "both"]
 
@@ -98,8 +97,10 @@ class _FdSink:
             finally:
                 self._buf.clear()
 
-    def fsync(self) -> None:
-        os.fsync(self._fd)
+    def sync_fd(self) -> int:
+        """Hand what is buffered to the OS; the descriptor to fsync."""
+        self.flush()
+        return self._fd
 
     def close(self) -> None:
         try:
@@ -129,19 +130,15 @@ class _StreamSink:
     def flush(self) -> None:
         self._stream.flush()
 
-    def fsync(self) -> None:
+    def sync_fd(self) -> int | None:
+        """Hand what is buffered to the OS; the descriptor to fsync (None: not a file)."""
+        self._stream.flush()
         target = self._raw if self._raw is not None else self._stream
         target.flush()
         try:
-            fd = target.fileno()
+            return target.fileno()
         except (AttributeError, OSError, ValueError):
-            return  # not backed by a file descriptor: nothing to sync
-        try:
-            os.fsync(fd)
-        except OSError as exc:
-            # Pipes and terminals cannot be synced; that is not a write failure.
-            if exc.errno not in (errno_mod.EINVAL, errno_mod.EROFS, errno_mod.ENOTSUP):
-                raise
+            return None  # not backed by a file descriptor: nothing to sync
 
     def close(self) -> None:
         try:
@@ -200,8 +197,8 @@ class LogWriter:
         self.path = name or _target_name(target)
         self.lines_written = 0
         self.bytes_written = 0
-        self._fsync_interval = fsync_interval
-        self._last_fsync = time.monotonic()
+        #: --fsync: a power cut loses at most the last ``fsync_interval`` seconds
+        self._sync = PeriodicSync(fsync_interval) if fsync_interval is not None else None
         self._closed = False
         # (geometry, config, formatted tail) of the last stamped line. Matched by
         # identity, not equality: Pose(-0.0) == Pose(0.0) but they print differently.
@@ -287,17 +284,18 @@ class LogWriter:
         self._write_out(data, lines)
 
     def _write_out(self, data: bytes | list[bytes], lines: int) -> None:
+        if self._sync is not None:
+            try:
+                self._sync.check()  # a failed background fsync: these lines are refused
+            except OSError as exc:
+                raise LogWriteError(
+                    self.path, f"fsync failed: {exc.strerror or exc}", exc.errno
+                ) from exc
         try:
             if type(data) is list:
                 self._sink.write_parts(data)
             else:
                 self._sink.write(data)
-            if self._fsync_interval is not None:
-                now = time.monotonic()
-                if now - self._last_fsync >= self._fsync_interval:
-                    self._sink.flush()
-                    self._sink.fsync()
-                    self._last_fsync = now
         except OSError as exc:
             raise LogWriteError(
                 self.path, f"write failed: {exc.strerror or exc}", exc.errno
@@ -305,6 +303,22 @@ class LogWriter:
         except ValueError as exc:  # a stream closed under us
             raise LogWriteError(self.path, f"write failed: {exc}") from exc
         self.lines_written += lines
+        if self._sync is not None:
+            self._sync_if_due()
+
+    def _sync_if_due(self) -> None:
+        """Start the periodic fsync when it is due (it runs in the background: see
+        PeriodicSync; with interval 0 it is done here)."""
+        sync = self._sync
+        try:
+            if sync.due():
+                sync.start(self._sink.sync_fd())
+        except (OSError, ValueError) as exc:
+            raise LogWriteError(
+                self.path,
+                f"fsync failed: {getattr(exc, 'strerror', None) or exc}",
+                getattr(exc, "errno", None),
+            ) from exc
 
     def _header(self, timestamp: float, mtype: int, subtype: int) -> bytes:
         return _time_field(timestamp) + self._header_after_time(mtype, subtype)
@@ -552,10 +566,14 @@ class LogWriter:
             failed = exc  # reported once the file is closed
         self._closed = True
         try:
-            if self._fsync_interval is not None:
-                self._sink.flush()
-                self._sink.fsync()
-            self._sink.close()
+            try:
+                if self._sync is not None:
+                    self._sync.close()  # the background fsync is done before the file closes
+                    fd = self._sink.sync_fd()
+                    if fd is not None:
+                        fsync_fd(fd)
+            finally:
+                self._sink.close()
         except (OSError, ValueError) as exc:
             raise LogWriteError(
                 self.path, f"close failed: {exc}", getattr(exc, "errno", None)

@@ -19,6 +19,9 @@ failed and gives its exit status.
 
 Targets that are not regular files (``-``, ``/dev/null``, a FIFO) are written in place:
 there is nothing to protect and nothing to rename.
+
+:class:`PeriodicSync` bounds what a power cut loses (``--fsync S``): its fsync runs on a
+thread of its own, so the milliseconds a disk takes do not delay the scan being written.
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ import fcntl
 import os
 import stat
 import sys
-from collections.abc import Iterable, Sequence
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
 from types import TracebackType
 
 PARTIAL_SUFFIX = ".partial"
@@ -300,6 +305,119 @@ class OutputGroup:
         """Release every lock; outputs never committed are removed."""
         for out in self.outputs:
             out.close()
+
+
+#: fsync errors that mean "this file cannot be synced" (a pipe, a terminal), not a failure
+_UNSYNCABLE = (errno.EINVAL, errno.EROFS, errno.ENOTSUP)
+
+
+def fsync_fd(fd: int) -> None:
+    """``os.fsync(fd)``, except that a descriptor which cannot be synced is no error."""
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in _UNSYNCABLE:
+            raise
+
+
+class PeriodicSync:
+    """An output's fsync at most every ``interval`` seconds, off the writer's thread.
+
+    After each write the writer asks :meth:`due`; when it says so, the writer hands what
+    it buffers to the OS and calls :meth:`start` with the file's descriptor. With
+    ``interval`` > 0 the fsync runs on a background thread (``os.fsync`` releases the
+    GIL), so the writer goes on at once; the guarantee is the synchronous one: every byte
+    written before :meth:`start` is on disk when that fsync returns, and one starts at the
+    first write ``interval`` seconds after the last began (a request made while one runs
+    is done right after it). ``interval`` 0 syncs in :meth:`start` itself: every write is
+    on disk before it returns.
+
+    A failed background fsync is raised (OSError) by the next :meth:`check` (the writer
+    asks before each write, so the run stops there) or by :meth:`wait`/:meth:`close`.
+    :meth:`close` waits for the thread and must come before the descriptor is closed.
+    """
+
+    def __init__(self, interval: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.interval = interval
+        self._clock = clock
+        self._last = clock()
+        self._cond = threading.Condition()
+        self._pending: int | None = None  # descriptor to sync next
+        self._busy = False
+        self._stopping = False
+        self._failure: OSError | None = None
+        self._thread: threading.Thread | None = None
+
+    def check(self) -> None:
+        """Raise the OSError of a background fsync that failed (once)."""
+        if self._failure is not None:
+            self._raise_failure()
+
+    def due(self) -> bool:
+        """True when the writer should flush and :meth:`start` a sync now."""
+        now = self._clock()
+        if now - self._last < self.interval:
+            return False
+        self._last = now
+        return True
+
+    def start(self, fd: int | None) -> None:
+        """Sync ``fd`` (None: nothing to sync): now for ``interval`` 0, else in the back."""
+        if fd is None:
+            return
+        if not self.interval:
+            fsync_fd(fd)
+            return
+        with self._cond:
+            self._pending = fd
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="fsync", daemon=True)
+                self._thread.start()
+            self._cond.notify()
+
+    def wait(self) -> None:
+        """Wait until no sync is running or pending; raise the OSError of one that failed."""
+        with self._cond:
+            while self._pending is not None or self._busy:
+                self._cond.wait()
+        if self._failure is not None:
+            self._raise_failure()
+
+    def close(self) -> None:
+        """Finish the syncs asked for and stop the thread (idempotent); raises as wait()."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._failure is not None:
+            self._raise_failure()
+
+    def _raise_failure(self) -> None:
+        failure, self._failure = self._failure, None
+        raise failure  # type: ignore[misc]
+
+    def _run(self) -> None:
+        cond = self._cond
+        while True:
+            with cond:
+                while self._pending is None and not self._stopping:
+                    cond.wait()
+                fd, self._pending = self._pending, None
+                if fd is None:
+                    return
+                self._busy = True
+            failure = None
+            try:
+                fsync_fd(fd)
+            except OSError as exc:
+                failure = exc
+            with cond:
+                self._busy = False
+                if failure is not None and self._failure is None:
+                    self._failure = failure
+                cond.notify_all()
 
 
 def _note(message: str) -> None:
