@@ -16,6 +16,11 @@ the run's capture writes the same bytes:
   are never reordered), ties broken by device index, then by order of arrival;
 - :meth:`MergedLog.finish` writes whatever is still held, in key order.
 
+Every device's 4:1 and 4:5 come first: the first scan written brings out the first
+header records of every device that has a scan held (stamped as that scan, so no line
+is older than the one before it); a device whose first scan comes later has its header
+records just before its first scan (and a rotated part repeats every device's).
+
 A device whose scans come later than the hold is not dropped: its scans are written
 older than the line before them, and :attr:`MergedLog.late` counts those (beyond 1 ms).
 """
@@ -84,6 +89,8 @@ class MergedLog:
         self._seq = itertools.count()
         self._last_stamp = -math.inf
         self._views: dict[int, DeviceView] = {}
+        #: devices with a scan held whose first 4:1/4:5 are not written yet
+        self._fresh: set[int] = set()
 
     def view(self, index: int) -> DeviceView:
         """The ScanWriter of device ``index`` (one per index)."""
@@ -121,17 +128,32 @@ class MergedLog:
         while heap:
             self._write(heapq.heappop(heap))
 
-    def _push(self, held: _Held) -> None:
+    def _push(self, held: _Held, first: bool) -> None:
+        if first:
+            self._fresh.add(held.device)
         heapq.heappush(self._heap, held)
+
+    def _write_head(self, held: _Held, stamp: float | None = None) -> None:
+        writer = self.writer
+        writer.use_index(held.device)
+        for kind, when, value in held.head:
+            when = when if stamp is None else stamp
+            if kind == "geometry":
+                writer.write_geometry(when, value)
+            else:
+                writer.write_config(when, value)
+        held.head = []
 
     def _write(self, held: _Held) -> None:
         writer = self.writer
+        if self._fresh:
+            # every held device's first header records before the first of their scans
+            fresh = [h for h in [held, *self._heap] if h.device in self._fresh and h.head]
+            self._fresh.clear()
+            for first in sorted(fresh, key=lambda h: h.device):
+                self._write_head(first, held.scan.timestamp)
+        self._write_head(held)
         writer.use_index(held.device)
-        for kind, stamp, value in held.head:
-            if kind == "geometry":
-                writer.write_geometry(stamp, value)
-            else:
-                writer.write_config(stamp, value)
         writer.write_scan(held.scan, held.records, held.geometry, held.config)
         stamp = held.scan.timestamp
         if stamp < self._last_stamp - LATE_SLACK:
@@ -177,6 +199,7 @@ class DeviceView:
         self.arrival = -math.inf
         self._key = -math.inf
         self._head: list[tuple[str, float, Any]] = []
+        self._first = True
 
     def arrived(self, t: float) -> None:
         self.merged.advance(t)
@@ -191,6 +214,7 @@ class DeviceView:
     def write_scan(self, scan: Scan, records: str, geometry: Geometry, config: RangerConfig) -> int:
         self._key = max(self._key, scan.timestamp)
         head, self._head = self._head, []
+        first, self._first = self._first, False
         self.merged._push(
             _Held(
                 self._key,
@@ -202,7 +226,8 @@ class DeviceView:
                 geometry,
                 config,
                 head,
-            )
+            ),
+            first,
         )
         return scan_lines(scan, records)
 

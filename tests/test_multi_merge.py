@@ -113,6 +113,21 @@ def test_each_devices_4_1_and_4_5_come_before_its_own_records(tmp_path: Path) ->
     assert seen == {i: ["geometry", "config", "ranges", "ranges"] for i in (0, 1)}
 
 
+def test_every_held_devices_header_records_come_first(tmp_path: Path) -> None:
+    # device 1's first scan is older than device 0's, but device 0 is written first
+    data, _ = _merged_bytes([(0, 1.0, 1.0), (1, 1.05, 1.04), (0, 1.3, 1.3)])
+    recs = _records(data, tmp_path)
+    kinds = [(type(r).__name__, r.index) for r in recs]
+    assert kinds[:4] == [
+        ("GeometryRecord", 0),
+        ("ConfigRecord", 0),
+        ("GeometryRecord", 1),
+        ("ConfigRecord", 1),
+    ]
+    assert [r.timestamp for r in recs[:4]] == [1.0] * 4
+    assert [type(r).__name__ for r in recs[4:]] == ["RangesRecord"] * 3
+
+
 def test_a_devices_own_scans_are_never_reordered(tmp_path: Path) -> None:
     # device 0's stamps step back (a clock correction): its lines keep their order
     triples = [(0, 1.0, 1.0), (0, 1.02, 0.95), (1, 1.03, 0.97), (0, 1.04, 1.04)]
