@@ -57,6 +57,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, BinaryIO
 
+from ranger_driver.safeoutput import PeriodicSync, fsync_fd
+
 MAGIC = b"\x89RDCAP\r\n"
 VERSION = 1
 #: the version of a capture of several devices: every chunk carries a device byte
@@ -148,7 +150,8 @@ class CaptureWriter:
     The file is unbuffered, so a chunk is in the kernel as soon as
     ``write_chunk`` returns: a killed process loses nothing already written,
     and a power cut loses at most what came after the last fsync
-    (``fsync_interval`` seconds; None = never, 0 = after every chunk).
+    (``fsync_interval`` seconds; None = never, 0 = after every chunk; the periodic
+    fsync runs in the background: see ``safeoutput.PeriodicSync``).
     ``metadata`` gets ``format``, ``start_time_ns`` and ``tool_version``
     filled in when absent. ``version`` 2 (``MULTI_VERSION``) writes a capture of
     several devices: ``write_chunk``'s ``device`` goes into every chunk.
@@ -172,10 +175,8 @@ class CaptureWriter:
         meta.setdefault("extras", {})
         self.metadata = meta
         header = encode_header(meta, version)  # before opening: a bad metadata dict leaves no file
-        self._fsync_interval = fsync_interval
-        self._clock = clock
+        self._sync = PeriodicSync(fsync_interval, clock) if fsync_interval is not None else None
         self._file: io.FileIO | None = open(self.path, "wb", buffering=0)
-        self._last_sync = clock()
         self.chunks_written = 0
         self.bytes_written = 0
         self._write_all(header)
@@ -183,16 +184,16 @@ class CaptureWriter:
     def _write_all(self, data: bytes) -> None:
         if self._file is None:
             raise ValueError(f"{self.path}: capture writer is closed")
+        sync = self._sync
+        if sync is not None:
+            sync.check()  # a background fsync failed: OSError, as a failed write
         view = memoryview(data)
         while view:
             n = self._file.write(view)
             view = view[n:]
         self.bytes_written += len(data)
-        if self._fsync_interval is not None:
-            now = self._clock()
-            if now - self._last_sync >= self._fsync_interval:
-                os.fsync(self._file.fileno())
-                self._last_sync = now
+        if sync is not None and sync.due():
+            sync.start(self._file.fileno())
 
     def write_chunk(self, direction: str, time_ns: int, data: bytes, device: int = 0) -> None:
         """Append ``data`` seen at ``time_ns`` going ``direction`` ('r' or 'w'); ``device``
@@ -216,8 +217,9 @@ class CaptureWriter:
         if self._file is None:
             return
         try:
-            if self._fsync_interval is not None:
-                os.fsync(self._file.fileno())
+            if self._sync is not None:
+                self._sync.close()  # the background fsync is done before the file closes
+                fsync_fd(self._file.fileno())
         finally:
             self._file.close()
             self._file = None

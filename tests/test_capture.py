@@ -15,6 +15,7 @@ import zlib
 from pathlib import Path
 
 import pytest
+from helpers import wait_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -139,8 +140,8 @@ def test_fsync_interval(tmp_path, monkeypatch):
         w.write_chunk("r", 0, b"a")  # 0 s since open: no sync
         assert synced == []
         now[0] = 1.5
-        w.write_chunk("r", 0, b"b")
-        assert len(synced) == 1
+        w.write_chunk("r", 0, b"b")  # the fsync runs in the background
+        wait_for(lambda: len(synced) == 1, 30, "the background fsync")
         now[0] = 2.0
         w.write_chunk("r", 0, b"c")  # 0.5 s since the last sync
         assert len(synced) == 1

@@ -156,3 +156,35 @@ def test_log_exits_1_when_fsync_fails_and_keeps_the_log_whole(
     # the scan refused at the failure is not in the log: the log and its summary agree
     assert lines[-1].startswith(b"# end of run: scans %d," % scans), lines[-1]
     assert not _fsync_threads()
+
+
+def test_the_capture_reports_a_failed_background_fsync_at_its_next_chunk(
+    tmp_path: Path, monkeypatch
+) -> None:
+    from ranger_driver.capture import CaptureReader, CaptureWriter
+
+    def eio(fd: int) -> None:
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(os, "fsync", eio)
+    now = [0.0]
+    path = tmp_path / "eio.rdcap"
+    w = CaptureWriter(path, {}, fsync_interval=1.0, clock=lambda: now[0])
+    w.write_chunk("r", 1, b"a")
+    now[0] = 1.0
+    w.write_chunk("r", 2, b"b")  # starts the fsync that fails
+    refused: list[OSError] = []
+
+    def next_chunk_refused() -> bool:
+        try:
+            w.write_chunk("r", 3, b"c")
+        except OSError as exc:
+            refused.append(exc)
+        return bool(refused)
+
+    wait_for(next_chunk_refused, 30, "the failed fsync to reach the capture writer")
+    assert refused[0].errno == errno.EIO
+    with pytest.raises(OSError):
+        w.close()
+    assert w.closed and not _fsync_threads()
+    assert [c.data for c in CaptureReader(str(path))][:2] == [b"a", b"b"]
