@@ -15,6 +15,11 @@ to the models that take them and nothing to the others.
 
 The packet timestamp feeds the revolution assembler's device clock (``clock_modulus``
 30000); it is taken as the time of the packet's first sample.
+
+The LD08 (LDS-02) measures from a point beside its turning axis; its points are moved onto
+the axis as ROBOTIS' driver does (``ld08_correct``): with the packet's distance d (mm),
+x = d + 5.9 and y = 0.11923 d - 20.14; the range is sqrt(x^2 + y^2) and the clockwise angle
+falls by atan(y / x) (-0.4 degrees at the 160 mm minimum, +5.6 at 1 m, +6.7 at 8 m).
 """
 
 from __future__ import annotations
@@ -229,6 +234,41 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     )
 
 
+def _ld08_exact(dist_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    x = np.asarray(dist_mm, dtype=np.float64) + 5.9
+    y = np.asarray(dist_mm, dtype=np.float64) * 0.11923 - 20.14
+    return np.hypot(x, y), np.degrees(np.arctan(y / x))
+
+
+_LD08_RANGE, _LD08_SHIFT = _ld08_exact(np.arange(1 << 16))  # every u16 distance
+_LD08_RANGE_MM = np.rint(_LD08_RANGE).astype(np.int64)
+
+
+def ld08_correct(angles_cw: np.ndarray, dist_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """LD08 points moved onto the turning axis: (clockwise degrees, mm); no return stays 0."""
+    d = np.asarray(dist_mm, dtype=np.int64)
+    ret = d > 0
+    return (
+        np.where(ret, np.asarray(angles_cw) - _LD08_SHIFT[d], angles_cw),
+        np.where(ret, _LD08_RANGE_MM[d], 0),
+    )
+
+
+def ld08_raw_distance(range_mm: np.ndarray) -> np.ndarray:
+    """The packet distance an LD08 sends for a point ``range_mm`` from its axis (the inverse
+    of ``ld08_correct``'s range, to the nearest mm; 0 stays 0)."""
+    r = np.asarray(range_mm, dtype=np.float64)
+    hi = np.clip(np.searchsorted(_LD08_RANGE, r), 1, _LD08_RANGE.size - 1)
+    lo = hi - 1
+    d = np.where(np.abs(_LD08_RANGE[lo] - r) <= np.abs(_LD08_RANGE[hi] - r), lo, hi)
+    return np.where(r > 0, np.maximum(d, 1), 0)
+
+
+def ld08_shift(dist_mm: np.ndarray) -> np.ndarray:
+    """Degrees the LD08 correction takes off a clockwise angle, per packet distance."""
+    return _LD08_SHIFT[np.asarray(dist_mm, dtype=np.int64)]
+
+
 class LdLidarAdapter(SpinningAdapter):
     """LDROBOT family adapter: 47-byte packets, CRC-8, packet timestamps as device clock."""
 
@@ -244,7 +284,11 @@ class LdLidarAdapter(SpinningAdapter):
     clock_modulus = CLOCK_MODULUS
 
     def decode(self, rows: np.ndarray) -> Decoded:
-        return decode_rows(rows)
+        d = decode_rows(rows)
+        if self.model.name == "LD08":
+            angles, values = ld08_correct(d.angles, d.values)
+            return d._replace(angles=angles, values=values)
+        return d
 
 
 settings_from, create, default_baud = module_functions(LdLidarAdapter)

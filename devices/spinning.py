@@ -314,6 +314,7 @@ class SpinningAdapter(Adapter):
         self._started_at: float | None = None
         self._rejects_seen = 0
         self.packets = 0
+        self._run_end = -1  # stream offset where the last batch's packets ended
 
     # --- family hooks -------------------------------------------------------------------
     def make_framer(self) -> PacketFramer:
@@ -435,6 +436,10 @@ class SpinningAdapter(Adapter):
             )
         trailing = fed - run.end
         delay = (self.framer.size + trailing) * byte_time + (values.size - 1) * period
+        # every byte since the last batch was a data packet: nothing lost (the assembler
+        # needs no gap test, which the LD08's distance-dependent angles would fool)
+        contiguous = run.end - run.rows.shape[0] * self.framer.size == self._run_end
+        self._run_end = run.end
         self._emit(
             SampleBatch(
                 angles,
@@ -446,6 +451,7 @@ class SpinningAdapter(Adapter):
                 wire_delay=delay,
                 sample_period=period,
                 rev_rate=rate or None,
+                contiguous=contiguous,
             )
         )
 

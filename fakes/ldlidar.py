@@ -5,7 +5,8 @@ turns as ``fakes.spinning.Spinner`` says. Each packet's angle step is a whole nu
 0.01 degrees (the head's advance over its 12 samples, rounded), so its 12 points lie on
 that grid and every decoder agrees, whether it divides the span in floating point or in
 the SDK's integers. The timestamp is the first sample's time in ms since power-up,
-modulo 30000. ``--health warning`` (window blocked) or ``error`` (motor stalled; or
+modulo 30000. An LD08 sends its points as measured beside its axis: the distance and
+angle that ``devices.ldlidar.ld08_correct`` maps onto the scene. ``--health warning`` (window blocked) or ``error`` (motor stalled; or
 ``--error-code`` 1..3) sends a health packet once a second; models that take commands
 (STL-19P) stop on ``54 A1`` and stream again on ``54 A0``.
 """
@@ -24,6 +25,8 @@ from ranger_driver.devices.ldlidar import (
     STOP,
     encode_health,
     encode_packets,
+    ld08_raw_distance,
+    ld08_shift,
 )
 from ranger_driver.fakes.streaming import StreamingFake, add_streaming_arguments, make_streaming
 
@@ -69,7 +72,14 @@ class LdLidarFake(StreamingFake):
         self._theta = theta
         self._k = k0 + POINTS * count
         thetas = starts[:, None] + steps[:, None] * np.arange(POINTS)
-        mm, strength = self.scene.sample((thetas / 100.0).ravel(), (thetas // GRID).ravel())
+        raw, revs = (thetas / 100.0).ravel(), (thetas // GRID).ravel()
+        if self.model.name == "LD08":  # a point at range D shows at raw + shift, distance d(D)
+            mm, strength = self.scene.sample_corrected(
+                raw, revs, lambda r: -ld08_shift(ld08_raw_distance(r))
+            )
+            mm = ld08_raw_distance(mm)
+        else:
+            mm, strength = self.scene.sample(raw, revs)
         intensity = np.where(mm > 0, np.round(strength * 250), 0).astype(np.int64)
         rows = encode_packets(
             np.minimum(np.rint(steps * rate / 100.0), 0xFFFF).astype(np.int64),

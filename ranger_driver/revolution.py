@@ -143,6 +143,7 @@ class RevolutionAssembler:
         self._divisor = 0.0
         self._turn = _Turn(complete=False)
         self._last_angle: float | None = None
+        self._lead = 0.0  # degrees the furthest angle reached is ahead of the last one
         self._last_end: float | None = None  # host time of the previous batch's last sample
         self._marked = False
         self._config_rate = 0.0
@@ -214,7 +215,9 @@ class RevolutionAssembler:
         """Indices of the samples that begin a revolution: where the head, turning forward,
         passes angle 0. Each step counts forward modulo 360, so a gap of lost packets that
         spans angle 0 still ends the revolution; a step back of up to ``BACKWARD`` degrees is
-        jitter, not a turn."""
+        jitter, not a turn, and the head must pass its furthest angle so far before angle 0
+        counts again (distance-dependent angle corrections, the LD08's, scatter the samples
+        around 0 back and forth)."""
         last = self._last_angle
         prev = np.empty(angles.size)
         prev[0] = angles[0] if last is None else last
@@ -222,8 +225,11 @@ class RevolutionAssembler:
         step = np.mod(angles - prev, 360.0)
         step[step > 360.0 - BACKWARD] -= 360.0
         position = prev[0] + np.cumsum(step)
-        turns = np.floor(position / 360.0)
-        return np.flatnonzero(np.diff(turns, prepend=np.floor(prev[0] / 360.0)) > 0).tolist()
+        ahead = prev[0] + self._lead
+        furthest = np.maximum.accumulate(np.maximum(position, ahead))
+        self._lead = float(furthest[-1] - position[-1])
+        turns = np.floor(furthest / 360.0)
+        return np.flatnonzero(np.diff(turns, prepend=np.floor(ahead / 360.0)) > 0).tolist()
 
     def _turned_in_gap(self, batch: SampleBatch, angles: np.ndarray, t_first: float) -> bool:
         """True when so much time passed since the previous batch (packets lost, the link

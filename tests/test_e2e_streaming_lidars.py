@@ -35,14 +35,20 @@ CASES = [(kind, name) for kind, models in FAMILIES.items() for name in models]
 SCANS = 5
 
 
-def bin_candidates(kind: str, n_bins: int) -> list[np.ndarray]:
+def bin_candidates(kind: str, n_bins: int, corrected: bool = False) -> list[np.ndarray]:
     """Device angles (degrees, clockwise) a sample of bin b may have: the whole degree for
-    the degree-grid families, every 0.01 degree inside the bin for LDROBOT."""
+    the degree-grid families, every 0.01 degree inside the bin for LDROBOT; for an LD08,
+    whose corrected angles leave that grid, every scene step (1/64 degree) inside the bin
+    and one step beyond either edge."""
     res = 360.0 / n_bins
     out = []
     for b in range(n_bins):
         theta = (-(-180.0 + b * res)) % 360.0
-        if kind == "ldlidar":
+        if corrected:
+            lo = math.floor((theta - res / 2) * 64) - 1
+            hi = math.ceil((theta + res / 2) * 64) + 1
+            out.append(np.arange(lo, hi + 1) / 64.0)
+        elif kind == "ldlidar":
             # a sample on a bin's edge may go either way: both bins list it
             lo = math.ceil((theta - res / 2) * 100 - 1e-6)
             hi = math.floor((theta + res / 2) * 100 + 1e-6)
@@ -66,14 +72,17 @@ def judge(kind: str, model_name: str, log: Path, seed: int = 0) -> list[int]:
     assert config.angular_res == pytest.approx(2 * math.pi / n, abs=1e-6)
     assert config.max_angle == pytest.approx(-math.pi + (n - 1) * 2 * math.pi / n, abs=1e-6)
     sampler = SceneSampler(model.min_mm, model.max_mm, model.scan_rate, seed)
-    cands = bin_candidates(kind, n)
+    # the LD08's axis correction rounds each range to the mm: the family's resolution
+    corrected = model.name == "LD08"
+    tol = 1 if corrected else 0
+    cands = bin_candidates(kind, n, corrected)
     flat = np.concatenate(cands)
     owner = np.repeat(np.arange(n), [c.size for c in cands])
 
     def consistent(mm: np.ndarray, rev: int) -> np.ndarray:
         truth, _ = sampler.sample(flat, np.full(flat.size, rev))
         ok = np.zeros(n, dtype=bool)
-        np.logical_or.at(ok, owner, truth == mm[owner])
+        np.logical_or.at(ok, owner, np.abs(truth - mm[owner]) <= tol)
         # an empty bin (0) is fine only where some candidate angle has no return, or where
         # the bins are finer than the samples (LDROBOT leaves bins between samples empty)
         if kind == "ldlidar":
@@ -111,10 +120,10 @@ def judge(kind: str, model_name: str, log: Path, seed: int = 0) -> list[int]:
     # the scene as above, and the mirror image (device angles taken counter-clockwise) not
     first = np.rint(np.asarray(scans[0].ranges) * 1000).astype(np.int64)
     right, _ = sampler.sample(cands[n // 4], np.full(cands[n // 4].size, revs[0]))
-    assert first[n // 4] in right.tolist() or first[n // 4] == 0
+    assert (np.abs(right - first[n // 4]) <= tol).any() or first[n // 4] == 0
     mirrored, _ = sampler.sample(-flat, np.full(flat.size, revs[0]))
     hit = np.zeros(n, dtype=bool)
-    np.logical_or.at(hit, owner, mirrored == first[owner])
+    np.logical_or.at(hit, owner, np.abs(mirrored - first[owner]) <= tol)
     assert hit[first > 0].mean() < 0.5
     return revs
 

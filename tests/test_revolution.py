@@ -171,6 +171,22 @@ def test_small_steps_back_are_jitter():
     assert len(scans) == 2
 
 
+@pytest.mark.parametrize("packet", [1, 7, 12, 1440])
+def test_angles_scattered_back_and_forth_across_zero_start_one_turn(packet):
+    # an LD08-style correction: each sample's angle moves back by 0..7 degrees with its
+    # distance, so around angle 0 the samples cross it forward, back and forward again
+    raw = np.arange(360 * 4) * 1.0 + 0.5
+    shift = np.where(np.arange(raw.size) % 2 == 0, 6.5, 0.2)
+    angles = np.mod(raw - shift, 360.0)
+    out = [
+        batch(angles[i : i + packet], np.full(angles[i : i + packet].size, 800), arrival=i * 1e-4)
+        for i in range(0, angles.size, packet)
+    ]
+    _, scans = run(out)
+    assert len(scans) == 3  # turns 2, 3 and 4 begin; the first, partial one is dropped
+    assert all((s.ranges > 0).sum() >= 300 for s in scans)
+
+
 def test_marked_revolutions_ignore_wraps():
     per = 360
     angles = (np.arange(per * 3) * 1.0 + 200.0) % 360  # marks at 200 deg, wraps at 0

@@ -7,6 +7,7 @@ one-byte corruption caught where the checksum can see it, resync within one pack
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -233,6 +234,15 @@ def _ld(rng: np.random.Generator, k: int):
     return packet, d.tolist(), (d > 0).tolist()
 
 
+def _ld08(rng: np.random.Generator, k: int):
+    d = rng.integers(0, 9000, 12)
+    start = int(rng.integers(0, 36000))
+    packet = ldlidar.encode_packet(
+        2300 * 360 // 460, start, (start + 11 * 78) % 36000, d.tolist(), [200] * 12, k
+    )
+    return packet, ldlidar.ld08_correct(np.zeros(12), d)[1].tolist(), (d > 0).tolist()
+
+
 def _lds(rng: np.random.Generator, k: int):
     d = rng.integers(0, 3500, 6)
     return (
@@ -254,6 +264,7 @@ def _xv(rng: np.random.Generator, k: int):
 
 FAMILIES = {
     "ldlidar": Family(ldlidar, 47, _ld, {"model": "LD06"}),
+    "ld08": Family(ldlidar, 47, _ld08, {"model": "LD08"}),  # the axis correction on top
     "lds01": Family(lds01, 42, _lds, {}),
     "xv11": Family(xv11, 22, _xv, {}),
 }
@@ -375,6 +386,49 @@ def test_a_lost_byte_costs_one_packet_and_one_reject(name):
 
 
 # --- where the protocol notes and other sources disagree -------------------------------------
+
+
+def test_ld08_axis_correction_follows_the_notes():
+    # the notes: x = d + 5.9, y = 0.11923 d - 20.14 (mm); range sqrt(x^2 + y^2); the
+    # counter-clockwise angle (360 - theta) + atan(y / x), i.e. clockwise theta - atan(y / x)
+    d = np.array([160, 1000, 8000, 0])
+    theta = np.array([10.0, 20.0, 359.0, 40.0])
+    angles, mm = ldlidar.ld08_correct(theta, d)
+    for k in range(3):
+        x, y = d[k] + 5.9, 0.11923 * d[k] - 20.14
+        assert mm[k] == round(math.hypot(x, y))
+        assert angles[k] == pytest.approx(theta[k] - math.degrees(math.atan(y / x)), abs=1e-9)
+    assert mm.tolist()[:3] == [166, 1011, 8060] and mm[3] == 0 and angles[3] == 40.0
+    assert angles[1] == pytest.approx(20.0 - 5.626, abs=1e-3)
+
+
+def test_ld08_correction_uses_exact_pi_where_robotis_driver_uses_3_14159():
+    # Notes vs vendor source: they agree on the transform (ROBOTIS ld08_driver
+    # src/transform.cpp: offsets 5.9 / -20.14 mm, slope 0.11923, to_right_hand), but the
+    # driver converts radians to degrees with 180 / 3.14159; this adapter uses pi. The two
+    # differ by under 1e-5 degrees over the LD08's range (0.16 - 8 m), far below its
+    # 0.01 degree angle resolution.
+    d = np.arange(160, 8001)
+    ours = ldlidar.ld08_shift(d)
+    theirs = np.arctan((0.11923 * d - 20.14) / (d + 5.9)) * 180.0 / 3.14159
+    assert np.abs(ours - theirs).max() < 1e-5
+    assert not np.array_equal(ours, theirs)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(21.0, 65000.0))
+def test_ld08_raw_distance_inverts_the_range(r):
+    d = ldlidar.ld08_raw_distance(np.array([r]))
+    assert abs(ldlidar._LD08_RANGE[d[0]] - r) <= 0.51
+
+
+def test_only_the_ld08_is_corrected():
+    packet = ldlidar.encode_packet(3600, 1000, 1330, [1000] * 12, [200] * 12, 0)
+    for model, want in (("LD06", 1000), ("LD19", 1000), ("LD08", 1011)):
+        adapter = _adapter(Family(ldlidar, 47, _ld, {"model": model}))
+        angles, values, _ = samples(batches(adapter, [packet]))
+        assert values.tolist() == [want] * 12, model
+        assert (angles[0] < 10.0) == (model == "LD08")
 
 
 def test_lds01_reading_i_lies_at_player_minus_i_degrees():
