@@ -405,4 +405,9 @@ def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
 def make_device(args: argparse.Namespace) -> ReplayFake:
     """The fake for ``args.from_capture`` (errors as ``open_replay`` raises them)."""
     source = open_replay(args.from_capture, getattr(args, "capture_format", "auto"))
+    if "devices" in source.metadata:
+        raise ValueError(
+            f"{args.from_capture}: a capture of {len(source.metadata['devices'])} devices;"
+            " a fake serves one device (replay it into a log instead)"
+        )
     return ReplayFake(source, loop=getattr(args, "replay_loop", False))

@@ -117,16 +117,29 @@ class MergedLog:
         # the smallest key goes first while ANY held scan is due: a due scan waits for no
         # one, and the scans before it in stamp order go before it
         due = sum(h.arrival <= limit for h in heap)
-        while due:
-            held = heapq.heappop(heap)
-            due -= held.arrival <= limit
-            self._write(held)
+        if not due:
+            return
+        # the scans released together go out in one write
+        self.writer.hold()
+        try:
+            while due:
+                held = heapq.heappop(heap)
+                due -= held.arrival <= limit
+                self._write(held)
+        finally:
+            self.writer.release()
 
     def finish(self) -> None:
         """Write every held scan in key order (the end of the run)."""
         heap = self._heap
-        while heap:
-            self._write(heapq.heappop(heap))
+        if not heap:
+            return
+        self.writer.hold()
+        try:
+            while heap:
+                self._write(heapq.heappop(heap))
+        finally:
+            self.writer.release()
 
     def _push(self, held: _Held, first: bool) -> None:
         if first:

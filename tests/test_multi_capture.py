@@ -185,3 +185,25 @@ def test_a_rotating_capture_of_several_devices_is_version_2_in_every_part(tmp_pa
     readers = [CaptureReader(p) for p in parts]
     assert [r.version for r in readers] == [MULTI_VERSION] * 2
     assert [_as_tuples(r) for r in readers] == [[("r", 0, 1, b"a")], [("r", 1, 2, b"b")]]
+
+
+def test_check_repair_keeps_the_version_and_device_bytes(tmp_path):
+    from helpers import run_cli
+
+    path = tmp_path / "run.rdcap"
+    path.write_bytes(_bytes(SAMPLE)[:-5])
+    proc = run_cli("check", path, "--repair")
+    assert proc.returncode == 0, proc.stderr
+    reader = CaptureReader(tmp_path / "run.repaired.rdcap")
+    assert reader.version == MULTI_VERSION
+    assert _as_tuples(reader) == SAMPLE[:-1]
+
+
+def test_a_fake_refuses_to_serve_a_capture_of_several_devices(tmp_path):
+    from helpers import run_cli
+
+    path = tmp_path / "run.rdcap"
+    path.write_bytes(_bytes(SAMPLE))
+    proc = run_cli("fake", "hokuyo", "--from", path)
+    assert proc.returncode == 2
+    assert "a capture of 2 devices" in proc.stderr

@@ -320,10 +320,10 @@ def _check_capture(path: str, repair: bool, force: bool) -> int:
     chunks = 0
     try:
         with reader, SafeOutput(target, force=force, label="repaired capture") as out:
-            writer = CaptureWriter(out.path, reader.metadata)
+            writer = CaptureWriter(out.path, reader.metadata, version=reader.version)
             with writer:
                 for chunk in reader:
-                    writer.write_chunk(chunk.direction, chunk.time_ns, chunk.data)
+                    writer.write_chunk(chunk.direction, chunk.time_ns, chunk.data, chunk.device)
                     chunks += 1
     except OutputError as exc:
         _err(str(exc))
