@@ -11,6 +11,7 @@ Used by ``bench/bench_timestamps.py --table``.
 from __future__ import annotations
 
 import importlib.util
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -122,6 +123,7 @@ def load_clock(path: str) -> Callable[[], object]:
     """DeviceClock of another version of clock.py (for the side-by-side table)."""
     spec = importlib.util.spec_from_file_location("clock_other", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
     spec.loader.exec_module(module)
     return module.DeviceClock
 

@@ -1,87 +1,22 @@
-"""Device clock -> host wall time: a passive filter over (device time, arrival time) pairs.
+"""Device clock -> host time: a passive filter over (device timestamp, arrival time) pairs.
 
-A scanner stamps each scan with its own tick counter (a Hokuyo: ms, 24 bits, wrapping every
-4.66 h, drifting by up to ~0.15 % against the host). The host sees each scan only when its bytes
-arrive, 0-10 ms (USB) or more after the fact. :class:`DeviceClock` turns the device stamp into
-host time without sending anything to the device.
+A scanner stamps each scan with its own wrapping tick counter, which drifts against the host;
+the host sees the scan only when its bytes arrive, some milliseconds later. :class:`DeviceClock`
+maps a stamp to the host time of the scan's *earliest possible arrival* (the event plus the
+path's least latency, which a passive filter cannot see; the caller subtracts what it knows of
+it as ``latency``), without sending anything to the device. It is composed of four parts:
 
-What the stamp means
---------------------
-For a device timestamp ``n`` (the event happened during tick ``n``), :meth:`DeviceClock.update`
-and :meth:`DeviceClock.to_host` return
+* :class:`CounterUnwrap`: the wrapping counter made monotonic, resets told from wraps;
+* :class:`PhaseFit`: where in its tick each stamp's event lies (periodic events fitted with
+  a line, :class:`PhaseLine`);
+* :class:`Envelope`: the lower envelope of (device time, arrival - device time): drift,
+  intercept, and the jumps of the device clock that start a new segment;
+* :class:`Calibration`: TM1 readings bounded by their round trip, which measure the least
+  latency (:attr:`DeviceClock.path_latency`).
 
-    host time of the event + L_min - latency
-
-``L_min`` is the *smallest* delay from a device event to its arrival time as passed in (firmware,
-transfer, OS). A passive filter cannot observe it - every arrival is at least ``L_min`` late and
-arrivals are all it sees - so it maps a device time to its *earliest possible arrival*.
-``latency`` is a constant the caller sets to remove what it knows of ``L_min``: a measured value,
-the TM estimate :attr:`DeviceClock.path_latency`, or for a Hokuyo at least the revolution
-time from step 0 to the last measured step (a scan is only sent once complete):
-``step_time_offset(last_step + 1, ares, rps)``.
-
-For a Hokuyo the device timestamp belongs to step 0 of the revolution (SCIP 2.0 spec; scip.md
-section 10.1), not to the first returned step. The filter gives the host time of step 0; the scan
-assembler adds :func:`step_time_offset` (first returned step / (ARES * revolutions per second)) to
-get the time of the first returned step, which is what the log records.
-
-Sub-tick phase. A stamp says only that the event fell somewhere in tick ``n``; half a tick of
-quantisation would cost a mean 0.25 ms on its own. But the events are revolutions of a mirror
-turning at a steady rate: event ``k`` is at device time ``D + k*P`` ticks, the stamp its floor,
-and every stamp bounds that line from both sides. Unless ``tick_phase`` is configured, the filter
-counts the events (``k`` from the counter steps), fits the line over ``phase_window``
-(:class:`_PhaseTracker`) and places each event at its own fraction of a tick
-(:attr:`DeviceClock.current_phase`). A real URG-04LX is not locked to its clock (its polled
-scans are 100 or 99 ms apart, scip.md section 12.2), so the fraction moves from scan to scan and
-pins the line to a small part of a tick; a mirror on the clock's own crystal gives a whole-tick
-``P`` and a constant fraction, which the envelope absorbs. While no line fits (too few events,
-an irregular motor, events that are not periodic) the event is taken to lie half a tick into
-``n`` (centring the quantisation error), or at its start when every counter step is a multiple
-of one period of two or more ticks (phase locked: the envelope already holds the fixed fraction);
-:attr:`DeviceClock.tick_phase` tells which.
-
-How the filter works
---------------------
-Points ``(t, y)``, ``t`` the device time of the event in seconds (unwrapped counter plus its
-sub-tick phase) and ``y = arrival - t``, lie on or above a line ``y = c + s*t``, the lower
-envelope (``1 + s`` is host seconds per device second). Latency only ever adds, so the envelope
-is found from minima, which late arrivals cannot pull:
-
-* the drift ``s``: the line under the per-block minima (a block is a second of device time) of
-  the current segment over a sliding ``window`` that is closest to them on the whole (the edge
-  of their lower convex hull above the mean time: Olson's linear programme); until the segment
-  has 8 blocks, least squares through the window's block minima with one intercept per
-  *segment*, so that re-anchoring keeps the drift;
-* the intercept ``c``: the minimum of ``y - s*t`` over the last ``offset_window`` seconds (the
-  longer, the closer the lowest latency seen comes to the true minimum).
-
-Arrival times are on a clock that never jumps: the monotonic clock plus an epoch (the
-transport's :class:`~ranger_driver.transport.HostClock`). Steps of the wall clock are measured
-apart from the filter (:class:`HostSteps`, from (wall - monotonic) sampled at each read) and
-added to the stamps when they are written, so the filter has no host clock step to guess at.
-Late arrivals (a loaded host, a process stopped for a while, a backlog) only ever add points
-above the envelope, which its minimum ignores: the filter never re-anchors because of them.
-
-A *segment* is a stretch without discontinuities of the device clock. A new one starts (a new
-intercept, same drift) when the counter jumps back (device reset, RS) or wraps after an
-implausibly long gap (see :meth:`DeviceClock.unwrap`), when :meth:`DeviceClock.reset` is
-called, and when an arrival lies more than ``step_min`` (or the latency spread) *below* the
-envelope or the envelope falls by that much within a block: on a monotonic host clock only a
-device clock that jumped ahead does that.
-
-The host clock's own rate is assumed steady over ``window``: an abrupt change (a daemon slewing
-at 500 ppm) costs a few ms for some seconds until the fit catches up. Pure computation: times are
-passed in, nothing here reads a clock.
-
-TM calibration (optional): an adapter that runs TM0/TM1/TM2 may feed each TM1 answer to
-:meth:`DeviceClock.add_calibration` with the host times the request was sent and the answer
-received. Such samples bound the *true* host time of a device time: they map device times before
-the first scan, and once scans arrive give :attr:`DeviceClock.path_latency` (from the scans of
-the following seconds, measured against the burst directly) and
-:attr:`DeviceClock.calibrated_latency` (the envelope against the burst, current segment only),
-estimates of ``L_min``. ``L_min`` belongs to the path, not to the clock epoch:
-:attr:`DeviceClock.path_latency` is kept when the filter re-anchors. Without samples nothing
-changes; the filter never subtracts them by itself.
+:class:`HostSteps` and :class:`WallMap` carry the stamps (on a clock that never jumps) to wall
+time. Pure computation: times are passed in, nothing here reads a clock. docs/timestamps.md
+explains the method.
 """
 
 from __future__ import annotations
@@ -117,7 +52,7 @@ _HULL_MIN_BLOCKS = 8
 _SETTLED_POINTS = 10
 # Forward counter steps seen before a common period of >= 2 ticks counts as phase locking.
 _LOCK_MIN_STEPS = 8
-# Sub-tick phase tracking (see _PhaseTracker): events needed before a fit, fewest ticks per
+# Sub-tick phase tracking (see PhaseLine): events needed before a fit, fewest ticks per
 # event, largest misfit of a step between events, largest misfit of the line (ticks), grid size
 # and bisections of the slope search, how far below the best fit (ticks) a slope still fits,
 # and blocks between refits once a model holds.
@@ -131,7 +66,7 @@ _PHASE_FIT_MARGIN = 0.05
 _PHASE_REFIT_BLOCKS = 5
 
 
-class _PhaseTracker:
+class PhaseLine:
     """Sub-tick device time of periodic events (revolutions) from their quantised stamps.
 
     A mirror turning at a steady rate starts revolution ``k`` at device time ``D + k*P`` ticks;
@@ -452,61 +387,152 @@ class CounterUnwrap:
         self.last_raw, self.last_x = None, 0
 
 
-class DeviceClock:
-    """Maps raw device timestamps (a wrapping tick counter) to host wall time, passively.
+class PhaseFit:
+    """Where in its tick each stamp's event lies: a fraction of a tick per stamp.
 
-    Settings: a :class:`ClockParams`, or its fields as keywords (``DeviceClock(tick=...)``),
-    or both (the keywords replace fields of ``params``). Composed of a :class:`CounterUnwrap`
-    (:attr:`counter`), the sub-tick phase tracker, the envelope (drift and intercept, with
-    the device-jump rule) and the TM calibration.
+    Configured (``tick_phase``), a constant. Otherwise the stamps are fitted with a line
+    (:class:`PhaseLine`), refitted as the envelope closes its blocks; while no line fits, half
+    a tick, or nothing when every forward counter step is a multiple of one period of two or
+    more ticks (phase locked: the envelope absorbs the fixed fraction). Points stored before a
+    refit are named by a key (line epoch, event index, ticks) so that their time can be
+    recomputed with the new line.
     """
 
-    def __init__(self, params: ClockParams | None = None, **changes: object) -> None:
-        params = replace(params or ClockParams(), **changes) if changes else params or ClockParams()
-        self.params = params
+    def __init__(self, params: ClockParams) -> None:
         self.tick = float(params.tick)
-        self.wrap_bits = params.wrap_bits
-        self.counter = CounterUnwrap(params)
+        self.fixed = None if params.tick_phase is None else float(params.tick_phase)
+        self.line = None if self.fixed is not None else PhaseLine(params.phase_window / self.tick)
+        # greatest common divisor of forward counter steps between samples, and how many
+        self._step_gcd = 0
+        self._step_count = 0
+        self._blocks_since_fit = 0
+        #: the fitted phase of the latest stamp, None if no line fits
+        self.latest: float | None = None
+
+    def observe(self, x: int) -> tuple[tuple | None, float | None]:
+        """(key, fitted phase) of the stamp ``x`` (unwrapped ticks); either may be None."""
+        line = self.line
+        if line is None:
+            self.latest = None
+            return None, None
+        k = line.add(x)
+        psi = line.phase(k, x)
+        self.latest = psi
+        return (line.epoch, k, x), psi
+
+    def forward_step(self, ticks: int) -> None:
+        """The counter moved forward by ``ticks`` between two samples of a segment."""
+        self._step_gcd = math.gcd(self._step_gcd, ticks)
+        self._step_count += 1
+
+    def restart(self) -> None:
+        """The counter restarted: events are counted afresh."""
+        if self.line is not None:
+            self.line.reset()
+
+    @property
+    def tick_phase(self) -> float:
+        """The phase of a stamp no line places: configured, 0 if phase locked, else 0.5."""
+        if self.fixed is not None:
+            return self.fixed
+        locked = self._step_gcd >= 2 and self._step_count >= _LOCK_MIN_STEPS
+        return 0.0 if locked else 0.5
+
+    @property
+    def current(self) -> float:
+        """The phase of the latest stamp: fitted, else :attr:`tick_phase`."""
+        return self.tick_phase if self.latest is None else self.latest
+
+    @property
+    def tracked(self) -> bool:
+        """True while a line fits the stamps."""
+        return self.line is not None and self.line.model is not None
+
+    @property
+    def state(self) -> tuple | None:
+        """What the fitted phases depend on (changes when the line is refitted or restarted)."""
+        line = self.line
+        return None if line is None else (line.epoch, line.model)
+
+    @property
+    def window(self) -> float:
+        """Device seconds the line is fitted over (0 without one)."""
+        return 0.0 if self.line is None else self.line.window_ticks * self.tick
+
+    def refit(self) -> bool:
+        """At a block's close: refit the line, every block while its window fills, then now
+        and then. True when stored times are to be recomputed (:meth:`retime`)."""
+        line = self.line
+        if line is None:
+            return False
+        self._blocks_since_fit += 1
+        if line.model is not None and line.full and self._blocks_since_fit < _PHASE_REFIT_BLOCKS:
+            return False
+        self._blocks_since_fit = 0
+        had = line.model is not None
+        line.fit()
+        return line.model is not None or had
+
+    def phase_of(self, key: tuple | None) -> float | None:
+        """The fitted phase of an earlier stamp by its key; None if the line is not of its epoch
+        or does not fit."""
+        line = self.line
+        if key is None or line is None or key[0] != line.epoch:
+            return None
+        return line.phase(key[1], key[2])
+
+    def retime(self, t: float, key: tuple | None) -> float:
+        """Device seconds ``t`` of a stored point with the current line (unchanged without)."""
+        psi = self.phase_of(key)
+        return t if psi is None else (key[2] + psi) * self.tick
+
+    def retime_columns(self, epochs: deque, ks: deque, t: np.ndarray) -> np.ndarray | None:
+        """:meth:`retime` of stored points held as columns; None when none is of the line."""
+        line = self.line
+        if line is None or line.model is None:
+            return None
+        n = len(t)
+        mine = np.fromiter(epochs, np.int64, n) == line.epoch
+        if not mine.any():
+            return None
+        k = np.fromiter(ks, np.float64, n)
+        d, p = line.model
+        return np.where(mine, (line.origin + d + k * p) * self.tick, t)
+
+
+class Envelope:
+    """The lower envelope ``y = c + s*t`` of the points (device seconds ``t`` of an event,
+    ``y`` = arrival - ``ref`` - ``t``), over segments of a device clock without jumps.
+
+    The drift ``s`` comes from per-block minima (:meth:`_fit_drift`), the intercept ``c``
+    from the lowest point of ``offset_window``. An arrival clearly below the envelope is a
+    jump ahead of the device clock: the segment ends there (:meth:`add`). ``phase`` places
+    each stamp in its tick; the envelope recomputes stored times when its line is refitted.
+    """
+
+    def __init__(self, params: ClockParams, phase: PhaseFit) -> None:
+        self._phase = phase
+        self.tick = float(params.tick)
         self._s_max = params.expected_rate_ppm_max * 1e-6
         self._window = float(params.window)
         self._offset_window = float(params.offset_window)
         self._block = float(params.block)
         self._step_min = float(params.step_min)
-        tick_phase = None if params.tick_phase is None else float(params.tick_phase)
-        phase_window = params.phase_window
-        latency = params.latency
-        self._fixed_phase = tick_phase
-        # Greatest common divisor of forward counter steps between samples, and how many.
-        self._step_gcd = 0
-        self._step_count = 0
-        self.latency = latency  # validated by the property setter
-        # Sub-tick phase of periodic events; not with a configured phase, which is taken as meant.
-        self._phase: _PhaseTracker | None = None
-        if tick_phase is None:
-            self._phase = _PhaseTracker(phase_window / self.tick)
-        self._blocks_since_phase_fit = 0
-        self._cur_phase: float | None = None  # phase of the latest sample
-
-        self._resets = 0
-        self._samples = 0
-        self._reanchors = 0
-
-        # Envelope y = c + s*t in the current segment; y = arrival - ref - t.
-        self._ref: float | None = None
-        self._s = 0.0
-        self._rate_known = False
-        self._c = 0.0
-        self._seg = 0
-        self._seg_points = 0
+        #: host time that ``y`` is measured from: the first arrival
+        self.ref: float | None = None
+        self.s = 0.0
+        self.rate_known = False
+        self.c = 0.0
+        #: the current segment's number, and its points so far
+        self.seg = 0
+        self.points = 0
         self._seg_tau = 0.0  # tau of the segment's first point
-        self._last_reason = ""
         self._tau = 0.0  # device seconds elapsed, summed over segments: never goes back
-        self._last_t = 0.0
+        #: device seconds of the latest sample (no phase)
+        self.last_t = 0.0
         self._seg_last_x = 0
-        # Points: (tau, t, arrival, key); t includes the sub-tick phase, key = (phase epoch,
-        # event index, ticks) lets it be recomputed when the phase model is refitted.
-        # Points of the offset window as columns (numpy rebuilds them fast): tau, t, arrival,
-        # and the phase key: epoch (-1: none), event index, ticks.
+        # Points of the offset window as columns (numpy rebuilds them fast): tau, t (with the
+        # phase), arrival, and the phase key: epoch (-1: none), event index, ticks.
         self._pts = tuple(deque() for _ in range(6))
         self._pin: deque[tuple[float, float]] = deque()  # (tau, v): ascending v, sliding minimum
         self._drop_tau: float | None = None  # start of the latest fall of the envelope, and
@@ -519,26 +545,453 @@ class DeviceClock:
         self._blocks: deque[tuple[float, int, float, float, float, tuple | None]] = deque()
         self._resid_medians: deque[float] = deque(maxlen=_RESIDUAL_MEDIANS)
         self._thr = self._step_min  # "clearly" off the envelope; follows the latency spread
-        # TM samples: (segment, device seconds incl. phase, midpoint, half round trip).
-        self._cal: deque[tuple[int, float, float, float]] = deque(maxlen=_MAX_CALIBRATION)
-        self._cal_span = float(params.calibration_span)
-        self._cal_skip = float(params.calibration_skip)
-        self._path_latency: float | None = None
-        # the latest TM burst: (ticks read, sent, received), and the device resets before it
-        self._burst: list[tuple[int, float, float]] = []
+
+    def at(self, t: float) -> float:
+        """Host time of the envelope at device seconds ``t`` (no phase, no latency)."""
+        assert self.ref is not None
+        return self.ref + self.c + (1.0 + self.s) * t
+
+    def begin_segment(self) -> None:
+        """Forget the intercept; the next point anchors a new segment."""
+        self.seg += 1
+        self.points = 0
+        for col in self._pts:
+            col.clear()
+        self._pin.clear()
+        self._drop_tau = None
+        self._drop_c = 0.0
+        self._blk_best = None
+        self._blk_resid = []
+
+    def add(self, x: int, te: float, arrival: float, key: tuple | None) -> bool:
+        """One sample: stamp ``x`` (unwrapped ticks), its event at device seconds ``te``,
+        arrived at ``arrival``. True if it was earlier than the envelope allows (the device
+        clock jumped ahead): a new segment starts at it."""
+        t = x * self.tick
+        if self.ref is None:
+            self.ref = arrival
+        if self.points == 0:
+            self.last_t = t
+            self._seg_last_x = x
+            self._add_point(self._tau, te, arrival, None, key)
+            return False
+
+        if t > self.last_t:
+            self._tau += t - self.last_t
+            self._phase.forward_step(x - self._seg_last_x)
+        self.last_t = t
+        self._seg_last_x = x
+        self._expire()
+        residual = arrival - self.ref - te - self.s * te - self.c
+        # The jump rule needs a few points in the segment and a first idea of the latency spread.
+        settled = self.points >= _SETTLED_POINTS and bool(self._resid_medians)
+        mature = settled and self.rate_known and self._tau - self._seg_tau >= 2.0 * self._block
+
+        if mature and residual < 0.0:
+            # The envelope moving down by little steps adds up as well: a small jump ahead of the
+            # device clock shows as a few new minima within a block.
+            if self._drop_tau is None or self._tau - self._drop_tau > self._block:
+                self._drop_tau, self._drop_c = self._tau, self.c
+            drop = self._drop_c - (self.c + residual)
+            drop_limit = self._step_min
+        else:
+            # A young minimum may sit up to the latency spread above the envelope, and an unknown
+            # drift may have moved the envelope since the minimum was taken.
+            drop = -residual
+            drop_limit = self._thr
+            if not self.rate_known and self._pin:
+                drop_limit += self._s_max * (self._tau - self._pin[0][0])
+        if settled and drop > drop_limit:
+            # Earlier than the earliest possible arrival: on a monotonic host clock only a
+            # device clock that jumped ahead does that. Anchor afresh on this point.
+            self.begin_segment()
+            self._add_point(self._tau, te, arrival, None, key)
+            return True
+
+        self._add_point(self._tau, te, arrival, residual, key)
+        return False
+
+    def _add_point(
+        self, tau: float, t: float, arrival: float, residual: float | None, key: tuple | None
+    ) -> None:
+        """Put one point of the current segment into the offset and drift state."""
+        assert self.ref is not None
+        v = arrival - self.ref - t - self.s * t
+        if self.points == 0:
+            self._seg_tau = tau
+        self.points += 1
+        cols = self._pts
+        cols[0].append(tau)
+        cols[1].append(t)
+        cols[2].append(arrival)
+        if key is None:
+            cols[3].append(-1)
+            cols[4].append(0)
+            cols[5].append(0)
+        else:
+            cols[3].append(key[0])
+            cols[4].append(key[1])
+            cols[5].append(key[2])
+        pin = self._pin
+        while pin and pin[-1][1] >= v:
+            pin.pop()
+        pin.append((tau, v))
+        self.c = pin[0][1]
+
+        if self._blk_best is None:
+            self._blk_start = tau
+            self._blk_best = (v, t, arrival, key)
+        elif v < self._blk_best[0]:
+            self._blk_best = (v, t, arrival, key)
+        if residual is not None:
+            self._blk_resid.append(residual)
+        if tau - self._blk_start >= self._block:
+            self._close_block(tau)
+
+    def _close_block(self, tau: float) -> None:
+        assert self._blk_best is not None and self.ref is not None
+        _, t, arrival, key = self._blk_best
+        self._blocks.append((tau, self.seg, t, arrival - self.ref - t, arrival, key))
+        if self._blk_resid:
+            resid = sorted(self._blk_resid)
+            self._resid_medians.append(resid[len(resid) // 2])
+            meds = sorted(self._resid_medians)
+            self._thr = max(self._step_min, 1.5 * meds[len(meds) // 2])
+        self._blk_best = None
+        self._blk_resid = []
+        while self._blocks and self._blocks[0][0] < tau - self._window:
+            self._blocks.popleft()
+        refitted = self._phase.refit()
+        if refitted:
+            ref = self.ref
+            retime = self._phase.retime
+            blocks = deque()
+            for tau_b, seg, t, _, arrival, key in self._blocks:
+                t = retime(t, key)
+                blocks.append((tau_b, seg, t, arrival - ref - t, arrival, key))
+            self._blocks = blocks
+        if self._fit_drift() or refitted:
+            self._rebuild_pin()
+
+    def _fit_drift(self) -> bool:
+        """Least-squares slope through the window's block minima, one intercept per segment,
+        or from 8 blocks of the current segment the line under them (:func:`_support_slope`).
+
+        Returns False (and keeps the slope) while the blocks span too little device time.
+        """
+        groups: dict[int, list[tuple[float, float]]] = {}
+        for _, seg, t, y, _, _ in self._blocks:
+            groups.setdefault(seg, []).append((t, y))
+        mine = groups.get(self.seg, [])
+        if len(mine) >= _HULL_MIN_BLOCKS:
+            s = _support_slope(mine)
+            if s is not None:
+                self.s = min(self._s_max, max(-self._s_max, s))
+                self.rate_known = True
+                return True
+        demeaned: list[tuple[float, float]] = []
+        for pts in groups.values():
+            if len(pts) < 2:
+                continue
+            mt = sum(p[0] for p in pts) / len(pts)
+            my = sum(p[1] for p in pts) / len(pts)
+            demeaned.extend((t - mt, y - my) for t, y in pts)
+        if len(demeaned) < _MIN_FIT_BLOCKS:
+            return False
+        s = _slope(demeaned)
+        if s is None:
+            return False
+        # A block whose every arrival was late (a stall) sits above the line: refit without it.
+        resid = sorted(dy - s * dx for dx, dy in demeaned)
+        med = resid[len(resid) // 2]
+        mad = sorted(abs(r - med) for r in resid)[len(resid) // 2]
+        limit = med + 6.0 * mad + 1e-4
+        kept = [(dx, dy) for dx, dy in demeaned if dy - s * dx <= limit]
+        if len(kept) < len(demeaned) and len(kept) >= _MIN_FIT_BLOCKS:
+            s = _slope(kept) or s
+        self.s = min(self._s_max, max(-self._s_max, s))
+        self.rate_known = True
+        return True
+
+    def _rebuild_pin(self) -> None:
+        """Recompute the sliding minimum after the slope or the phase line changed."""
+        assert self.ref is not None
+        self._drop_tau = None  # the intercept just moved: an earlier one is no reference
+        pin = self._pin
+        pin.clear()
+        cols = self._pts
+        n = len(cols[0])
+        if not n:
+            return
+        tau = np.fromiter(cols[0], np.float64, n)
+        t = np.fromiter(cols[1], np.float64, n)
+        arrival = np.fromiter(cols[2], np.float64, n)
+        retimed = self._phase.retime_columns(cols[3], cols[4], t)
+        if retimed is not None:
+            t = retimed
+            cols[1].clear()
+            cols[1].extend(t.tolist())
+        v = arrival - self.ref - t - self.s * t
+        # the sliding minimum holds the points lower than every later one
+        later = np.minimum.accumulate(v[::-1])[::-1]
+        keep = np.nonzero(v <= later)[0]
+        for i in keep.tolist():
+            vi = float(v[i])
+            while pin and pin[-1][1] >= vi:
+                pin.pop()
+            pin.append((float(tau[i]), vi))
+        self.c = pin[0][1]
+
+    def _expire(self) -> None:
+        """Drop the points older than ``offset_window``: the intercept is the lowest point of
+        it, which late arrivals cannot lower and nothing but time raises."""
+        horizon = self._tau - self._offset_window
+        cols = self._pts
+        taus = cols[0]
+        while len(taus) > 1 and taus[0] < horizon:
+            for col in cols:
+                col.popleft()
+        pin = self._pin
+        while len(pin) > 1 and pin[0][0] < horizon:
+            pin.popleft()
+        if pin:
+            self.c = pin[0][1]
+
+
+def _support_slope(points: list[tuple[float, float]]) -> float | None:
+    """Slope of the line under every block minimum that is closest to them on the whole.
+
+    That line (the linear programme of passive synchronisation) is the edge of the lower
+    convex hull above the mean device time: it rests on the lowest points only, which late
+    arrivals cannot lift and whose scatter is far below that of the minima themselves.
+    """
+    hull: list[tuple[float, float]] = []
+    for t, y in points:  # chronological: t increases
+        while len(hull) >= 2:
+            (t1, y1), (t2, y2) = hull[-2], hull[-1]
+            if (t2 - t1) * (y - y1) - (y2 - y1) * (t - t1) <= 0.0:
+                hull.pop()
+            else:
+                break
+        hull.append((t, y))
+    if len(hull) < 2:
+        return None
+    mean_t = sum(t for t, _ in points) / len(points)
+    for (t1, y1), (t2, y2) in zip(hull, hull[1:], strict=False):
+        if t2 >= mean_t and t2 > t1:
+            s = (y2 - y1) / (t2 - t1)
+            return s if math.isfinite(s) else None
+    return None
+
+
+def _slope(points: list[tuple[float, float]]) -> float | None:
+    sxx = sum(dx * dx for dx, _ in points)
+    if not sxx >= _MIN_FIT_SXX:
+        return None
+    s = sum(dx * dy for dx, dy in points) / sxx
+    return s if math.isfinite(s) else None
+
+
+class Calibration:
+    """TM calibration: readings of the device clock bounded by their request's round trip.
+
+    Each TM1 answer (:meth:`add`) says the clock read ``x`` between the request's sending
+    and the answer's arrival: true host time, with no path latency in it. The readings map
+    device times before the first scan (:meth:`map`), give :meth:`envelope_latency` (the
+    envelope against them, current segment only) and, from the scans of the seconds after
+    the latest burst (:meth:`follow`), :attr:`path_latency`, the least delay from a scan's
+    device time to its arrival. That delay belongs to the path, not to the clock epoch, so
+    it outlives a re-anchored segment. Nothing here moves the envelope.
+    """
+
+    def __init__(self, params: ClockParams) -> None:
+        self.tick = float(params.tick)
+        self._span = float(params.calibration_span)
+        self._skip = float(params.calibration_skip)
+        # readings: (segment, device seconds incl. phase, midpoint, half round trip)
+        self._readings: deque[tuple[int, float, float, float]] = deque(maxlen=_MAX_CALIBRATION)
+        self.path_latency: float | None = None
+        #: the latest burst: (ticks read, sent, received), and the device resets before it
+        self.burst: list[tuple[int, float, float]] = []
         self._burst_resets = 0
         # scans within calibration_span after it: [ticks, phase key, arrival, device s after
         # the burst, sub-tick phase last estimated]
-        self._cal_scans: list[list] = []
-        self._path_inputs: tuple | None = None  # what path_latency was last computed from
+        self._scans: list[list] = []
+        self._inputs: tuple | None = None  # what path_latency was last computed from
         # device time (s) before which it is not computed again: the drift and phase estimates
         # move a little with every scan, and each computation walks every recorded scan
-        self._path_next = -math.inf
-        self._last_key: tuple | None = None
-        self._arrival = 0.0
+        self._next = -math.inf
         #: the least possible delay from a device time to its arrival, if known (a Hokuyo: the
-        #: rest of the revolution, as a scan is sent once complete); checks the calibration
+        #: rest of the revolution, as a scan is sent once complete); checks the measurement
         self.min_path_latency = 0.0
+
+    def __bool__(self) -> bool:
+        return bool(self._readings)
+
+    def add(self, x: int, t_sent: float, t_received: float, seg: int, resets: int) -> None:
+        """A TM1 answer ``x`` (unwrapped ticks) of segment ``seg``, after ``resets`` device
+        resets, requested at host time ``t_sent`` and received at ``t_received``."""
+        t = x * self.tick
+        mid = 0.5 * (t_sent + t_received)
+        if self._scans or resets != self._burst_resets:
+            # the first answer of a new burst (scans came since the last one, or the device
+            # clock was reset): measure after it afresh
+            self.burst.clear()
+            self._scans.clear()
+            self._inputs = None
+            self._next = -math.inf
+        self._burst_resets = resets
+        self.burst.append((x, t_sent, t_received))
+        # A TM1 answer is not tied to any mirror position: its phase within the tick is unknown.
+        self._readings.append((seg, t + 0.5 * self.tick, mid, 0.5 * (t_received - t_sent)))
+
+    def map(self, t: float, seg: int, s: float) -> float:
+        """Host time of device seconds ``t`` by the narrowest reading of segment ``seg`` at drift
+        ``s``; ValueError if the segment has none."""
+        usable = [c for c in self._readings if c[0] == seg]
+        if not usable:
+            raise ValueError(
+                "no samples since the last reset: nothing to map the device clock with"
+            )
+        _, t_cal, mid, _ = min(usable, key=lambda c: c[3])
+        return mid + (1.0 + s) * (t - t_cal)
+
+    def envelope_latency(self, envelope: Envelope) -> float | None:
+        """Median over the narrowest round trips of the envelope's current segment of
+        (envelope - round-trip midpoint); None if the segment has no reading."""
+        usable = [c for c in self._readings if c[0] == envelope.seg]
+        if not usable:
+            return None
+        narrowest = min(c[3] for c in usable)
+        diffs = sorted(
+            envelope.at(t) - mid for _, t, mid, half in usable if half <= 1.5 * narrowest + 1e-4
+        )
+        return diffs[len(diffs) // 2]
+
+    def follow(
+        self,
+        x: int,
+        key: tuple | None,
+        arrival: float,
+        last_t: float,
+        s: float,
+        phase: PhaseFit,
+        resets: int,
+    ) -> None:
+        """A scan's stamp ``x`` (with its phase ``key``) arrived: record it if it falls after
+        the latest burst, and keep :attr:`path_latency` current (``last_t``: its device
+        seconds, ``s``: the drift estimate)."""
+        burst = self.burst
+        if not burst or resets != self._burst_resets:
+            return  # no calibration, or the counter was renumbered since: the value stands
+        since = last_t - burst[-1][0] * self.tick
+        if 0.0 <= since <= self._span:
+            self._scans.append([x, key, arrival, since, None])
+        if not self._scans:
+            return
+        inputs = (s, phase.state, len(self._scans), phase.tick_phase)
+        if inputs == self._inputs or last_t < self._next:
+            return
+        self._inputs = inputs
+        self._next = last_t + _PATH_REFRESH
+        value = self._path_latency_from(self._burst_zero(1.0 + s), s, last_t, phase)
+        floor = self.min_path_latency
+        if value is not None and floor and value < floor - _CAL_FLOOR_SLACK * self.tick:
+            # earlier than the scans could have come: the unit read its clock at once, not
+            # on its next tick
+            zero = self._burst_zero(1.0 + s, anywhere=True)
+            value = self._path_latency_from(zero, s, last_t, phase)
+        self.path_latency = value
+
+    def _burst_zero(self, rate: float, anywhere: bool = False) -> float:
+        """Host time of unwrapped device time 0 by the latest burst, at ``rate``.
+
+        A unit that handles TM1 on its tick, when its counter has just become ``x``, puts
+        the zero in ``[sent - rate*x*tick, received - rate*x*tick]``; one that reads its
+        clock at once (``anywhere``), up to a tick lower. The sends bound it closely (a
+        request reaches the unit at once, an answer queues behind the scans): of ``n`` reads
+        at uniform phases the nearest lies ``tick/(n+1)`` from the bound, which is added
+        (never beyond the answers' bound). Bounds that contradict each other give the median
+        midpoint of the narrowest round trips, read half a tick into ``x``.
+        """
+        tick = self.tick
+        burst = self.burst
+        hi = min(received - rate * x * tick for x, _, received in burst)
+        lo = max(sent - rate * x * tick for x, sent, _ in burst)
+        margin = rate * tick / (len(burst) + 1)
+        if lo <= hi and not anywhere:
+            return min(lo + margin, hi)
+        lo -= rate * tick
+        if lo <= hi:
+            return min(lo + margin, hi)
+        narrowest = min(received - sent for _, sent, received in burst)
+        zeros = sorted(
+            0.5 * (sent + received) - rate * (x + 0.5) * tick
+            for x, sent, received in burst
+            if received - sent <= 1.5 * narrowest + 2e-4
+        )
+        return zeros[len(zeros) // 2]
+
+    def _path_latency_from(
+        self, zero: float, s: float, last_t: float, phase: PhaseFit
+    ) -> float | None:
+        """The least delay from a recorded scan's device time to its arrival, the zero given.
+
+        Device times get the phase line of their own time, while it is not yet past; the
+        scans of the first ``calibration_skip`` seconds count only while too few later ones
+        span ``_CAL_LATE_SPAN`` (a host that has just started the run is slower).
+        """
+        rate = 1.0 + s
+        refresh = phase.line is not None and last_t - self.burst[-1][0] * self.tick <= (
+            phase.window
+        )
+        scans = self._scans
+        for point in scans:
+            x, key, arrival, since, psi = point
+            if refresh and key is not None:
+                fitted = phase.phase_of(key)
+                if fitted is not None:
+                    point[4] = fitted
+        # A scan without an estimated phase may be off by half a tick either way, and the
+        # least of many such would be off by all of it: they count only if no scan has one.
+        if any(p[4] is not None for p in scans):
+            scans = [p for p in scans if p[4] is not None]
+        tick_phase = phase.tick_phase
+        late: list[tuple[float, float]] = []
+        early: list[tuple[float, float]] = []
+        for x, _, arrival, since, psi in scans:
+            te = (x + (tick_phase if psi is None else psi)) * self.tick
+            (late if since >= self._skip else early).append((since, arrival - zero - rate * te))
+        points = late if late and late[-1][0] - late[0][0] >= _CAL_LATE_SPAN else early + late
+        if not points:
+            return None
+        value = min(y for _, y in points)
+        return value if math.isfinite(value) else None
+
+
+class DeviceClock:
+    """Maps raw device timestamps (a wrapping tick counter) to host wall time, passively.
+
+    Settings: a :class:`ClockParams`, or its fields as keywords (``DeviceClock(tick=...)``),
+    or both (the keywords replace fields of ``params``). Composed of a :class:`CounterUnwrap`
+    (:attr:`counter`), a :class:`PhaseFit` (:attr:`phase`), an :class:`Envelope`
+    (:attr:`envelope`) and a :class:`Calibration` (:attr:`calibration`).
+    """
+
+    def __init__(self, params: ClockParams | None = None, **changes: object) -> None:
+        params = replace(params or ClockParams(), **changes) if changes else params or ClockParams()
+        self.params = params
+        self.tick = float(params.tick)
+        self.wrap_bits = params.wrap_bits
+        self.counter = CounterUnwrap(params)
+        self.phase = PhaseFit(params)
+        self.envelope = Envelope(params, self.phase)
+        self.calibration = Calibration(params)
+        self.latency = params.latency  # validated by the property setter
+        self._resets = 0
+        self._samples = 0
+        self._reanchors = 0
+        self._last_reason = ""
 
     # ---------------------------------------------------------------- reporting
 
@@ -555,9 +1008,19 @@ class DeviceClock:
         self._latency = value
 
     @property
+    def min_path_latency(self) -> float:
+        """The least possible delay from a device time to its arrival, if known (a Hokuyo:
+        the rest of the revolution, as a scan is sent once complete); checks the calibration."""
+        return self.calibration.min_path_latency
+
+    @min_path_latency.setter
+    def min_path_latency(self, value: float) -> None:
+        self.calibration.min_path_latency = value
+
+    @property
     def rate(self) -> float:
         """Host seconds per device second (1 - drift for a device clock running fast)."""
-        return 1.0 + self._s
+        return 1.0 + self.envelope.s
 
     @property
     def offset(self) -> float | None:
@@ -567,32 +1030,28 @@ class DeviceClock:
         the latest event (:attr:`current_phase`) is included. None before the first sample of the
         current segment.
         """
-        if self._ref is None or self._seg_points == 0:
+        env = self.envelope
+        if env.ref is None or env.points == 0:
             return None
-        return (
-            self._ref + self._c + (1.0 + self._s) * self.current_phase * self.tick - self._latency
-        )
+        return env.ref + env.c + (1.0 + env.s) * self.phase.current * self.tick - self._latency
 
     @property
     def tick_phase(self) -> float:
         """Fraction of a tick added to a stamp while the sub-tick phase is not tracked:
         configured, or 0 if phase locked, else 0.5."""
-        if self._fixed_phase is not None:
-            return self._fixed_phase
-        locked = self._step_gcd >= 2 and self._step_count >= _LOCK_MIN_STEPS
-        return 0.0 if locked else 0.5
+        return self.phase.tick_phase
 
     @property
     def current_phase(self) -> float:
         """Fraction of a tick added to the latest stamp (and by :meth:`to_host`): the tracked
         sub-tick phase of the latest event when the events fit a steady period, else
         :attr:`tick_phase`."""
-        return self.tick_phase if self._cur_phase is None else self._cur_phase
+        return self.phase.current
 
     @property
     def phase_tracked(self) -> bool:
         """True while the stamps fit a steady event period and their sub-tick phase is used."""
-        return self._phase is not None and self._phase.model is not None
+        return self.phase.tracked
 
     @property
     def samples(self) -> int:
@@ -618,7 +1077,7 @@ class DeviceClock:
     @property
     def rate_known(self) -> bool:
         """True once the drift has been fitted (until then the rate is assumed to be 1)."""
-        return self._rate_known
+        return self.envelope.rate_known
 
     @property
     def calibrated_latency(self) -> float | None:
@@ -627,16 +1086,9 @@ class DeviceClock:
         Median over the narrowest round trips of (envelope - round-trip midpoint). Assign it to
         :attr:`latency` to make estimates refer to the event itself.
         """
-        if self._ref is None or self._seg_points == 0:
+        if self.envelope.ref is None or self.envelope.points == 0:
             return None
-        usable = [c for c in self._cal if c[0] == self._seg]
-        if not usable:
-            return None
-        narrowest = min(c[3] for c in usable)
-        diffs = sorted(
-            self._envelope(t) - mid for _, t, mid, half in usable if half <= 1.5 * narrowest + 1e-4
-        )
-        return diffs[len(diffs) // 2]
+        return self.calibration.envelope_latency(self.envelope)
 
     @property
     def path_latency(self) -> float | None:
@@ -644,39 +1096,22 @@ class DeviceClock:
 
         The least delay, over the scans from ``calibration_skip`` to ``calibration_span``
         device seconds after the burst, from a scan's device time to its arrival, the device
-        times mapped to true host time by the burst (:meth:`_burst_zero`) and the current
-        drift estimate. It does not go through the envelope: extrapolating the envelope back
-        to the burst would carry the whole drift error of that distance into it (early drift
-        estimates are tens of ppm off). It is recomputed as the drift and the sub-tick phase
-        estimates change, from the same scans.
-
-        The latency floor is a property of the path (device, link, host), not of the clock
-        epoch, so the value outlives the segment it was measured in: after a device clock jump
-        (or a device reset) the re-anchored envelope still lies ``L_min`` above the true
-        times. A later burst (a restarted stream) measures it afresh. Pure bookkeeping:
-        :attr:`latency` is not changed; :attr:`calibrated_latency` is the envelope-based
-        estimate of the current segment.
+        times mapped to true host time by the burst and the current drift estimate (not
+        through the envelope, which extrapolated back would carry its whole drift error). It
+        outlives a re-anchored segment; a later burst measures it afresh. :attr:`latency` is
+        not changed.
         """
-        return self._path_latency
+        return self.calibration.path_latency
 
     # ---------------------------------------------------------------- counter
-
-    def _check_raw(self, raw: int) -> int:
-        return self.counter.check(raw)
-
-    def _unwrap_peek(self, raw: int) -> tuple[int, bool]:
-        return self.counter.peek(raw)
 
     def unwrap(self, raw: int) -> int:
         """Unwrapped tick count for a raw counter value; advances the unwrapping state.
 
-        Half-range rule: a step of less than half the counter range forward is forward (across a
-        wrap if the value fell). A step back of up to ``max_backward`` seconds is jitter and
-        unwraps to a slightly smaller value. A bigger step back, or a wrap after more than
-        ``max_gap`` seconds, is a device clock reset (RS, power cycle): counted in :attr:`resets`,
-        the count restarts at ``raw`` and :meth:`update` re-anchors the filter.
+        The rules are :class:`CounterUnwrap`'s; a device clock reset it finds is counted in
+        :attr:`resets`, and :meth:`update` re-anchors the filter.
         """
-        x, _ = self._unwrap_commit(self._check_raw(raw))
+        x, _ = self._unwrap_commit(self.counter.check(raw))
         return x
 
     def _unwrap_commit(self, raw: int) -> tuple[int, bool]:
@@ -684,9 +1119,8 @@ class DeviceClock:
         if reset:
             self._resets += 1
             self._last_reason = "device reset"
-            self._begin_segment()
-            if self._phase is not None:
-                self._phase.reset()
+            self.envelope.begin_segment()
+            self.phase.restart()
         return x, reset
 
     def reset(self) -> None:
@@ -698,256 +1132,11 @@ class DeviceClock:
         self.counter.forget()
         self._resets += 1
         self._last_reason = "device reset"
-        self._begin_segment()
-        if self._phase is not None:
-            self._phase.reset()
-        self._cur_phase = None
+        self.envelope.begin_segment()
+        self.phase.restart()
+        self.phase.latest = None
 
-    # ---------------------------------------------------------------- filter
-
-    def _begin_segment(self) -> None:
-        """Forget the intercept; the next point anchors a new segment."""
-        self._seg += 1
-        self._seg_points = 0
-        for col in self._pts:
-            col.clear()
-        self._pin.clear()
-        self._drop_tau = None
-        self._drop_c = 0.0
-        self._blk_best = None
-        self._blk_resid = []
-
-    def _envelope(self, t: float) -> float:
-        """Host time of the envelope at device seconds ``t`` (no phase, no latency)."""
-        assert self._ref is not None
-        return self._ref + self._c + (1.0 + self._s) * t
-
-    def _update_threshold(self) -> None:
-        meds = sorted(self._resid_medians)
-        self._thr = max(self._step_min, 1.5 * meds[len(meds) // 2]) if meds else self._step_min
-
-    def _add_point(
-        self, tau: float, t: float, arrival: float, residual: float | None, key: tuple | None
-    ) -> None:
-        """Put one point of the current segment into the offset and drift state."""
-        assert self._ref is not None
-        v = arrival - self._ref - t - self._s * t
-        if self._seg_points == 0:
-            self._seg_tau = tau
-        self._seg_points += 1
-        cols = self._pts
-        cols[0].append(tau)
-        cols[1].append(t)
-        cols[2].append(arrival)
-        if key is None:
-            cols[3].append(-1)
-            cols[4].append(0)
-            cols[5].append(0)
-        else:
-            cols[3].append(key[0])
-            cols[4].append(key[1])
-            cols[5].append(key[2])
-        pin = self._pin
-        while pin and pin[-1][1] >= v:
-            pin.pop()
-        pin.append((tau, v))
-        self._c = self._pin_floor()
-
-        if self._blk_best is None:
-            self._blk_start = tau
-            self._blk_best = (v, t, arrival, key)
-        elif v < self._blk_best[0]:
-            self._blk_best = (v, t, arrival, key)
-        if residual is not None:
-            self._blk_resid.append(residual)
-        if tau - self._blk_start >= self._block:
-            self._close_block(tau)
-
-    def _retime(self, t: float, key: tuple | None) -> float:
-        """``t`` of a stored point with the current phase model (unchanged if it has none)."""
-        phase = self._phase
-        if key is None or phase is None or key[0] != phase.epoch:
-            return t
-        psi = phase.phase(key[1], key[2])
-        return t if psi is None else (key[2] + psi) * self.tick
-
-    def _close_block(self, tau: float) -> None:
-        assert self._blk_best is not None and self._ref is not None
-        _, t, arrival, key = self._blk_best
-        self._blocks.append((tau, self._seg, t, arrival - self._ref - t, arrival, key))
-        if self._blk_resid:
-            resid = sorted(self._blk_resid)
-            self._resid_medians.append(resid[len(resid) // 2])
-            self._update_threshold()
-        self._blk_best = None
-        self._blk_resid = []
-        while self._blocks and self._blocks[0][0] < tau - self._window:
-            self._blocks.popleft()
-        refitted = self._refit_phase()
-        if self._fit_drift() or refitted:
-            self._rebuild_pin()
-
-    def _refit_phase(self) -> bool:
-        """Refit the sub-tick phase model now and then; True if stored times were recomputed."""
-        phase = self._phase
-        if phase is None:
-            return False
-        self._blocks_since_phase_fit += 1
-        # every block while the window fills (the slope is loose on a short one), then now and then
-        if (
-            phase.model is not None
-            and phase.full
-            and self._blocks_since_phase_fit < _PHASE_REFIT_BLOCKS
-        ):
-            return False
-        self._blocks_since_phase_fit = 0
-        had = phase.model is not None
-        phase.fit()
-        if phase.model is None and not had:
-            return False
-        ref = self._ref
-        assert ref is not None
-        blocks = deque()
-        for tau_b, seg, t, _, arrival, key in self._blocks:
-            t = self._retime(t, key)
-            blocks.append((tau_b, seg, t, arrival - ref - t, arrival, key))
-        self._blocks = blocks
-        return True
-
-    def _fit_drift(self) -> bool:
-        """Least-squares slope through the window's block minima, one intercept per segment.
-
-        Returns False (and keeps the slope) while the blocks span too little device time.
-        """
-        groups: dict[int, list[tuple[float, float]]] = {}
-        for _, seg, t, y, _, _ in self._blocks:
-            groups.setdefault(seg, []).append((t, y))
-        mine = groups.get(self._seg, [])
-        if len(mine) >= _HULL_MIN_BLOCKS:
-            s = self._support_slope(mine)
-            if s is not None:
-                self._s = min(self._s_max, max(-self._s_max, s))
-                self._rate_known = True
-                return True
-        demeaned: list[tuple[float, float]] = []
-        for pts in groups.values():
-            if len(pts) < 2:
-                continue
-            mt = sum(p[0] for p in pts) / len(pts)
-            my = sum(p[1] for p in pts) / len(pts)
-            demeaned.extend((t - mt, y - my) for t, y in pts)
-        if len(demeaned) < _MIN_FIT_BLOCKS:
-            return False
-        s = self._slope(demeaned)
-        if s is None:
-            return False
-        # A block whose every arrival was late (a stall) sits above the line: refit without it.
-        resid = sorted(dy - s * dx for dx, dy in demeaned)
-        med = resid[len(resid) // 2]
-        mad = sorted(abs(r - med) for r in resid)[len(resid) // 2]
-        limit = med + 6.0 * mad + 1e-4
-        kept = [(dx, dy) for dx, dy in demeaned if dy - s * dx <= limit]
-        if len(kept) < len(demeaned) and len(kept) >= _MIN_FIT_BLOCKS:
-            s = self._slope(kept) or s
-        self._s = min(self._s_max, max(-self._s_max, s))
-        self._rate_known = True
-        return True
-
-    @staticmethod
-    def _support_slope(points: list[tuple[float, float]]) -> float | None:
-        """Slope of the line under every block minimum that is closest to them on the whole.
-
-        That line (the linear programme of passive synchronisation) is the edge of the lower
-        convex hull above the mean device time: it rests on the lowest points only, which late
-        arrivals cannot lift and whose scatter is far below that of the minima themselves.
-        """
-        hull: list[tuple[float, float]] = []
-        for t, y in points:  # chronological: t increases
-            while len(hull) >= 2:
-                (t1, y1), (t2, y2) = hull[-2], hull[-1]
-                if (t2 - t1) * (y - y1) - (y2 - y1) * (t - t1) <= 0.0:
-                    hull.pop()
-                else:
-                    break
-            hull.append((t, y))
-        if len(hull) < 2:
-            return None
-        mean_t = sum(t for t, _ in points) / len(points)
-        for (t1, y1), (t2, y2) in zip(hull, hull[1:], strict=False):
-            if t2 >= mean_t and t2 > t1:
-                s = (y2 - y1) / (t2 - t1)
-                return s if math.isfinite(s) else None
-        return None
-
-    @staticmethod
-    def _slope(points: list[tuple[float, float]]) -> float | None:
-        sxx = sum(dx * dx for dx, _ in points)
-        if not sxx >= _MIN_FIT_SXX:
-            return None
-        s = sum(dx * dy for dx, dy in points) / sxx
-        return s if math.isfinite(s) else None
-
-    def _rebuild_pin(self) -> None:
-        """Recompute the sliding minimum after the slope or the phase model changed."""
-        assert self._ref is not None
-        self._drop_tau = None  # the intercept just moved: an earlier one is no reference
-        pin = self._pin
-        pin.clear()
-        cols = self._pts
-        n = len(cols[0])
-        if not n:
-            return
-        tau = np.fromiter(cols[0], np.float64, n)
-        t = np.fromiter(cols[1], np.float64, n)
-        arrival = np.fromiter(cols[2], np.float64, n)
-        phase = self._phase
-        if phase is not None and phase.model is not None:
-            mine = np.fromiter(cols[3], np.int64, n) == phase.epoch
-            if mine.any():
-                k = np.fromiter(cols[4], np.float64, n)
-                d, p = phase.model
-                t = np.where(mine, (phase.origin + d + k * p) * self.tick, t)
-                cols[1].clear()
-                cols[1].extend(t.tolist())
-        v = arrival - self._ref - t - self._s * t
-        # the sliding minimum holds the points lower than every later one
-        later = np.minimum.accumulate(v[::-1])[::-1]
-        keep = np.nonzero(v <= later)[0]
-        for i in keep.tolist():
-            vi = float(v[i])
-            while pin and pin[-1][1] >= vi:
-                pin.pop()
-            pin.append((float(tau[i]), vi))
-        self._c = self._pin_floor()
-
-    def _pin_floor(self) -> float:
-        """The intercept: the lowest point of ``offset_window``. Late arrivals only add points
-        above it; nothing but an earlier arrival lowers it and nothing but time raises it."""
-        return self._pin[0][1]
-
-    def _expire(self) -> None:
-        horizon = self._tau - self._offset_window
-        cols = self._pts
-        taus = cols[0]
-        while len(taus) > 1 and taus[0] < horizon:
-            for col in cols:
-                col.popleft()
-        pin = self._pin
-        while len(pin) > 1 and pin[0][0] < horizon:
-            pin.popleft()
-        if pin:
-            self._c = self._pin_floor()
-
-    def _check_arrival(self, value: float, name: str = "arrival") -> float:
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a number of seconds, got {value!r}") from None
-        if not math.isfinite(value):
-            raise ValueError(f"{name} must be finite, got {value}")
-        if abs(value) > _ARRIVAL_LIMIT:
-            raise ValueError(f"{name} {value} is not a plausible epoch time in seconds")
-        return value
+    # ---------------------------------------------------------------- mapping
 
     def update(self, raw_device_time: int, arrival: float) -> float:
         """Feed one (device timestamp, host arrival time) pair; return the device time in host time.
@@ -956,188 +1145,23 @@ class DeviceClock:
         timestamp arrived. Raises ValueError for a non-integer or out-of-range timestamp and for a
         non-finite or implausible arrival time; never for any other input.
         """
-        host = self._update(raw_device_time, arrival)
-        self._follow_calibration()
-        return host
-
-    def _follow_calibration(self) -> None:
-        """Record the scans after the latest TM burst and keep :attr:`path_latency` current."""
-        burst = self._burst
-        if not burst or self._resets != self._burst_resets:
-            return  # no calibration, or the counter was renumbered since: the value stands
-        since = self._last_t - burst[-1][0] * self.tick
-        if 0.0 <= since <= self._cal_span:
-            self._cal_scans.append(
-                [self.counter.last_x, self._last_key, self._arrival, since, None]
-            )
-        if not self._cal_scans:
-            return
-        phase = self._phase
-        model = None if phase is None else (phase.epoch, phase.model)
-        inputs = (self._s, model, len(self._cal_scans), self.tick_phase)
-        if inputs == self._path_inputs or self._last_t < self._path_next:
-            return
-        self._path_inputs = inputs
-        self._path_next = self._last_t + _PATH_REFRESH
-        self._path_latency = self._measure_path_latency()
-
-    def _burst_zero(self, rate: float, anywhere: bool = False) -> float:
-        """Host time of unwrapped device time 0 by the latest TM burst, at ``rate``.
-
-        Each answer says the clock read ``x`` at some instant between request and answer.
-        A unit handles TM1 on its 1 ms tick (a UXM-30LX-E answers in 0.9-1.0 ms, scip.md
-        section 5.7), when its counter has just become ``x``: then the zero lies in
-        ``[sent - rate*x*tick, received - rate*x*tick]``. A unit that reads its clock the
-        moment the command is complete (anywhere in the tick) puts it a tick lower at most;
-        the answers contradict the on-tick reading sooner or later, and ``anywhere`` (the
-        scans arrived before they could have, :meth:`_measure_path_latency`) says so too.
-
-        The sends bound the zero closely, the answers loosely: a request reaches the unit at
-        once, an answer waits in the output queues behind whatever else is there (the same
-        latency as the scans'). So the zero is taken from the sends' bound: of ``n`` reads at
-        uniform phases of the tick the nearest lies ``tick/(n+1)`` from it on average, which
-        is added (never beyond the answers' bound). Should even the bounds contradict each
-        other (a drift far off the estimate, a misread), the median of the midpoints of the
-        narrowest round trips, read half a tick into ``x``, is used.
-        """
-        tick = self.tick
-        burst = self._burst
-        hi = min(received - rate * x * tick for x, _, received in burst)
-        lo = max(sent - rate * x * tick for x, sent, _ in burst)
-        margin = rate * tick / (len(burst) + 1)
-        if lo <= hi and not anywhere:
-            return min(lo + margin, hi)
-        lo -= rate * tick
-        if lo <= hi:
-            return min(lo + margin, hi)
-        narrowest = min(received - sent for _, sent, received in burst)
-        zeros = sorted(
-            0.5 * (sent + received) - rate * (x + 0.5) * tick
-            for x, sent, received in burst
-            if received - sent <= 1.5 * narrowest + 2e-4
-        )
-        return zeros[len(zeros) // 2]
-
-    def _measure_path_latency(self) -> float | None:
-        """The least delay from a scan's device time to its arrival, after the latest burst.
-
-        Each recorded scan's arrival less the true host time of its device time: the burst's
-        zero (:meth:`_burst_zero`) plus the device time at the current drift estimate. The
-        scans lie within ``calibration_span`` of the burst, so once the drift is known (a few
-        ppm, after some 20-30 s) what is left of its error costs little; earlier estimates
-        are tens of ppm off and the value moves with them. (A support line through the points
-        would take the drift error out as well, but extrapolated back to the burst it tilts
-        with every change of the host's own speed in those seconds, which is worse.) Device
-        times get the sub-tick phase model of their own time, as the envelope's points do;
-        the scans of the first ``calibration_skip`` seconds count only while there are too
-        few later ones: a host that has just started the run is slower than it will be.
-        """
-        value = self._path_latency_from(self._burst_zero(1.0 + self._s))
-        floor = self.min_path_latency
-        if value is not None and floor and value < floor - _CAL_FLOOR_SLACK * self.tick:
-            # earlier than the scans could have come: the unit read its clock at once, not
-            # on its next tick
-            value = self._path_latency_from(self._burst_zero(1.0 + self._s, anywhere=True))
-        return value
-
-    def _path_latency_from(self, zero: float) -> float | None:
-        """The least delay from a scan's device time to its arrival, the zero given."""
-        rate = 1.0 + self._s
-        phase = self._phase
-        # the phase model of the scans' own time: once past, extrapolating it back would err
-        refresh = phase is not None and self._last_t - self._burst[-1][0] * self.tick <= (
-            phase.window_ticks * self.tick
-        )
-        scans = self._cal_scans
-        for point in scans:
-            x, key, arrival, since, psi = point
-            if refresh and key is not None and key[0] == phase.epoch:
-                fitted = phase.phase(key[1], key[2])
-                if fitted is not None:
-                    point[4] = fitted
-        # A scan without an estimated phase may be off by half a tick either way, and the
-        # least of many such would be off by all of it: they count only if no scan has one.
-        if any(p[4] is not None for p in scans):
-            scans = [p for p in scans if p[4] is not None]
-        late: list[tuple[float, float]] = []
-        early: list[tuple[float, float]] = []
-        for x, _, arrival, since, psi in scans:
-            te = (x + (self.tick_phase if psi is None else psi)) * self.tick
-            (late if since >= self._cal_skip else early).append((since, arrival - zero - rate * te))
-        points = late if late and late[-1][0] - late[0][0] >= _CAL_LATE_SPAN else early + late
-        if not points:
-            return None
-        value = min(y for _, y in points)
-        return value if math.isfinite(value) else None
-
-    def _update(self, raw_device_time: int, arrival: float) -> float:
-        raw = self._check_raw(raw_device_time)
-        arrival = self._check_arrival(arrival)
+        raw = self.counter.check(raw_device_time)
+        arrival = _check_arrival(arrival)
         x, _ = self._unwrap_commit(raw)
-        t = x * self.tick
         self._samples += 1
-        if self._ref is None:
-            self._ref = arrival
-        # te: the event's device time with its sub-tick phase, tracked or assumed
-        key = None
-        psi = None
-        if self._phase is not None:
-            k = self._phase.add(x)
-            key = (self._phase.epoch, k, x)
-            psi = self._phase.phase(k, x)
-        self._cur_phase = psi
-        self._last_key, self._arrival = key, arrival
-        # Untracked points are stored at the start of their tick, the phase added on output, so
-        # that they only ever lie above the envelope of tracked points (which sit at their
-        # events): mixed in a window, the tracked points set the envelope.
+        # te: the event's device time with its sub-tick phase, tracked or assumed. Untracked
+        # points are stored at the start of their tick, the phase added on output, so that they
+        # only ever lie above the envelope of tracked points (which sit at their events): mixed
+        # in a window, the tracked points set the envelope.
+        key, psi = self.phase.observe(x)
         te = (x + (psi or 0.0)) * self.tick
-
-        if self._seg_points == 0:
-            self._last_t = t
-            self._seg_last_x = x
-            self._add_point(self._tau, te, arrival, None, key)
-            return self._host(x)
-
-        if t > self._last_t:
-            self._tau += t - self._last_t
-            self._step_gcd = math.gcd(self._step_gcd, x - self._seg_last_x)
-            self._step_count += 1
-        self._last_t = t
-        self._seg_last_x = x
-        self._expire()
-        residual = arrival - self._ref - te - self._s * te - self._c
-        # The jump rule needs a few points in the segment and a first idea of the latency spread.
-        settled = self._seg_points >= _SETTLED_POINTS and bool(self._resid_medians)
-        mature = settled and self._rate_known and self._tau - self._seg_tau >= 2.0 * self._block
-
-        if mature and residual < 0.0:
-            # The envelope moving down by little steps adds up as well: a small jump ahead of the
-            # device clock shows as a few new minima within a block.
-            if self._drop_tau is None or self._tau - self._drop_tau > self._block:
-                self._drop_tau, self._drop_c = self._tau, self._c
-            drop = self._drop_c - (self._c + residual)
-            drop_limit = self._step_min
-        else:
-            # A young minimum may sit up to the latency spread above the envelope, and an unknown
-            # drift may have moved the envelope since the minimum was taken.
-            drop = -residual
-            drop_limit = self._thr
-            if not self._rate_known and self._pin:
-                drop_limit += self._s_max * (self._tau - self._pin[0][0])
-        if settled and drop > drop_limit:
+        env = self.envelope
+        if env.add(x, te, arrival, key):
             self._last_reason = "device clock ahead"
-            # Earlier than the earliest possible arrival: on a monotonic host clock only a
-            # device clock that jumped ahead does that. Anchor afresh on this point.
             self._reanchors += 1
-            self._begin_segment()
-            self._add_point(self._tau, te, arrival, None, key)
-            return self._host(x)
-
-        self._add_point(self._tau, te, arrival, residual, key)
-        return self._host(x)
-
-    def _host(self, x: int) -> float:
-        return self._envelope((x + self.current_phase) * self.tick) - self._latency
+        host = env.at((x + self.phase.current) * self.tick) - self._latency
+        self.calibration.follow(x, key, arrival, env.last_t, env.s, self.phase, self._resets)
+        return host
 
     def to_host(self, raw_device_time: int) -> float:
         """Host time of a device timestamp with the current estimate; changes nothing.
@@ -1149,47 +1173,43 @@ class DeviceClock:
         ValueError if there is nothing to map with, or if ``raw_device_time`` would be a counter
         reset (feed it through :meth:`update`).
         """
-        raw = self._check_raw(raw_device_time)
-        if self.counter.last_raw is None and self._seg_points == 0 and not self._cal:
+        raw = self.counter.check(raw_device_time)
+        env = self.envelope
+        if self.counter.last_raw is None and env.points == 0 and not self.calibration:
             raise ValueError("no samples yet: nothing to map the device clock with")
-        x, reset = self._unwrap_peek(raw)
+        x, reset = self.counter.peek(raw)
         if reset:
             raise ValueError(f"device time {raw} is a counter reset; feed it through update()")
-        t = (x + self.current_phase) * self.tick
-        if self._seg_points:
-            return self._envelope(t) - self._latency
-        usable = [c for c in self._cal if c[0] == self._seg]
-        if not usable:
-            raise ValueError(
-                "no samples since the last reset: nothing to map the device clock with"
-            )
-        _, t_cal, mid, _ = min(usable, key=lambda c: c[3])
-        return mid + (1.0 + self._s) * (t - t_cal)
+        t = (x + self.phase.current) * self.tick
+        if env.points:
+            return env.at(t) - self._latency
+        return self.calibration.map(t, env.seg, env.s)
 
     def add_calibration(self, device_time: int, t_sent: float, t_received: float) -> None:
         """Add a round-trip-bounded sample: a TM1 answer ``device_time``, requested at host time
         ``t_sent`` and received at ``t_received``.
 
         The device read its clock somewhere in between, so its true host time is the midpoint
-        give or take half the round trip. Used for :attr:`calibrated_latency` and for mapping
-        before the first scan arrives; it does not move the envelope.
+        give or take half the round trip. Used for :attr:`calibrated_latency`,
+        :attr:`path_latency` and for mapping before the first scan arrives; it does not move
+        the envelope.
         """
-        raw = self._check_raw(device_time)
-        t_sent = self._check_arrival(t_sent, "t_sent")
-        t_received = self._check_arrival(t_received, "t_received")
+        raw = self.counter.check(device_time)
+        t_sent = _check_arrival(t_sent, "t_sent")
+        t_received = _check_arrival(t_received, "t_received")
         if t_received < t_sent:
             raise ValueError(f"t_received {t_received} is before t_sent {t_sent}")
         x, _ = self._unwrap_commit(raw)
-        t = x * self.tick
-        mid = 0.5 * (t_sent + t_received)
-        if self._cal_scans or self._resets != self._burst_resets:
-            # the first answer of a new burst (scans came since the last one, or the device
-            # clock was reset): measure after it afresh
-            self._burst.clear()
-            self._cal_scans.clear()
-            self._path_inputs = None
-            self._path_next = -math.inf
-        self._burst_resets = self._resets
-        self._burst.append((x, t_sent, t_received))
-        # A TM1 answer is not tied to any mirror position: its phase within the tick is unknown.
-        self._cal.append((self._seg, t + 0.5 * self.tick, mid, 0.5 * (t_received - t_sent)))
+        self.calibration.add(x, t_sent, t_received, self.envelope.seg, self._resets)
+
+
+def _check_arrival(value: float, name: str = "arrival") -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number of seconds, got {value!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if abs(value) > _ARRIVAL_LIMIT:
+        raise ValueError(f"{name} {value} is not a plausible epoch time in seconds")
+    return value

@@ -17,7 +17,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ranger_driver.clock import DeviceClock, HostSteps, WallMap, step_time_offset
+from ranger_driver.clock import (
+    Calibration,
+    ClockParams,
+    DeviceClock,
+    Envelope,
+    HostSteps,
+    PhaseFit,
+    PhaseLine,
+    WallMap,
+    step_time_offset,
+)
 
 WRAP = 1 << 24
 T0 = 1_765_000_000.0  # an epoch in December 2025
@@ -702,6 +712,127 @@ def test_configured_phase_disables_tracking() -> None:
     assert not clock.phase_tracked and clock.current_phase == 0.5
 
 
+# ------------------------------------------------------------------------- the parts
+
+
+def steady_stamps(n: int, period: float, start: float = 1000.3) -> list[int]:
+    """Stamps (ticks) of ``n`` events ``period`` ticks apart, no jitter."""
+    return [math.floor(start + k * period) for k in range(n)]
+
+
+def test_phase_line_places_steady_events_within_their_tick() -> None:
+    line = PhaseLine(window_ticks=20_000.0)
+    period, start = 25.03, 1000.3
+    keys = [(line.add(x), x) for x in steady_stamps(400, period, start)]
+    assert [k for k, _ in keys] == list(range(400))
+    line.fit()
+    assert line.model is not None
+    for k, x in keys[-50:]:
+        assert line.phase(k, x) == pytest.approx(start + k * period - x, abs=0.05)
+
+
+def test_phase_line_restarts_on_a_step_that_is_no_whole_number_of_periods() -> None:
+    line = PhaseLine(window_ticks=20_000.0)
+    for x in steady_stamps(50, 25.0):
+        line.add(x)
+    epoch = line.epoch
+    assert line.add(steady_stamps(50, 25.0)[-1] + 37) == 0  # 1.5 periods: counted afresh
+    assert line.epoch == epoch + 1
+
+
+def test_phase_fit_configured_assumed_and_locked() -> None:
+    fixed = PhaseFit(ClockParams(tick_phase=0.25))
+    assert fixed.observe(1234) == (None, None)
+    assert (fixed.current, fixed.tracked, fixed.refit()) == (0.25, False, False)
+    free = PhaseFit(ClockParams())
+    assert free.tick_phase == 0.5  # nothing known: the middle of the tick
+    for _ in range(7):
+        free.forward_step(25)
+    assert free.tick_phase == 0.5  # too few steps to call it locked
+    free.forward_step(50)
+    assert free.tick_phase == 0.0  # every step a multiple of 25 ticks: phase locked
+    free.forward_step(1)
+    assert free.tick_phase == 0.5
+
+
+def test_phase_fit_refits_and_names_stored_points_by_their_key() -> None:
+    fit = PhaseFit(ClockParams(tick=0.001, phase_window=20.0))
+    observed = [fit.observe(x) for x in steady_stamps(100, 25.03)]
+    assert fit.latest is None and not fit.tracked
+    assert fit.refit() and fit.tracked
+    key, _ = observed[-1]
+    psi = fit.phase_of(key)
+    assert psi is not None and 0.0 <= psi < 1.0
+    assert fit.retime(0.0, key) == pytest.approx((key[2] + psi) * 0.001)
+    assert fit.retime(0.5, None) == 0.5
+    fit.restart()
+    assert fit.phase_of(key) is None  # a key of the line before the restart
+
+
+def test_envelope_fits_the_drift_and_rests_on_the_fastest_arrivals() -> None:
+    envelope = Envelope(ClockParams(), PhaseFit(ClockParams(tick_phase=0.0)))
+    ppm, rng = 200.0, np.random.default_rng(5)
+    for i in range(40 * 40):
+        x = 100_000 + round(i * 25 * (1 + ppm * 1e-6))
+        arrival = T0 + i * 0.025 + rng.uniform(0.001, 0.009)
+        assert not envelope.add(x, x * 0.001, arrival, None)
+    assert envelope.rate_known and envelope.seg == 0
+    assert envelope.s == pytest.approx(-ppm * 1e-6, abs=20e-6)
+    # the envelope at a device time is the earliest arrival: 1 ms after the event
+    t = (100_000 + round(1599 * 25 * (1 + ppm * 1e-6))) * 0.001
+    assert envelope.at(t) == pytest.approx(T0 + 1599 * 0.025 + 0.001, abs=3e-4)
+
+
+def test_envelope_starts_a_segment_when_the_device_clock_jumps_ahead() -> None:
+    envelope = Envelope(ClockParams(), PhaseFit(ClockParams(tick_phase=0.0)))
+    rng = np.random.default_rng(6)
+    x = 100_000
+    for i in range(400):
+        x = 100_000 + 25 * i
+        envelope.add(x, x * 0.001, T0 + i * 0.025 + rng.uniform(0.001, 0.009), None)
+    assert envelope.add(x + 25 + 50, (x + 75) * 0.001, T0 + 400 * 0.025 + 0.001, None)
+    assert envelope.seg == 1 and envelope.points == 1
+    late = T0 + 401 * 0.025 + 0.3  # a late arrival only lies above: no new segment
+    assert not envelope.add(x + 100, (x + 100) * 0.001, late, None)
+
+
+def test_calibration_maps_measures_and_starts_afresh() -> None:
+    params = ClockParams()
+    cal = Calibration(params)
+    assert not cal
+    # the device clock reads x ms at host time T0 + x / 1000 exactly; answers take 1 ms
+    for x in range(1000, 1016):
+        cal.add(x, T0 + x / 1000 - 0.0001, T0 + x / 1000 + 0.001, seg=0, resets=0)
+    assert cal and len(cal.burst) == 16
+    assert cal.map(2.0, seg=0, s=0.0) == pytest.approx(T0 + 2.0, abs=0.001)
+    with pytest.raises(ValueError, match="no samples since the last reset"):
+        cal.map(2.0, seg=1, s=0.0)
+    phase = PhaseFit(ClockParams(tick_phase=0.0))
+    # scans 4 ms late at their least, for 5 s after the burst
+    for i in range(200):
+        x = 1100 + 25 * i
+        arrival = T0 + x / 1000 + 0.004 + (i % 5) * 0.001
+        cal.follow(x, None, arrival, x / 1000, 0.0, phase, resets=0)
+    assert cal.path_latency == pytest.approx(0.004, abs=0.0006)
+    cal.follow(6200, None, T0 + 7.0, 6.2, 0.0, phase, resets=1)  # renumbered: kept
+    assert cal.path_latency == pytest.approx(0.004, abs=0.0006)
+    cal.add(7000, T0 + 7.0, T0 + 7.001, seg=0, resets=0)  # a new burst after scans
+    assert cal.burst == [(7000, T0 + 7.0, T0 + 7.001)]
+
+
+def test_device_clock_is_its_parts() -> None:
+    clock = DeviceClock(tick_phase=0.5)
+    run = simulate(seconds=20.0, seed=3)
+    tm_burst(clock, seed=4)
+    for raw, arrival in zip(run.raw.tolist(), run.arrival.tolist(), strict=True):
+        clock.update(raw, arrival)
+    assert clock.rate == 1.0 + clock.envelope.s
+    assert clock.current_phase == clock.phase.current == 0.5
+    assert clock.path_latency == clock.calibration.path_latency is not None
+    assert clock.calibrated_latency == clock.calibration.envelope_latency(clock.envelope)
+    assert clock.counter.last_x == clock.unwrap(int(run.raw[-1]))
+
+
 # ------------------------------------------------------------------------- the assembler's use
 
 
@@ -718,7 +849,7 @@ def assemble_run(settings, samples: bool, run: Run):
     if samples:
         probe = DeviceClock()
         tm_burst(probe, seed=41)
-        for x, sent, received in probe._burst:
+        for x, sent, received in probe.calibration.burst:
             assembler.add_clock_sample(ClockSample(x % WRAP, sent, received))
     values = np.full(1081, 1000, dtype=np.int64)
     stamps = []
