@@ -1,66 +1,13 @@
-"""The Hokuyo SCIP adapter: open sequence, streaming or polling, clean stop (sans-I/O).
+"""The Hokuyo SCIP 2.0 / 1.1 adapter (sans-I/O): open sequence, streaming or polling, clean stop.
 
-Open sequence (live), driven by replies and by ``tick(now)`` timeouts; it
-works whatever state the unit is in (scip.md sections 9.1, 9.7):
-
-1. drain: ignore everything until the line has been quiet for
-   ``DRAIN_QUIET`` s (or ``DRAIN_MAX`` s passed: a running stream never
-   goes quiet);
-2. ``QT`` (at once when scans arrive while draining: a stream is running);
-   no reply at all -> the next RS-232 bit rate (``wanted_baud``: the runner
-   sets the port to it; ``HUNT_RATES`` after the requested ``baud``), one
-   short try each, then fail naming the rates tried (setting ``hunt``, on by
-   default; the runner turns it off when it restarts a stream on a link whose
-   rate is known). ``00`` -> SCIP 2.0 idle; SCIP 1.1 status ``E`` -> send
-   ``SCIP2.0`` (``0`` and ``0E`` both mean "now SCIP 2.0"); ``0E`` -> the
-   unit is in time-adjust mode: ``TM2`` then ``QT`` again. Scan messages
-   of a stream that was running arrive before the ``QT`` echo. A refused
-   switch (or none) falls back to SCIP 1.1: ``V`` then ``G`` polling;
-3. optional ``RS`` (setting ``reset``), then ``VV``, ``PP``, ``II``; scan
-   parameters come from PP, the built-in model table only when PP fails;
-4. clock calibration (setting ``calibrate``, on by default; SCIP 2.0 only):
-   ``TM0``, ``TM_SAMPLES`` x ``TM1`` (each sent when the previous one is
-   answered), ``TM2``. A refused TM0 still tries TM1 (UST and UTM-30LX-EW
-   answer it outside adjust mode, and then no TM2 is sent); a refused TM1 or
-   any timeout (one send each, no retries) ends it with one warning and the
-   scans start as they would have without;
-5. ``MD``/``ME`` count 00 (mode ``stream``), or ``BM`` then ``GD``/``GE``
-   one scan at a time (mode ``poll``; an unanswered or damaged reply is
-   asked for again, after ~4 revolutions at most, without ever giving up:
-   a stalled device is for the session runner's watchdog to judge, as with
-   a silent stream). ``ME`` refused -> ``MD`` + warning.
-
-``stop(now)`` sends ``QT`` and waits for its echo (then ``Stopped``).
-
-Each step is a row of ``_STEPS`` (the command's expected answer, what its
-answer and its last unanswered try lead to, how many tries), run as one
-request on the shared exchange core (``devices.exchange``).
-
-Reply-driven events, identical in live and passive mode for the same bytes
-and times (what makes a replay of a capture give the live run's frames):
-``DeviceInfo`` per VV/V (kind ``version``), PP (``parameters``), II
-(``status``); ``SensorSpec`` per PP that differs from the last one; one
-``DeviceFrame`` per scan reply (GD/GS/GE, MD/MS/ME stream message, SCIP
-1.1 G), preceded, when no PP was seen, by a ``SensorSpec`` from the SCIP
-1.1 ``V`` FIRM line or else the model table (setting ``model``, else the
-VV/V product name); ``ClockSample`` per TM1 answer, paired first in first
-out with the send times of TM1 requests that the runner reports through
-``sent(data, t)`` (live: the write time it records in its capture; replay:
-that recorded time), so a replay pairs them as the live run did; ``Rejected``
-per bad reply (parser reasons ``checksum``/``malformed``/``length``/
-``garbage``/``overflow``; ``status`` for a scan that did not come because of
-laser-off / hardware / unstable statuses; ``pp`` for a PP reply that lacks
-a parameter); ``DeviceWarning`` for soft statuses (BM 02, CR 03/04, HS
-0C...), for scan requests the device refused (parameter or command errors)
-and, once, for scans that came before any PP with no model to fall back on
-(a stream left running, seen while draining: dropped, counted in
-``unplaced_scans``). Frames that arrive after ``stop()`` and before the QT
-echo are still emitted, as a replay would; the runner decides by arrival
-time whether to log them.
-
-Live only: ``DeviceWarning`` for retries and fallbacks, ``DeviceFailure``
-when the sequence cannot complete, ``Stopped`` on the QT echo after
-``stop``. Passive: ``Stopped`` on a QT echo once frames have been seen.
+Live, it opens the unit whatever state it is in: drain, ``QT`` (hunting the RS-232 rate when
+nothing answers; switching a SCIP 1.1 unit to 2.0, else polling it in 1.1), ``VV``/``PP``/
+``II``, the ``TM`` clock calibration, then ``MD``/``ME`` streaming or ``GD``/``GE`` polling.
+Each step is a row of ``_STEPS``, run as one request on the exchange core
+(``devices.exchange``); ``tick(now)`` drives the timeouts. Passive (a replay), it only
+decodes. Replies give the same events live and passive for the same bytes and times, so a
+replay of a capture gives the live run's frames. docs/hokuyo.md describes the sequence and
+the events.
 """
 
 from __future__ import annotations

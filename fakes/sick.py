@@ -1,51 +1,21 @@
 """A fake SICK LMS 2xx: the telegram protocol, baud-rate behaviour and a deterministic scene.
 
-``FakeSickLms`` implements ``fakes.device.FakeDevice`` (sans-I/O; served on a
-pty by ``fakes.pty`` or driven in-process by tests). What it does, as SICK's
-telegram listing for the LMS 2xx describes the device:
+``FakeSickLms`` is a ``fakes.device.FakeDevice`` (sans-I/O: served by ``fakes.pty`` or driven
+by tests). As SICK's telegram listing describes the device, it powers up at 9600 baud in mode
+0x25; answers a valid request with ACK then its reply, a bad CRC with NAK, an unknown command
+with reply 92; changes baud (0x20 0x40/41/42/48) right after its A0 reply, and while the
+client's rate (``line_speed``) differs ignores what it gets and sends noise that never forms
+STX, ACK or NAK. It streams B0 scans at the variant's rate for the baud (0x20 0x24), means of
+N scans as B6 (0x26 N), parts of scans as B7 (0x27 START STOP) and partial 0.25-degree scans
+(0x2A), each until 0x20 0x25; 0x30 0x01 sends one scan. With flag 0x02 set by 0x77 (accepted
+only in installation mode, 0x20 0x00 ``SICK_LMS``) each scan carries its real-time and
+telegram indices, so a skipped scan shows as a gap. 0x3B takes the five variants; 0x31, 0x3A
+and 0x74 answer B1, BA and F4; 0x10 resets (back at 9600).
 
-- powers up at 9600 baud (``baud=`` to start elsewhere), in mode 0x25;
-- a valid request gets ACK 0x06 then its reply telegram; a request with a
-  bad CRC gets NAK 0x15; a command it does not emulate gets reply 92;
-- baud changes (0x20 0x40/0x41/0x42/0x48) take effect right *after* the A0
-  reply went out. ``line_speed(baud)`` tells the fake the speed the client
-  set on its end (the pty host reads it from termios); while the two differ
-  the fake ignores what it receives and garbles what it sends (line noise
-  made of bytes that never form STX, ACK or NAK, so a wrong rate never
-  yields a telegram), which is what rate hunting has to cope with;
-- 0x20 0x24 streams B0 scans at the variant's real rate for the current
-  baud (``sick_lms.scan_rate``) until 0x20 0x25; 0x30 0x01 sends one scan;
-  the other streaming modes of sick-lms200.md section 3, each until 0x20 0x25:
-  0x26 N (N = 2..250) streams B6 telegrams, the mean of N consecutive scans
-  (sample size, count word, values: range fields averaged and rounded, a value
-  that was an error code in any of the N keeps the last one's code);
-  0x27 START STOP (u16, 1-based, 1 <= START <= STOP <= count) streams B7
-  telegrams (start, stop, count word, those values of each scan);
-  0x2A streams partial scans: one B0 per mirror revolution (75 Hz, every k-th
-  one when the line is too slow), each the 1 deg grid offset by p x 0.25 deg
-  with p = 0, 1, 2, 3 in turn in bits 11-12 of the count word;
-  with availability flag 0x02 ("send real-time indices", config byte 4) set
-  by 0x77, every streamed or requested scan carries two more bytes before
-  the status byte: the real-time scan index (mirror revolutions, mod 256) and
-  the telegram index (scan telegrams made, mod 256; a scan skipped because
-  the host did not read counts, so a gap shows on the host what was lost).
-  A malformed 0x26/0x27 request gets reply 92;
-- 0x20 0x00 + password (``SICK_LMS``) enters installation mode, the only
-  mode in which 0x77 (7 to 34 block bytes) is accepted; 0x3B accepts the
-  five LMS variants; 0x31, 0x3A and 0x74 answer B1 (152 bytes), BA, F4 (34);
-  0x10 resets (91, then 90 after 0.5 s, back at 9600).
-
-Scene: ``scene_values(variant, index, seed)`` is the raw range of every
-value of scan ``index`` (error codes included) and ``scene_flags`` the flag
-bits; the fake sends exactly these, so a test can recompute every value.
-``scans_sent`` lists the index of every B0 that left the fake intact and at
-the right speed.
-
-Fault knobs (probabilities, seeded): ``nak`` answers a valid request with
-NAK instead of a reply; ``crc_error`` flips one byte after the header of an
-outgoing telegram (its CRC fails); ``truncate`` cuts an outgoing telegram
-short; ``status`` is the status byte of every reply (0x10 healthy; e.g.
-0x13 error severity, 0x90 pollution).
+``scene_values(variant, index, seed)`` and ``scene_flags`` are exactly what scan ``index``
+holds, so a test can recompute every value; ``scans_sent`` lists the scans that left intact.
+Seeded fault knobs: ``nak``, ``crc_error``, ``truncate`` (probabilities) and ``status`` (the
+status byte of every reply: 0x10 healthy).
 """
 
 from __future__ import annotations

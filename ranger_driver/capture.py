@@ -3,31 +3,9 @@
 A capture lets a logging session be replayed through the very same adapter,
 assembler and writer, and lets a fake serve a recorded device. It is written
 append-only while logging, so a crash or a power cut costs at most the chunk
-being written. The layout is specified in ``docs/capture-format.md``; in short
-(all integers little-endian)::
-
-    file header
-      0   8  magic           b"\\x89RDCAP\\r\\n"
-      8   2  version         u16 = 1 (one device) or 2 (several: a device byte per chunk)
-      10  2  flags           u16 = 0 (reserved)
-      12  4  metadata length u32 = M
-      16  M  metadata        UTF-8 JSON object
-      16+M 4 header CRC32    u32 over bytes 8 .. 16+M
-    chunks, until the end of the file
-      0   1  direction       b"r" (device -> host), b"w" (host -> device), or
-                             b"e" (a host event, JSON: {"event": "stop"} when the
-                             run decided to stop, so a replay stops there too)
-      1   8  time_ns         i64, host time, ns since the Unix epoch: monotonic
-                             plus the wall epoch (b"e" {"event": "clock",
-                             "step_ns": N} chunks record wall clock steps)
-      9   4  length          u32 = L (at most MAX_CHUNK)
-      13  L  data
-      13+L 4 CRC32           u32 over bytes 0 .. 13+L of this chunk
-    version 2 (a run of several devices) has one more byte after the direction:
-      1   1  device          u8: the position in metadata["devices"]; 255 = the run
-                             itself (b"e" {"event": "release"}: a live tick wrote the
-                             merged log's held scans)
-      and the other fields follow one byte later (a chunk costs 18 bytes)
+being written. The layout (a file header with JSON metadata, then CRC-checked chunks of
+direction, host time and data; version 2 adds a device byte per chunk) is specified in
+``docs/capture-format.md``.
 
 Damage rules of the reader:
 

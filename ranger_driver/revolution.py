@@ -1,49 +1,27 @@
 """The revolution assembler: samples of a rotating lidar in, one fixed-size Player scan per turn out.
 
-Every rotating-lidar adapter (LDROBOT, LDS-01, XV-11, RPLIDAR, YDLIDAR) emits
-``SampleBatch`` events; this module is the one place that turns them into scans.
+Every rotating-lidar adapter (LDROBOT, LDS-01, XV-11, RPLIDAR, YDLIDAR) emits ``SampleBatch``
+events; this module is the one place that turns them into scans.
 
-Revolutions. A revolution starts where the protocol marks it (``revolution_start``: the
-RPLIDAR start flag, the YDLIDAR zero packet) or, for protocols without a mark, where the
-head passes angle 0 (each step between samples counted forward modulo 360, so lost
-packets across angle 0 still end the turn; a small step back is jitter). A silence long
-enough for the head to have passed angle 0 unseen (from the batches' times and the turn
-rate) also ends the turn, marked or not. Once a mark has been seen, wraps are
-ignored. Samples before the first start are a partial turn and are dropped; so is the turn
-in progress when the first mark arrives after wrap detection had begun. A revolution is
-complete when the next one starts; it is then binned.
+Revolutions start at the protocol's mark (``revolution_start``), else where the head passes
+angle 0 (steps counted forward modulo 360, so lost packets across 0 still end the turn), or
+after a silence long enough for the head to have passed 0 unseen. Samples before the first
+start are dropped; a revolution is binned when the next one starts.
 
-Bins. Every scan has the same ``N`` bins: ``--bins N``, else the model's nominal samples
-per revolution (``SensorSpec.samples_per_rev``) rounded up to a multiple of 360.
-``min_angle = -pi``, ``angular_res = 2 pi / N``, ``max_angle = -pi + (N - 1) res``: the
-half-open turn [-pi, pi), never both ends. The devices measure clockwise seen from above,
-Player angles are counter-clockwise, so a device angle ``theta`` maps to
-``phi = zero_offset - theta`` (``+ theta`` when mounted upside down, ``invert``), and to
-the bin ``round((phi + pi) / res) mod N``. Per bin the nearest valid return wins (its
-quality becomes the bin's intensity); a bin with no valid return holds no range and goes
-through the ``invalid`` policy like a Hokuyo error code (``raw`` and ``zero`` write 0,
-``max`` the max range, ``last-valid`` the previous bin's range). An invalid return never
-becomes a range. A revolution with lost packets is still written, with empty bins, and
-counted in :attr:`RevolutionAssembler.incomplete`.
+Bins: every scan has ``N`` bins (``--bins``, else the model's samples per revolution rounded
+up to a multiple of 360) over the half-open turn [-pi, pi). Device angles are clockwise, so
+``theta`` maps to ``zero_offset - theta`` (``+ theta`` with ``invert``). Per bin the nearest
+valid return wins (its quality is the intensity); an empty bin goes through the ``invalid``
+policy like a Hokuyo error code; a turn with lost packets is still written and counted in
+:attr:`RevolutionAssembler.incomplete`. A new config (4:5) is issued when the revolution rate
+drifts by more than 5 % from the last one's ``frequency``.
 
-Config (4:5). Angles as above; min/max range from the SensorSpec (the model's datasheet)
-unless the settings override them; ``frequency`` the measured revolution rate (the
-device's own speed report when the adapter passes it, else from the stamps). A new config
-is issued when the rate drifts by more than 5 % from the one last issued.
-
-Timestamps (host time of the revolution's first sample). With a device clock
-(``SampleBatch.device_time``: LDROBOT's ms counter wrapping at 30000, YDLIDAR ``AA 66``),
-every batch feeds a :class:`~ranger_driver.clock.DeviceClock` with its device time and
-``arrival - wire_delay``; the revolution's stamp is the clock's host time of the batch
-holding its first sample, plus that sample's offset at the sample period. Without one
-(and in ``host`` mode) each batch of the revolution gives an upper bound of the first
-sample's time, ``arrival - wire_delay`` less the samples before it at the sample period;
-every arrival is late by at least the path's minimum latency and jitter only adds, so the
-stamp is the smallest of these bounds (a minimum-latency filter over the revolution's
-packets, as the Hokuyo clock's envelope is over scans).
-
-Everything here is a function of the events alone: a replay of a capture gives the same
-scans, bit for bit.
+Timestamps are the host time of the revolution's first sample. With a device clock
+(``SampleBatch.device_time``) every batch feeds a :class:`~ranger_driver.clock.DeviceClock`;
+without one, each batch bounds the first sample's time from above (``arrival - wire_delay``
+less the samples before it) and the least bound wins, a minimum-latency filter over the
+revolution's packets. Everything is a function of the events alone: a replay of a capture
+gives the same scans, bit for bit.
 """
 
 from __future__ import annotations
