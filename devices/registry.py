@@ -211,58 +211,39 @@ register(
         help="SICK LMS 2xx laser scanners",
     )
 )
+
+
+def _rotating_lidar(name: str, help: str, **more: Any) -> Family:
+    """A rotating lidar family: adapter ``devices.NAME`` and fake ``fakes.NAME``, whose model
+    (``device.model``, also the fake's) sets the default bit rate."""
+    module = f"ranger_driver.devices.{name}"
+    return Family(
+        name,
+        module,
+        default_baud=_model_baud(module),
+        fake=f"ranger_driver.fakes.{name}",
+        url_keys=("device.model",),
+        help=help,
+        **more,
+    )
+
+
 register(
-    Family(
+    _rotating_lidar(
         "rplidar",
-        "ranger_driver.devices.rplidar",
+        "Slamtec RPLIDAR rotating lidars",
         keys={
             "device.scan_mode": string,
             "device.motor_pwm": integer(0, 1023),
             "device.motor_rpm": integer(0, 65535),
         },
-        default_baud=_model_baud("ranger_driver.devices.rplidar"),
-        fake="ranger_driver.fakes.rplidar",
-        url_keys=("device.model",),  # the fake's model sets the default bit rate
-        help="Slamtec RPLIDAR rotating lidars",
     )
 )
+register(_rotating_lidar("ydlidar", "YDLIDAR rotating lidars"))
 register(
-    Family(
-        "ydlidar",
-        "ranger_driver.devices.ydlidar",
-        default_baud=_model_baud("ranger_driver.devices.ydlidar"),
-        fake="ranger_driver.fakes.ydlidar",
-        url_keys=("device.model",),  # the fake's model sets the default bit rate
-        help="YDLIDAR rotating lidars",
+    _rotating_lidar(
+        "ldlidar", "LDROBOT LD06/LD19/STL-19P/STL-27L and LD08 (LDS-02) rotating lidars"
     )
 )
-register(
-    Family(
-        "ldlidar",
-        "ranger_driver.devices.ldlidar",
-        default_baud=_model_baud("ranger_driver.devices.ldlidar"),
-        fake="ranger_driver.fakes.ldlidar",
-        url_keys=("device.model",),  # the fake's model sets the default bit rate
-        help="LDROBOT LD06/LD19/STL-19P/STL-27L and LD08 (LDS-02) rotating lidars",
-    )
-)
-register(
-    Family(
-        "lds01",
-        "ranger_driver.devices.lds01",
-        default_baud=_model_baud("ranger_driver.devices.lds01"),
-        fake="ranger_driver.fakes.lds01",
-        url_keys=("device.model",),
-        help="ROBOTIS LDS-01 (HLS-LFCD2) rotating lidar",
-    )
-)
-register(
-    Family(
-        "xv11",
-        "ranger_driver.devices.xv11",
-        default_baud=_model_baud("ranger_driver.devices.xv11"),
-        fake="ranger_driver.fakes.xv11",
-        url_keys=("device.model",),
-        help="Neato XV-11 and Xiaomi LDS02RR rotating lidars",
-    )
-)
+register(_rotating_lidar("lds01", "ROBOTIS LDS-01 (HLS-LFCD2) rotating lidar"))
+register(_rotating_lidar("xv11", "Neato XV-11 and Xiaomi LDS02RR rotating lidars"))
