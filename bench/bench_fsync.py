@@ -17,7 +17,6 @@ figures, which the alternation shares out over the settings alike.
 from __future__ import annotations
 
 import argparse
-import signal
 import statistics
 import subprocess
 import sys
@@ -25,7 +24,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, run_log, wait_for
+from logproc import CLI, run_log, stop, wait_for
 
 SETTINGS = ("1", "0", "off")
 
@@ -60,12 +59,7 @@ def main() -> int:
                 cpu[setting].append(run.steady_percent)
                 print(f"round {r + 1} --fsync {setting:>3}: {run.steady_percent:5.2f} % CPU")
     finally:
-        fake.send_signal(signal.SIGTERM)
-        try:
-            fake.wait(10)
-        except subprocess.TimeoutExpired:
-            fake.kill()
-            fake.wait()
+        stop(fake)
     base = statistics.median(cpu["off"])
     for setting in SETTINGS:
         med = statistics.median(cpu[setting])

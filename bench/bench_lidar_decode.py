@@ -30,7 +30,6 @@ import argparse
 import math
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -39,7 +38,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, run_log, wait_for
+from logproc import CLI, run_log, stop, wait_for
 
 from ranger_driver.devices import ldlidar, lds01, xv11
 from ranger_driver.devices import rplidar_protocol as rp
@@ -350,12 +349,7 @@ def live_run(work: Path, kind: str, fake_args: list[str], log_args: list[str], d
             [str(link), *log_args, "--duration", str(duration), "-o", str(out), "-q"], out
         )
     finally:
-        fake.send_signal(signal.SIGTERM)
-        try:
-            fake.wait(10)
-        except subprocess.TimeoutExpired:
-            fake.kill()
-            fake.wait()
+        stop(fake)
     return run
 
 

@@ -42,7 +42,6 @@ import argparse
 import os
 import re
 import shutil
-import signal
 import statistics
 import subprocess
 import sys
@@ -52,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, LogRun, run_command, wait_for
+from logproc import CLI, LogRun, run_command, stop, wait_for
 
 from ranger_driver.transport import READ_SIZE
 
@@ -79,12 +78,7 @@ class Fake:
             wait_for(link.exists, 30.0, f"the fake's pty link {link}")
 
     def stop(self) -> None:
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        stop(self.proc)
 
 
 def build_c(work: Path) -> Path:

@@ -9,6 +9,7 @@ whole run from its rusage (start-up imports included) and in steady state from
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -25,6 +26,16 @@ def wait_for(condition, timeout: float, what: str) -> None:
         if time.monotonic() > deadline:
             sys.exit(f"benchmark: timed out waiting for {what}")
         time.sleep(0.05)  # polling a condition with a deadline
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0, sig: int = signal.SIGTERM) -> None:
+    """End a child with ``sig``; kill it if it has not gone within ``timeout`` s."""
+    proc.send_signal(sig)
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def cpu_seconds(pid: int) -> float | None:

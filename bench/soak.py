@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from logproc import CLI, wait_for
+from logproc import CLI, stop, wait_for
 
 
 def rss_bytes(pid: int) -> int | None:
@@ -93,12 +93,7 @@ def main() -> int:
     finally:
         for proc in (log, fake):
             if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(15)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+                stop(proc, 15.0, signal.SIGINT)
     summary = (work / "log.stderr").read_text(errors="replace").strip().splitlines()
     print(f"logger exit {status}; {summary[-2] if len(summary) >= 2 else summary}")
     after = [rss for t, rss in samples if t >= warmup]
