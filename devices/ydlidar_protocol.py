@@ -107,6 +107,14 @@ def _correction_exact(dist_mm: np.ndarray) -> np.ndarray:
 
 
 _CORRECTION = _correction_exact(np.arange(1 << 14))  # every distance a u16 >> 2 can carry
+#: the raw value of every sample word: mm/4 for triangulation (S >> 2), mm for TOF
+_HEAD = struct.Struct("<BBHH")  # CT, LSN, FSA, LSA
+_HEAD_COLUMNS = np.arange(2, HEADER_SIZE)
+#: translate tables: 1 where bit 0 is clear (not a zero packet) / set (an angle check bit)
+_EVEN = bytes(1 - (b & 1) for b in range(256))
+_ODD = bytes(b & 1 for b in range(256))
+_RECORD3 = np.dtype([("intensity", "u1"), ("word", "<u2")])
+_POSITIONS = np.arange(256, dtype=np.float64)  # a sample's index in its packet
 
 
 def triangulation_correction(dist_mm: np.ndarray) -> np.ndarray:
@@ -226,6 +234,8 @@ class PacketDecoder:
         self._pending_time: int | None = None
         self._reason = "sync"  # what the next skipped run is counted as
         self._times: list[tuple[int, int]] = []
+        #: (start, packets, LSN) of the runs of back-to-back packets of one LSN _walk framed
+        self._segments: list[list[int]] = []
 
     def expect_reply(self) -> None:
         self._want_reply = True
@@ -268,6 +278,8 @@ class PacketDecoder:
         packet that follows packets, so a check failure can rewind without repeating them.
         """
         batch: list[int] = []  # start offsets of framed packets
+        segments: list[list[int]] = []  # [start, packets, LSN] of back-to-back runs
+        self._segments = segments
         # (index of the packet it precedes, ms) of the time packets framed, oldest first
         self._times = [] if self._pending_time is None else [(0, self._pending_time)]
         self._pending_time = None
@@ -298,13 +310,8 @@ class PacketDecoder:
                     continue
                 if pos + HEADER_SIZE > n:
                     break
-                ct, lsn = buf[pos + 2], buf[pos + 3]
-                if (
-                    lsn == 0
-                    or lsn > MAX_LSN
-                    or (ct & 1 and lsn != 1)
-                    or not (buf[pos + 4] & buf[pos + 6] & 1)
-                ):
+                ct, lsn, fsa, lsa = _HEAD.unpack_from(buf, pos + 2)
+                if lsn == 0 or lsn > MAX_LSN or (ct & 1 and lsn != 1) or not (fsa & lsa & 1):
                     if skip_from < 0:
                         skip_from = pos
                     pos += 1
@@ -314,8 +321,15 @@ class PacketDecoder:
                     break
                 if skip_from >= 0 or self._reason != "sync":
                     skip_from = self._flush_skip(out, skip_from, pos)
-                batch.append(pos)
-                pos = end
+                size = end - pos
+                count = 1 if ct & 1 else self._regular(buf, pos, size, lsn)
+                last = segments[-1] if segments else None
+                if last is not None and last[2] == lsn and last[0] + last[1] * size == pos:
+                    last[1] += count
+                else:
+                    segments.append([pos, count, lsn])
+                batch.extend(range(pos, pos + count * size, size))
+                pos += count * size
                 continue
             if b == 0xA5 and pos + 1 < n and buf[pos + 1] == 0x5A:
                 if batch:
@@ -348,6 +362,23 @@ class PacketDecoder:
             pos = max(end, skip_from)
         return batch, pos, False
 
+    def _regular(self, buf: bytearray, pos: int, size: int, lsn: int) -> int:
+        """How many back-to-back packets of ``size`` bytes and LSN ``lsn`` (not zero packets,
+        check bits set) start at ``pos`` (the first is one): a replay's block holds runs of
+        dozens, checked here on strided bytes instead of one packet at a time."""
+        k = (len(buf) - pos) // size
+        if k < 2:
+            return 1
+        stop = pos + k * size
+        r = k - len(buf[pos:stop:size].lstrip(b"\xaa"))
+        r = min(r, k - len(buf[pos + 1 : stop : size].lstrip(b"\x55")))
+        r = min(r, k - len(buf[pos + 3 : stop : size].lstrip(bytes((lsn,)))))
+        for col, table in ((2, _EVEN), (4, _ODD), (6, _ODD)):
+            bad = buf[pos + col : stop : size].translate(table).find(b"\0", 0, r)
+            if bad >= 0:
+                r = bad
+        return max(r, 1)
+
     def _flush_skip(self, out: list[Item], skip_from: int, pos: int) -> int:
         if 0 <= skip_from < pos:
             out.append(Skipped(self._reason, pos - skip_from, self._offset + skip_from))
@@ -359,62 +390,82 @@ class PacketDecoder:
 
     def _decode(self, batch: list[int], out: list[Item]) -> int | None:
         """Check a run of packets (their start offsets) at once and decode the good ones
-        before the first bad one, vectorised over all their samples; returns the index of
-        that bad packet or None."""
+        before the first bad one; returns the index of that bad packet or None.
+
+        Each back-to-back run of one LSN is one record view of the bytes (header fields
+        and samples, no copy); the checks are one ``reduceat``; the angles are laid out as
+        packets x the longest packet and the real samples picked by a mask when the
+        packets differ in length, so the numpy calls do not grow with the packets."""
         width = self.sample_bytes
-        arr = np.frombuffer(bytes(self._buf[: batch[-1] + HEADER_SIZE + MAX_LSN * width]), np.uint8)
-        pos = np.asarray(batch, dtype=np.int64)
-        hdr = arr[pos[:, None] + np.arange(2, HEADER_SIZE)].astype(np.int64)
-        head = hdr[:, 0] | (hdr[:, 1] << 8)  # CT | LSN << 8
-        lsns = hdr[:, 1]
-        fsa = hdr[:, 2] | (hdr[:, 3] << 8)
-        lsa = hdr[:, 4] | (hdr[:, 5] << 8)
-        cs = hdr[:, 6] | (hdr[:, 7] << 8)
-        first = np.cumsum(lsns) - lsns
-        total = int(first[-1] + lsns[-1])
-        index = np.repeat(np.arange(pos.size), lsns)
-        at = pos[index] + HEADER_SIZE + width * (np.arange(total) - first[index])
+        segments = self._segments
+        start, count, lsn = segments[-1]
+        data = bytes(self._buf[: start + count * (HEADER_SIZE + lsn * width)])
+        if len(segments) == 1:
+            records = np.frombuffer(data, _packet_dtype(lsn, width), count, start)["samples"]
+            records = records.reshape(-1)
+        else:
+            records = np.concatenate(
+                [
+                    np.frombuffer(data, _packet_dtype(n, width), c, p)["samples"].reshape(-1)
+                    for p, c, n in segments
+                ]
+            )
+        # the headers of all packets in one gather: CT LSN | FSA | LSA | CS as words
+        heads = np.frombuffer(data, np.uint8)[np.array(batch)[:, None] + _HEAD_COLUMNS]
+        lsns = heads[:, 1]
+        head, fsa, lsa, cs = heads.view("<u2").T
+        ends = [0]  # sample offset of each packet's first sample, and the total
+        for _, c, n in segments:
+            base = ends[-1]
+            ends += range(base + n, base + (c + 1) * n, n)
         if width == 2:
-            words = arr[at].astype(np.int64) | (arr[at + 1].astype(np.int64) << 8)
-            inten = None
+            words, inten = records, None
             xor_items = words
         else:
-            inten = arr[at].astype(np.int64)
-            words = arr[at + 1].astype(np.int64) | (arr[at + 2].astype(np.int64) << 8)
-            xor_items = inten ^ words
-        sample_xor = np.bitwise_xor.reduceat(xor_items, first)
-        ok = (0x55AA ^ fsa ^ lsa ^ head ^ sample_xor) == cs
-        bad = None if ok.all() else int(np.argmin(ok))
-        good = len(batch) if bad is None else bad
+            words, inten = records["word"], records["intensity"]
+            xor_items = words ^ inten
+        sample_xor = np.bitwise_xor.reduceat(xor_items, ends[:-1])
+        ok = (head ^ fsa ^ lsa ^ sample_xor ^ 0x55AA) == cs
+        good = ok.tobytes().find(b"\0")
+        bad = None if good < 0 else good
+        if good < 0:
+            good = len(batch)
         if good == 0:
             return bad
-        n = int(first[good - 1] + lsns[good - 1]) if good < len(batch) else words.size
-        lsns, first, fsa, lsa, head = lsns[:good], first[:good], fsa[:good], lsa[:good], head[:good]
-        words = words[:n]
-        index = index[:n]
+        n = ends[good]
+        lsns, head, fsa, lsa = lsns[:good], head[:good], fsa[:good], lsa[:good]
         fsa_deg = (fsa >> 1) / 64.0
-        delta = ((lsa >> 1) / 64.0 - fsa_deg) % 360.0
-        pos_in = np.arange(n) - first[index]
-        angles = fsa_deg[index] + (delta / np.maximum(lsns - 1, 1))[index] * pos_in
-        values = words if self.tof else words >> 2
+        step = np.remainder((lsa >> 1) / 64.0 - fsa_deg, 360.0)
+        step /= np.maximum(lsns, 2) - 1
+        lsn_set = {seg[2] for seg in segments}
+        longest = max(lsn_set)
+        grid = step[:, None] * _POSITIONS[:longest]
+        grid += fsa_deg[:, None]
+        if longest * good == n:
+            angles = grid.reshape(-1)
+        else:
+            angles = grid[_POSITIONS[:longest] < lsns[:, None]]
+        values = words[:n].astype(np.int64)
+        if not self.tof:
+            values >>= 2
         if self.correct:
-            angles = angles + triangulation_correction(values)
-        zero = (head & 1) == 1
+            angles += _CORRECTION[values]
         angles = np.mod(angles, 360.0)
-        inten = None if inten is None else inten[:n]
+        inten = None if inten is None else inten[:n].astype(np.int64)
+        # zero packets are LSN 1 packets, each its own segment
+        zeros = [k for k in range(good) if lsns[k] == 1 and head[k] & 1] if 1 in lsn_set else []
         times = dict(self._times)
         cuts = sorted({0, *(k for k in times if 0 < k < good), good})
-        ends = np.append(first, n)
         for a, b in zip(cuts, cuts[1:], strict=False):
-            lo, hi = int(ends[a]), int(ends[b])
-            z = np.flatnonzero(zero[a:b]) + a
+            lo, hi = ends[a], ends[b]
+            zero = [k for k in zeros if a <= k < b]
             out.append(
                 Packets(
                     angles=angles[lo:hi],
                     values=values[lo:hi],
                     intensity=None if inten is None else inten[lo:hi],
-                    starts=first[z] - lo,
-                    frequencies=tuple(float(f) / 10.0 for f in (head[z] & 0xFF) >> 1),
+                    starts=np.array([ends[k] - lo for k in zero], dtype=np.int64),
+                    frequencies=tuple(float((int(head[k]) & 0xFF) >> 1) / 10.0 for k in zero),
                     device_time=times.get(a),
                     packets=b - a,
                 )
@@ -422,6 +473,28 @@ class PacketDecoder:
         if bad is not None and bad in times:
             self._pending_time = times[bad]  # its packet was bad: the time waits for the next
         return bad
+
+
+_PACKET_DTYPES: dict[tuple[int, int], np.dtype] = {}
+
+
+def _packet_dtype(lsn: int, width: int) -> np.dtype:
+    """A scan packet of ``lsn`` samples of ``width`` bytes as a record: ``head`` is CT and
+    LSN read as one little-endian word (as the check takes them)."""
+    key = (lsn, width)
+    dtype = _PACKET_DTYPES.get(key)
+    if dtype is None:
+        sample = np.dtype("<u2") if width == 2 else _RECORD3
+        dtype = np.dtype(
+            {
+                "names": ["head", "lsn", "fsa", "lsa", "cs", "samples"],
+                "formats": ["<u2", "u1", "<u2", "<u2", "<u2", (sample, (lsn,))],
+                "offsets": [2, 3, 4, 6, 8, HEADER_SIZE],
+                "itemsize": HEADER_SIZE + lsn * width,
+            }
+        )
+        _PACKET_DTYPES[key] = dtype
+    return dtype
 
 
 def parse_commands(buf: bytearray) -> list[int]:

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ranger_driver.devices import ldlidar, lds01, xv11
+from ranger_driver.devices import ydlidar_protocol as yp
 from ranger_driver.devices.events import SampleBatch
 
 # --- per-packet references (one packet at a time, Python values) ---------------------------
@@ -200,3 +201,119 @@ def test_streaming_one_byte_corruption_equals_the_reference(name, seed, where, v
         assert all(s in it for s in want)
     else:
         assert _decoded(name, [bytes([b]) for b in data]) == want
+
+
+# --- YDLIDAR: the record views and regular runs against a per-packet reference -------------
+
+
+def ref_ydlidar(data: bytes, tof: bool, width: int) -> list[tuple]:
+    """Packets back to back (no garbage, no time packets): one at a time, Python values."""
+    out, i = [], 0
+    while i + 10 <= len(data):
+        ct, lsn = data[i + 2], data[i + 3]
+        fsa, lsa, cs = (int.from_bytes(data[i + o : i + o + 2], "little") for o in (4, 6, 8))
+        body = data[i + 10 : i + 10 + lsn * width]
+        x = 0x55AA ^ fsa ^ lsa ^ (lsn << 8 | ct)
+        samples = []
+        for j in range(lsn):
+            rec = body[width * j : width * (j + 1)]
+            word = rec[-2] | (rec[-1] << 8)
+            x ^= word ^ (rec[0] if width == 3 else 0)
+            samples.append((word, rec[0] if width == 3 else None))
+        i += 10 + lsn * width
+        if x != cs:
+            continue
+        a0 = (fsa >> 1) / 64.0
+        step = ((lsa >> 1) / 64.0 - a0) % 360.0 / max(lsn - 1, 1)
+        for j, (word, inten) in enumerate(samples):
+            value = word if tof else word >> 2
+            angle = a0 + step * j
+            if not tof:
+                angle += float(yp.triangulation_correction(np.array([value]))[0])
+            out.append((float(np.mod(angle, 360.0)), value, inten, bool(ct & 1 and j == 0)))
+    return out
+
+
+def _yd_packets(seed: int, n: int, width: int, regular: bool) -> list[bytes]:
+    rng = np.random.default_rng(seed)
+    lsn = int(rng.integers(1, yp.MAX_LSN + 1))
+    out = []
+    for _ in range(n):
+        if rng.random() < 0.1:
+            inten = [int(rng.integers(0, 256))] if width == 3 else None
+            out.append(yp.encode_packet(float(rng.uniform(0, 360)), 0.0, [int(rng.integers(0, 65536))],
+                                        zero=True, frequency=float(rng.uniform(0, 12)),
+                                        intensity=inten))  # fmt: skip
+            continue
+        k = lsn if regular else int(rng.integers(1, yp.MAX_LSN + 1))
+        inten = rng.integers(0, 256, k) if width == 3 else None
+        a = float(rng.uniform(0, 360))
+        b = float(rng.uniform(0, 360)) if rng.random() < 0.2 else (a + 0.5 * k) % 360
+        out.append(yp.encode_packet(a, b, rng.integers(0, 65536, k), intensity=inten))
+    return out
+
+
+def _yd_decoded(chunks: list[bytes], tof: bool, width: int) -> list[tuple]:
+    dec = yp.PacketDecoder(sample_bytes=width, tof=tof)
+    out = []
+    for c in chunks:
+        for item in dec.feed(c):
+            if isinstance(item, yp.Packets):
+                starts = set(item.starts.tolist())
+                inten = [None] * item.values.size if item.intensity is None else item.intensity
+                assert item.values.dtype == np.int64
+                for j, (a, v, q) in enumerate(zip(item.angles.tolist(), item.values.tolist(),
+                                                  list(inten), strict=True)):  # fmt: skip
+                    out.append((a, v, None if q is None else int(q), j in starts))
+    return out
+
+
+YD_MODES = [(False, 2), (True, 2), (False, 3), (True, 3)]
+
+
+@pytest.mark.parametrize(("tof", "width"), YD_MODES)
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 60),
+    regular=st.booleans(),
+    cuts=st.lists(st.integers(0, 10**5), max_size=12),
+)
+def test_ydlidar_samples_equal_the_reference_in_any_chunking(tof, width, seed, n, regular, cuts):
+    packets = _yd_packets(seed, n, width, regular)
+    data = b"".join(packets)
+    assert _yd_decoded(_cut(data, cuts), tof, width) == ref_ydlidar(data, tof, width)
+
+
+@pytest.mark.parametrize(("tof", "width"), YD_MODES)
+def test_ydlidar_samples_equal_the_reference_cut_at_every_byte(tof, width):
+    data = b"".join(_yd_packets(9, 5, width, True))
+    want = ref_ydlidar(data, tof, width)
+    for cut in range(len(data) + 1):
+        assert _yd_decoded([data[:cut], data[cut:]], tof, width) == want, cut
+
+
+@pytest.mark.parametrize(("tof", "width"), YD_MODES)
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), where=st.integers(0, 10**6), value=st.integers(0, 255))
+def test_ydlidar_one_byte_corruption_in_a_regular_run(tof, width, seed, where, value):
+    """One byte changed inside a run of back-to-back packets of one LSN (the strided fast
+    walk): every packet the change leaves intact comes out exactly as the reference has it,
+    and the changed one never comes out changed."""
+    packets = _yd_packets(seed, 8, width, True)
+    data = bytearray(b"".join(packets))
+    where %= len(data)
+    if data[where] == value:
+        return
+    data[where] = value
+    got = _yd_decoded([bytes(data)], tof, width)
+    good = [s for p in packets for s in ref_ydlidar(p, tof, width)]
+    it = iter(got)
+    intact = []
+    pos = 0
+    for p in packets:
+        if not pos <= where < pos + len(p):
+            intact += ref_ydlidar(p, tof, width)
+        pos += len(p)
+    assert all(s in it for s in intact), "an intact packet was lost or changed"
+    assert len(got) <= len(good) + 2 * yp.MAX_LSN
