@@ -12,7 +12,12 @@ The motor is a bare DC motor: the host must drive it (PWM, about 300 rpm) with i
 loop, e.g. on the reported speed; this driver does not, and it logs whatever speed the
 motor turns at (the 4:5 frequency follows it). A unit short of power prints an ASCII boot
 banner ("Piccolo Laser Distance Scanner ...") instead of data: its lines become
-DeviceInfo (``banner``), not rejects. Older firmware with ``5A A5`` frames is not supported.
+DeviceInfo (``banner``), not rejects.
+
+Older firmware sent one frame per turn, ``5A A5 00 C0``, u16 speed, 360 x 4 bytes. It is
+not decoded: the protocol notes give only that header and size, not the readings' layout
+or any check, so a decoder could neither be verified nor reject a corrupt frame. A stream
+holding that header gets a warning naming it (rather than only "a wrong bit rate?").
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import re
 
 import numpy as np
 
-from ranger_driver.devices.events import DeviceInfo
+from ranger_driver.devices.events import DeviceInfo, DeviceWarning
 from ranger_driver.devices.spinning import (
     Decoded,
     LidarModel,
@@ -117,6 +122,9 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     )
 
 
+#: the header of the old firmware's one frame per turn (not decoded; module docstring)
+OLD_FIRMWARE_HEADER = b"\x5a\xa5\x00\xc0"
+
 #: printable text (and line ends) of a banner: runs this long are not line noise
 _TEXT = re.compile(rb"[\x20-\x7e\t\r\n]{6,}")
 
@@ -131,6 +139,8 @@ class Xv11Adapter(SpinningAdapter):
     def __init__(self, settings, *, passive: bool = False) -> None:
         self._banner = b""
         self._lines = 0  # banner lines seen
+        self._skipped_tail = b""  # the last bytes skipped (a header split between reads)
+        self._old_firmware = False
         super().__init__(settings, passive=passive)
 
     def make_framer(self) -> PacketFramer:
@@ -139,6 +149,7 @@ class Xv11Adapter(SpinningAdapter):
     def _claim(self, data: bytes) -> bool:
         """Boot banner text between packets: its lines become DeviceInfo. The stretch is
         not garbage when it is all text; text inside garbage still gives its lines."""
+        self._spot_old_firmware(data)
         runs = _TEXT.findall(data)
         for run in runs:
             self._banner += run
@@ -150,6 +161,19 @@ class Xv11Adapter(SpinningAdapter):
                     self._emit(DeviceInfo({f"line {self._lines}": text}, kind="banner"))
             self._banner = self._banner[-200:]
         return len(runs) == 1 and len(runs[0]) == len(data)
+
+    def _spot_old_firmware(self, data: bytes) -> None:
+        seen = self._skipped_tail + data
+        self._skipped_tail = seen[-(len(OLD_FIRMWARE_HEADER) - 1) :]
+        if not self._old_firmware and OLD_FIRMWARE_HEADER in seen:
+            self._old_firmware = True
+            self._emit(
+                DeviceWarning(
+                    "the stream holds 5A A5 00 C0 frames: an XV-11 with the old firmware, "
+                    "whose frames this driver does not decode (it reads the 22-byte FA "
+                    "packets of current firmware)"
+                )
+            )
 
     def decode(self, rows: np.ndarray) -> Decoded:
         return decode_rows(rows)

@@ -43,6 +43,9 @@ class StreamingFake:
     packet_size = 0
     check_span = (0, 0)
     streams_at_power_up = True
+    #: the protocol has health packets (LDROBOT); the degree-grid ones (LDS-01, XV-11) have
+    #: none, so their fakes refuse ``--health`` rather than ignore it
+    reports_health = True
 
     def __init__(
         self,
@@ -58,6 +61,11 @@ class StreamingFake:
     ) -> None:
         if health not in HEALTH_STATES:
             raise ValueError(f"health {health!r}: expected one of {', '.join(HEALTH_STATES)}")
+        if health != "good" and not self.reports_health:
+            raise ValueError(
+                f"--health {health}: the {model.name} protocol has no health report "
+                "(--motor off, --stall-every or --banner stand in for a failing unit)"
+            )
         self.model = model
         self.seed = seed
         self.motor = motor
@@ -157,6 +165,7 @@ class DegreeGridFake(StreamingFake):
     :meth:`encode` (packet index, rpm, mm with 0 = no return, strength 0..1) -> bytes."""
 
     per_packet = 1
+    reports_health = False
 
     def __init__(self, model: LidarModel, **kw: Any) -> None:
         super().__init__(model, **kw)

@@ -125,12 +125,13 @@ def test_fake_log_check_matches_the_scene(fakes, tmp_path, family, model, scan_m
 
 
 def test_capture_replays_byte_identical(fakes, tmp_path):
-    for family, model in (("rplidar", "A3"), ("ydlidar", "X4")):
+    for family, model, mode in (("rplidar", "A3", ()), ("ydlidar", "X4", ()),
+                                ("rplidar", "S2", ("--scan-mode", "UltraDense"))):  # fmt: skip
         fake = fakes.start(family, "--model", model, "--corrupt", "0.02")
-        live, again, cap = (tmp_path / f"{family}.{x}" for x in ("log", "replay.log", "cap"))
+        live, again, cap = (tmp_path / f"{family}{model}.{x}" for x in ("log", "rep.log", "cap"))
         log_from(
             fake.path, live, "--adapter", family, "--model", model, "--scans", "5",
-            "--capture", cap,
+            "--capture", cap, *mode,
         )  # fmt: skip
         fake.stop_cleanly()
         proc = run_cli("replay", cap, "-o", again, "--adapter", family, "--model", model, "--quiet")
@@ -155,6 +156,68 @@ def test_info_prints_identity_health_rates_and_modes():
         assert text in out, out
 
 
+def test_info_lists_every_mode_with_its_answer_type():
+    proc = run_cli("info", "fake://rplidar?model=S2", "--adapter", "rplidar")
+    assert proc.returncode == 0, proc.stderr
+    for text in ("RPLIDAR S2 (0x71)", "Standard: 16000 samples/s, answer 0x81",
+                 "DenseBoost: 32000 samples/s, answer 0x85, max 30 m (typical)",
+                 "UltraDense: 32000 samples/s, answer 0x86"):  # fmt: skip
+        assert text in proc.stdout, proc.stdout
+
+
+def test_health_error_resets_once_then_exits_1_naming_the_code(fakes, tmp_path):
+    fake = fakes.start("rplidar", "--model", "A2", "--health", "stuck", "--error-code", "0x8001")
+    proc = run_cli("log", fake.path, "--adapter", "rplidar", "--model", "A2",
+                   "-o", tmp_path / "x.log")  # fmt: skip
+    counters = fake.stop_cleanly()
+    assert proc.returncode == 1, proc.stderr
+    assert "error code 0x8001" in proc.stderr, proc.stderr
+    assert counters["resets"] == 1  # RESET, wait, ask again once
+    assert not (tmp_path / "x.log").exists()
+
+
+def test_health_warning_is_reported_and_logging_goes_on(fakes, tmp_path):
+    fake = fakes.start("rplidar", "--model", "S1", "--health", "warning", "--error-code", "7")
+    log = tmp_path / "warn.log"
+    proc = run_cli("log", fake.path, "--adapter", "rplidar", "--model", "S1", "--scans", "3",
+                   "-o", log)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    fake.stop_cleanly()
+    assert "health warning, error code 0x0007" in proc.stderr, proc.stderr
+    assert len(logged(log)[0]) == 3
+
+
+def test_config_file_keys_of_a_rotating_lidar(tmp_path):
+    """``[device] scan_mode/motor_pwm``, ``[scan] bins``, ``[geometry] zero_offset``."""
+    config = tmp_path / "run.toml"
+    config.write_text(
+        '[device]\nurl = "fake://rplidar?model=A2"\nadapter = "rplidar"\nmodel = "A2"\n'
+        'scan_mode = "Express"\nmotor_pwm = 500\n[scan]\nbins = 1080\n'
+        "[geometry]\nzero_offset = 0.25\n"
+    )
+    log = tmp_path / "cfg.log"
+    proc = run_cli("log", "--config", config, "--scans", "3", "-o", log, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    scans, configs = logged(log)
+    assert {s.size for s in scans} == {1080}
+    # PWM 500 of the default 660 turns the head at 500/660 of 10 Hz
+    assert configs[0].config.frequency == pytest.approx(10.0 * 500 / 660, rel=0.15)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(config.read_text().replace('"Express"', '"Turbo"'))
+    proc = run_cli("log", "--config", bad, "--scans", "1", "-o", tmp_path / "b.log")
+    assert proc.returncode == 2 and "Turbo" in proc.stderr and "Express" in proc.stderr
+
+
+def test_plot_draws_a_rotating_lidar_log(tmp_path):
+    pytest.importorskip("matplotlib")
+    log = tmp_path / "c1.log"
+    assert run_cli("log", "fake://rplidar?model=C1", "--scans", "2", "-o", log).returncode == 0
+    png = tmp_path / "c1.png"
+    proc = run_cli("plot", log, "-o", png)
+    assert proc.returncode == 0, proc.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 @pytest.mark.parametrize("family", ["rplidar", "ydlidar"])
 def test_unknown_model_exits_2_listing_the_models(tmp_path, family):
     proc = run_cli("log", "/dev/null", "--adapter", family, "--model", "Q9", "-o",
@@ -174,16 +237,23 @@ def test_wrong_baud_is_named(fakes, tmp_path):
     assert time.monotonic() - t0 < 30
 
 
-def test_stall_goes_through_the_watchdog_then_names_the_baud(tmp_path):
+@pytest.mark.parametrize(
+    ("family", "model", "message"),
+    [
+        ("ydlidar", "G4", "no YDLIDAR reply to device info (0x90) at 230400 bit/s"),
+        ("rplidar", "A1", "no RPLIDAR reply to GET_INFO at 115200 bit/s"),
+    ],
+)
+def test_stall_goes_through_the_watchdog_then_names_the_baud(tmp_path, family, model, message):
     """Data stops for good: watchdog restarts (re-open, then with a reset), then a clear
     error naming the bit rate; the scans before the stall stay logged."""
-    url = "fake://ydlidar?model=G4&stall_every=2&stall_for=60"  # starts with the log
+    url = f"fake://{family}?model={model}&stall_every=2&stall_for=60"  # starts with the log
     log = tmp_path / "stall.log"
-    proc = run_cli("log", url, "--adapter", "ydlidar", "--duration", "9", "-o", log)
+    proc = run_cli("log", url, "--adapter", family, "--duration", "9", "-o", log)
     err = proc.stderr
     assert "no scan for" in err and "restarting the stream" in err, err
     assert "with a device reset" in err, err
-    assert "no YDLIDAR reply to device info (0x90) at 230400 bit/s" in err, err
+    assert message in err, err
     assert logged(log)[0], "the scans before the stall are logged"
 
 

@@ -175,7 +175,8 @@ def test_zero_offset_turns_the_scan(fakes, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "kind, model", [("ldlidar", "LD06"), ("lds01", "LDS-01"), ("xv11", "XV-11")]
+    "kind, model",
+    [("ldlidar", "LD06"), ("ldlidar", "LD08"), ("lds01", "LDS-01"), ("xv11", "XV-11")],
 )
 def test_capture_replays_byte_identical(fakes, tmp_path, kind, model):
     fake = fakes.start(kind, "--model", model)
@@ -206,12 +207,24 @@ def test_faults_are_rejected_and_counted(fakes, tmp_path):
     assert {len(s.ranges) for s in scans} == {720} and len(scans) == 8
 
 
-def test_unknown_model_exits_2_listing_the_models(tmp_path):
+@pytest.mark.parametrize(
+    "kind, listed",
+    [("ldlidar", "LD06, LD19, STL-19P, STL-27L, LD08"), ("lds01", "LDS-01"),
+     ("xv11", "XV-11, LDS02RR")],
+)  # fmt: skip
+def test_unknown_model_exits_2_listing_the_models(tmp_path, kind, listed):
     proc = run_cli(
-        "log", "fake://ldlidar", "--adapter", "ldlidar", "--model", "LD07", "-o", tmp_path / "x.log"
+        "log", f"fake://{kind}", "--adapter", kind, "--model", "LD07", "-o", tmp_path / "x.log"
     )
     assert proc.returncode == 2, proc.stderr
-    assert "LD07" in proc.stderr and "LD06, LD19, STL-19P, STL-27L, LD08" in proc.stderr
+    assert "LD07" in proc.stderr and listed in proc.stderr
+
+
+@pytest.mark.parametrize("kind", ["lds01", "xv11"])
+def test_a_fake_without_health_reports_refuses_the_knob(kind):
+    proc = run_cli("fake", kind, "--health", "error")
+    assert proc.returncode == 2, proc.stderr
+    assert "no health report" in proc.stderr, proc.stderr
 
 
 @pytest.fixture

@@ -145,6 +145,24 @@ def test_xv11_banner_is_info_not_garbage():
     assert samples(events)[1].size == 4
 
 
+def test_xv11_old_firmware_frames_are_named_not_decoded():
+    # the notes: old firmware sends 5A A5 00 C0, u16 speed, 360 x 4 bytes per turn; without
+    # the readings' layout or a check it is not decoded, but the user is told what it is
+    rng = np.random.default_rng(5)
+    frame = xv11.OLD_FIRMWARE_HEADER + bytes([0x00, 0x4B]) + rng.bytes(1440).replace(b"\xfa", b"")
+    data = frame * 3
+    for cut in (0, 1, 2, 3, 5):  # the header split between two reads
+        adapter = _adapter(FAMILIES["xv11"])
+        events = batches(adapter, [data[:cut], data[cut:]])
+        warnings = [e.message for e in events if isinstance(e, DeviceWarning)]
+        assert len(warnings) == 1 and "old firmware" in warnings[0], warnings
+        assert not any(isinstance(e, SampleBatch) for e in events)
+    plain = _adapter(FAMILIES["xv11"])
+    packets, _, _ = _stream(FAMILIES["xv11"], 1, 4)
+    events = batches(plain, [b"".join(packets)])
+    assert not any(isinstance(e, DeviceWarning) for e in events)
+
+
 def test_ldlidar_health_and_info_packets():
     adapter = ldlidar.create({"model": "LD06"})
     adapter.start(0.0)
