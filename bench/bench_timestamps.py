@@ -171,7 +171,7 @@ def stall_logger(
     logger: subprocess.Popen, after: float, count: int = 6, length: float = 0.3
 ) -> None:
     """The issue's stall pattern: ``after`` s from now, ``count`` stops of ``length`` s."""
-    time.sleep(after)  # the pattern's own timing: not a wait for a condition
+    time.sleep(after)
     for _ in range(count):
         logger.send_signal(signal.SIGSTOP)
         time.sleep(length)

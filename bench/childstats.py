@@ -39,7 +39,7 @@ def run_child(argv: list[str], *, capture: bool = False) -> ChildRun:
                         hwm = max(hwm, int(line.split()[1]) * 1024)
         except OSError:
             pass
-        time.sleep(0.02)  # the sampling period
+        time.sleep(0.02)
     seconds = time.perf_counter() - t0
     out = proc.stdout.read() if proc.stdout else ""
     proc.returncode = os.waitstatus_to_exitcode(status)  # reaped by wait4 above

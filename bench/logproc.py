@@ -25,7 +25,7 @@ def wait_for(condition, timeout: float, what: str) -> None:
     while not condition():
         if time.monotonic() > deadline:
             sys.exit(f"benchmark: timed out waiting for {what}")
-        time.sleep(0.05)  # polling a condition with a deadline
+        time.sleep(0.05)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0, sig: int = signal.SIGTERM) -> None:

@@ -88,7 +88,7 @@ def main() -> int:
                 t = time.monotonic() - t0
                 samples.append((t, rss))
                 print(f"{t:6.0f}  {rss / 1e6:8.2f}", flush=True)
-            time.sleep(args.sample)  # the sampling period
+            time.sleep(args.sample)
         status = log.returncode
     finally:
         for proc in (log, fake):

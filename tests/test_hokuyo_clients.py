@@ -140,7 +140,7 @@ def test_reboot_needs_two_rb_within_1_s_then_the_socket_closes(ust) -> None:
 def test_a_second_rb_after_the_window_starts_over(ust) -> None:
     with ScipClient(ust.port) as c:
         assert c.ask(b"RB").status == b"01"
-        time.sleep(1.2)  # let the 1 s window pass (the behaviour under test is the window)
+        time.sleep(1.2)  # past the 1 s window
         assert c.ask(b"RB").status == b"01"
         assert c.state() == "000"
 

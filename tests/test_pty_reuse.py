@@ -110,7 +110,7 @@ def test_a_reconnecting_log_leaves_the_next_fake_on_its_number_alone(tmp_path: P
             while time.monotonic() < end:
                 owner = SerialTransport(name)  # would fail while the stray log held it
                 owner.close()
-                time.sleep(0.2)  # between looks; the assertion is on what never happened
+                time.sleep(0.2)
             assert not other.device.heard, bytes(other.device.heard[:40])
         finally:
             other.stop()
