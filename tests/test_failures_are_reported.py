@@ -272,7 +272,7 @@ def test_status_line_on_a_terminal_only(monkeypatch):
     tty = _Tty()
     monkeypatch.setattr(sys, "stderr", tty)
     line = StatusLine(True, scans=None, duration=10.0)
-    line.update(report)
+    line.update([report])
     line.close()
     text = tty.getvalue()
     assert "scans 11, 10.0 Hz, rejects 2, reconnects 0, elapsed 0 s, remaining 10 s" in text
@@ -280,7 +280,7 @@ def test_status_line_on_a_terminal_only(monkeypatch):
     pipe = io.StringIO()
     monkeypatch.setattr(sys, "stderr", pipe)
     line = StatusLine(True, scans=None, duration=None)
-    line.update(report)
+    line.update([report])
     line.close()
     assert pipe.getvalue() == ""
 

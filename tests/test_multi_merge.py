@@ -245,3 +245,23 @@ def test_rotated_parts_repeat_every_devices_header_records(tmp_path: Path) -> No
     joined.write_bytes(join_parts(parts))
     ranges = [r for r in LogReader(joined) if isinstance(r, RangesRecord)]
     assert [r.index for r in ranges] == [k % 2 for k in range(12)]
+
+
+def test_the_status_line_sums_the_devices(monkeypatch) -> None:
+    import sys
+
+    from ranger_driver.commands.log import StatusLine
+    from ranger_driver.session import RunReport
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Tty()
+    monkeypatch.setattr(sys, "stderr", tty)
+    front = RunReport(scans=41, first_time=0.0, last_time=1.0, reconnects=1)
+    rear = RunReport(scans=11, first_time=0.0, last_time=1.0)
+    rear.rejected["garbage"] = 2
+    line = StatusLine(True, scans=100, duration=None)
+    line.update([front, rear])
+    assert "scans 52/200, 50.0 Hz, rejects 2, reconnects 1" in tty.getvalue()

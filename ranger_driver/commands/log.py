@@ -198,8 +198,9 @@ def _latency_probe(path: str, session):
 
 class StatusLine:
     """One self-overwriting line on a terminal's stderr: scans, rate, rejects, reconnects,
-    elapsed (and remaining) time; redrawn at most twice a second. Nothing when stderr is
-    not a terminal (a pipe or file gets the end-of-run summary only)."""
+    elapsed (and remaining) time, summed over the run's devices; redrawn at most twice a
+    second. Nothing when stderr is not a terminal (a pipe or file gets the end-of-run
+    summary only)."""
 
     def __init__(self, enabled: bool, scans: int | None, duration: float | None) -> None:
         self.enabled = enabled and sys.stderr.isatty()
@@ -209,19 +210,22 @@ class StatusLine:
         self._next = 0.0
         self._width = 0
 
-    def update(self, report) -> None:
+    def update(self, reports: list) -> None:
         now = time.monotonic()
         if not self.enabled or now < self._next:
             return
         self._next = now + 0.5
         elapsed = now - self.t0
-        span = (report.last_time - report.first_time) if report.scans > 1 else 0.0
-        rate = (report.scans - 1) / span if span > 0 else 0.0
+        rate = 0.0
+        for report in reports:
+            span = (report.last_time - report.first_time) if report.scans > 1 else 0.0
+            rate += (report.scans - 1) / span if span > 0 else 0.0
+        rejects = sum(sum(r.rejected.values()) for r in reports)
         text = (
-            f"scans {report.scans}"
-            + (f"/{self.scans}" if self.scans else "")
-            + f", {rate:.1f} Hz, rejects {sum(report.rejected.values())},"
-            f" reconnects {report.reconnects}, elapsed {elapsed:.0f} s"
+            f"scans {sum(r.scans for r in reports)}"
+            + (f"/{self.scans * len(reports)}" if self.scans else "")
+            + f", {rate:.1f} Hz, rejects {rejects},"
+            f" reconnects {sum(r.reconnects for r in reports)}, elapsed {elapsed:.0f} s"
         )
         if self.duration:
             text += f", remaining {max(self.duration - elapsed, 0.0):.0f} s"
@@ -272,6 +276,8 @@ class _Device:
     status: int = 0
     #: a failure of the run's outputs (the log or capture): it stops every device
     fatal: bool = False
+    #: an unexpected exception in the device's thread (raised again once the run ended)
+    crash: BaseException | None = None
     latest: list = field(default_factory=list)
 
     def open_transport(self, same_as: SerialTransport | None = None) -> SerialTransport:
@@ -398,9 +404,15 @@ def _run_threads(devices: list[_Device], merged: MergedLog, capture, lock, name)
         for dev in devices:
             dev.session.request_stop()
 
+    def run_device(dev: _Device) -> None:
+        try:
+            _run_device(dev, stop_all, name)
+        except BaseException as exc:  # a bug: the others stop, the log is finished
+            dev.crash, dev.status, dev.report = exc, 1, dev.pipeline.report
+            stop_all()
+
     threads = [
-        threading.Thread(target=_run_device, args=(d, stop_all, name), name=d.label, daemon=True)
-        for d in devices
+        threading.Thread(target=run_device, args=(d,), name=d.label, daemon=True) for d in devices
     ]
     for thread in threads:
         thread.start()
@@ -502,10 +514,11 @@ def run(args: argparse.Namespace) -> int:
         from ranger_driver.liveview import LiveView
 
         view = LiveView()
-    quiet = args.view or args.quiet or several
+    quiet = args.view or args.quiet
     status_line = StatusLine(not quiet, args.scans, args.duration)
     watch_next = [0.0]
     first_pipeline: list[ScanPipeline] = []
+    reports: list = []  # every device's RunReport, for the status line
 
     def on_scan(scan) -> None:
         if not group.committed:
@@ -520,7 +533,7 @@ def run(args: argparse.Namespace) -> int:
                 raise LogWriteError(out, why.split(": ", 1)[1])
         if view is not None:
             view.update(scan, first_pipeline[0].report)
-        status_line.update(first_pipeline[0].report)
+        status_line.update(reports)
 
     for dev in devices:
         if several:
@@ -540,6 +553,7 @@ def run(args: argparse.Namespace) -> int:
             on_scan=on_scan,
         )
         first_pipeline.append(dev.pipeline)
+        reports.append(dev.pipeline.report)
         dev.session = LiveSession(
             dev.reopen,
             dev.make_adapter,
@@ -582,7 +596,11 @@ def run(args: argparse.Namespace) -> int:
         for s, handler in old.items():
             signal.signal(s, handler)
         _stop_fakes(devices)
-    return _finish(args, devices, writer, merged, capture, group, out, t0)
+    status = _finish(args, devices, writer, merged, capture, group, out, t0)
+    for dev in devices:
+        if dev.crash is not None:
+            raise dev.crash
+    return status
 
 
 def _finish(args, devices: list[_Device], writer, merged, capture, group, out: str, t0) -> int:
