@@ -337,13 +337,52 @@ def _node_ok(rows: np.ndarray) -> np.ndarray:
 
 def decode_nodes(rows: np.ndarray) -> Samples:
     """Decode checked node rows (n, 5) uint8."""
-    b = rows.astype(np.int64)
-    q6 = (b[:, 1] >> 1) | (b[:, 2] << 7)
+    return _decode_node_bytes(np.ascontiguousarray(rows, dtype=np.uint8).tobytes(), rows.shape[0])
+
+
+# Node checks on the bytes themselves (translate tables: 1 = passes): byte 0 carries the
+# start flag and its inverse, byte 1 the check bit, byte 2 the angle's top bits (< 180 keeps
+# the angle below a full turn)
+_NODE_FLAGS_OK = bytes(((b ^ (b >> 1)) & 1) for b in range(256))
+_NODE_CHECK_OK = bytes(b & 1 for b in range(256))
+_NODE_ANGLE_OK = bytes(1 if b < FULL_TURN_Q6 >> 7 else 0 for b in range(256))
+_NODE = np.dtype([("flags", "u1"), ("angle", "<u2"), ("distance", "<u2")])
+_NODE_QUALITY = np.arange(256, dtype=np.int64) >> 2
+_NODE_ANGLES = (np.arange(1 << 16) >> 1) / 64.0  # degrees of an angle word (check bit 0)
+_NO_STARTS = np.zeros(0, dtype=np.intp)
+_NO_STARTS.flags.writeable = False
+
+
+def _good_nodes(data: bytes, n: int) -> int:
+    """How many of the ``n`` nodes at the start of ``data`` pass the bit checks in a row."""
+    end = 5 * n
+    good = data[0:end:5].translate(_NODE_FLAGS_OK).find(b"\0")
+    good = n if good < 0 else good
+    bad = data[1:end:5].translate(_NODE_CHECK_OK).find(b"\0", 0, good)
+    good = good if bad < 0 else bad
+    bad = data[2:end:5].translate(_NODE_ANGLE_OK).find(b"\0", 0, good)
+    return good if bad < 0 else bad
+
+
+def _decode_node_bytes(data: bytes, n: int) -> Samples:
+    """The first ``n`` (checked) nodes of ``data`` as a record view: a handful of numpy calls
+    whatever ``n``, the start flags found on the bytes."""
+    nodes = np.frombuffer(data, _NODE, n)
+    marks = data[0 : 5 * n : 5].translate(_NODE_CHECK_OK)  # 1 at a revolution's first node
+    at = marks.find(b"\1")
+    if at < 0:
+        starts = _NO_STARTS
+    else:
+        found = []
+        while at >= 0:
+            found.append(at)
+            at = marks.find(b"\1", at + 1)
+        starts = np.array(found, dtype=np.intp)
     return Samples(
-        angles=q6 / 64.0,
-        values=b[:, 3] | (b[:, 4] << 8),
-        quality=b[:, 0] >> 2,
-        starts=np.flatnonzero(b[:, 0] & 1),
+        angles=_NODE_ANGLES[nodes["angle"]],
+        values=nodes["distance"].astype(np.int64),
+        quality=_NODE_QUALITY[nodes["flags"]],
+        starts=starts,
     )
 
 
@@ -767,15 +806,13 @@ class ReplyDecoder:
             n = len(buf) // 5
             if n == 0:
                 return
-            rows = np.frombuffer(bytes(buf[: n * 5]), dtype=np.uint8).reshape(n, 5)
-            ok = _node_ok(rows)
-            bad = np.flatnonzero(~ok)
-            good = n if bad.size == 0 else int(bad[0])
+            data = bytes(memoryview(buf)[: n * 5])
+            good = _good_nodes(data, n)
             if good:
-                out.append(decode_nodes(rows[:good]))
+                out.append(_decode_node_bytes(data, good))
                 self._consume(good * 5)
                 self._in_resync = False
-            if bad.size == 0:
+            if good == n:
                 return
             self._skip(out, "node", 1)
             self._resyncing = True
