@@ -388,9 +388,19 @@ def _decode_node_bytes(data: bytes, n: int) -> Samples:
 
 def capsule_checksum_ok(rows: np.ndarray) -> np.ndarray:
     """Sync nibbles 0xA/0x5 and the XOR of bytes 2.. against the split checksum, per row."""
-    sync = ((rows[:, 0] >> 4) == 0xA) & ((rows[:, 1] >> 4) == 0x5)
-    want = (rows[:, 0] & 0xF) | ((rows[:, 1] & 0xF) << 4)
-    return sync & (np.bitwise_xor.reduce(rows[:, 2:], axis=1) == want)
+    return _CAPSULE_WANT[_u16(rows, 0)] == np.bitwise_xor.reduce(rows[:, 2:], axis=1)
+
+
+def _capsule_want() -> np.ndarray:
+    """Per little-endian word of a capsule's first two bytes: the checksum its sync nibbles
+    carry, or 256 (matches no XOR) when they are not 0xA / 0x5."""
+    word = np.arange(1 << 16)
+    b0, b1 = word & 0xFF, word >> 8
+    want = np.where(((b0 >> 4) == 0xA) & ((b1 >> 4) == 0x5), (b0 & 0xF) | ((b1 & 0xF) << 4), 256)
+    return want.astype(np.int16)
+
+
+_CAPSULE_WANT = _capsule_want()
 
 
 def _capsule_header(body: bytes, start_q6: int, new_scan: bool, prefix: bytes = b"") -> bytes:
@@ -604,8 +614,18 @@ def encode_ultra_dense(
 
 
 def _capsule_start(rows: np.ndarray, at: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    word = rows[:, at].astype(np.int64) | (rows[:, at + 1].astype(np.int64) << 8)
-    return (word & 0x7FFF) / 64.0, (word >> 15).astype(bool)
+    word = _u16(rows, at)
+    return _START_ANGLE[word], word >= 0x8000
+
+
+def _u16(rows: np.ndarray, at: int) -> np.ndarray:
+    """The little-endian word at byte ``at`` of every row (a view when it can be)."""
+    if rows.flags.c_contiguous and rows.shape[1] % 2 == 0 and at % 2 == 0:
+        return rows.view("<u2")[:, at // 2]
+    return rows[:, at].astype(np.intp) | (rows[:, at + 1].astype(np.intp) << 8)
+
+
+_START_ANGLE = (np.arange(1 << 16) & 0x7FFF) / 64.0  # of a start-angle word
 
 
 def decode_capsules(
@@ -619,6 +639,22 @@ def decode_capsules(
 
 
 _FRACTIONS = {k: np.arange(k) / k for k in CAPSULE_SAMPLES.values()}
+#: a legacy express cabin: two distance words and their angle offsets' low nibbles
+_CABIN = np.dtype([("distance", "<u2", (2,)), ("offsets", "u1")])
+_CABIN_DISTANCE = np.arange(1 << 16, dtype=np.int64) >> 2
+_CABIN_SLOT = np.arange(2)
+
+
+def _cabin_offsets() -> np.ndarray:
+    """``T[w & 3, o, s]``: the angle offset (deg) of sample ``s`` of a cabin whose distance
+    word ends in ``w & 3`` (offset bits 5..4) and whose offset byte is ``o`` (low nibbles)."""
+    hi = np.arange(4)[:, None, None] << 4
+    o = np.arange(256)[None, :, None]
+    lo = np.where(np.arange(2)[None, None, :] == 0, o & 0xF, o >> 4)
+    return (hi | lo) * 0.125
+
+
+_CABIN_OFFSET = _cabin_offsets()
 
 
 def _decode_capsules(
@@ -630,16 +666,11 @@ def _decode_capsules(
     k = CAPSULE_SAMPLES[answer_type]
     raw = omega[:, None] + (np.asarray(delta) % 360.0)[:, None] * _FRACTIONS[k][None, :]
     if answer_type == ANS_CAPSULE:
-        cab = rows[:, 4:84].reshape(n, 16, 5).astype(np.int64)
-        w = np.empty((n, 16, 2), dtype=np.int64)
-        w[:, :, 0] = cab[:, :, 0] | (cab[:, :, 1] << 8)
-        w[:, :, 1] = cab[:, :, 2] | (cab[:, :, 3] << 8)
-        o = cab[:, :, 4]
-        dth = (w & 3) << 4
-        dth[:, :, 0] |= o & 0xF
-        dth[:, :, 1] |= o >> 4
-        dist = (w >> 2).reshape(n, 32)
-        angles = raw - dth.reshape(n, 32) * 0.125
+        cab = np.ascontiguousarray(rows[:, 4:84]).view(_CABIN)
+        w = cab["distance"]  # (n, 16, 2) words: distance << 2 | angle offset bits 5..4
+        dist = _CABIN_DISTANCE[w].reshape(n, 32)
+        offset = _CABIN_OFFSET[w & 3, cab["offsets"][:, :, None], _CABIN_SLOT]
+        angles = raw - offset.reshape(n, 32)
     elif answer_type == ANS_DENSE:
         dist = rows[:, 4:84].copy().view("<u2").astype(np.int64)
         angles = raw
@@ -822,14 +853,14 @@ class ReplyDecoder:
         while len(self._buf) >= size:
             n = len(self._buf) // size
             rows = np.frombuffer(bytes(self._buf[: n * size]), dtype=np.uint8).reshape(n, size)
-            ok = capsule_checksum_ok(rows)
-            bad = np.flatnonzero(~ok)
-            good = n if bad.size == 0 else int(bad[0])
+            good = capsule_checksum_ok(rows).tobytes().find(b"\0")
+            if good < 0:
+                good = n
             if good:
                 self._emit_capsules(rows[:good], out)
                 self._consume(good * size)
                 self._in_resync = False
-            if bad.size == 0:
+            if good == n:
                 return
             self._resync_capsule(out)
 
@@ -856,7 +887,8 @@ class ReplyDecoder:
             rows = np.concatenate([self._prev[None, :], rows])
         omega, new_scan = _capsule_start(rows, START_AT.get(self._type, 2))
         # a capsule flagged "new scan" restarts decoding: the cached one before it is dropped
-        if new_scan[1:].any() or (new_scan[0] and self._prev is None):
+        flagged = new_scan.tobytes().find(b"\1")
+        if flagged > 0 or (flagged == 0 and (self._prev is None or new_scan[1:].any())):
             first = int(np.flatnonzero(new_scan)[-1])
             rows, omega = rows[first:], omega[first:]
         self._prev = rows[-1].copy()
@@ -881,8 +913,12 @@ class ReplyDecoder:
 
 
 def _wraps(angles: np.ndarray, last: float) -> np.ndarray:
-    """Indices where the angle falls back by more than half a turn (a new revolution)."""
-    starts = np.flatnonzero(np.diff(angles) < -180.0) + 1
-    if last - angles[0] > 180.0:
-        starts = np.concatenate([[0], starts])
-    return starts
+    """Indices where the angle falls back by more than half a turn (a new revolution): one
+    comparison, the few hits found on its bytes."""
+    back = ((angles[1:] - angles[:-1]) < -180.0).tobytes()
+    found = [0] if last - angles[0] > 180.0 else []
+    at = back.find(b"\1")
+    while at >= 0:
+        found.append(at + 1)
+        at = back.find(b"\1", at + 1)
+    return np.array(found, dtype=np.intp) if found else _NO_STARTS

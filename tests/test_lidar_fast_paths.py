@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ranger_driver.devices import ldlidar, lds01, xv11
+from ranger_driver.devices import rplidar_protocol as rp
 from ranger_driver.devices import ydlidar_protocol as yp
 from ranger_driver.devices.events import SampleBatch
 
@@ -317,3 +318,127 @@ def test_ydlidar_one_byte_corruption_in_a_regular_run(tof, width, seed, where, v
         pos += len(p)
     assert all(s in it for s in intact), "an intact packet was lost or changed"
     assert len(got) <= len(good) + 2 * yp.MAX_LSN
+
+
+# --- RPLIDAR: node bit checks on bytes, record views of capsules ----------------------------
+
+
+def ref_nodes(body: bytes) -> list[tuple]:
+    """5-byte nodes one at a time (a stream of good nodes: no resync needed)."""
+    out = []
+    for i in range(0, len(body) - 4, 5):
+        b0, b1, b2, d0, d1 = body[i : i + 5]
+        out.append((((b1 >> 1) | (b2 << 7)) / 64.0, d0 | (d1 << 8), b0 >> 2, bool(b0 & 1)))
+    return out
+
+
+def ref_capsules(kind: int, caps: list[bytes]) -> list[tuple]:
+    """Legacy express and dense capsules, each decoded with its successor's start angle."""
+    out = []
+    k = rp.CAPSULE_SAMPLES[kind]
+    for cur, nxt in zip(caps, caps[1:], strict=False):
+        omega = ((cur[2] | (cur[3] << 8)) & 0x7FFF) / 64.0
+        delta = ((((nxt[2] | (nxt[3] << 8)) & 0x7FFF) / 64.0 - omega) % 360.0) % 360.0
+        for j in range(k):
+            raw = omega + delta * (j / k)
+            if kind == rp.ANS_DENSE:
+                dist, angle = cur[4 + 2 * j] | (cur[5 + 2 * j] << 8), raw
+            else:
+                cab = cur[4 + 5 * (j // 2) : 9 + 5 * (j // 2)]
+                word = cab[2 * (j % 2)] | (cab[2 * (j % 2) + 1] << 8)
+                nibble = cab[4] & 0xF if j % 2 == 0 else cab[4] >> 4
+                dist, angle = word >> 2, raw - (((word & 3) << 4) | nibble) * 0.125
+            out.append((float(np.mod(angle, 360.0)), dist))
+    return out
+
+
+def _rp_samples(kind: int, data: bytes, cuts: list[int]) -> list[tuple]:
+    dec = rp.ReplyDecoder()
+    size = rp.STREAM_SIZES[kind]
+    out = []
+    for chunk in _cut(rp.encode_descriptor(size, kind, streaming=True) + data, cuts):
+        for item in dec.feed(chunk):
+            if isinstance(item, rp.Samples):
+                assert item.values.dtype == np.int64
+                if kind == rp.ANS_NODE:
+                    starts = set(item.starts.tolist())
+                    out += [(a, v, q, j in starts) for j, (a, v, q) in enumerate(
+                        zip(item.angles.tolist(), item.values.tolist(), item.quality.tolist(),
+                            strict=True))]  # fmt: skip
+                else:
+                    out += zip(item.angles.tolist(), item.values.tolist(), strict=True)
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 400),
+    cuts=st.lists(st.integers(0, 10**5), max_size=20),
+)
+def test_rplidar_nodes_equal_the_reference_in_any_chunking(seed, n, cuts):
+    rng = np.random.default_rng(seed)
+    body = rp.encode_nodes(
+        rng.integers(0, rp.FULL_TURN_Q6, n) / 64.0, rng.integers(0, 65536, n),
+        rng.integers(0, 64, n), rng.random(n) < 0.05,
+    )  # fmt: skip
+    assert _rp_samples(rp.ANS_NODE, body, cuts) == ref_nodes(body)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), where=st.integers(0, 10**6), value=st.integers(0, 255))
+def test_rplidar_node_one_byte_corruption(seed, where, value):
+    """A changed byte either keeps every node's bits valid (then the nodes are what the
+    reference reads) or costs the nodes around it; the nodes before it always come out."""
+    rng = np.random.default_rng(seed)
+    n = 40
+    body = bytearray(rp.encode_nodes(rng.integers(0, rp.FULL_TURN_Q6, n) / 64.0,
+                                     rng.integers(0, 65536, n), rng.integers(0, 64, n),
+                                     rng.random(n) < 0.05))  # fmt: skip
+    where %= len(body)
+    body[where] = value
+    got = _rp_samples(rp.ANS_NODE, bytes(body), [])
+    want = ref_nodes(bytes(body))
+    before = want[: where // 5]
+    assert got[: len(before)] == before
+    b0, b1, b2 = body[where - where % 5 : where - where % 5 + 3]
+    if (b0 ^ (b0 >> 1)) & 1 and b1 & 1 and b2 < 180:
+        assert got == want
+    else:
+        assert len(got) < len(want), "a node that fails its bit checks came out"
+
+
+def _capsule_stream(kind: int, seed: int, n: int) -> list[bytes]:
+    rng = np.random.default_rng(seed)
+    angle = float(rng.uniform(0, 360))
+    caps = []
+    for _ in range(n):
+        if kind == rp.ANS_DENSE:
+            caps.append(rp.encode_dense(angle, rng.integers(0, 65536, 40)))
+        else:
+            caps.append(
+                rp.encode_capsule(angle, rng.integers(0, 16384, 32), rng.integers(0, 64, 32))
+            )
+        angle = (angle + float(rng.uniform(1.0, 1.5))) % 360.0
+    return caps
+
+
+@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_DENSE])
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 40),
+    cuts=st.lists(st.integers(0, 10**5), max_size=20),
+)
+def test_rplidar_capsules_equal_the_reference_in_any_chunking(kind, seed, n, cuts):
+    caps = _capsule_stream(kind, seed, n)
+    assert _rp_samples(kind, b"".join(caps), cuts) == ref_capsules(kind, caps)
+
+
+@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_DENSE])
+def test_rplidar_capsules_equal_the_reference_cut_at_every_byte(kind):
+    caps = _capsule_stream(kind, 4, 3)
+    data = b"".join(caps)
+    want = ref_capsules(kind, caps)
+    for cut in range(len(data) + 1):
+        assert _rp_samples(kind, data, [cut]) == want, cut
