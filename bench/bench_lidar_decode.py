@@ -81,9 +81,10 @@ def naive_rplidar(data: bytes, packet: int, per_capsule: int) -> int:
             cs ^= x
         if cs != ((pkt[0] & 0xF) | ((pkt[1] & 0xF) << 4)):
             continue
+        at = 8 if packet == 170 else 2  # ultra-dense: timestamp and status come first
         if prev is not None:
-            start = ((prev[2] | (prev[3] << 8)) & 0x7FFF) / 64.0
-            delta = (((pkt[2] | (pkt[3] << 8)) & 0x7FFF) / 64.0 - start) % 360.0
+            start = ((prev[at] | (prev[at + 1] << 8)) & 0x7FFF) / 64.0
+            delta = (((pkt[at] | (pkt[at + 1] << 8)) & 0x7FFF) / 64.0 - start) % 360.0
             for j in range(per_capsule):
                 _angle = start + delta * j / per_capsule
                 if packet == 132:  # the major of the cabin (scale and predictions omitted)
@@ -91,6 +92,12 @@ def naive_rplidar(data: bytes, packet: int, per_capsule: int) -> int:
                     _dist = w & 0xFFF
                 elif per_capsule == 40:
                     _dist = prev[4 + 2 * j] | (prev[5 + 2 * j] << 8)
+                elif packet == 170:  # 20-bit sample: 2-bit scale, distance in its steps
+                    cab = prev[10 + 5 * (j // 2) : 15 + 5 * (j // 2)]
+                    k = 2 * (j % 2)
+                    w = cab[k] | (cab[k + 1] << 8) | (((cab[4] >> (2 * k)) & 0xF) << 16)
+                    s = w & 3
+                    _dist = ((w >> 2) & ((1 << (10 + s)) - 1)) * (s + 2) + (0, 2046, 8187, 24567)[s]
                 else:
                     cab = prev[4 + 5 * (j // 2) : 9 + 5 * (j // 2)]
                     _dist = (cab[2 * (j % 2)] | (cab[2 * (j % 2) + 1] << 8)) >> 2
@@ -198,17 +205,19 @@ def naive_fa(data: bytes, size: int, per: int, first_reading: int, reading: int)
     return count
 
 
-def streaming_fast(module) -> Callable[[list[bytes]], int]:
-    """The adapter's own decoding path: its framer, then ``decode_rows`` per run."""
+def streaming_fast(module, settings: dict | None = None) -> Callable[[list[bytes]], int]:
+    """The adapter's own decoding path: its framer, then its ``decode`` per run (the
+    family's ``decode_rows``, and the LD08's axis correction)."""
 
     def run(chunks: list[bytes]) -> int:
-        framer = module.create({}).make_framer()
+        adapter = module.create(settings or {})
+        framer = adapter.make_framer()
         n = 0
         for c in chunks:
             for item in framer.feed(c):
                 rows = getattr(item, "rows", None)
                 if rows is not None:
-                    n += module.decode_rows(rows).values.size
+                    n += adapter.decode(rows).values.size
         return n
 
     return run
@@ -268,6 +277,7 @@ CASES = [
     ("RPLIDAR A1 Express", lambda: RplidarFake("A1"), rp.express_request(0), (84, 32), None),
     ("RPLIDAR A3 Sensitivity", lambda: RplidarFake("A3"), rp.express_request(3), (132, 96), None),
     ("RPLIDAR S2 DenseBoost", lambda: RplidarFake("S2"), rp.express_request(1), (84, 40), None),
+    ("RPLIDAR S2 UltraDense", lambda: RplidarFake("S2"), rp.express_request(2), (170, 64), None),
     ("YDLIDAR X4", lambda: YdlidarFake("X4"), yp.command(yp.CMD_SCAN), None, False),
     ("YDLIDAR TG30", lambda: YdlidarFake("TG30"), yp.command(yp.CMD_SCAN), None, True),
 ]  # fmt: skip
@@ -278,6 +288,8 @@ STREAMING = [
      streaming_fast(ldlidar), naive_ldlidar),
     ("LDROBOT LD06", lambda: ldlidar_fake({"model": "LD06"}), b"",
      streaming_fast(ldlidar), naive_ldlidar),
+    ("LDROBOT LD08", lambda: ldlidar_fake({"model": "LD08"}), b"",
+     streaming_fast(ldlidar, {"model": "LD08"}), naive_ldlidar),
     ("ROBOTIS LDS-01", lambda: lds01_fake({}), lds01.START,
      streaming_fast(lds01), lambda d: naive_fa(d, 42, 6, 4, 6)),
     ("Neato XV-11", lambda: xv11_fake({}), b"",

@@ -23,7 +23,8 @@ Open sequence (``command_lidar`` has the shared parts):
 Settings: ``model`` (A1, A2, A3, C1, S1, S2; default A1), ``scan_mode``
 (a mode name, default the unit's typical mode), ``motor_pwm`` (0..1023),
 ``motor_rpm``, ``baud`` (default the model's), ``intensities`` (standard
-nodes' 6-bit quality), ``reset``. Distances: standard nodes in 1/4 mm,
+nodes' 6-bit quality, ultra-dense capsules' 8-bit quality; the other capsules carry
+none), ``reset``. Distances: standard nodes in 1/4 mm,
 capsule modes in mm.
 """
 
@@ -118,7 +119,7 @@ class RplidarAdapter(CommandLidarAdapter):
         self.motor_rpm = motor_rpm
         self.want_quality = intensities
         self.reset_first = reset
-        self.decoder = rp.ReplyDecoder()
+        self.decoder = rp.ReplyDecoder(quality=intensities)
         self.info: rp.Info | None = None
         self.samplerate: tuple[int, int] | None = None
         self.modes: dict[int, ScanMode] = {}  # from GET_LIDAR_CONF

@@ -723,7 +723,8 @@ class ReplyDecoder:
     (a running stream ends). Until a descriptor is found, bytes are skipped (``sync``).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, quality: bool = False) -> None:
+        self.quality = quality  # also the ultra-dense capsules' quality (one more pass)
         self._buf = bytearray()
         self._offset = 0  # stream offset of _buf[0]
         self._type: int | None = None  # current answer type; None: waiting for a descriptor
@@ -909,7 +910,10 @@ class ReplyDecoder:
         angles = angles.ravel()
         starts = _wraps(angles, self._last_angle)
         self._last_angle = float(angles[-1])
-        out.append(Samples(angles, dist.ravel(), None, starts))
+        quality = None
+        if self.quality and self._type == ANS_ULTRA_DENSE:  # the only capsule that has it
+            quality = ultra_dense_decode(ultra_dense_words(cur[:, 10:170]))[1].ravel()
+        out.append(Samples(angles, dist.ravel(), quality, starts))
 
 
 def _wraps(angles: np.ndarray, last: float) -> np.ndarray:

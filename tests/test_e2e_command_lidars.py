@@ -24,7 +24,7 @@ from helpers import check_valid, log_from, run_cli
 from ranger_driver.devices.rplidar_models import MODELS as RP_MODELS
 from ranger_driver.devices.ydlidar_models import MODELS as YD_MODELS
 from ranger_driver.fakes.spinning import SCENE_STEPS, SceneSampler
-from ranger_driver.logreader import ConfigRecord, RangesRecord, iter_records
+from ranger_driver.logreader import ConfigRecord, IntensitiesRecord, RangesRecord, iter_records
 from ranger_driver.revolution import default_bins
 
 REVS = 60  # scene revolutions a logged scan may come from (the fake runs < 6 s at 10 Hz)
@@ -206,6 +206,19 @@ def test_config_file_keys_of_a_rotating_lidar(tmp_path):
     bad.write_text(config.read_text().replace('"Express"', '"Turbo"'))
     proc = run_cli("log", "--config", bad, "--scans", "1", "-o", tmp_path / "b.log")
     assert proc.returncode == 2 and "Turbo" in proc.stderr and "Express" in proc.stderr
+
+
+def test_ultra_dense_quality_becomes_intensities(tmp_path):
+    log = tmp_path / "s2.log"
+    proc = run_cli("log", "fake://rplidar?model=S2", "--scan-mode", "UltraDense", "--scans", "3",
+                   "--intensities", "-o", log, "--quiet")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    ranges = [r for r in iter_records(log) if isinstance(r, RangesRecord)]
+    intens = [r for r in iter_records(log) if isinstance(r, IntensitiesRecord)]
+    assert len(intens) == len(ranges) == 3
+    for r, i in zip(ranges, intens, strict=True):
+        r, i = np.asarray(r.ranges), np.asarray(i.intensities)
+        assert ((i > 0) == (r > 0)).mean() > 0.99 and i.max() <= 255
 
 
 def test_plot_draws_a_rotating_lidar_log(tmp_path):

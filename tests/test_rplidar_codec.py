@@ -411,3 +411,15 @@ def test_ultra_dense_fed_one_byte_at_a_time_after_garbage():
     delta = np.diff(omega)
     want = (omega[:6, None] + delta[:, None] * np.arange(64)[None, :] / 64).ravel() % 360
     np.testing.assert_allclose(angles, want, atol=1e-9)
+
+
+def test_ultra_dense_quality_when_asked():
+    d = np.r_[np.full(32, 1000), np.full(16, 5000), np.full(16, 30000)]
+    q = np.arange(64) * 4
+    caps = [rp.encode_ultra_dense(a, d, q)[0] for a in (0.0, 3.0)]
+    data = stream(rp.ANS_ULTRA_DENSE, b"".join(caps))
+    (plain,) = [i for i in rp.ReplyDecoder().feed(data) if isinstance(i, rp.Samples)]
+    assert plain.quality is None  # not asked: no extra pass
+    (got,) = [i for i in rp.ReplyDecoder(quality=True).feed(data) if isinstance(i, rp.Samples)]
+    scale = np.select([d <= 2046, d <= 8187, d <= 24567], [0, 1, 2], 3)
+    assert got.quality.tolist() == ((q >> scale) << scale).tolist()  # top 8 - scale bits
