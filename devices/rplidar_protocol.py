@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ranger_driver.devices.angles import wrap360
+
 SYNC = 0xA5
 SYNC2 = 0x5A
 DESCRIPTOR_SIZE = 7
@@ -388,7 +390,15 @@ def _decode_node_bytes(data: bytes, n: int) -> Samples:
 
 def capsule_checksum_ok(rows: np.ndarray) -> np.ndarray:
     """Sync nibbles 0xA/0x5 and the XOR of bytes 2.. against the split checksum, per row."""
-    return _CAPSULE_WANT[_u16(rows, 0)] == np.bitwise_xor.reduce(rows[:, 2:], axis=1)
+    n, size = rows.shape
+    if n < 32 or size % 4 or not rows.flags.c_contiguous:
+        return _CAPSULE_WANT[_u16(rows, 0)] == np.bitwise_xor.reduce(rows[:, 2:], axis=1)
+    # many capsules: XOR whole rows as 32-bit words (a quarter of the steps), fold the word
+    # to a byte; the two sync bytes are then in it too, so the table expects them as well
+    x = np.bitwise_xor.reduce(rows.view("<u4"), axis=1)
+    x ^= x >> 16
+    x ^= x >> 8
+    return _CAPSULE_WANT_ALL[_u16(rows, 0)] == (x & 0xFF)
 
 
 def _capsule_want() -> np.ndarray:
@@ -401,6 +411,12 @@ def _capsule_want() -> np.ndarray:
 
 
 _CAPSULE_WANT = _capsule_want()
+#: the same with the two sync bytes XORed in (for an XOR over the whole capsule)
+_CAPSULE_WANT_ALL = np.where(
+    _CAPSULE_WANT < 256,
+    _CAPSULE_WANT ^ (np.arange(1 << 16) & 0xFF) ^ (np.arange(1 << 16) >> 8),
+    256,
+).astype(np.int16)
 
 
 def _capsule_header(body: bytes, start_q6: int, new_scan: bool, prefix: bytes = b"") -> bytes:
@@ -684,7 +700,7 @@ def _decode_capsules(
         angles = raw
     else:
         raise ValueError(f"answer type 0x{answer_type:02X} is not a capsule type")
-    return np.mod(angles, 360.0), dist
+    return wrap360(angles), dist
 
 
 # --- the incremental decoder -------------------------------------------------------------

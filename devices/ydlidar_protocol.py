@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ranger_driver.devices.angles import wrap360
 from ranger_driver.devices.rplidar_protocol import (
     DESCRIPTOR_SIZE,
     Descriptor,
@@ -450,7 +451,7 @@ class PacketDecoder:
             values >>= 2
         if self.correct:
             angles += _CORRECTION[values]
-        angles = np.mod(angles, 360.0)
+        angles = wrap360(angles)
         inten = None if inten is None else inten[:n].astype(np.int64)
         # zero packets are LSN 1 packets, each its own segment
         zeros = [k for k in range(good) if lsns[k] == 1 and head[k] & 1] if 1 in lsn_set else []

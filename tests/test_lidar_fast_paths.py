@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from ranger_driver.devices import ldlidar, lds01, xv11
 from ranger_driver.devices import rplidar_protocol as rp
 from ranger_driver.devices import ydlidar_protocol as yp
+from ranger_driver.devices.angles import wrap360
 from ranger_driver.devices.events import SampleBatch
 
 # --- per-packet references (one packet at a time, Python values) ---------------------------
@@ -442,3 +443,39 @@ def test_rplidar_capsules_equal_the_reference_cut_at_every_byte(kind):
     want = ref_capsules(kind, caps)
     for cut in range(len(data) + 1):
         assert _rp_samples(kind, data, [cut]) == want, cut
+
+
+# --- the shared degree wrap -------------------------------------------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.one_of(
+            st.floats(-359.999, 1079.999, allow_nan=False),
+            st.sampled_from([-0.0, 0.0, -1e-300, 360.0, 720.0, 359.99999999999994, 1e-300]),
+        ),
+        min_size=1,
+        max_size=1500,
+    )
+)
+def test_wrap360_is_np_mod_bit_for_bit(values):
+    a = np.array(values * (1 + 600 // len(values)), dtype=np.float64)  # both paths
+    for part in (a[:5], a):
+        assert wrap360(part).tobytes() == np.mod(part, 360.0).tobytes()
+
+
+@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_DENSE])
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), where=st.integers(0, 10**6), value=st.integers(1, 255))
+def test_rplidar_capsule_corruption_in_a_long_feed_is_caught(kind, seed, where, value):
+    """40 capsules in one feed (the word-wise XOR of many capsules): one byte changed never
+    comes out; what does come out is the reference's samples of intact capsules, in order."""
+    caps = _capsule_stream(kind, seed, 40)
+    data = bytearray(b"".join(caps))
+    where %= len(data)
+    data[where] ^= value
+    got = _rp_samples(kind, bytes(data), [])
+    it = iter(ref_capsules(kind, caps))
+    assert all(s in it for s in got), "a corrupted capsule came out"
+    assert len(got) >= len(ref_capsules(kind, caps)) - 3 * rp.CAPSULE_SAMPLES[kind]
