@@ -7,10 +7,12 @@ s of data (as a live session reads, 50 ms), and a naive decoder — a
 byte-at-a-time state machine that builds Python values sample by sample,
 written here from the protocol description the way a first client would be
 — decodes the same bytes. Both must yield the same sample count. Reported:
-Msamples per CPU second, best of repeated runs, and the ratios (target >= 10x).
+Msamples per CPU second, best of ``--rounds`` rounds that run the naive decoder and ours
+in turn (a load change on a shared machine hits both), the ratios (target >= 10x), and
+the CPU microseconds per live read, ours and the naive decoder's.
 
 The streaming families (LDROBOT, LDS-01, XV-11) are decoded by their adapter's
-vectorised framer and ``decode_rows`` (what ``receive_data`` runs, without the event
+vectorised framer and ``decode`` (what ``receive_data`` runs, without the event
 objects); their naive decoders walk the bytes one at a time, check each packet's
 checksum and build the samples in Python.
 
@@ -19,9 +21,10 @@ RPLIDAR A3 in Sensitivity mode (16 000 samples/s, 10 Hz), the fake LDROBOT
 STL-27L (21 600 samples/s, 10 Hz) and, in the same run, against the fake
 Hokuyo UTM-30LX (40 Hz, ME with intensities, the project's reference path);
 the logging process's CPU in steady state (from schedstat, see logproc.py)
-per second of data. Target: each lidar <= UTM-30LX.
+per second of data (the run is real time: ms of CPU per s of log). Target: each lidar <=
+UTM-30LX.
 
-    python bench/bench_lidar_decode.py [--seconds 4] [--duration 20] [--no-live]
+    python bench/bench_lidar_decode.py [--seconds 4] [--rounds 5] [--duration 20] [--no-live]
 """
 
 from __future__ import annotations
@@ -240,17 +243,6 @@ def stream(fake, request: bytes, seconds: float) -> list[bytes]:
     return chunks
 
 
-def time_it(fn: Callable[[], int], repeat: int = 5) -> tuple[float, int]:
-    """(best CPU seconds of ``repeat`` runs, what the run returned): the best run is the one
-    least disturbed by the other processes of a shared machine."""
-    best, n = float("inf"), 0
-    for _ in range(repeat):
-        t0 = time.process_time()
-        n = fn()
-        best = min(best, time.process_time() - t0)
-    return best, n
-
-
 def rplidar_fast(chunks: list[bytes]) -> int:
     dec = rp.ReplyDecoder()
     n = 0
@@ -301,47 +293,73 @@ def blocks(data: bytes, size: int) -> list[bytes]:
     return [data[i : i + size] for i in range(0, len(data), size)]
 
 
-def decode_part(seconds: float, live_chunk: float) -> None:
+def interleaved(runs: dict[str, tuple[Callable, object]], rounds: int) -> dict[str, tuple]:
+    """Best CPU seconds (and what the run returned) of each ``fn(arg)`` over ``rounds`` rounds
+    that run every decoder once in turn: a load change on a shared machine then hits the
+    naive decoder and ours alike instead of one of them."""
+    best = {k: (float("inf"), 0) for k in runs}
+    for _ in range(rounds):
+        for k, (fn, arg) in runs.items():
+            t0 = time.process_time()
+            n = fn(arg)
+            best[k] = (min(best[k][0], time.process_time() - t0), n)
+    return best
+
+
+TARGET = 10.0  # the issue's target: at least this many times the naive decoder
+
+
+def decode_part(seconds: float, live_chunk: float, rounds: int) -> list[tuple[str, float, float]]:
+    """Prints the side-by-side table; returns (stream, bulk ratio, live ratio) per stream."""
     print(
         f"decode throughput, Msamples/s of CPU ({seconds:g} s of each stream; bulk = 64 KiB"
-        f" blocks as a replay reads, live = {live_chunk * 1e3:.0f} ms of data per read)"
+        f" blocks as a replay reads, live = {live_chunk * 1e3:.0f} ms of data per read; best of"
+        f" {rounds} interleaved rounds)"
     )
-    head = f"  {'stream':<24} {'naive':>8} {'bulk':>8} {'ratio':>6} {'live':>8} {'ratio':>6}"
-    print(head)
+    print(
+        f"  {'stream':<24} {'naive':>7} {'bulk':>7} {'ratio':>6} {'live':>7} {'ratio':>6}"
+        f"   {'us/read':>7} {'naive':>7}  target {TARGET:g}x"
+    )
+    cases = []
     for name, make, request, packet, tof in CASES:
-        data = b"".join(stream(make(), request, seconds))
-        rate = len(data) / seconds
-        bulk = blocks(data, 1 << 16)
-        live = blocks(data, max(1, int(rate * live_chunk)))
         if packet is not None:
-            slow_t, slow_n = time_it(lambda d=data, p=packet: naive_rplidar(d, *p), 2)
-            bulk_t, bulk_n = time_it(lambda c=bulk: rplidar_fast(c))
-            live_t, live_n = time_it(lambda c=live: rplidar_fast(c))
+            cases.append((name, make, request, lambda d, p=packet: naive_rplidar(d, *p),
+                          rplidar_fast, True))  # fmt: skip
         else:
-            slow_t, slow_n = time_it(lambda d=data, t=tof: naive_ydlidar(d, t), 2)
-            bulk_t, bulk_n = time_it(lambda c=bulk, t=tof: ydlidar_fast(c, t))
-            live_t, live_n = time_it(lambda c=live, t=tof: ydlidar_fast(c, t))
-        if abs(bulk_n - slow_n) > max(200, bulk_n // 50):
-            print(f"  {name}: sample counts differ ({bulk_n} vs {slow_n})")
-        slow = slow_n / max(slow_t, 1e-9) / 1e6
-        b, lv = bulk_n / max(bulk_t, 1e-9) / 1e6, live_n / max(live_t, 1e-9) / 1e6
-        print(
-            f"  {name:<24} {slow:>8.3f} {b:>8.2f} {b / slow:>5.1f}x {lv:>8.2f} {lv / slow:>5.1f}x"
-        )
+            cases.append((name, make, request, lambda d, t=tof: naive_ydlidar(d, t),
+                          lambda c, t=tof: ydlidar_fast(c, t), True))  # fmt: skip
     for name, make, request, fast, naive in STREAMING:
+        cases.append((name, make, request, naive, fast, False))
+    results = []
+    for name, make, request, naive, fast, approximate in cases:
         data = b"".join(stream(make(), request, seconds))
         rate = len(data) / seconds
-        slow_t, slow_n = time_it(lambda d=data, f=naive: f(d), 2)
         bulk, live = blocks(data, 1 << 16), blocks(data, max(1, int(rate * live_chunk)))
-        bulk_t, bulk_n = time_it(lambda c=bulk, f=fast: f(c))
-        live_t, live_n = time_it(lambda c=live, f=fast: f(c))
-        if bulk_n != slow_n or live_n != slow_n:
-            print(f"  {name}: sample counts differ ({bulk_n}, {live_n} vs {slow_n})")
+        got = interleaved(
+            {"naive": (naive, data), "bulk": (fast, bulk), "live": (fast, live)},
+            rounds,
+        )
+        (slow_t, slow_n), (bulk_t, bulk_n), (live_t, live_n) = (
+            got["naive"],
+            got["bulk"],
+            got["live"],
+        )
+        # the command lidars' naive decoders do not drop what a lost capsule spoils: close
+        if (abs(bulk_n - slow_n) > max(200, bulk_n // 50)) if approximate else (bulk_n != slow_n):
+            print(f"  {name}: sample counts differ ({bulk_n} vs {slow_n})")
+        if live_n != bulk_n:
+            print(f"  {name}: live and bulk sample counts differ ({live_n} vs {bulk_n})")
         slow = slow_n / max(slow_t, 1e-9) / 1e6
         b, lv = bulk_n / max(bulk_t, 1e-9) / 1e6, live_n / max(live_t, 1e-9) / 1e6
+        per_read, naive_read = live_t / len(live) * 1e6, slow_t / len(live) * 1e6
+        verdict = "meets" if min(b, lv) / slow >= TARGET else (
+            "bulk only" if b / slow >= TARGET else "misses")  # fmt: skip
         print(
-            f"  {name:<24} {slow:>8.3f} {b:>8.2f} {b / slow:>5.1f}x {lv:>8.2f} {lv / slow:>5.1f}x"
+            f"  {name:<24} {slow:>7.3f} {b:>7.2f} {b / slow:>5.1f}x {lv:>7.2f} {lv / slow:>5.1f}x"
+            f"   {per_read:>7.1f} {naive_read:>7.1f}  {verdict}"
         )
+        results.append((name, b / slow, lv / slow))
+    return results
 
 
 # --- live CPU -------------------------------------------------------------------------------
@@ -381,7 +399,7 @@ def live_part(duration: float) -> None:
                                 ("LDROBOT STL-27L", stl, "21600 samples/s, 10 Hz"),
                                 ("Hokuyo UTM-30LX ME", utm, "1081 steps x 40 Hz")):  # fmt: skip
             pct = run.steady_percent
-            text = f"{pct:.2f} % of one core" if pct is not None else "n/a"
+            text = f"{pct * 10:.1f} ms CPU per s of data" if pct is not None else "n/a"
             print(f"  {name:<24} {text:>20}  ({rate}; exit {run.returncode})")
         for name, run in (("A3", a3), ("STL-27L", stl)):
             if run.steady_percent is not None and utm.steady_percent is not None:
@@ -398,9 +416,10 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=4.0, help="seconds of stream to decode")
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of each live run")
     ap.add_argument("--live-chunk", type=float, default=0.05, help="seconds of data per live read")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds per stream")
     ap.add_argument("--no-live", action="store_true", help="decode throughput only")
     args = ap.parse_args()
-    decode_part(args.seconds, args.live_chunk)
+    decode_part(args.seconds, args.live_chunk, args.rounds)
     if not args.no_live:
         live_part(args.duration)
     return 0
