@@ -161,8 +161,10 @@ def test_info_lists_every_mode_with_its_answer_type():
     assert proc.returncode == 0, proc.stderr
     for text in ("RPLIDAR S2 (0x71)", "Standard: 16000 samples/s, answer 0x81",
                  "DenseBoost: 32000 samples/s, answer 0x85, max 30 m (typical)",
-                 "UltraDense: 32000 samples/s, answer 0x86"):  # fmt: skip
+                 "UltraDense: 32000 samples/s, answer 0x86",
+                 "scan mode     DenseBoost", "motor         rpm"):  # fmt: skip
         assert text in proc.stdout, proc.stdout
+    assert "front_step" not in proc.stdout  # Hokuyo step fields mean nothing here
 
 
 def test_health_error_resets_once_then_exits_1_naming_the_code(fakes, tmp_path):

@@ -54,12 +54,18 @@ def _print_info(infos: list[DeviceInfo], spec: SensorSpec | None) -> None:
             "samples_per_rev",
         ):
             value = getattr(spec, name)
+            if name.endswith("_step") or name == "steps_per_rev":
+                if spec.steps_per_rev is None:
+                    continue  # a rotating lidar or a rangefinder: no Hokuyo steps
             if name != "samples_per_rev" or value:
                 print(
                     f"  {name:<13} {value:g}"
                     if isinstance(value, float)
                     else f"  {name:<13} {value}"
                 )
+        if spec.samples_per_rev:  # a rotating lidar: its scan mode, motor control, ...
+            for key, value in spec.extra.items():
+                print(f"  {key:<13} {value}")
 
 
 def run(args: argparse.Namespace) -> int:
