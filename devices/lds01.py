@@ -74,7 +74,7 @@ def encode_packet(index: int, rpm10: int, intensities, ranges) -> bytes:
 
 def check_rows(rows: np.ndarray) -> np.ndarray:
     """Whether each row (k x 42 bytes) passes the sum-8 rule with byte 40 or byte 41."""
-    return _EITHER_FF[(rows @ _SUMS).view("<u2")[:, 0]]
+    return _EITHER_FF.take((rows @ _SUMS).view("<u2")[:, 0])
 
 
 def decode_rows(rows: np.ndarray) -> Decoded:

@@ -366,9 +366,10 @@ def _good_nodes(data: bytes, n: int) -> int:
     return good if bad < 0 else bad
 
 
-def _decode_node_bytes(data: bytes, n: int) -> Samples:
+def _decode_node_bytes(data: bytes, n: int, quality: bool = True) -> Samples:
     """The first ``n`` (checked) nodes of ``data`` as a record view: a handful of numpy calls
-    whatever ``n``, the start flags found on the bytes."""
+    whatever ``n``, the start flags found on the bytes; the quality only when asked (the
+    decoder's ``quality``: intensities were asked for)."""
     nodes = np.frombuffer(data, _NODE, n)
     marks = data[0 : 5 * n : 5].translate(_NODE_CHECK_OK)  # 1 at a revolution's first node
     at = marks.find(b"\1")
@@ -381,9 +382,9 @@ def _decode_node_bytes(data: bytes, n: int) -> Samples:
             at = marks.find(b"\1", at + 1)
         starts = np.array(found, dtype=np.intp)
     return Samples(
-        angles=_NODE_ANGLES[nodes["angle"]],
+        angles=_NODE_ANGLES.take(nodes["angle"]),
         values=nodes["distance"].astype(np.int64),
-        quality=_NODE_QUALITY[nodes["flags"]],
+        quality=_NODE_QUALITY.take(nodes["flags"]) if quality else None,
         starts=starts,
     )
 
@@ -392,13 +393,13 @@ def capsule_checksum_ok(rows: np.ndarray) -> np.ndarray:
     """Sync nibbles 0xA/0x5 and the XOR of bytes 2.. against the split checksum, per row."""
     n, size = rows.shape
     if n < 32 or size % 4 or not rows.flags.c_contiguous:
-        return _CAPSULE_WANT[_u16(rows, 0)] == np.bitwise_xor.reduce(rows[:, 2:], axis=1)
+        return _CAPSULE_WANT.take(_u16(rows, 0)) == np.bitwise_xor.reduce(rows[:, 2:], axis=1)
     # many capsules: XOR whole rows as 32-bit words (a quarter of the steps), fold the word
     # to a byte; the two sync bytes are then in it too, so the table expects them as well
     x = np.bitwise_xor.reduce(rows.view("<u4"), axis=1)
     x ^= x >> 16
     x ^= x >> 8
-    return _CAPSULE_WANT_ALL[_u16(rows, 0)] == (x & 0xFF)
+    return _CAPSULE_WANT_ALL.take(_u16(rows, 0)) == (x & 0xFF)
 
 
 def _capsule_want() -> np.ndarray:
@@ -502,10 +503,8 @@ def ultra_angle_offset(dist_mm: np.ndarray) -> np.ndarray:
     In the SDK's fixed point: k = 98361 // dist_q2; offset = 8 deg (as rad·2^16) - 64k -
     k^3 // 98304, truncated, for distances of at least 50 mm; 7.5 deg below.
     """
-    d = np.asarray(dist_mm)
-    if d.size and (d.min() < 0 or d.max() >= _ULTRA_OFFSET.size):
-        d = np.minimum(np.maximum(d, 0), _ULTRA_OFFSET.size - 1)
-    return _ULTRA_OFFSET[d]
+    # distances outside the table (none a capsule can carry) take its ends
+    return _ULTRA_OFFSET.take(np.asarray(dist_mm), mode="clip")
 
 
 _VBS_MM32 = _VBS_MM.astype(np.int32)
@@ -523,8 +522,8 @@ def _ultra_distances(cab: np.ndarray, next_first: np.ndarray) -> np.ndarray:
     nxt = np.empty_like(major_code)
     nxt[:, :-1] = major_code[:, 1:]
     nxt[:, -1] = np.asarray(next_first, dtype=np.uint32) & 0xFFF
-    major, s1 = _VBS_MM32[major_code], _VBS_SHIFT32[major_code]
-    nmajor, s2 = _VBS_MM32[nxt], _VBS_SHIFT32[nxt]
+    major, s1 = _VBS_MM32.take(major_code), _VBS_SHIFT32.take(major_code)
+    nmajor, s2 = _VBS_MM32.take(nxt), _VBS_SHIFT32.take(nxt)
     borrow = (major == 0) & (nmajor != 0)
     if borrow.any():
         base1 = np.where(borrow, nmajor, major)
@@ -631,7 +630,7 @@ def encode_ultra_dense(
 
 def _capsule_start(rows: np.ndarray, at: int = 2) -> tuple[np.ndarray, np.ndarray]:
     word = _u16(rows, at)
-    return _START_ANGLE[word], word >= 0x8000
+    return _START_ANGLE.take(word), word >= 0x8000
 
 
 def _u16(rows: np.ndarray, at: int) -> np.ndarray:
@@ -684,7 +683,7 @@ def _decode_capsules(
     if answer_type == ANS_CAPSULE:
         cab = np.ascontiguousarray(rows[:, 4:84]).view(_CABIN)
         w = cab["distance"]  # (n, 16, 2) words: distance << 2 | angle offset bits 5..4
-        dist = _CABIN_DISTANCE[w].reshape(n, 32)
+        dist = _CABIN_DISTANCE.take(w).reshape(n, 32)
         offset = _CABIN_OFFSET[w & 3, cab["offsets"][:, :, None], _CABIN_SLOT]
         angles = raw - offset.reshape(n, 32)
     elif answer_type == ANS_DENSE:
@@ -857,7 +856,7 @@ class ReplyDecoder:
             data = bytes(memoryview(buf)[: n * 5])
             good = _good_nodes(data, n)
             if good:
-                out.append(_decode_node_bytes(data, good))
+                out.append(_decode_node_bytes(data, good, self.quality))
                 self._consume(good * 5)
                 self._in_resync = False
             if good == n:

@@ -113,9 +113,9 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     period, rate = turn_timing(int(words[:, 1].sum()), k, 64.0)
     return Decoded(
         degrees(rows, _ANGLES),
-        _DISTANCE[dist_words].reshape(-1),
+        _DISTANCE.take(dist_words).reshape(-1),
         words[:, 3:10:2].astype(np.int64).reshape(-1),
-        _VALID[dist_words].reshape(-1),
+        _VALID.take(dist_words).reshape(-1),
         period,
         rate,
         None,

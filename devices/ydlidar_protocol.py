@@ -450,7 +450,7 @@ class PacketDecoder:
         if not self.tof:
             values >>= 2
         if self.correct:
-            angles += _CORRECTION[values]
+            angles += _CORRECTION.take(values)
         angles = wrap360(angles)
         inten = None if inten is None else inten[:n].astype(np.int64)
         # zero packets are LSN 1 packets, each its own segment

@@ -354,7 +354,7 @@ def ref_capsules(kind: int, caps: list[bytes]) -> list[tuple]:
 
 
 def _rp_samples(kind: int, data: bytes, cuts: list[int]) -> list[tuple]:
-    dec = rp.ReplyDecoder()
+    dec = rp.ReplyDecoder(quality=kind == rp.ANS_NODE)
     size = rp.STREAM_SIZES[kind]
     out = []
     for chunk in _cut(rp.encode_descriptor(size, kind, streaming=True) + data, cuts):
@@ -461,7 +461,7 @@ def test_rplidar_capsules_equal_the_reference_cut_at_every_byte(kind):
 )
 def test_wrap360_is_np_mod_bit_for_bit(values):
     a = np.array(values * (1 + 600 // len(values)), dtype=np.float64)  # both paths
-    for part in (a[:5], a):
+    for part in (a[:5], a, np.tile(a, 1 + 20000 // a.size).reshape(-1, a.size)):  # blocks
         assert wrap360(part).tobytes() == np.mod(part, 360.0).tobytes()
 
 
@@ -479,3 +479,12 @@ def test_rplidar_capsule_corruption_in_a_long_feed_is_caught(kind, seed, where, 
     it = iter(ref_capsules(kind, caps))
     assert all(s in it for s in got), "a corrupted capsule came out"
     assert len(got) >= len(ref_capsules(kind, caps)) - 3 * rp.CAPSULE_SAMPLES[kind]
+
+
+def test_rplidar_node_quality_only_when_asked():
+    body = rp.encode_nodes(np.arange(10.0), np.arange(10) * 4, np.full(10, 33), np.zeros(10))
+    stream_ = rp.encode_descriptor(5, rp.ANS_NODE, streaming=True) + body
+    (plain,) = [i for i in rp.ReplyDecoder().feed(stream_) if isinstance(i, rp.Samples)]
+    (asked,) = [i for i in rp.ReplyDecoder(quality=True).feed(stream_) if isinstance(i, rp.Samples)]
+    assert plain.quality is None and asked.quality.tolist() == [33] * 10
+    assert plain.values.tolist() == asked.values.tolist() == (np.arange(10) * 4).tolist()
