@@ -57,6 +57,7 @@ class _Held:
     config: RangerConfig = field(compare=False)
     #: (timestamp, Geometry) and (timestamp, RangerConfig) to write before the scan
     head: list[tuple[str, float, Any]] = field(compare=False, default_factory=list)
+    written: bool = field(compare=False, default=False)
 
 
 def scan_lines(scan: Scan, records: str) -> int:
@@ -85,7 +86,10 @@ class MergedLog:
         #: scans written older than the line before them by more than LATE_SLACK
         self.late = 0
         self.written = 0
-        self._heap: list[_Held] = []
+        self._heap: list[_Held] = []  # by key: the write order
+        #: (arrival, seq, held) of the scans held, oldest arrival first (written ones are
+        #: dropped lazily): what is due is found without a look at every held scan
+        self._by_arrival: list[tuple[float, int, _Held]] = []
         self._seq = itertools.count()
         self._last_stamp = -math.inf
         self._views: dict[int, DeviceView] = {}
@@ -106,7 +110,10 @@ class MergedLog:
 
     def due(self, now: float) -> bool:
         """Whether a merge clock of ``now`` would release a held scan (a live tick asks)."""
-        return any(h.arrival + self.hold <= now for h in self._heap)
+        arrivals = self._by_arrival
+        while arrivals and arrivals[0][2].written:
+            heapq.heappop(arrivals)
+        return bool(arrivals) and arrivals[0][0] + self.hold <= now
 
     def advance(self, now: float) -> None:
         """Move the merge clock to ``now`` (if later) and write every scan now due."""
@@ -116,7 +123,10 @@ class MergedLog:
         limit = self.clock - self.hold
         # the smallest key goes first while ANY held scan is due: a due scan waits for no
         # one, and the scans before it in stamp order go before it
-        due = sum(h.arrival <= limit for h in heap)
+        arrivals = self._by_arrival
+        due = 0
+        while arrivals and arrivals[0][0] <= limit:
+            due += not heapq.heappop(arrivals)[2].written
         if not due:
             return
         # the scans released together go out in one write
@@ -140,11 +150,13 @@ class MergedLog:
                 self._write(heapq.heappop(heap))
         finally:
             self.writer.release()
+        self._by_arrival.clear()
 
     def _push(self, held: _Held, first: bool) -> None:
         if first:
             self._fresh.add(held.device)
         heapq.heappush(self._heap, held)
+        heapq.heappush(self._by_arrival, (held.arrival, held.seq, held))
 
     def _write_head(self, held: _Held, stamp: float | None = None) -> None:
         writer = self.writer
@@ -158,6 +170,7 @@ class MergedLog:
         held.head = []
 
     def _write(self, held: _Held) -> None:
+        held.written = True
         writer = self.writer
         if self._fresh:
             # every held device's first header records before the first of their scans

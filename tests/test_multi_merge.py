@@ -265,3 +265,57 @@ def test_the_status_line_sums_the_devices(monkeypatch) -> None:
     line = StatusLine(True, scans=100, duration=None)
     line.update([front, rear])
     assert "scans 52/200, 50.0 Hz, rejects 2, reconnects 1" in tty.getvalue()
+
+
+def _reference_order(inputs, hold: float) -> list[int]:
+    """The release rule written plainly: the numbers of the scans in write order."""
+    held: list[tuple[float, int, int, float]] = []  # key, device, number, arrival
+    keys: dict[int, float] = {}
+    clock, out = -1e300, []
+    for n, (device, arrival, stamp, tick) in enumerate(inputs):
+        clock = max(clock, arrival)
+        while any(a + hold <= clock for *_, a in held):
+            first = min(held)
+            held.remove(first)
+            out.append(first[2])
+        keys[device] = max(keys.get(device, -1e300), stamp)
+        held.append((keys[device], device, n, arrival))
+        if tick is not None:
+            clock = max(clock, arrival + tick)
+            while any(a + hold <= clock for *_, a in held):
+                first = min(held)
+                held.remove(first)
+                out.append(first[2])
+    return out + [h[2] for h in sorted(held)]
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, 2),
+            st.floats(-0.05, 0.3),  # time from the previous input (reads of several threads)
+            st.floats(-0.4, 0.4),  # stamp minus arrival
+            st.none() | st.floats(0.0, 0.5),  # a live tick that long after the input
+        ),
+        max_size=50,
+    )
+)
+def test_the_release_rule_is_the_plain_one(inputs) -> None:
+    rows, t = [], 10.0
+    for device, step, offset, tick in inputs:
+        t += step
+        rows.append((device, t, t + offset, tick))
+    buf = io.BytesIO()
+    writer = LogWriter(buf)
+    feed = _Feed(writer, devices=3)
+    for n, (device, arrival, stamp, tick) in enumerate(rows):
+        feed.feed(device, arrival, stamp, value=float(n))
+        if tick is not None:
+            feed.merged.advance(arrival + tick)
+    feed.merged.finish()
+    got = [
+        int(float(line.split()[8]))
+        for line in buf.getvalue().splitlines()
+        if line.split()[5:7] == [b"001", b"001"]
+    ]
+    assert got == _reference_order(rows, 0.2)
