@@ -393,6 +393,9 @@ def _run_device(dev: _Device, stop_all, capture_name: str | None) -> None:
 
 #: how often the main thread of a run of several devices looks for held scans to release
 TICK = 0.05
+#: it releases them only once they are this far past due: while any device streams, its
+#: reads release them (the tick's work would only move to another thread)
+TICK_SLACK = 0.025
 
 
 def _run_threads(devices: list[_Device], merged: MergedLog, capture, lock, name) -> None:
@@ -427,7 +430,7 @@ def _run_threads(devices: list[_Device], merged: MergedLog, capture, lock, name)
             continue
         with lock:
             now_ns = clock.now_ns()
-            if not merged.due(now_ns / 1e9):
+            if not merged.due(now_ns / 1e9 - TICK_SLACK):
                 continue
             try:
                 if capture is not None:
