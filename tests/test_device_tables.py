@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import tomllib
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -373,3 +375,24 @@ def test_arbitrary_device_tables_give_configs_or_a_config_error(devices, top, ar
     for config in configs:
         assert isinstance(config.get("device.url"), str) and config.get("device.url")
         assert config.get("device.adapter")
+
+
+# --- the documented examples resolve --------------------------------------------------
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _toml_blocks(doc: str) -> list[str]:
+    text = (ROOT / doc).read_text()
+    return [block.split("```", 1)[0] for block in text.split("```toml\n")[1:]]
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/service.md"])
+def test_the_documented_device_tables_resolve(doc):
+    (block,) = [b for b in _toml_blocks(doc) if "[[device]]" in b]
+    front, rear = devices_from(_args(), tomllib.loads(block), doc)
+    assert (front.get("log.index"), rear.get("log.index")) == (0, 1)
+    assert (front.get("device.adapter"), rear.get("device.adapter")) == ("hokuyo", "rplidar")
+    assert front.get("scan.intensities") is True
+    assert rear.assembly_settings().geometry.element_poses[0].yaw == pytest.approx(math.pi, 1e-5)
+    assert front.get("log.path") == rear.get("log.path")
