@@ -268,6 +268,12 @@ def _device_config(
         if not config.get("device.url"):
             raise ConfigError("no url: give each device its port or URL")
         config.check_angles()
+        url = config.get("device.url")
+        if "device.adapter" not in config.values and not url.startswith(serve.SCHEME):
+            # a top-level [rangefinder] table describes the rangefinders' frames; it does
+            # not make every device of the run a rangefinder (a device's own table does)
+            implied = registry.implied(lambda k: k in config.values or k in own.tables)
+            config.values["device.adapter"] = implied
         _settle_adapter(config, lambda key: _spelled(key, own, args))
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None

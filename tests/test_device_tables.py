@@ -214,6 +214,28 @@ baud = 115200
     assert configs[1].rangefinder == {"baud": 115200} and configs[0].rangefinder is None
 
 
+def test_a_top_level_family_table_does_not_change_the_other_devices_family(tmp_path):
+    hokuyo, finder, custom = _devices(
+        tmp_path,
+        """
+[rangefinder]
+baud = 115200
+[[device]]
+url = "/dev/ttyACM0"
+[[device]]
+url = "/dev/ttyUSB0"
+preset = "tfmini"
+[[device]]
+url = "/dev/ttyUSB1"
+[device.rangefinder]
+baud = 9600
+""",
+    )
+    assert hokuyo.get("device.adapter") == "hokuyo"
+    assert finder.get("device.adapter") == "rangefinder"
+    assert custom.get("device.adapter") == "rangefinder" and custom.rangefinder == {"baud": 9600}
+
+
 def test_one_table_is_one_device_and_takes_the_index_flag(tmp_path):
     text = '[[device]]\nurl = "fake://sick"\nindex = 5\n'
     (config,) = _devices(tmp_path, text)
