@@ -9,8 +9,12 @@ Written from scip.md (the project's SCIP notes), no third-party code:
   second, then after about 1 s the unit drops communication and reboots to standby;
   section 13 item 11: an Ethernet unit closes its socket on RB.
 - section 5 / 6.1: a command a unit does not define gets ``0E``.
-The ``%ST`` reply layout (one data line of 3 digits and its checksum) is the fake's
-choice; the notes give only the codes.
+The ``%ST`` reply layout: the notes give only the codes, and no vendor document we could
+search shows the reply. hokuyolx (``hokuyolx/hokuyo.py`` ``laser_state``, the client
+of section 9.5) checks the status line's checksum and then compares the state line
+whole with the 3-digit codes of its ``statuses.py``, so the units it was tested on send
+3 digits and no checksum character: ``%ST``, ``00P``, ``000``, empty line. The client
+here reads it that way, and the project's parser also takes a checksummed line.
 """
 
 from __future__ import annotations
@@ -21,8 +25,12 @@ import time
 import pytest
 from helpers.scip_messages import Msg, parse, split_messages
 
+from ranger_driver.devices.scip import Reply, ScipParser, checksum
 from ranger_driver.fakes.hokuyo import HokuyoFake
 from ranger_driver.fakes.pty import TcpHost
+
+#: the state codes of scip.md section 5.15 (as hokuyolx's statuses.py lists them)
+LASER_STATES = {b"%03d" % code for code in (0, 100, 1, 2, 102, 3, 103, 4, 104, 5, 6, 900)}
 
 
 class ScipClient:
@@ -51,9 +59,12 @@ class ScipClient:
             self.buf += chunk
 
     def state(self) -> str:
-        msg = self.ask(b"%ST")
-        assert msg.status == b"00" and msg.checks_ok, msg
-        return msg.lines[0].decode()
+        """As hokuyolx reads ``%ST``: the status line checked, the state line taken whole."""
+        self.sock.sendall(b"%ST\n")
+        lines = self.next().raw[:-2].split(b"\n")
+        assert lines[0] == b"%ST" and lines[1] == b"00" + bytes([checksum(b"00")]), lines
+        assert len(lines) == 3 and lines[2] in LASER_STATES, lines
+        return lines[2].decode()
 
     def run(self, *script: tuple[bytes, bytes, str]) -> None:
         """Each ``(command, status, state)``: the command gets that status, then the laser
@@ -163,3 +174,14 @@ def test_info_shows_the_laser_state_where_the_unit_has_st(model: str, shown: boo
         assert cli.main(["info", host.path, "--timeout", "20"]) == 0
     out = capsys.readouterr().out
     assert ("[state]\n  %ST   000 standby" in out) == shown, out
+
+
+@pytest.mark.parametrize("line", [b"004", b"004" + bytes([checksum(b"004")])])
+def test_the_parser_reads_a_state_line_with_or_without_a_checksum(line: bytes) -> None:
+    (reply,) = ScipParser().feed(b"%ST\n00P\n" + line + b"\n\n")
+    assert isinstance(reply, Reply) and reply.status == "00" and reply.lines == (b"004",)
+
+
+def test_a_state_line_that_is_not_3_digits_still_needs_its_checksum() -> None:
+    (reply,) = ScipParser().feed(b"%ST\n00P\n00x\n\n")
+    assert not isinstance(reply, Reply)

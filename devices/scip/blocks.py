@@ -141,6 +141,10 @@ def _simple(r: ReplyContext) -> int:
     while pos < n:
         e = block.find(b"\n", pos)
         line = block[pos:e]
+        if echo.command == "%ST" and not lines and _is_state(line):
+            lines.append(line)  # the laser state: 3 digits, no checksum (fakes/hokuyo %ST)
+            pos = e + 1
+            continue
         if scip1 or len(line) < 2 or checksum(line[:-1]) != line[-1]:
             if lines or _starts_reply(block, pos):
                 break  # a reply whose terminator was lost; parse it separately
@@ -181,6 +185,12 @@ def _simple(r: ReplyContext) -> int:
         )
     )
     return pos
+
+
+def _is_state(line: bytes) -> bool:
+    """A ``%ST`` state line as hokuyolx reads it: exactly 3 decimal digits (a line with a
+    checksum character after them is 4 long and checked as any payload line)."""
+    return len(line) == 3 and line.isdigit()
 
 
 def _starts_reply(block: bytes, pos: int) -> bool:

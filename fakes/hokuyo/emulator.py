@@ -18,8 +18,8 @@ Device clock. ``dev_ms(t) = clock_start + (t - t_ref) * 1000 * (1 + ppm/1e6)``,
 mod 2^24; RS/RT set it to 0, a reboot fault restarts it at 0.
 
 SCIP 2.x state commands, where the model has them (``state_commands``,
-``reboot_command``): ``%ST`` answers the state as 3 digits, ``%SL`` sleeps
-(laser off until BM/MD/ME), ``RB`` answers 01, then 00 to a second RB within
+``reboot_command``): ``%ST`` answers the state as 3 digits (no checksum
+character), ``%SL`` sleeps (laser off until BM/MD/ME), ``RB`` answers 01, then 00 to a second RB within
 1 s, and about 1 s later the unit drops the link (``wants_disconnect``: the
 TCP host closes the socket, the pty host unplugs) and comes back in standby.
 Elsewhere they get 0E (command not defined), as any unknown command.
@@ -590,8 +590,15 @@ class HokuyoFake:
         self._send(t, encode_info_reply(echo, fields))
 
     def _state(self, echo: bytes, params: str, tag: str, t: float) -> None:
-        """%ST: the state as 3 digits (scip.md 5.15). The notes give the codes, not the
-        layout: sent as one data line with its checksum, like TM1's timestamp."""
+        """%ST: the state as 3 digits (scip.md 5.15 gives the codes).
+
+        Layout: the state line carries no checksum character (``00P`` then ``000``). No
+        vendor document we found gives it (scip.md lists the codes only; the parts of
+        Hokuyo's UST protocol spec we could search do not cover it); it is what hokuyolx,
+        the Python UST client that sends %ST on connect, accepts: it checks the status
+        line's checksum but compares the state line whole with 3-digit codes, so a
+        checksum character after the digits makes it fail ("unknown laser state").
+        """
         if self._reboot_at is not None:
             state = "001"  # booting: RB accepted, link not yet dropped
         elif self.adjust_mode:
@@ -604,8 +611,7 @@ class HokuyoFake:
             state = "003"
         else:
             state = "000"
-        line = state.encode()
-        self._reply(t, echo, b"00", line + bytes([checksum(line)]) + b"\n")
+        self._reply(t, echo, b"00", state.encode() + b"\n")
 
     def _sleep(self, echo: bytes, params: str, tag: str, t: float) -> None:
         """%SL: laser and motor off until a command switches the laser on."""
