@@ -418,3 +418,39 @@ def test_the_documented_device_tables_resolve(doc):
     assert front.get("scan.intensities") is True
     assert rear.assembly_settings().geometry.element_poses[0].yaw == pytest.approx(math.pi, 1e-5)
     assert front.get("log.path") == rear.get("log.path")
+
+
+# --- through the command line: exit 2, nothing written -------------------------------
+
+
+@pytest.mark.parametrize(
+    ("devices", "fragment"),
+    [
+        ('url = "fake://hokuyo"\n[[device]]\nurl = "fake://sick"\nclustr = 2', '"clustr"'),
+        ('url = "fake://hokuyo"\n[[device]]\nurl = "fake://sick"\nindex = 0', "index 0"),
+        ('url = "PORT"\n[[device]]\nurl = "LINK"', "are one port"),
+        ('url = "fake://hokuyo"\nvariant = "100,1"', "device.variant: a sick setting"),
+    ],
+)
+def test_bad_device_tables_exit_2_naming_the_device(tmp_path, devices, fragment):
+    from helpers import run_cli
+
+    port = tmp_path / "ttyACM0"
+    port.touch()
+    (tmp_path / "by-id").symlink_to(port)
+    devices = devices.replace("PORT", str(port)).replace("LINK", str(tmp_path / "by-id"))
+    config = tmp_path / "robot.toml"
+    config.write_text(f"[[device]]\n{devices}\n")
+    proc = run_cli("log", "--config", config, "-o", tmp_path / "x.log")
+    assert proc.returncode == 2, proc.stderr
+    assert fragment in proc.stderr and "[[device]] " in proc.stderr
+    assert not (tmp_path / "x.log").exists()
+
+
+def test_urls_with_device_tables_exit_2(tmp_path):
+    from helpers import run_cli
+
+    config = tmp_path / "robot.toml"
+    config.write_text(TWO)
+    proc = run_cli("log", "fake://hokuyo", "--config", config, "-o", tmp_path / "x.log")
+    assert proc.returncode == 2 and "given twice, as URLs and as [[device]] tables" in proc.stderr
