@@ -47,7 +47,12 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     dev.add_argument("--scan-mode", metavar="NAME", help="RPLIDAR scan mode (default: typical)")
     dev.add_argument("--motor-pwm", type=int, metavar="DUTY", help="RPLIDAR A2/A3 motor PWM")
     dev.add_argument("--motor-rpm", type=int, metavar="RPM", help="RPLIDAR S-series motor speed")
-    dev.add_argument("--config", metavar="FILE.toml", help="configuration file")
+    dev.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        help="configuration file (log: [[device]] tables for several devices; flags apply to"
+        " every device and win over the file)",
+    )
     scan = parser.add_argument_group("scan")
     scan.add_argument(
         "--intensities", action="store_true", default=None, help="ask for intensities"
@@ -76,7 +81,12 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--records", choices=RECORD_CHOICES, help="plain (1:1/1:3), stamped, both")
     out.add_argument("--host", type=int, help=f"Player host field (default {DEFAULT_HOST})")
     out.add_argument("--robot", type=int, help=f"Player robot/port field (default {DEFAULT_ROBOT})")
-    out.add_argument("--index", type=int, help="Player device index (default 0)")
+    out.add_argument(
+        "--index",
+        type=int,
+        help="Player device index (default 0; a run of several devices numbers them 0, 1, ..."
+        " or takes each [[device]] table's index)",
+    )
     out.add_argument(
         "--force", action="store_true", help="replace existing output files (once data starts)"
     )
