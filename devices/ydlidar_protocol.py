@@ -111,6 +111,9 @@ _CORRECTION = _correction_exact(np.arange(1 << 14))  # every distance a u16 >> 2
 #: the raw value of every sample word: mm/4 for triangulation (S >> 2), mm for TOF
 _HEAD = struct.Struct("<BBHH")  # CT, LSN, FSA, LSA
 _HEAD_COLUMNS = np.arange(2, HEADER_SIZE)
+#: packets one look at the strided bytes checks at most (a longer run takes more looks, and
+#: a look never copies more than this many packets' header bytes)
+_RUN_LOOKAHEAD = 64
 #: translate tables: 1 where bit 0 is clear (not a zero packet) / set (an angle check bit)
 _EVEN = bytes(1 - (b & 1) for b in range(256))
 _ODD = bytes(b & 1 for b in range(256))
@@ -367,7 +370,7 @@ class PacketDecoder:
         """How many back-to-back packets of ``size`` bytes and LSN ``lsn`` (not zero packets,
         check bits set) start at ``pos`` (the first is one): a replay's block holds runs of
         dozens, checked here on strided bytes instead of one packet at a time."""
-        k = (len(buf) - pos) // size
+        k = min((len(buf) - pos) // size, _RUN_LOOKAHEAD)
         if k < 2:
             return 1
         stop = pos + k * size

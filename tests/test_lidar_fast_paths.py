@@ -308,8 +308,11 @@ def test_ydlidar_one_byte_corruption_in_a_regular_run(tof, width, seed, where, v
     if data[where] == value:
         return
     data[where] = value
-    got = _yd_decoded([bytes(data)], tof, width)
+    # more packets after: a changed LSN makes the decoder wait for the bytes it claims
+    tail = b"".join(_yd_packets(seed ^ 1, 12, width, True)) + bytes(yp.MAX_LSN * width)
+    got = _yd_decoded([bytes(data) + tail], tof, width)
     good = [s for p in packets for s in ref_ydlidar(p, tof, width)]
+    good += ref_ydlidar(tail, tof, width)
     it = iter(got)
     intact = []
     pos = 0
