@@ -640,6 +640,13 @@ def _u16(rows: np.ndarray, at: int) -> np.ndarray:
     return rows[:, at].astype(np.intp) | (rows[:, at + 1].astype(np.intp) << 8)
 
 
+def _words(rows: np.ndarray, at: int, count: int) -> np.ndarray:
+    """``count`` little-endian words from byte ``at`` of every row: a view when it can be."""
+    if rows.flags.c_contiguous and rows.shape[1] % 2 == 0 and at % 2 == 0:
+        return rows.view("<u2")[:, at // 2 : at // 2 + count]
+    return np.ascontiguousarray(rows[:, at : at + 2 * count]).view("<u2")
+
+
 _START_ANGLE = (np.arange(1 << 16) & 0x7FFF) / 64.0  # of a start-angle word
 
 
@@ -687,7 +694,7 @@ def _decode_capsules(
         offset = _CABIN_OFFSET[w & 3, cab["offsets"][:, :, None], _CABIN_SLOT]
         angles = raw - offset.reshape(n, 32)
     elif answer_type == ANS_DENSE:
-        dist = rows[:, 4:84].copy().view("<u2").astype(np.int64)
+        dist = _words(rows, 4, 40).astype(np.int64)
         angles = raw
     elif answer_type == ANS_ULTRA:
         cab = rows[:, 4:132].copy().view("<u4")
