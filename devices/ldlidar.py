@@ -220,7 +220,7 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     angles = step[:, None] * _STEPS
     angles += start[:, None]
     angles /= 100.0
-    speed = int(packets["speed"].sum())
+    speed = sum(packets["speed"].tolist())
     mean_speed = speed / k
     period = float(step.sum()) / k / 100.0 / mean_speed if speed > 0 else 0.0
     return Decoded(

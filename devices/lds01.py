@@ -86,7 +86,7 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     k = rows.shape[0]
     words = rows.view("<u2")
     readings = words[:, 2:20].astype(np.int64).reshape(-1)
-    period, rate = turn_timing(int(words[:, 1].sum()), k, 10.0)
+    period, rate = turn_timing(sum(words[:, 1].tolist()), k, 10.0)
     return Decoded(degrees(rows, _ANGLES), readings[1::3], readings[0::3], None, period, rate, None)
 
 

@@ -186,7 +186,9 @@ class PacketFramer:
             if k == 0:
                 break  # a data packet, not complete yet
             r = self._good_headers(buf, p, k)
-            rows = np.frombuffer(buf, np.uint8, r * size, p).reshape(r, size)
+            # a copy of the run's bytes: a view into ``buf`` at an odd offset would make the
+            # families' word views unaligned, and numpy's unaligned paths are many times slower
+            rows = np.frombuffer(buf[p : p + r * size], np.uint8).reshape(r, size)
             good = self.check(rows).tobytes().find(b"\0")
             if good < 0:
                 good = r

@@ -110,7 +110,7 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     k = rows.shape[0]
     words = rows.view("<u2")
     dist_words = words[:, 2:10:2]
-    period, rate = turn_timing(int(words[:, 1].sum()), k, 64.0)
+    period, rate = turn_timing(sum(words[:, 1].tolist()), k, 64.0)
     return Decoded(
         degrees(rows, _ANGLES),
         _DISTANCE.take(dist_words).reshape(-1),
