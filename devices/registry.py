@@ -202,6 +202,7 @@ register(
             "device.variant": string,
             "device.units": choice("mm", "cm"),
             "device.sick_mean": integer(2, 250),
+            "device.sick_realtime": boolean,
         },
         default_baud=9600,
         implied_by=("device.variant",),

@@ -6,7 +6,8 @@ wanted rate first, then 9600, 19200, 38400, 500000), sending at each 0x20 0x25
 switch to the wanted rate; then type (0x3A), installation mode (0x20 0x00 with
 the password, by default ``SICK_`` and the type's first three characters, as
 Player does), status (0x31), variant (0x3B) and configuration (0x74, written
-back with 0x77 when units or measuring mode differ); last, continuous output
+back with 0x77 when units, measuring mode or the real-time indices flag differ);
+last, continuous output
 (0x20 0x24). ``stop()`` sends 0x20 0x25. With ``reset`` the adapter sends 0x10
 once the rate is found and hunts again after ``RESET_WAIT`` s.
 
@@ -61,8 +62,10 @@ from ranger_driver.devices.options import Check, boolean, string
 from ranger_driver.devices.registry import family
 from ranger_driver.devices.sick_lms import (
     ACK,
+    AVAILABILITY_REALTIME,
     BAUD_MODES,
     CMD_RESET,
+    CONFIG_AVAILABILITY,
     CONFIG_MEASURING_MODE,
     CONFIG_UNITS,
     RANGE_BITS,
@@ -147,6 +150,9 @@ class SickSettings(AdapterSettings):
     model: str | None = None
     #: stream the mean of every ``mean`` scans (mode 0x26) instead of each scan
     mean: int | None = None
+    #: real-time indices (configuration availability flag 0x02): True turns them on, False
+    #: off, None leaves the unit's setting (the adapter reads them whenever they come)
+    realtime: bool | None = None
 
     @property
     def variant(self) -> tuple[int, int]:
@@ -212,6 +218,8 @@ def settings_from(settings: Mapping[str, Any]) -> SickSettings:
     ``intensities`` (bool); ``password`` (8 ASCII characters);
     ``sick_mean`` (2..250: stream means of that many scans, mode 0x26; not with
     ``min_angle``/``max_angle``, which stream a subrange with mode 0x27);
+    ``sick_realtime`` (bool: set or clear the real-time indices flag with 0x77; unset
+    leaves the unit's setting);
     ``measuring_mode`` (int, 0x00..0x06 or 0x0F; default 0x01 with
     intensities, else 0x00); ``reset`` (bool: once the rate is found, send
     0x10, wait ``RESET_WAIT`` s and hunt again, the LMS being back at 9600;
@@ -296,6 +304,7 @@ def settings_from(settings: Mapping[str, Any]) -> SickSettings:
         None if hi is None else float(hi),
         None if model is None else str(model),
         mean,
+        settings.get("sick_realtime"),
     )
 
 
@@ -968,6 +977,15 @@ class SickLmsAdapter(Adapter):
         block = bytearray(reply.block)
         block[CONFIG_MEASURING_MODE] = self.settings.mode
         block[CONFIG_UNITS] = UNIT_CODES[self.settings.units]
+        realtime = self.settings.realtime
+        if realtime is not None and len(block) > CONFIG_AVAILABILITY:
+            # sick-lms200.md section 7, byte 4: flag 0x02 "send real-time indices", the
+            # other flags kept. Written with 0x77 in installation mode (entered above, as
+            # sicktoolbox's _setSickConfig needs) and left set at the end: the notes name no
+            # restore step and neither Player nor sicktoolbox restores the block; a later
+            # run without the setting reads the indices as they come.
+            flag = block[CONFIG_AVAILABILITY] & ~AVAILABILITY_REALTIME
+            block[CONFIG_AVAILABILITY] = flag | (AVAILABILITY_REALTIME if realtime else 0)
         if bytes(block) == reply.block:
             self._configured(reply, now)
             return
@@ -989,6 +1007,13 @@ class SickLmsAdapter(Adapter):
 
     def _configured(self, reply: ConfigReply, now: float) -> None:
         mode, units = reply.measuring_mode, UNIT_NAMES.get(reply.units)
+        realtime = self.settings.realtime
+        if realtime is not None and bool(reply.availability & AVAILABILITY_REALTIME) != realtime:
+            self._fail(
+                f"SICK LMS kept its real-time indices {'off' if realtime else 'on'} "
+                f"(availability flags 0x{reply.availability:02X})"
+            )
+            return
         if mode != self.settings.mode or units != self.settings.units:
             self._fail(
                 f"SICK LMS kept measuring mode 0x{mode:02X} / units {units} "

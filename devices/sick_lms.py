@@ -78,6 +78,7 @@ UNIT_NAMES = {code: name for name, code in UNIT_CODES.items()}
 
 CONFIG_BLOCK_LEN = 34
 CONFIG_AVAILABILITY = 4
+AVAILABILITY_REALTIME = 0x02  # flag of byte 4: "send real-time indices" (section 7)
 CONFIG_MEASURING_MODE = 5
 CONFIG_UNITS = 6
 

@@ -15,7 +15,9 @@ and 0x74 answer B1, BA and F4; 0x10 resets (back at 9600).
 ``scene_values(variant, index, seed)`` and ``scene_flags`` are exactly what scan ``index``
 holds, so a test can recompute every value; ``scans_sent`` lists the scans that left intact.
 Seeded fault knobs: ``nak``, ``crc_error``, ``truncate`` (probabilities) and ``status`` (the
-status byte of every reply: 0x10 healthy).
+status byte of every reply: 0x10 healthy); ``drop_telegrams`` (numbers of a stream's scan
+telegrams, 0 the first after each start) are made, so the indices count them, and never sent:
+what a line that loses whole telegrams does.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import numpy as np
 from ranger_driver.devices.sick_adapter import parse_variant
 from ranger_driver.devices.sick_lms import (
     ACK,
+    AVAILABILITY_REALTIME,
     BAUD_MODES,
     CMD_MODE,
     CMD_READ_CONFIG,
@@ -80,7 +83,6 @@ MODE_STREAM_SUBRANGE = 0x27
 MODE_STREAM_PARTIAL = 0x2A
 REPLY_MEAN = 0xB6  # the streamed telegram of 0x26 (as the 0x36 reply)
 REPLY_SUBRANGE = 0xB7  # ... of 0x27 (as the 0x37 reply)
-AVAILABILITY_REALTIME = 0x02  # config byte 4: "send real-time indices"
 MEAN_SAMPLES = range(2, 251)
 # bytes a receiver at the wrong rate typically sees (framing-error shapes); none of them
 # is STX, ACK or NAK, so noise never starts a telegram or fakes a control byte
@@ -234,6 +236,7 @@ class FakeSickLms:
         measuring_mode: int = 0x00,
         type_string: str = "LMS200;30106",
         password: str = "SICK_LMS",
+        drop_telegrams: frozenset[int] = frozenset(),
     ) -> None:
         if variant not in VARIANTS:
             raise ValueError(f"variant {variant} is not an LMS variant")
@@ -249,6 +252,9 @@ class FakeSickLms:
         self.status = status
         self.type_string = type_string
         self.password = password
+        self.drop_telegrams = frozenset(drop_telegrams)
+        self.dropped: list[int] = []  # scan indices of the telegrams dropped
+        self._stream_telegrams = 0  # scan telegrams made since the stream started
         self.block = bytearray(CONFIG_BLOCK_LEN)
         self.block[CONFIG_MEASURING_MODE] = measuring_mode
         self.block[CONFIG_UNITS] = UNIT_CODES[units]
@@ -440,6 +446,11 @@ class FakeSickLms:
                 telegram = self._values_telegram(REPLY_SCAN, b"", words)
         self._telegrams += 1
         self._revolution += self._revolutions_per_telegram()
+        if self._streaming:
+            self._stream_telegrams += 1
+            if self._stream_telegrams - 1 in self.drop_telegrams:
+                self.dropped.append(index)
+                return
         data, intact = self._faulty(telegram)
         self._push(due, data, scan_index=index, intact=intact)
 
@@ -475,6 +486,7 @@ class FakeSickLms:
         if not self._streaming or (mode, args) != (self._stream_mode, self._stream_args):
             self._streaming = True
             self._stream_mode, self._stream_args = mode, args
+            self._stream_telegrams = 0
             self._mean_pool = []
             self._next_scan_time = t + self.scan_period()
 
@@ -602,6 +614,16 @@ def _probability(text: str) -> float:
     return value
 
 
+def _numbers(text: str) -> frozenset[int]:
+    try:
+        numbers = frozenset(int(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected numbers such as 3,7") from None
+    if any(n < 0 for n in numbers):
+        raise argparse.ArgumentTypeError(f"{text!r}: telegram numbers start at 0")
+    return numbers
+
+
 def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``ranger-driver fake sick``."""
     parser.add_argument(
@@ -642,6 +664,13 @@ def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
         help="probability of cutting an outgoing telegram short",
     )
     parser.add_argument(
+        "--drop-telegrams",
+        type=_numbers,
+        default=frozenset(),
+        metavar="N,N...",
+        help="scan telegrams of each stream (0 = the first) made but never sent",
+    )
+    parser.add_argument(
         "--status",
         type=lambda s: int(s, 0),
         default=0x10,
@@ -661,4 +690,5 @@ def make_device(args: argparse.Namespace) -> FakeSickLms:
         crc_error=args.crc_error,
         truncate=args.truncate,
         status=args.status,
+        drop_telegrams=getattr(args, "drop_telegrams", frozenset()),
     )

@@ -44,6 +44,12 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     dev.add_argument(
         "--sick-mean", type=int, metavar="N", help="SICK LMS: log the mean of every N scans"
     )
+    dev.add_argument(
+        "--sick-realtime",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="SICK LMS: turn real-time indices on (gaps count as lost scans) or off",
+    )
     dev.add_argument("--scan-mode", metavar="NAME", help="RPLIDAR scan mode (default: typical)")
     dev.add_argument("--motor-pwm", type=int, metavar="DUTY", help="RPLIDAR A2/A3 motor PWM")
     dev.add_argument("--motor-rpm", type=int, metavar="RPM", help="RPLIDAR S-series motor speed")
@@ -129,6 +135,7 @@ FLAG_KEYS = {
     "motor_pwm": "device.motor_pwm",
     "motor_rpm": "device.motor_rpm",
     "sick_mean": "device.sick_mean",
+    "sick_realtime": "device.sick_realtime",
 }
 
 

@@ -17,6 +17,7 @@ every start-up rate with one variant.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -317,3 +318,32 @@ def test_opens_an_lms_left_streaming_by_a_killed_logger(
         proc.wait(10.0)
     out = tmp_path / "second.log"
     log_at_500k_and_check(fake, out, variant)
+
+
+def test_realtime_indices_count_a_dropped_telegram_as_a_lost_scan(
+    fakes: FakeProcesses, tmp_path: Path
+) -> None:
+    """``--sick-realtime`` turns the indices on (0x77, sick-lms200.md section 7 byte 4, in
+    installation mode); the fake drops stream telegrams 3 and 7 (made, so its indices
+    count them, never sent), and each shows as one ``lost`` in the run's summary."""
+    variant = (180, 100)
+    fake = fakes.start("sick", "--variant", variant_arg(variant), "--drop-telegrams", "3,7")
+    out = tmp_path / "lms.log"
+    scans = 12
+    proc = run_ok(
+        "log", fake.path, "-o", out, "--adapter", "sick", "--variant", variant_arg(variant),
+        "--baud", "500000", "--scans", str(scans), "--sick-realtime",
+    )  # fmt: skip
+    fake.stop_cleanly()
+    plain = ranges_records(assert_log_is_scene(out, variant, scans, session_baud=500000))
+    indices = [scan_index_of(variant, plain[0].ranges, "raw")]
+    for record in plain[1:]:
+        after = indices[-1] + 1
+        indices.append(scan_index_of(variant, record.ranges, "raw", "mm", after, after + MAX_SKIP))
+    gaps = sum(b - a - 1 for a, b in zip(indices, indices[1:], strict=False))
+    lost = re.search(r"\(([^)]*)\)", proc.stderr.split("bad replies", 1)[1])
+    reasons = dict(part.rsplit(" ", 1) for part in lost.group(1).split(", ")) if lost else {}
+    # the two drops lie between logged scans; a starved host that made the fake skip scans
+    # adds gaps, and as the indices count those too, lost scans equal gaps either way
+    assert gaps >= 2, indices
+    assert int(reasons.get("lost", 0)) == gaps, proc.stderr[-2000:]

@@ -15,7 +15,10 @@ listing, sicktoolbox and Player's sicklms200 driver), no third-party code:
 - section 5 "Trailing bytes" and section 7 byte 4: availability flag 0x02 "send
   real-time indices" adds two bytes (scan index, then telegram index) before the status
   byte: a 361-value B0 grows from LEN 726 to 728. Written with 0x77 in installation mode
-  (password SICK_LMS), as sicktoolbox's _setSickConfig does.
+  (password SICK_LMS), as sicktoolbox's _setSickConfig does. The adapter's
+  ``sick_realtime`` setting does the same (read 0x74, flip flag 0x02, keep the other bytes,
+  write 0x77 after 0x20 0x00 + password) and leaves the flag as set when it stops: the
+  notes name no restore step, and neither Player nor sicktoolbox restores the block.
 """
 
 from __future__ import annotations
@@ -300,3 +303,73 @@ def test_bad_mean_settings(settings: dict, message: str) -> None:
 
     with pytest.raises(ValueError, match=message):
         family("sick").settings(settings)
+
+
+# --- the sick_realtime setting (sick-lms200.md sections 3, 5 and 7) ------------------------
+
+
+def test_sick_realtime_turns_the_indices_on_with_0x77_in_installation_mode() -> None:
+    from ranger_driver.devices.events import DeviceFrame, Rejected
+
+    fake = FakeSickLms(variant=(180, 100))
+    assert not fake.realtime_indices  # off at power-on
+    _, events = _run({"variant": "180,1", "sick_realtime": True}, fake, 10.0)
+    assert fake.realtime_indices
+    codes = fake.requests
+    # 0x77 after installation mode (0x20 0x00 + password), after reading the block (0x74)
+    assert codes.index(lms.CMD_WRITE_CONFIG) > codes.index(lms.CMD_READ_CONFIG)
+    assert fake.block[lms.CONFIG_UNITS] == lms.UNIT_CODES["mm"]  # the rest kept
+    assert [e for e in events if isinstance(e, DeviceFrame)]
+    assert not [e for e in events if isinstance(e, Rejected)]
+
+
+def test_sick_realtime_false_turns_them_off_and_unset_leaves_them() -> None:
+    for wanted, after in ((False, False), (None, True)):
+        fake = FakeSickLms(variant=(180, 100))
+        fake.block[lms.CONFIG_AVAILABILITY] |= lms.AVAILABILITY_REALTIME | 0x01
+        settings = {"variant": "180,1"} | ({} if wanted is None else {"sick_realtime": wanted})
+        _run(settings, fake, 8.0)
+        assert fake.realtime_indices is after
+        assert fake.block[lms.CONFIG_AVAILABILITY] & 0x01  # high availability untouched
+
+
+def test_dropped_telegrams_count_as_lost_scans_once_the_setting_is_on() -> None:
+    from ranger_driver.devices.events import DeviceFrame, Rejected
+
+    fake = FakeSickLms(variant=(180, 100), drop_telegrams=frozenset({3, 7}))
+    _, events = _run({"variant": "180,1", "sick_realtime": True}, fake, 12.0)
+    frames = [e for e in events if isinstance(e, DeviceFrame)]
+    lost = [e for e in events if isinstance(e, Rejected) and e.reason == "lost"]
+    assert len(frames) > 8 and len(fake.dropped) == 2
+    assert len(lost) == 2
+    for frame, index in zip(frames, fake.scans_sent[-len(frames) :], strict=True):
+        assert index not in fake.dropped
+        raw = scene_words((180, 100), index, 0) & 0x1FFF
+        np.testing.assert_array_equal(frame.values, np.where(raw >= 0x1FF7, 0, raw))
+
+
+def test_without_indices_a_dropped_telegram_goes_unnoticed() -> None:
+    from ranger_driver.devices.events import Rejected
+
+    fake = FakeSickLms(variant=(180, 100), drop_telegrams=frozenset({3}))
+    _, events = _run({"variant": "180,1"}, fake, 10.0)
+    assert fake.dropped and not [e for e in events if isinstance(e, Rejected)]
+
+
+def test_sick_realtime_from_the_config_file_and_the_flag() -> None:
+    import argparse
+
+    from ranger_driver.commands import log as log_command
+    from ranger_driver.config import ConfigError, parse_config
+    from ranger_driver.devicesetup import make_adapter_factory
+    from ranger_driver.runsetup import resolve_config
+
+    config = parse_config({"device": {"adapter": "sick", "sick_realtime": True}})
+    assert make_adapter_factory(config)().settings.realtime is True
+    with pytest.raises(ConfigError, match=r"device\.sick_realtime: expected true or false"):
+        parse_config({"device": {"adapter": "sick", "sick_realtime": "yes"}}, "run.toml")
+    parser = argparse.ArgumentParser()
+    log_command.add_arguments(parser)
+    for flags, value in ((["--sick-realtime"], True), (["--no-sick-realtime"], False), ([], None)):
+        args = parser.parse_args(["/dev/null", "--variant", "180,1", *flags])
+        assert make_adapter_factory(resolve_config(args))().settings.realtime is value
