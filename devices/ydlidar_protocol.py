@@ -111,6 +111,10 @@ _CORRECTION = _correction_exact(np.arange(1 << 14))  # every distance a u16 >> 2
 #: the raw value of every sample word: mm/4 for triangulation (S >> 2), mm for TOF
 _HEAD = struct.Struct("<BBHH")  # CT, LSN, FSA, LSA
 _HEAD_COLUMNS = np.arange(2, HEADER_SIZE)
+_HEAD_CS = struct.Struct("<BBHHH")  # CT, LSN, FSA, LSA, CS
+_DEGREES = ((np.arange(1 << 16) >> 1) / 64.0).tolist()  # the angle of an FSA/LSA word
+#: up to this many packets a batch's headers are read in Python (fewer calls than numpy's)
+_FEW_PACKETS = 16
 #: packets one look at the strided bytes checks at most (a longer run takes more looks, and
 #: a look never copies more than this many packets' header bytes)
 _RUN_LOOKAHEAD = 64
@@ -396,10 +400,11 @@ class PacketDecoder:
         """Check a run of packets (their start offsets) at once and decode the good ones
         before the first bad one; returns the index of that bad packet or None.
 
-        Each back-to-back run of one LSN is one record view of the bytes (header fields
-        and samples, no copy); the checks are one ``reduceat``; the angles are laid out as
-        packets x the longest packet and the real samples picked by a mask when the
-        packets differ in length, so the numpy calls do not grow with the packets."""
+        Each back-to-back run of one LSN is one record view of the bytes (no copy); the
+        samples' XORs are one ``reduceat``; the headers are checked and the angles laid out
+        as packets x the longest packet (``_headers_many``, numpy; ``_headers_few`` in
+        Python for a live read's handful of packets), the real samples picked by a mask
+        when the packets differ in length: the numpy calls do not grow with the packets."""
         width = self.sample_bytes
         segments = self._segments
         start, count, lsn = segments[-1]
@@ -414,10 +419,6 @@ class PacketDecoder:
                     for p, c, n in segments
                 ]
             )
-        # the headers of all packets in one gather: CT LSN | FSA | LSA | CS as words
-        heads = np.frombuffer(data, np.uint8)[np.array(batch)[:, None] + _HEAD_COLUMNS]
-        lsns = heads[:, 1]
-        head, fsa, lsa, cs = heads.view("<u2").T
         ends = [0]  # sample offset of each packet's first sample, and the total
         for _, c, n in segments:
             base = ends[-1]
@@ -429,22 +430,16 @@ class PacketDecoder:
             words, inten = records["word"], records["intensity"]
             xor_items = words ^ inten
         sample_xor = np.bitwise_xor.reduceat(xor_items, ends[:-1])
-        ok = (head ^ fsa ^ lsa ^ sample_xor ^ 0x55AA) == cs
-        good = ok.tobytes().find(b"\0")
-        bad = None if good < 0 else good
-        if good < 0:
-            good = len(batch)
+        lsn_set = {seg[2] for seg in segments}
+        longest = max(lsn_set)
+        if len(batch) <= _FEW_PACKETS:
+            good, lsns, cts, grid = _headers_few(data, batch, sample_xor.tolist(), longest)
+        else:
+            good, lsns, cts, grid = _headers_many(data, batch, sample_xor, longest)
+        bad = None if good == len(batch) else good
         if good == 0:
             return bad
         n = ends[good]
-        lsns, head, fsa, lsa = lsns[:good], head[:good], fsa[:good], lsa[:good]
-        fsa_deg = (fsa >> 1) / 64.0
-        step = np.remainder((lsa >> 1) / 64.0 - fsa_deg, 360.0)
-        step /= np.maximum(lsns, 2) - 1
-        lsn_set = {seg[2] for seg in segments}
-        longest = max(lsn_set)
-        grid = step[:, None] * _POSITIONS[:longest]
-        grid += fsa_deg[:, None]
         if longest * good == n:
             angles = grid.reshape(-1)
         else:
@@ -457,7 +452,7 @@ class PacketDecoder:
         angles = wrap360(angles)
         inten = None if inten is None else inten[:n].astype(np.int64)
         # zero packets are LSN 1 packets, each its own segment
-        zeros = [k for k in range(good) if lsns[k] == 1 and head[k] & 1] if 1 in lsn_set else []
+        zeros = [k for k in range(good) if cts[k] & 1] if 1 in lsn_set else []
         times = dict(self._times)
         cuts = sorted({0, *(k for k in times if 0 < k < good), good})
         for a, b in zip(cuts, cuts[1:], strict=False):
@@ -469,7 +464,7 @@ class PacketDecoder:
                     values=values[lo:hi],
                     intensity=None if inten is None else inten[lo:hi],
                     starts=np.array([ends[k] - lo for k in zero], dtype=np.int64),
-                    frequencies=tuple(float((int(head[k]) & 0xFF) >> 1) / 10.0 for k in zero),
+                    frequencies=tuple(float(cts[k] >> 1) / 10.0 for k in zero),
                     device_time=times.get(a),
                     packets=b - a,
                 )
@@ -477,6 +472,46 @@ class PacketDecoder:
         if bad is not None and bad in times:
             self._pending_time = times[bad]  # its packet was bad: the time waits for the next
         return bad
+
+
+def _headers_few(data: bytes, batch: list[int], sample_xor: list[int], longest: int):
+    """``_headers_many`` for a handful of packets (a live read's): the headers by
+    ``struct`` and the per-packet arithmetic in Python floats, which give the same bits
+    as numpy's, with two array calls instead of a dozen."""
+    heads = [_HEAD_CS.unpack_from(data, p + 2) for p in batch]  # CT, LSN, FSA, LSA, CS
+    good = len(batch)
+    for i, ((ct, lsn, fsa, lsa, cs), x) in enumerate(zip(heads, sample_xor, strict=True)):
+        if 0x55AA ^ fsa ^ lsa ^ (lsn << 8 | ct) ^ x != cs:
+            good = i
+            break
+    heads = heads[:good]
+    starts = [_DEGREES[h[2]] for h in heads]
+    steps = [
+        (_DEGREES[h[3]] - a) % 360.0 / (h[1] - 1 or 1) for h, a in zip(heads, starts, strict=True)
+    ]
+    grid = np.array(steps)[:, None] * _POSITIONS[:longest]
+    grid += np.array(starts)[:, None]
+    lsns = np.array([h[1] for h in heads])
+    return good, lsns, [h[0] for h in heads], grid
+
+
+def _headers_many(data: bytes, batch: list[int], sample_xor: np.ndarray, longest: int):
+    """Check the packets starting at ``batch`` (the XOR of each one's samples known) and lay
+    out the angles of the good ones before the first bad one: (good, their LSNs, their CTs,
+    packets x ``longest`` angles before the correction)."""
+    # the headers of all packets in one gather: CT LSN | FSA | LSA | CS as words
+    heads = np.frombuffer(data, np.uint8)[np.array(batch)[:, None] + _HEAD_COLUMNS]
+    head, fsa, lsa, cs = heads.view("<u2").T
+    good = ((head ^ fsa ^ lsa ^ sample_xor ^ 0x55AA) == cs).tobytes().find(b"\0")
+    if good < 0:
+        good = len(batch)
+    lsns, fsa, lsa = heads[:good, 1], fsa[:good], lsa[:good]
+    fsa_deg = (fsa >> 1) / 64.0
+    step = np.remainder((lsa >> 1) / 64.0 - fsa_deg, 360.0)
+    step /= np.maximum(lsns, 2) - 1
+    grid = step[:, None] * _POSITIONS[:longest]
+    grid += fsa_deg[:, None]
+    return good, lsns, (head[:good] & 0xFF).tolist(), grid
 
 
 _PACKET_DTYPES: dict[tuple[int, int], np.dtype] = {}
