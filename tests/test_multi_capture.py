@@ -207,3 +207,19 @@ def test_a_fake_refuses_to_serve_a_capture_of_several_devices(tmp_path):
     proc = run_cli("fake", "hokuyo", "--from", path)
     assert proc.returncode == 2
     assert "a capture of 2 devices" in proc.stderr
+
+
+def test_replay_routes_each_chunk_to_its_device_and_the_run_events_to_the_merge():
+    from types import SimpleNamespace
+
+    from ranger_driver.commands.replay import _MultiReplay
+
+    fed: list = []
+    advanced: list = []
+    multi = object.__new__(_MultiReplay)
+    multi.feeds = [SimpleNamespace(feed=lambda c, d=d: fed.append((d, c.data))) for d in (0, 1)]
+    multi.merged = SimpleNamespace(advance=advanced.append, finish=lambda: fed.append("end"))
+    chunks = list(CaptureReader(io.BytesIO(_bytes(SAMPLE))))
+    multi.run(chunks)
+    assert fed == [(dev, data) for _, dev, _, data in SAMPLE if dev != RUN_DEVICE] + ["end"]
+    assert advanced == [SAMPLE[4][2] / 1e9]

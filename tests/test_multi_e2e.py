@@ -106,12 +106,14 @@ def test_hokuyo_and_sick_from_device_tables(fakes: FakeProcesses, tmp_path: Path
         f'[[device]]\nurl = "{hokuyo.path}"\nindex = 0\n'
         f'[[device]]\nurl = "{sick.path}"\nadapter = "sick"\nvariant = "180,1"\nindex = 1\n'
     )
-    out = tmp_path / "robot.log"
-    run_ok("log", "--config", config, "-o", out, "--scans", "5", "--quiet")
-    sick.stop_cleanly()
+    out, cap = tmp_path / "robot.log", tmp_path / "robot.cap"
+    run_ok("log", "--config", config, "-o", out, "--scans", "5", "--capture", cap, "--quiet")
     _assert_merged(out, {0, 1})
     _hokuyo_matches(hokuyo, out, 0)
     assert_log_is_scene(_split(out, 1), (180, 100), 5)
+    # while the SICK is hunting its bit rate, the Hokuyo's held scans may go out on the
+    # merge tick (a release event in the capture): the replay releases them there too
+    _replays_the_same(cap, out)
 
 
 def test_two_hokuyos_rotated_by_size_replay_to_the_same_parts(fakes: FakeProcesses, tmp_path: Path):
