@@ -79,10 +79,22 @@ def judge(kind: str, model_name: str, log: Path, seed: int = 0) -> list[int]:
     flat = np.concatenate(cands)
     owner = np.repeat(np.arange(n), [c.size for c in cands])
 
+    # A turn ends where the corrected angles pass 0, not the measured ones: an LD08 scan may
+    # end with points measured early in the next turn (corrected back by up to 6.8 degrees)
+    # and begin with points from the end of the last one (corrected forward by up to 0.4).
+    wrapped = np.mod(flat, 360.0)
+    borrow = {1: wrapped > 360.0 - 6.9, -1: wrapped < 0.45} if corrected else {}
+
     def consistent(mm: np.ndarray, rev: int) -> np.ndarray:
         truth, _ = sampler.sample(flat, np.full(flat.size, rev))
+        hit = np.abs(truth - mm[owner]) <= tol
+        for step, where in borrow.items():
+            if rev + step < 0:
+                continue
+            other, _ = sampler.sample(flat, np.full(flat.size, rev + step))
+            hit |= where & (np.abs(other - mm[owner]) <= tol)
         ok = np.zeros(n, dtype=bool)
-        np.logical_or.at(ok, owner, np.abs(truth - mm[owner]) <= tol)
+        np.logical_or.at(ok, owner, hit)
         # an empty bin (0) is fine only where some candidate angle has no return, or where
         # the bins are finer than the samples (LDROBOT leaves bins between samples empty)
         if kind == "ldlidar":
