@@ -145,12 +145,12 @@ def reads_per_scan(port: str, work: Path, duration: float, tag: str) -> float | 
     return calls / scans if scans else None
 
 
-def _row(name: str, run: LogRun, ms: np.ndarray) -> tuple[float, float]:
+def _row(name: str, run: LogRun, ms: np.ndarray) -> tuple[float, float, float]:
     cpu = run.steady_percent if run.steady_percent is not None else float("nan")
     p50, p99 = np.percentile(ms, [50, 99]) if ms.size else (float("nan"),) * 2
     print(f"  {name:<5} CPU {cpu:6.2f} % of a core   latency p50 {p50:.3f} ms  p99 {p99:.3f} ms"
           f"   ({ms.size} scans, exit {run.returncode})")  # fmt: skip
-    return cpu, float(p99)
+    return cpu, float(p50), float(p99)
 
 
 WHAT = {
@@ -166,7 +166,7 @@ def side_by_side(work: Path, rounds: int, duration: float, tree: Path | None) ->
     names = ["ours", "C"] + (["base"] if tree else [])
     for name in names:
         print(f"{name:<5} {WHAT[name]}")
-    got: dict[str, list[tuple[float, float]]] = {n: [] for n in names}
+    got: dict[str, list[tuple[float, float, float]]] = {n: [] for n in names}
     try:
         for k in range(rounds):
             print(f"round {k + 1}/{rounds}")
@@ -181,14 +181,15 @@ def side_by_side(work: Path, rounds: int, duration: float, tree: Path | None) ->
                 got[name].append(_row(name, run, ms))
     finally:
         fake.stop()
-    med = {n: (statistics.median(c for c, _ in v), statistics.median(p for _, p in v))
-           for n, v in got.items()}  # fmt: skip
+    med = {n: tuple(statistics.median(col) for col in zip(*v, strict=True)) for n, v in got.items()}
     print(f"medians over {rounds} rounds of {duration:g} s (UTM-30LX, 40 Hz ME):")
-    for name, (cpu, p99) in med.items():
-        print(f"  {name:<5} CPU {cpu:6.2f} % of a core   latency p99 {p99:.3f} ms")
-    cc, pc = med["C"]
+    for name, (cpu, p50, p99) in med.items():
+        print(
+            f"  {name:<5} CPU {cpu:6.2f} % of a core   latency p50 {p50:.3f} ms  p99 {p99:.3f} ms"
+        )
+    cc, _, pc = med["C"]
     for name in [n for n in names if n != "C"]:
-        co, po = med[name]
+        co, _, po = med[name]
         print(f"ratio {name} / C: CPU {co / cc:.2f} (target <= 1.00); p99 {name} - C: "
               f"{po - pc:+.3f} ms (target <= +0.5 ms)")  # fmt: skip
 
