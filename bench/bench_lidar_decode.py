@@ -7,9 +7,10 @@ s of data (as a live session reads, 50 ms), and a naive decoder — a
 byte-at-a-time state machine that builds Python values sample by sample,
 written here from the protocol description the way a first client would be
 — decodes the same bytes. Both must yield the same sample count. Reported:
-Msamples per CPU second, best of ``--rounds`` rounds that run the naive decoder and ours
-in turn (a load change on a shared machine hits both), the ratios (target >= 10x), and
-the CPU microseconds per live read, ours and the naive decoder's.
+Msamples per CPU second, medians of ``--rounds`` rounds that run the naive decoder and
+ours in turn (a load change on a shared machine hits both), the ratios (the median of the
+rounds' own ratios; target >= 10x), and the CPU microseconds per live read, ours and the
+naive decoder's.
 
 The streaming families (LDROBOT, LDS-01, XV-11) are decoded by their adapter's
 vectorised framer and ``decode`` (what ``receive_data`` runs, without the event
@@ -33,6 +34,7 @@ import argparse
 import math
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -293,28 +295,38 @@ def blocks(data: bytes, size: int) -> list[bytes]:
     return [data[i : i + size] for i in range(0, len(data), size)]
 
 
-def interleaved(runs: dict[str, tuple[Callable, object]], rounds: int) -> dict[str, tuple]:
-    """Best CPU seconds (and what the run returned) of each ``fn(arg)`` over ``rounds`` rounds
-    that run every decoder once in turn: a load change on a shared machine then hits the
-    naive decoder and ours alike instead of one of them."""
-    best = {k: (float("inf"), 0) for k in runs}
+def interleaved(runs: dict[str, tuple[Callable, object]], rounds: int) -> dict[str, list]:
+    """CPU seconds of each ``fn(arg)`` in each of ``rounds`` rounds that run every decoder
+    once in turn (a load change on a shared machine then hits the naive decoder and ours
+    alike), and what the last run returned: {name: [seconds per round, result]}."""
+    got: dict[str, list] = {k: [[], 0] for k in runs}
     for _ in range(rounds):
         for k, (fn, arg) in runs.items():
             t0 = time.process_time()
-            n = fn(arg)
-            best[k] = (min(best[k][0], time.process_time() - t0), n)
-    return best
+            got[k][1] = fn(arg)
+            got[k][0].append(max(time.process_time() - t0, 1e-9))
+    return got
 
 
 TARGET = 10.0  # the issue's target: at least this many times the naive decoder
 
 
+def median_ratio(fast_t: list[float], fast_n: int, slow_t: list[float], slow_n: int) -> float:
+    """The median over the rounds of (our rate / the naive rate) in the same round."""
+    return statistics.median(
+        (fast_n / f) / (slow_n / s) for f, s in zip(fast_t, slow_t, strict=True)
+    )
+
+
 def decode_part(seconds: float, live_chunk: float, rounds: int) -> list[tuple[str, float, float]]:
-    """Prints the side-by-side table; returns (stream, bulk ratio, live ratio) per stream."""
+    """Prints the side-by-side table; returns (stream, bulk ratio, live ratio) per stream.
+
+    Rates are medians over the rounds; a ratio is the median of the rounds' own ratios
+    (naive and ours timed in the same round)."""
     print(
         f"decode throughput, Msamples/s of CPU ({seconds:g} s of each stream; bulk = 64 KiB"
-        f" blocks as a replay reads, live = {live_chunk * 1e3:.0f} ms of data per read; best of"
-        f" {rounds} interleaved rounds)"
+        f" blocks as a replay reads, live = {live_chunk * 1e3:.0f} ms of data per read;"
+        f" medians of {rounds} interleaved rounds)"
     )
     print(
         f"  {'stream':<24} {'naive':>7} {'bulk':>7} {'ratio':>6} {'live':>7} {'ratio':>6}"
@@ -336,8 +348,7 @@ def decode_part(seconds: float, live_chunk: float, rounds: int) -> list[tuple[st
         rate = len(data) / seconds
         bulk, live = blocks(data, 1 << 16), blocks(data, max(1, int(rate * live_chunk)))
         got = interleaved(
-            {"naive": (naive, data), "bulk": (fast, bulk), "live": (fast, live)},
-            rounds,
+            {"naive": (naive, data), "bulk": (fast, bulk), "live": (fast, live)}, rounds
         )
         (slow_t, slow_n), (bulk_t, bulk_n), (live_t, live_n) = (
             got["naive"],
@@ -349,16 +360,20 @@ def decode_part(seconds: float, live_chunk: float, rounds: int) -> list[tuple[st
             print(f"  {name}: sample counts differ ({bulk_n} vs {slow_n})")
         if live_n != bulk_n:
             print(f"  {name}: live and bulk sample counts differ ({live_n} vs {bulk_n})")
-        slow = slow_n / max(slow_t, 1e-9) / 1e6
-        b, lv = bulk_n / max(bulk_t, 1e-9) / 1e6, live_n / max(live_t, 1e-9) / 1e6
-        per_read, naive_read = live_t / len(live) * 1e6, slow_t / len(live) * 1e6
-        verdict = "meets" if min(b, lv) / slow >= TARGET else (
-            "bulk only" if b / slow >= TARGET else "misses")  # fmt: skip
+
+        slow = slow_n / statistics.median(slow_t) / 1e6
+        b = bulk_n / statistics.median(bulk_t) / 1e6
+        lv = live_n / statistics.median(live_t) / 1e6
+        rb = median_ratio(bulk_t, bulk_n, slow_t, slow_n)
+        rl = median_ratio(live_t, live_n, slow_t, slow_n)
+        per_read = statistics.median(live_t) / len(live) * 1e6
+        naive_read = statistics.median(slow_t) / len(live) * 1e6
+        verdict = "meets" if min(rb, rl) >= TARGET else "bulk only" if rb >= TARGET else "misses"
         print(
-            f"  {name:<24} {slow:>7.3f} {b:>7.2f} {b / slow:>5.1f}x {lv:>7.2f} {lv / slow:>5.1f}x"
+            f"  {name:<24} {slow:>7.3f} {b:>7.2f} {rb:>5.1f}x {lv:>7.2f} {rl:>5.1f}x"
             f"   {per_read:>7.1f} {naive_read:>7.1f}  {verdict}"
         )
-        results.append((name, b / slow, lv / slow))
+        results.append((name, rb, rl))
     return results
 
 
