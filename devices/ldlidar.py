@@ -242,16 +242,16 @@ def _ld08_exact(dist_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 _LD08_RANGE, _LD08_SHIFT = _ld08_exact(np.arange(1 << 16))  # every u16 distance
 _LD08_RANGE_MM = np.rint(_LD08_RANGE).astype(np.int64)
+#: what the correction applies per distance: no return (0) keeps its angle and stays 0, so
+#: one lookup each, no mask
+_LD08_APPLIED_SHIFT = np.where(np.arange(1 << 16) > 0, _LD08_SHIFT, 0.0)
+_LD08_APPLIED_RANGE = np.where(np.arange(1 << 16) > 0, _LD08_RANGE_MM, 0)
 
 
 def ld08_correct(angles_cw: np.ndarray, dist_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """LD08 points moved onto the turning axis: (clockwise degrees, mm); no return stays 0."""
     d = np.asarray(dist_mm, dtype=np.int64)
-    ret = d > 0
-    return (
-        np.where(ret, np.asarray(angles_cw) - _LD08_SHIFT[d], angles_cw),
-        np.where(ret, _LD08_RANGE_MM[d], 0),
-    )
+    return np.asarray(angles_cw) - _LD08_APPLIED_SHIFT.take(d), _LD08_APPLIED_RANGE.take(d)
 
 
 def ld08_raw_distance(range_mm: np.ndarray) -> np.ndarray:
@@ -287,7 +287,7 @@ class LdLidarAdapter(SpinningAdapter):
         d = decode_rows(rows)
         if self.model.name == "LD08":
             angles, values = ld08_correct(d.angles, d.values)
-            return d._replace(angles=angles, values=values)
+            return Decoded(angles, values, *d[2:])
         return d
 
 

@@ -491,3 +491,19 @@ def test_rplidar_node_quality_only_when_asked():
     (asked,) = [i for i in rp.ReplyDecoder(quality=True).feed(stream_) if isinstance(i, rp.Samples)]
     assert plain.quality is None and asked.quality.tolist() == [33] * 10
     assert plain.values.tolist() == asked.values.tolist() == (np.arange(10) * 4).tolist()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 360), st.integers(0, 65535)), min_size=1, max_size=200))
+def test_ld08_correction_by_lookup_equals_the_masked_formula(points):
+    """The LD08 axis correction: the no-return entries of its tables are neutral, so one
+    lookup each gives what the masked formula gives (0 mm keeps its angle and stays 0)."""
+    angles = np.array([a for a, _ in points])
+    dist = np.array([d for _, d in points], dtype=np.int64)
+    x = dist + 5.9
+    y = dist * 0.11923 - 20.14
+    want_angles = np.where(dist > 0, angles - np.degrees(np.arctan(y / x)), angles)
+    want_range = np.where(dist > 0, np.rint(np.hypot(x, y)).astype(np.int64), 0)
+    got_angles, got_range = ldlidar.ld08_correct(angles, dist)
+    assert got_angles.tobytes() == want_angles.tobytes()
+    assert got_range.tolist() == want_range.tolist()
