@@ -757,7 +757,7 @@ class ReplyDecoder:
         self._resyncing = False
         self._in_resync = False  # bytes dropped since the last good packet: one event
         self.resync_bytes = 0
-        self._last_angle = -1.0  # for revolution starts of capsule streams (angle wrap)
+        self._last_angle = -1.0  # last interpolated angle: revolution starts of capsule streams
 
     @property
     def answer_type(self) -> int | None:
@@ -928,10 +928,18 @@ class ReplyDecoder:
                 return
             cur, nxt_first, delta, omega = cur[keep], nxt_first[keep], delta[keep], omega[:-1][keep]
         self._prev_delta = float(delta[-1])
-        angles, dist = _decode_capsules(self._type, cur, nxt_first, omega[: cur.shape[0]], delta)
+        omega = omega[: cur.shape[0]]
+        angles, dist = _decode_capsules(self._type, cur, nxt_first, omega, delta)
         angles = angles.ravel()
-        starts = _wraps(angles, self._last_angle)
-        self._last_angle = float(angles[-1])
+        # a turn starts where the interpolated angle passes 0 (as the SDK's sync flag): the
+        # per-sample offsets (express, ultra) would scatter the samples back and forth there
+        if self._type in (ANS_CAPSULE, ANS_ULTRA):
+            k = CAPSULE_SAMPLES[self._type]
+            raw = np.mod(omega[:, None] + delta[:, None] * _FRACTIONS[k][None, :], 360.0).ravel()
+        else:
+            raw = angles
+        starts = _wraps(raw, self._last_angle)
+        self._last_angle = float(raw[-1])
         quality = None
         if self.quality and self._type == ANS_ULTRA_DENSE:  # the only capsule that has it
             quality = ultra_dense_decode(ultra_dense_words(cur[:, 10:170]))[1].ravel()

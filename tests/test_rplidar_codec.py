@@ -423,3 +423,28 @@ def test_ultra_dense_quality_when_asked():
     (got,) = [i for i in rp.ReplyDecoder(quality=True).feed(data) if isinstance(i, rp.Samples)]
     scale = np.select([d <= 2046, d <= 8187, d <= 24567], [0, 1, 2], 3)
     assert got.quality.tolist() == ((q >> scale) << scale).tolist()  # top 8 - scale bits
+
+
+@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_ULTRA])
+def test_a_turn_starts_once_where_the_interpolated_angle_passes_zero(kind):
+    # near and far returns alternate: their angle offsets (express: 0..7.9 deg; ultra: 3.5
+    # deg at 0.3 m, 7.7 at 5 m) scatter the corrected angles back and forth across 0; the
+    # turn starts where the interpolated angle passes 0, as the SDK's sync flag does
+    k = rp.CAPSULE_SAMPLES[kind]
+    step = 360.0 * k / 1600
+    near_far = np.where(np.arange(k) % 2 == 0, 300, 5000)
+    caps = []
+    for i in range(41):
+        start = (i * step) % 360
+        if kind == rp.ANS_ULTRA:
+            caps.append(rp.encode_ultra(start, near_far, 300, new_scan=i == 0)[0])
+        else:
+            dth = np.where(np.arange(k) % 2 == 0, 0, 63)
+            caps.append(rp.encode_capsule(start, near_far, dth, new_scan=i == 0))
+    items = rp.ReplyDecoder().feed(stream(kind, b"".join(caps)))
+    got = [i for i in items if isinstance(i, rp.Samples)]
+    starts = np.concatenate([g.starts + sum(x.angles.size for x in got[:j]) for j, g in
+                             enumerate(got)])  # fmt: skip
+    turns = 40 * step / 360
+    assert starts.size == int(turns)  # one start per passing of 0, no extra ones
+    assert (np.diff(starts) > 0.9 * 1600).all()
