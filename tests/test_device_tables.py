@@ -399,6 +399,20 @@ def test_arbitrary_device_tables_give_configs_or_a_config_error(devices, top, ar
         assert config.get("device.adapter")
 
 
+@settings(max_examples=200, deadline=None)
+@given(urls=st.lists(st.one_of(_urls, st.text(min_size=1, max_size=20)), min_size=2, max_size=5))
+def test_arbitrary_urls_give_configs_or_a_config_error(urls):
+    args = _args()
+    args.urls = urls  # as given: text that looks like a flag included
+    try:
+        configs = resolve_devices(args)
+    except ConfigError as exc:
+        assert str(exc).startswith(("URL ", "fake://"))
+        return
+    assert [c.get("device.url") for c in configs] == urls
+    assert [c.get("log.index") for c in configs] == list(range(len(urls)))
+
+
 # --- the documented examples resolve --------------------------------------------------
 
 ROOT = Path(__file__).resolve().parent.parent
