@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 #: below this many angles one np.mod call costs less than the three masked steps
-_MASKED_FROM = 512
+_MASKED_FROM = 1024
 #: angles per block of the masked steps: their temporaries stay in the cache
 _BLOCK = 8192
 
