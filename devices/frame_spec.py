@@ -121,6 +121,9 @@ class FrameSpec:
     baud: int | None = None
     frequency: float | None = None
     init: tuple[bytes, ...] = ()
+    #: the reply that ends ``init`` when it changes the output format: frames before it
+    #: are in the old one (set from start-up settings, not a table key)
+    init_reply: bytes | None = None
     poll: bytes | None = None
     poll_interval: float | None = None
     read_interval: float | None = None

@@ -16,6 +16,14 @@ least 1, so the assembler's invalid-value policy sees every marker as below
 range. ``RangefinderAdapter.invalid_counts`` says which marker it was.
 Readings above ``max_value`` that are not markers are passed on unchanged.
 
+Start-up settings (``START_UP_SETTINGS`` in the user's ``[rangefinder]`` table) are sent
+through the preset's configuration protocol (``devices.rangefinder_config``). One that
+changes the frames (``output_format``, the TFmini's ``distance_unit``) also changes how
+they are decoded (``load_preset_in_format``: mm frames, "Pixhawk" text in metres), and
+what arrives before the sensor's reply to the configuration (``FrameSpec.init_reply``)
+is dropped: it is still in the old format. With no reply within
+``FORMAT_REPLY_TIMEOUT`` the adapter warns and decodes in the new format.
+
 Batched reads: a fast streaming sensor (``AUTO_BATCH_HZ`` or more, not polled)
 sets ``read_interval`` (``AUTO_READ_INTERVAL`` unless the frame description
 says otherwise), and the live session then reads only that often: one
@@ -49,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from ranger_driver.devices.adapter import Adapter, AdapterSettings
-from ranger_driver.devices.events import DeviceFrame, SensorSpec, Stopped
+from ranger_driver.devices.events import DeviceFrame, DeviceWarning, SensorSpec, Stopped
 from ranger_driver.devices.frame_spec import FrameSpec, FrameSpecError, load_frame_spec, with_range
 from ranger_driver.devices.frames import (
     Batch,
@@ -89,6 +97,9 @@ AUTO_BATCH_HZ = 20.0
 AUTO_READ_INTERVAL = 0.25
 #: reads over which the frame period is measured (s)
 PERIOD_WINDOW = 2.0
+#: how long (s of data, or that long of bytes at the line rate) frames wait for the reply
+#: that ends a start-up configuration changing the output format
+FORMAT_REPLY_TIMEOUT = 1.0
 
 
 def list_presets() -> list[str]:
@@ -116,7 +127,12 @@ def load_preset_config(name: str) -> ConfigProtocol | None:
 
 #: start-up settings a ``[rangefinder]`` table may ask for (sent through the preset's
 #: ``[config]`` protocol), besides ``init`` (commands, or one raw list of byte values)
-START_UP_SETTINGS = ("frame_rate", "output_format", "output")
+START_UP_SETTINGS = ("frame_rate", "output_format", "distance_unit", "output")
+#: what a format of another frame kind keeps of the table (the sensor, not its frames)
+_SENSOR_KEYS = (
+    "model", "name", "baud", "frequency", "min_range", "max_range", "init", "poll",
+    "poll_interval", "read_interval",
+)  # fmt: skip
 
 
 def load_preset_table(name: str) -> dict[str, Any]:
@@ -131,6 +147,34 @@ def load_preset_table(name: str) -> dict[str, Any]:
 def load_preset(name: str) -> FrameSpec:
     """The FrameSpec of a built-in preset (``model`` = the preset name)."""
     return load_frame_spec(load_preset_table(name), f"presets/{name}.toml", model=name)
+
+
+def reframed(table: Mapping[str, Any], frames: Mapping[str, Any]) -> dict[str, Any]:
+    """A ``[rangefinder]`` table in another output format: ``frames`` (a setting's entry for
+    one value) replaces keys; a format of another frame kind (binary -> ASCII) keeps only
+    the keys that describe the sensor rather than its frames (``_SENSOR_KEYS``)."""
+    if frames.get("frame", table.get("frame")) != table.get("frame"):
+        table = {k: v for k, v in table.items() if k in _SENSOR_KEYS}
+    return {**table, **frames}
+
+
+def formatted_table(
+    table: Mapping[str, Any], config: ConfigProtocol | None, formats: Mapping[str, Any]
+) -> dict[str, Any]:
+    """``table`` with the frames of each setting's value in ``formats`` (setting name ->
+    value name), in the order the preset declares the settings."""
+    out = dict(table)
+    for name, setting in (config.settings if config is not None else {}).items():
+        if formats.get(name) in setting.frames:
+            out = reframed(out, setting.frames[formats[name]])
+    return out
+
+
+def load_preset_in_format(name: str, formats: Mapping[str, Any]) -> FrameSpec:
+    """The FrameSpec of preset ``name`` whose frames are in ``formats`` (setting name ->
+    value name, e.g. ``{"output_format": "mm"}``): what the sensor sends once set so."""
+    table = formatted_table(load_preset_table(name), load_preset_config(name), formats)
+    return load_frame_spec(table, f"presets/{name}.toml", model=name)
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,10 +217,14 @@ def spec_from_settings(settings: RangefinderSettings | Mapping[str, Any]) -> Fra
     if custom is not None and not isinstance(custom, Mapping):
         raise FrameSpecError(source, "rangefinder", "expected a table")
     custom = dict(custom) if custom is not None else None
-    custom, start_up = _start_up_commands(preset, custom, source)
+    custom, start_up, wanted = _start_up_commands(preset, custom, source)
+    reply = None
     if preset is not None:
-        table = dict(load_preset_table(str(preset)))
-        table.update(custom or {})  # a custom table may override single preset keys
+        config = load_preset_config(str(preset)) if wanted else None
+        # the frames in the format asked for; a custom table may still override single keys
+        table = formatted_table(load_preset_table(str(preset)), config, wanted)
+        table.update(custom or {})
+        reply = config.start_up_reply(wanted) if config is not None else None
         spec = load_frame_spec(
             table, source if custom else f"presets/{preset}.toml", model=str(preset)
         )
@@ -185,19 +233,19 @@ def spec_from_settings(settings: RangefinderSettings | Mapping[str, Any]) -> Fra
     if settings.min_range is not None or settings.max_range is not None:
         spec = with_range(spec, settings.min_range, settings.max_range)
     if start_up:
-        spec = dataclasses.replace(spec, init=spec.init + tuple(start_up))
+        spec = dataclasses.replace(spec, init=spec.init + tuple(start_up), init_reply=reply)
     return spec
 
 
 def _start_up_commands(
     preset: Any, custom: dict[str, Any] | None, source: str
-) -> tuple[dict[str, Any] | None, list[bytes]]:
+) -> tuple[dict[str, Any] | None, list[bytes], dict[str, Any]]:
     """Take the start-up settings (``START_UP_SETTINGS``, a raw ``init`` byte list) out of
-    a user's ``[rangefinder]`` table: the table left for the frame description, and the
+    a user's ``[rangefinder]`` table: the table left for the frame description, the
     commands to send at start-up (the settings in the preset's protocol, then the raw
-    bytes)."""
+    bytes), and the settings asked for."""
     if not custom:
-        return custom, []
+        return custom, [], {}
     table = dict(custom)
     wanted = {k: table.pop(k) for k in START_UP_SETTINGS if k in table}
     commands: list[bytes] = []
@@ -217,7 +265,7 @@ def _start_up_commands(
             raise FrameSpecError(source, "rangefinder.init", "byte values must be 0..255")
         commands.append(bytes(raw))
         del table["init"]
-    return table, commands
+    return table, commands, wanted
 
 
 class RangefinderAdapter(Adapter):
@@ -249,6 +297,14 @@ class RangefinderAdapter(Adapter):
             self.read_interval = AUTO_READ_INTERVAL
         else:
             self.read_interval = 0.0
+        # a start-up configuration that changes the frames: what came before its reply is
+        # in the old format (cm frames decoded as mm are ten times off), so it is dropped
+        self._awaiting = spec.init_reply
+        self._awaited_bytes = 0
+        self._awaiting_since: float | None = None
+        self._awaiting_tail = b""
+        #: bytes dropped while waiting for that reply
+        self.dropped_before_format = 0
         self._reads: deque[tuple[float, int]] = deque()  # (read time, frames so far)
         self._last_stamp: float | None = None
         self._last_read = -math.inf
@@ -301,8 +357,42 @@ class RangefinderAdapter(Adapter):
     def receive_data(self, data: bytes, now: float) -> None:
         if self._state in ("stopped", "failed") or not data:
             return
-        self._deliver(self.decoder.feed_lists(data), now)
+        if self._awaiting is not None:
+            data = self._after_format_reply(data, now)
+        if data:
+            self._deliver(self.decoder.feed_lists(data), now)
         self._poll(now)
+
+    def _after_format_reply(self, data: bytes, now: float) -> bytes:
+        """What of ``data`` follows the reply that ends the start-up configuration (empty
+        while it has not come); after ``FORMAT_REPLY_TIMEOUT`` the data is decoded as the
+        new format anyway, with a warning."""
+        reply = self._awaiting
+        assert reply is not None
+        if self._awaiting_since is None:
+            self._awaiting_since = now
+        seen = self._awaiting_tail + data
+        at = seen.find(reply)
+        if at >= 0:
+            self._awaiting = None
+            rest = seen[at + len(reply) :]
+            self.dropped_before_format += len(seen) - len(rest)
+            return rest
+        self._awaited_bytes += len(data)
+        budget = FORMAT_REPLY_TIMEOUT * (self.spec.baud or 115200) / 10
+        if now - self._awaiting_since >= FORMAT_REPLY_TIMEOUT or self._awaited_bytes > budget:
+            self._awaiting = None
+            self._emit(
+                DeviceWarning(
+                    f"no reply {reply.hex(' ')} to the start-up configuration within "
+                    f"{FORMAT_REPLY_TIMEOUT:g} s: decoding the frames in the format asked for"
+                )
+            )
+            return data
+        keep = len(reply) - 1
+        self.dropped_before_format += max(0, len(seen) - keep)
+        self._awaiting_tail = seen[-keep:] if keep else b""
+        return b""
 
     def tick(self, now: float) -> None:
         self._poll(now)

@@ -16,6 +16,13 @@ Two frame kinds (serial-rangefinders.md section 2, "Command frames"):
 A setting is ``{id = ID}`` (5a) or ``{code = CODE}`` (4257), with its parameter as
 ``param = "byte"|"word"`` (5a: the payload; 4257: P8 or P16), optional ``values``
 (name -> number) and ``period_ms = true`` (the number sent is 1000 / the rate asked).
+A setting that changes what the frames look like (output format, distance unit) says so
+in ``frames``: value name -> ``[rangefinder]`` keys of the frames in that format
+(``devices.rangefinder.reframed`` applies them, in the order the settings are declared).
+
+``start_up_reply`` is the reply that ends a start-up configuration changing the frames
+(5a: the save answer; 4257: the echo of leaving configuration mode): frames before it
+are in the old format.
 """
 
 from __future__ import annotations
@@ -38,6 +45,12 @@ class Setting:
     values: dict[str, int] = field(default_factory=dict)
     period_ms: bool = False
     limits: tuple[int, int] = (0, 0xFFFF)
+    #: value name -> the ``[rangefinder]`` keys of the frames in that format
+    frames: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def name_of(self, number: int) -> str | None:
+        """The value name sent as ``number`` (None when ``values`` has none)."""
+        return next((k for k, v in self.values.items() if v == number), None)
 
     def number(self, value: Any) -> int:
         """The number sent for ``value`` (a name of ``values``, or a number)."""
@@ -94,6 +107,18 @@ class ConfigProtocol:
             return [frame_4257(self.enter[0], p8=self.enter[1]), *body,
                     frame_4257(self.exit[0], p8=self.exit[1])]  # fmt: skip
         return body + ([frame_5a(self.save)] if self.save is not None else [])
+
+    def start_up_reply(self, wanted: dict[str, Any]) -> bytes | None:
+        """The reply after which the frames are in the format ``wanted`` asks for, when it
+        asks for a setting that changes them (None otherwise)."""
+        if not any(value in self.settings[name].frames for name, value in wanted.items()):
+            return None
+        if self.frame == "4257":
+            assert self.exit is not None
+            return frame_4257(self.exit[0], p8=self.exit[1], status=0x01)
+        if self.save is not None:
+            return frame_5a(self.save, b"\x00")
+        return self.start_up(wanted)[-1]  # no save: the setting's own echo
 
 
 def sum8(data: bytes) -> int:
@@ -179,9 +204,14 @@ def load_config(table: dict[str, Any] | None, source: str) -> ConfigProtocol | N
         if not isinstance(values, dict) or not all(isinstance(v, int) for v in values.values()):
             raise fail(f"settings.{name}.values", "expected a table of names to integers")
         limits = spec.get("range", [0, 0xFFFF])
+        frames = spec.get("frames", {})
+        if not isinstance(frames, dict) or not all(
+            k in values and isinstance(v, dict) for k, v in frames.items()
+        ):
+            raise fail(f"settings.{name}.frames", "expected value names to [rangefinder] tables")
         settings[name] = Setting(
             name, spec[key], param, dict(values), bool(spec.get("period_ms", False)),
-            (int(limits[0]), int(limits[1])),
+            (int(limits[0]), int(limits[1])), {k: dict(v) for k, v in frames.items()},
         )  # fmt: skip
 
     def pair(name: str) -> tuple[int, int] | None:

@@ -17,7 +17,11 @@ out-of-range marker a sensor does not define. A preset's ``[config]`` protocol
 (``devices.rangefinder_config``) is answered: settings echo (4257: status 0x01,
 0xFF for an unknown instruction, only inside configuration mode), and take effect
 on save (5a) or on leaving configuration mode (4257): ``frame_rate`` (0 = trigger
-mode: no stream), ``output`` off/on; ``output_format`` is kept, the frames stay.
+mode: no stream), ``output`` off/on, and a setting whose values change the frames
+(``output_format``: 9-byte cm or mm, "Pixhawk" metres as text; the TFmini's
+``distance_unit``) switches ``spec`` to the preset in that format
+(``load_preset_in_format``): the frames after the reply are in it, their values the
+profile of the new spec (``reported(fake.spec, k)``).
 
 Sans-I/O like the adapters: a host (``fakes.pty``) calls ``receive``,
 ``output`` and ``next_deadline`` with its clock.
@@ -41,6 +45,7 @@ from ranger_driver.devices.rangefinder import (
     load_preset,
     load_preset_config,
     load_preset_doc,
+    load_preset_in_format,
 )
 from ranger_driver.devices.rangefinder_config import (
     ConfigProtocol,
@@ -252,6 +257,8 @@ class RangefinderFake:
         self.config = config
         self.streaming = True  # False in trigger mode (frame rate 0) or with output off
         self.output_format: str | None = None
+        #: setting name -> value name of the settings that changed the frames
+        self.formats: dict[str, str] = {}
         self.config_mode = False  # 4257: between enter and exit
         self._pending: dict[str, int] = {}  # settings received, applied on save / exit
         self._cfg_rx = bytearray()
@@ -365,8 +372,11 @@ class RangefinderFake:
             elif name == "output":
                 self.streaming = bool(number)
             elif name == "output_format":
-                names = {v: k for k, v in setting.values.items()}
-                self.output_format = names.get(number, str(number))
+                self.output_format = setting.name_of(number) or str(number)
+            value = setting.name_of(number)
+            if value in setting.frames:
+                self.formats[name] = value
+                self.spec = load_preset_in_format(self.spec.model, self.formats)
         self._pending.clear()
 
     # --- helpers --------------------------------------------------------------------------
@@ -399,7 +409,9 @@ class RangefinderFake:
         mode = fake.get("mode_byte")
         if mode is not None:
             raw = profile(self.spec, self.index - 1, self.seed)[0]
-            far = raw >= mode["long_from"] and raw < (self.spec.invalid_at_or_above or 1 << 32)
+            far = raw * self.spec.resolution >= mode["long_from_m"] and raw < (
+                self.spec.invalid_at_or_above or 1 << 32
+            )
             filler[mode["offset"]] = mode["long"] if far else mode["short"]
         temp = fake.get("temperature")
         if temp is not None:

@@ -35,7 +35,7 @@ from helpers import (
 from ranger_driver.capture import CaptureReader
 from ranger_driver.devices.frame_spec import FrameSpec, load_frame_spec, with_range
 from ranger_driver.devices.frames import invalid_reason
-from ranger_driver.devices.rangefinder import list_presets, load_preset
+from ranger_driver.devices.rangefinder import list_presets, load_preset, load_preset_in_format
 from ranger_driver.fakes.rangefinder import SPECIAL_EVERY, locate, profile, reported, special_values
 from ranger_driver.logreader import Record
 
@@ -295,6 +295,41 @@ def test_custom_sensor_from_toml_only(
     assert set(markers.values()) == wanted and wanted
     logged = logged_ranges(read_records(out))
     assert all(logged[pos] == 0.0 for pos in markers)
+
+
+@pytest.mark.parametrize(
+    ("preset", "setting", "value"),
+    [
+        ("tfmini-s", "output_format", "mm"),
+        ("tfmini-plus", "output_format", "mm"),
+        ("tfmini", "distance_unit", "mm"),
+        ("tfmini-s", "output_format", "pixhawk"),
+    ],
+)
+def test_start_up_output_format_logs_the_scene_in_it(
+    preset: str, setting: str, value: str, fakes: FakeProcesses, tmp_path: Path
+) -> None:
+    """``[rangefinder] output_format = "mm"`` (TFmini: ``distance_unit``): the logger
+    configures the fake, which sends its frames in that format from its reply on; every
+    logged range equals the scene in it (mm: to the millimetre the log holds)."""
+    spec = load_preset_in_format(preset, {setting: value})
+    scans = scans_for_all_specials(spec)
+    config = tmp_path / "format.toml"
+    config.write_text(f'[rangefinder]\n{setting} = "{value}"\n', encoding="utf-8")
+    fake = fakes.start("rangefinder", "--preset", preset, *fake_speed_args(spec))
+    out = tmp_path / f"{preset}-{value}.log"
+    log_from(
+        fake.path, out, "--config", config, "--preset", preset, "--scans", str(scans),
+        "--records", "both",
+    )  # fmt: skip
+    fake.stop_cleanly()
+    assert_log_matches_profile(spec, out, scans)
+    logged = logged_ranges(read_records(out))
+    millimetres = np.rint(logged * 1000).astype(np.int64)
+    if value == "mm":  # not centimetres scaled: the last digit varies
+        assert (millimetres % 10 != 0).sum() > scans // 2
+    else:  # "Pixhawk" text: metres with two decimals
+        assert not (millimetres % 10).any()
 
 
 def test_header_bytes_inside_frames_do_not_lose_frames(

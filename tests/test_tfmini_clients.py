@@ -14,6 +14,20 @@ From serial-rangefinders.md section 2 (written from the notes, no third-party co
   TFmini-S) or distance 0 (TFmini Plus); the TFmini-S defines 0xFFFF/0xFFFE/0xFFFC only.
 The TFmini's output-period instruction (0x07, ms) follows the maker's user manual; the
 notes do not list it.
+
+Output formats (the tests at the end), from the makers' manuals found with the search
+tool besides the notes:
+- TFmini user manual SJ-PM-TFmini-T-01 A03, table 8: output format ``42 57 02 00 00 00
+  01 06`` (standard 9 bytes) / ``... 04 06`` ("Pixhawk"), distance unit ``42 57 02 00 00
+  00 00 1A`` (mm) / ``... 01 1A`` (cm, default); section 5.3: Pixhawk output is metres as
+  text, e.g. ``1.21`` then ``\r\n``; 5.4: an unreliable reading is -1 in that format.
+  Where the sources disagree: that table prints the echo of a parameter command as
+  ``42 57 02 01 00 00 01 02`` (the echo of entering configuration mode), the notes say a
+  reply echoes the command's bytes 4..7; the fake does the latter. The manual also says the
+  output period must be a multiple of 10 ms, which the fake does not enforce.
+- TFmini-S product manual A01, table 12 (and the notes, "Command frames"): ``5A 05 05 01
+  65`` 9 bytes in cm, ``5A 05 05 02 66`` Pixhawk, ``5A 05 05 06 6A`` 9 bytes in mm.
+- TFmini Plus manual SJ-PM-TFmini Plus-T-01 A04, 5.3: the same Pixhawk text format.
 """
 
 from __future__ import annotations
@@ -25,15 +39,22 @@ import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
+from ranger_driver.devices.events import DeviceFrame, DeviceWarning
 from ranger_driver.devices.frame_spec import FrameSpecError
-from ranger_driver.devices.rangefinder import create, load_preset, load_preset_config
+from ranger_driver.devices.frames import clean_value, encode_frame
+from ranger_driver.devices.rangefinder import (
+    create,
+    load_preset,
+    load_preset_config,
+    load_preset_in_format,
+)
 from ranger_driver.devices.rangefinder_config import (
     frame_5a,
     frame_4257,
     parse_commands,
 )
 from ranger_driver.fakes.pty import PtyHost
-from ranger_driver.fakes.rangefinder import make_device
+from ranger_driver.fakes.rangefinder import make_device, reported
 
 T0 = 100.0
 
@@ -211,3 +232,132 @@ def test_4257_frames_round_trip(code: int, p16: int, p8: int) -> None:
 def test_every_benewake_preset_with_a_protocol_loads() -> None:
     for preset in ("tfmini", "tfmini-s", "tfmini-plus"):
         assert load_preset_config(preset) is not None
+
+
+# --- output formats -------------------------------------------------------------------------
+
+#: (preset, setting, value, the command that sets it, what the frames then are)
+FORMATS = [
+    ("tfmini-s", "output_format", "mm", "5A 05 05 06 6A", "mm"),
+    ("tfmini-plus", "output_format", "mm", "5A 05 05 06 6A", "mm"),
+    ("tfmini-s", "output_format", "pixhawk", "5A 05 05 02 66", "text"),
+    ("tfmini-plus", "output_format", "pixhawk", "5A 05 05 02 66", "text"),
+    ("tfmini", "distance_unit", "mm", "42 57 02 00 00 00 00 1A", "mm"),
+    ("tfmini", "output_format", "pixhawk", "42 57 02 00 00 00 04 06", "text"),
+]
+APPLY = {"5a": ["5A 04 11 6F"], "4257": ["42 57 02 00 00 00 00 02"]}  # save / leave config
+
+
+def _client_sets(c: Client, preset: str, command: str) -> None:
+    frame = load_preset_config(preset).frame
+    if frame == "4257":
+        c.send(bytes.fromhex("42 57 02 00 00 00 01 02"))
+    c.send(bytes.fromhex(command))
+    for extra in APPLY[frame]:
+        c.send(bytes.fromhex(extra))
+
+
+def _stream(c: Client, seconds: float) -> bytes:
+    out = b""
+    end = c.now + seconds
+    while c.now < end:
+        c.now += 0.001
+        out += c.fake.output(c.now)
+    return out
+
+
+@pytest.mark.parametrize(("preset", "setting", "value", "command", "kind"), FORMATS)
+def test_a_client_that_changes_the_format_gets_frames_in_it(
+    preset: str, setting: str, value: str, command: str, kind: str
+) -> None:
+    c = Client(preset)
+    _stream(c, 0.2)
+    _client_sets(c, preset, command)
+    first = c.fake.index
+    data = _stream(c, 0.5)
+    spec = load_preset_in_format(preset, {setting: value})
+    assert c.fake.spec == spec
+    n = c.fake.index - first
+    truth = [reported(spec, first + i)[0] for i in range(n)]
+    if kind == "mm":
+        frames = [data[i : i + 9] for i in range(0, len(data), 9)]
+        assert len(frames) == n and all(f[:2] == b"YY" for f in frames)
+        dist = [int.from_bytes(f[2:4], "little") for f in frames]
+        strength = [int.from_bytes(f[4:6], "little") for f in frames]
+        # the sweep in millimetres: readings between the centimetres, 12 m at most
+        assert any(d % 10 for d in dist) and max(d for d in dist if d < 32768) <= 12000
+        assert [clean_value(spec, d, s)[0] for d, s in zip(dist, strength, strict=True)] == truth
+        decoded = _decode(spec, data)
+    else:
+        lines = data.split(b"\r\n")[:-1]
+        assert len(lines) == n and all(line.count(b".") == 1 for line in lines), lines[:5]
+        decoded = _decode(spec, data)
+    assert decoded == truth
+
+
+def _decode(spec, data: bytes) -> list[int]:
+    from ranger_driver.devices.rangefinder import RangefinderAdapter
+
+    adapter = RangefinderAdapter(spec)
+    adapter.start(T0)
+    adapter.receive_data(data, T0)
+    return [int(e.values[0]) for e in adapter.next_events() if isinstance(e, DeviceFrame)]
+
+
+@pytest.mark.parametrize(("preset", "setting", "value", "command", "kind"), FORMATS)
+def test_the_adapter_decodes_the_format_it_asked_for_from_the_reply_on(
+    preset: str, setting: str, value: str, command: str, kind: str
+) -> None:
+    """Frames before the configuration's reply are in the old format (cm frames read as
+    mm would be ten times off): the adapter drops them, then decodes the new one."""
+    c = Client(preset)
+    adapter = create({"preset": preset, "rangefinder": {setting: value}})
+    spec = load_preset_in_format(preset, {setting: value})
+    assert adapter.spec.unit == spec.unit and adapter.spec.frame == spec.frame
+    old = _stream(c, 0.3)  # the unit streamed in cm before the adapter opened it
+    adapter.start(c.now)
+    sent = adapter.data_to_send()
+    assert bytes.fromhex(command) in sent
+    reply = c.send(sent)
+    first = c.fake.index
+    new = _stream(c, 0.5)
+    for chunk in (old, reply, new[:100], new[100:]):
+        adapter.receive_data(chunk, c.now)
+    events = adapter.next_events()
+    values = [int(e.values[0]) for e in events if isinstance(e, DeviceFrame)]
+    n = c.fake.index - first
+    assert values == [reported(spec, first + i)[0] for i in range(n)]
+    assert adapter.dropped_before_format >= len(old)
+    assert not [e for e in events if isinstance(e, DeviceWarning)]
+
+
+def test_with_no_reply_the_adapter_decodes_the_new_format_after_a_second() -> None:
+    adapter = create({"preset": "tfmini-s", "rangefinder": {"output_format": "mm"}})
+    adapter.start(T0)
+    fake = make_device({"preset": "tfmini-s"})  # never told: it keeps sending cm
+    fake.start(T0)
+    for k in range(1, 31):
+        adapter.receive_data(fake.output(T0 + 0.05 * k), T0 + 0.05 * k)
+    events = adapter.next_events()
+    frames = [e for e in events if isinstance(e, DeviceFrame)]
+    warnings = [e.message for e in events if isinstance(e, DeviceWarning)]
+    assert len(warnings) == 1 and "5a 05 11 00 70" in warnings[0], warnings
+    assert 0 < len(frames) < fake.index  # the first second of frames went unread
+
+
+@given(st.sampled_from(FORMATS), st.floats(0.0, 1.0))
+def test_every_format_round_trips_a_reading(case: tuple, where: float) -> None:
+    preset, setting, value, _, _ = case
+    spec = load_preset_in_format(preset, {setting: value})
+    raw = spec.min_value + round(where * (min(spec.max_value, 32767) - spec.min_value))
+    strength = (spec.strength_min or 0) + 1 if spec.has_strength else None
+    assert _decode(spec, encode_frame(spec, raw, strength)) == [raw]
+
+
+def test_frames_of_a_value_the_setting_does_not_have_are_an_error() -> None:
+    from ranger_driver.devices.rangefinder_config import ConfigError, load_config
+
+    table = {"frame": "5a", "settings": {"output_format": {"id": 5, "values": {"cm": 1}}}}
+    table["settings"]["output_format"]["frames"] = {"inch": {"unit": 0.0254}}
+    with pytest.raises(ConfigError, match=r"settings\.output_format\.frames"):
+        load_config(table, "my.toml")
