@@ -285,11 +285,17 @@ def test_custom_sensor_from_toml_only(
     link = tmp_path / f"tty-{name}"
     fake = fakes.start("rangefinder", "--spec", str(path), "--link", str(link))
     assert fake.path == str(link)
-    out = tmp_path / f"{name}.log"
-    log_from(fake.path, out, "--config", path, "--scans", str(scans), "--records", "both")
+    out, cap = tmp_path / f"{name}.log", tmp_path / f"{name}.cap"
+    log_from(
+        fake.path, out, "--config", path, "--scans", str(scans), "--records", "both",
+        "--capture", cap,
+    )  # fmt: skip
     fake.stop_cleanly()
     assert not link.exists(), "the fake must remove its --link on exit"
     indices = assert_log_matches_profile(spec, out, scans)
+    again = tmp_path / "again.log"  # the capture records the [rangefinder] table
+    run_ok("replay", cap, "-o", again, "-q")
+    assert again.read_bytes() == out.read_bytes()
     markers = markers_in(spec, indices)
     wanted = {reason for reason, _, _ in special_values(spec)}
     assert set(markers.values()) == wanted and wanted
@@ -317,13 +323,16 @@ def test_start_up_output_format_logs_the_scene_in_it(
     config = tmp_path / "format.toml"
     config.write_text(f'[rangefinder]\n{setting} = "{value}"\n', encoding="utf-8")
     fake = fakes.start("rangefinder", "--preset", preset, *fake_speed_args(spec))
-    out = tmp_path / f"{preset}-{value}.log"
+    out, cap = tmp_path / f"{preset}-{value}.log", tmp_path / f"{preset}-{value}.cap"
     log_from(
         fake.path, out, "--config", config, "--preset", preset, "--scans", str(scans),
-        "--records", "both",
+        "--records", "both", "--capture", cap,
     )  # fmt: skip
     fake.stop_cleanly()
     assert_log_matches_profile(spec, out, scans)
+    again = tmp_path / "again.log"  # the capture holds the reply: frames from it on, as live
+    run_ok("replay", cap, "-o", again, "-q")
+    assert again.read_bytes() == out.read_bytes()
     logged = logged_ranges(read_records(out))
     millimetres = np.rint(logged * 1000).astype(np.int64)
     if value == "mm":  # not centimetres scaled: the last digit varies

@@ -27,7 +27,7 @@ from collections.abc import Iterable, Iterator
 from ranger_driver.assembler import DEVICE_ONLY, ScanAssembler
 from ranger_driver.capture import MAGIC, RUN_DEVICE, CaptureFormatError, Chunk
 from ranger_driver.commands.argtypes import finite_float, positive_int
-from ranger_driver.config import ConfigError, parse_config
+from ranger_driver.config import TABLES, ConfigError, parse_config
 from ranger_driver.console import warn
 from ranger_driver.devicesetup import make_adapter_factory
 from ranger_driver.logsetup import finish_devices_log, finish_log, open_writer
@@ -67,6 +67,11 @@ def _config_from_capture(metadata: dict, args: argparse.Namespace):
     for dotted, value in (metadata.get("config") or {}).items():
         section, key = dotted.split(".", 1)
         table.setdefault(section, {})[key] = value
+    # a table the adapter takes ([rangefinder]: a custom sensor, start-up settings such as
+    # an output format) is recorded with its settings, not among the dotted values
+    for name, value in (metadata.get("settings") or {}).items():
+        if isinstance(value, dict) and name in TABLES:
+            table.setdefault(name, value)
     recorded = parse_config(table, f"{args.capture} (recorded configuration)")
     flagged = resolve_config(args)
     explicit = {k: v for k, v in flagged.values.items() if k != "device.adapter"}
