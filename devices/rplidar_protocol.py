@@ -680,13 +680,19 @@ _CABIN_OFFSET = _cabin_offsets()
 
 
 def _decode_capsules(
-    answer_type: int, rows: np.ndarray, next_first: np.ndarray, omega: np.ndarray, delta
+    answer_type: int,
+    rows: np.ndarray,
+    next_first: np.ndarray,
+    omega: np.ndarray,
+    delta,
+    raw: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The work of ``decode_capsules`` with the start angles known: ``delta`` = next start -
     this start (any sign), ``next_first`` the successors' first cabin bytes (ultra)."""
     n = rows.shape[0]
     k = CAPSULE_SAMPLES[answer_type]
-    raw = omega[:, None] + (np.asarray(delta) % 360.0)[:, None] * _FRACTIONS[k][None, :]
+    if raw is None:  # the interpolated angles before the per-sample offsets
+        raw = omega[:, None] + (np.asarray(delta) % 360.0)[:, None] * _FRACTIONS[k][None, :]
     if answer_type == ANS_CAPSULE:
         cab = np.ascontiguousarray(rows[:, 4:84]).view(_CABIN)
         w = cab["distance"]  # (n, 16, 2) words: distance << 2 | angle offset bits 5..4
@@ -929,13 +935,15 @@ class ReplyDecoder:
             cur, nxt_first, delta, omega = cur[keep], nxt_first[keep], delta[keep], omega[:-1][keep]
         self._prev_delta = float(delta[-1])
         omega = omega[: cur.shape[0]]
-        angles, dist = _decode_capsules(self._type, cur, nxt_first, omega, delta)
+        # delta is in [0, 360) already: these are the interpolated angles _decode_capsules
+        # would compute, made once for it and for the turn starts
+        raw = omega[:, None] + delta[:, None] * _FRACTIONS[CAPSULE_SAMPLES[self._type]][None, :]
+        angles, dist = _decode_capsules(self._type, cur, nxt_first, omega, delta, raw)
         angles = angles.ravel()
         # a turn starts where the interpolated angle passes 0 (as the SDK's sync flag): the
         # per-sample offsets (express, ultra) would scatter the samples back and forth there
         if self._type in (ANS_CAPSULE, ANS_ULTRA):
-            k = CAPSULE_SAMPLES[self._type]
-            raw = np.mod(omega[:, None] + delta[:, None] * _FRACTIONS[k][None, :], 360.0).ravel()
+            raw = wrap360(raw).ravel()
         else:
             raw = angles
         starts = _wraps(raw, self._last_angle)
