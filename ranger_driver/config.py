@@ -13,7 +13,8 @@ errors naming the key, e.g. ``scan.cluster: expected an integer, got "two"``):
                zero_offset (rotating lidars: mounting yaw, radians)
     [log]      path, records ("plain"|"stamped"|"both"), host, robot, index,
                rotate_size (bytes, or "10M"), rotate_time (seconds), keep (parts),
-               fsync (seconds, or "off")
+               fsync (seconds, or "off"), rotate_continue (true: go on after the parts
+               on disk)
     [rangefinder]  a custom frame description, checked by the rangefinder adapter (a family's
                free-form table)
     [[device]] several devices in one run (``log`` only), one table each: url, index, and
@@ -102,6 +103,7 @@ def _schema() -> dict[str, dict[str, Check]]:
         "log.rotate_time": positive,
         "log.keep": integer(1, 10**9),
         "log.fsync": _fsync,
+        "log.rotate_continue": boolean,
     }
     schema: dict[str, dict[str, Check]] = {}
     for key, check in keys.items():

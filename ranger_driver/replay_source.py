@@ -10,7 +10,10 @@ and never wait; writes are swallowed.
 
 A rotated capture (``log --capture cap.cap`` with rotation: ``cap-0001.cap``, ...) is
 opened by the name given to ``--capture``: its parts are read one after another, as the
-one session they recorded (the metadata is the first part's).
+one session they recorded (the metadata is the first part's). Parts of several runs in one
+place (runs that continued each other, ``--rotate-continue``) are never read as one: each
+part's metadata names its run (``run``) and its place in it (``run_part``); ``run``
+selects one, and without it parts of several runs are refused with the list of runs.
 
 Timing: our captures carry absolute host times (``start_time`` is ignored);
 flexiport times are relative to the log's start and get ``start_time``
@@ -144,19 +147,80 @@ class ReplaySource:
                 offset += len(block)
 
 
+def _run_of(metadata: dict[str, Any]) -> str | None:
+    run = metadata.get("run")
+    return run if isinstance(run, str) else None
+
+
+def _runs_listed(runs: dict[str | None, list[tuple[int | None, Path]]]) -> str:
+    listed = []
+    for run, parts in runs.items():
+        names = parts[0][1].name + (f" .. {parts[-1][1].name}" if parts[1:] else "")
+        listed.append(f"{run or '(no run id)'} ({len(parts)} part(s): {names})")
+    return "; ".join(listed)
+
+
+def _one_run(target: Path, parts: list[Path], run: str | None) -> list[Path]:
+    """The parts of one run among ``parts`` (ValueError: several runs and no ``run``, an
+    unknown ``run``, or the run's first or a middle part missing)."""
+    from ranger_driver.rotation import part_name
+
+    runs: dict[str | None, list[tuple[int | None, Path]]] = {}
+    for path in parts:
+        with CaptureReader(path) as reader:
+            metadata = reader.metadata
+        place = metadata.get("run_part")
+        place = place if isinstance(place, int) and not isinstance(place, bool) else None
+        runs.setdefault(_run_of(metadata), []).append((place, path))
+    if run is not None:
+        if run not in runs:
+            raise ValueError(
+                f"{target}: no run {run} among its parts on disk: {_runs_listed(runs)}"
+            )
+        key = run
+    elif len(runs) > 1:
+        raise ValueError(
+            f"{target}: parts of {len(runs)} runs on disk: {_runs_listed(runs)}; replay one"
+            " run at a time, with --run RUN (each run replays to its own log)"
+        )
+    else:
+        key = next(iter(runs))
+    chosen = runs[key]
+    places = [place for place, _ in chosen]
+    oldest = chosen[0][1].name
+    if None in places:  # written before runs had ids: its first part is part 1
+        if oldest != Path(part_name(str(target), 1)).name:
+            raise ValueError(
+                f"{target}: the first part is missing (oldest on disk: {oldest}, deleted"
+                " by --keep?); a rotated capture replays from its first part"
+            )
+        return [path for _, path in chosen]
+    named = f" of run {key}"
+    for expected, (place, path) in enumerate(chosen, 1):
+        if place != expected:
+            which = "the first part" if expected == 1 else f"part {expected}"
+            raise ValueError(
+                f"{target}: {which}{named} is missing ({path.name} is its part {place}"
+                "; deleted by --keep?); a rotated capture replays from its first part on"
+            )
+    return [path for _, path in chosen]
+
+
 def open_replay(
     path: str | os.PathLike[str],
     fmt: str = "auto",
     start_time: float = 0.0,
     *,
     skip_corrupt: bool = False,
+    run: str | None = None,
 ) -> ReplaySource:
     """Open a recorded session. ``fmt`` is auto|capture|flexiport|raw.
 
     ``start_time`` (seconds since the epoch) is added to flexiport's relative
     times and given to raw bytes. ``skip_corrupt`` lets our capture reader
     step over a corrupted chunk in the middle (with a warning) instead of
-    raising.
+    raising. ``run``: of a rotated capture with parts of several runs, the run
+    to read (its id, as the capture's metadata has it).
 
     Raises ValueError for an unknown ``fmt``, FileNotFoundError for a missing
     file, and ``CaptureFormatError`` (with file and byte offset) for a bad
@@ -166,15 +230,11 @@ def open_replay(
         raise ValueError(f"unknown capture format {fmt!r}; choose from {', '.join(FORMATS)}")
     p = Path(path)
     if fmt in ("auto", "capture") and not p.exists():
-        from ranger_driver.rotation import find_parts, part_name
+        from ranger_driver.rotation import find_parts
 
         parts = find_parts(p)
-        if parts and parts[0].name != Path(part_name(str(p), 1)).name:
-            raise ValueError(
-                f"{p}: the first part is missing (oldest on disk: {parts[0].name}, deleted"
-                " by --keep?); a rotated capture replays from its first part"
-            )
         if parts:
+            parts = _one_run(p, parts, run)
             return ReplaySource(
                 p, "capture", seconds_to_ns(start_time), skip_corrupt=skip_corrupt, parts=parts
             )
@@ -184,7 +244,11 @@ def open_replay(
         raise FileNotFoundError(f"{p}: no such file")
     if fmt == "auto":
         fmt = detect_format(p)
-    return ReplaySource(p, fmt, seconds_to_ns(start_time), skip_corrupt=skip_corrupt)
+    source = ReplaySource(p, fmt, seconds_to_ns(start_time), skip_corrupt=skip_corrupt)
+    if run is not None and _run_of(source.metadata) != run:
+        found = _run_of(source.metadata) or "no run id"
+        raise ValueError(f"{p}: is not of run {run} (its run: {found})")
+    return source
 
 
 class ReplayTransport:

@@ -7,16 +7,25 @@ scan and has reached the size (log bytes as written, before gzip) or the time (t
 stamps, so a replay cuts at the same scans), or when :meth:`RotatingLog.request_rotate`
 was called (SIGHUP). Every part is a whole log: the ``##`` header, then the header records
 of every device of the run (its 4:1 and latest 4:5), then data; no scan is in two parts.
-A part that the run goes on from ends with the comment ``# end of part N: ...``; the last
-part ends with the run's own ``# end of run:`` comment.
+Every part's data begins with the comment ``# part N of run RUN`` (RUN: the run's id, see
+:func:`new_run_id`); a part that the run goes on from ends with ``# end of part N of run
+RUN: ...``; the last part ends with the run's own ``# end of run:`` comment. So a reader of
+the parts can tell which run wrote each one, a torn last part of a killed run included.
 
-:func:`join_parts` gives the one log the parts make: the first part whole, then each later
-part without its ``##`` header and head header records, ``# end of part`` comments left
+:func:`join_parts` gives the one log the parts of one run make: the first part whole, then
+each later part without its ``##`` header and head header records, the part comments left
 out. ``replay`` of the run's capture writes exactly that log, byte for byte.
 
 Each part goes through :class:`~ranger_driver.safeoutput.SafeOutput` (``.partial`` until
 its first scan, refused when it exists unless ``force``, locked while written). ``keep``
-deletes the oldest parts of the run beyond that many.
+deletes the oldest parts beyond that many.
+
+A run that continues (``--rotate-continue``, for a service that systemd restarts after a
+failure) leaves the parts on disk as they are, a torn last one included, and numbers its
+own from :func:`next_part_number` on: the log and the capture alike (aligned, so capture
+part N always holds the bytes read while log part N was written, whichever run wrote
+them). ``keep`` then counts every part on disk, the oldest going first whatever run wrote
+them.
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ import argparse
 import gzip
 import os
 import re
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,6 +85,25 @@ def add_rotation_arguments(parser: argparse.ArgumentParser, what: str = "scans")
     )
 
 
+def add_continue_argument(parser: argparse.ArgumentParser) -> None:
+    """``--rotate-continue`` (``log`` only)."""
+    parser.add_argument(
+        "--rotate-continue",
+        action="store_const",
+        const=True,
+        default=None,
+        help="with rotation: parts of an earlier run on disk are left as they are and this"
+        " run's parts follow them (a restarted service); --keep counts them all",
+    )
+
+
+def new_run_id(start_ns: int, pid: int | None = None) -> str:
+    """A run's id: its start time (UTC, to the second) and its process id, e.g.
+    ``20261217T233000Z-4242``; two runs of one host never share one."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(start_ns // 1_000_000_000))
+    return f"{stamp}-{os.getpid() if pid is None else pid}"
+
+
 def _split(target: str) -> tuple[str, str]:
     """``dir/scans.log.gz`` -> (``dir/scans``, ``.log.gz``): where the part number goes."""
     head, name = os.path.split(target)
@@ -93,6 +122,11 @@ def part_name(target: str, number: int) -> str:
 
 def find_parts(target: str | os.PathLike[str]) -> list[Path]:
     """The parts of ``target`` on disk, in part order (empty when there are none)."""
+    return [path for _, path in numbered_parts(target)]
+
+
+def numbered_parts(target: str | os.PathLike[str]) -> list[tuple[int, Path]]:
+    """(number, path) of each part of ``target`` on disk, in part order."""
     stem, ext = _split(os.fspath(target))
     folder = Path(os.path.dirname(stem) or ".")
     pattern = re.compile(re.escape(os.path.basename(stem)) + r"-(\d{4,})" + re.escape(ext) + "$")
@@ -105,10 +139,26 @@ def find_parts(target: str | os.PathLike[str]) -> list[Path]:
         match = pattern.match(entry.name)
         if match:
             found.append((int(match.group(1)), entry))
-    return [path for _, path in sorted(found)]
+    return sorted(found)
+
+
+def next_part_number(*targets: str | None) -> int:
+    """The number after the highest part of any of ``targets`` on disk (1 when none):
+    where a continuing run begins, the log and its capture alike."""
+    numbers = [n for t in targets if t for n, _ in numbered_parts(t)]
+    return max(numbers, default=0) + 1
 
 
 END_OF_PART = b"# end of part "
+START_OF_PART = b"# part "
+
+
+def _of_run(run: str) -> str:
+    return f" of run {run}" if run else ""
+
+
+def _part_comment(line: bytes) -> bool:
+    return line.startswith(END_OF_PART) or line.startswith(START_OF_PART)
 
 
 def _head_record(line: bytes) -> bool:
@@ -118,7 +168,8 @@ def _head_record(line: bytes) -> bool:
 
 
 def join_parts(paths: list[str | os.PathLike[str]]) -> bytes:
-    """The one log that rotated parts make (what ``replay`` of their capture writes)."""
+    """The one log that rotated parts of one run make (what ``replay`` of their capture
+    writes)."""
     out: list[bytes] = []
     for number, path in enumerate(paths):
         opener = gzip.open if os.fspath(path).endswith(".gz") else open
@@ -130,7 +181,7 @@ def join_parts(paths: list[str | os.PathLike[str]]) -> bytes:
                 i += 1
             while i < len(lines) and _head_record(lines[i]):
                 i += 1
-        out += (line for line in lines[i:] if not line.startswith(END_OF_PART))
+        out += (line for line in lines[i:] if not _part_comment(line))
     return b"".join(out)
 
 
@@ -140,22 +191,29 @@ def refuse_existing_parts(target: str, force: bool, label: str) -> None:
     if parts and not force:
         raise OutputExists(
             f"{parts[0]}: exists ({len(parts)} part(s) of {target} on disk); not replacing"
-            " them (--force replaces each part as the new run reaches it)"
+            " them (--force replaces each part as the new run reaches it;"
+            " --rotate-continue goes on after them)"
         )
 
 
 @dataclass
 class RotationPolicy:
     """When to begin a new part: ``size`` bytes, ``seconds`` of scan stamps (None = no
-    limit); ``keep``: how many of the run's parts stay on disk (None = all)."""
+    limit); ``keep``: how many parts stay on disk (None = all); ``resume``: go on after
+    the parts on disk (``--rotate-continue``) instead of refusing them."""
 
     size: int | None = None
     seconds: float | None = None
     keep: int | None = None
+    resume: bool = False
 
 
 def policy_for(
-    size: int | None, seconds: float | None, keep: int | None, out: str
+    size: int | None,
+    seconds: float | None,
+    keep: int | None,
+    out: str,
+    resume: bool | None = None,
 ) -> RotationPolicy | None:
     """The rotation settings as a policy (None: one file); ConfigError names a bad mix."""
     from ranger_driver.config import ConfigError
@@ -163,11 +221,16 @@ def policy_for(
     if size is None and seconds is None:
         if keep is not None:
             raise ConfigError("--keep: needs --rotate-size or --rotate-time (parts to keep)")
+        if resume:
+            raise ConfigError(
+                "--rotate-continue: needs --rotate-size or --rotate-time (a run continues"
+                " in new parts; one file cannot be continued)"
+            )
         return None
     if out == "-" or os.path.exists(out) and not os.path.isfile(out):
         flag = "--rotate-size" if size is not None else "--rotate-time"
         raise ConfigError(f"{flag}: rotation needs a file output, not {out}")
-    return RotationPolicy(size=size, seconds=seconds, keep=keep)
+    return RotationPolicy(size=size, seconds=seconds, keep=keep, resume=bool(resume))
 
 
 @dataclass
@@ -181,15 +244,25 @@ class DeviceHeader:
 
 @dataclass
 class _Parts:
-    """The run's parts of one output: their SafeOutputs and the names kept on disk."""
+    """The run's parts of one output: their SafeOutputs and the names kept on disk
+    (``resume``: the parts of earlier runs count too, oldest first). ``number`` is the
+    part before the first one this run writes."""
 
     target: str
     label: str
     force: bool
     keep: int | None
     number: int = 0
+    resume: bool = False
     current: SafeOutput | None = None
     names: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.resume:
+            self.names = [os.fspath(p) for p in find_parts(self.target)]
+        else:
+            refuse_existing_parts(self.target, self.force, self.label)
+        self.first = self.number + 1
 
     def open_next(self) -> SafeOutput:
         self.number += 1
@@ -229,9 +302,12 @@ class _PartOutput:
         return out is None or out.committed
 
     def commit(self) -> None:
+        """Commit the current part at its first data; only then are the oldest parts
+        beyond ``keep`` deleted (a run that fails before it deletes nothing)."""
         out = self._parts.current
-        if out is not None:
+        if out is not None and not out.committed:
             out.commit()
+            self._parts.prune()
 
     def vanished(self) -> str | None:
         out = self._parts.current
@@ -245,7 +321,9 @@ class RotatingLog(_PartOutput):
 
     Each part is committed (renamed from ``.partial``) at its own first scan. It is also an
     output for :class:`~ranger_driver.safeoutput.OutputGroup` (``target``, ``committed``,
-    ``commit``, ``vanished``, ``close``), beside the run's capture.
+    ``commit``, ``vanished``, ``close``), beside the run's capture. ``run`` is the run's
+    id, named in the part comments; ``first_part`` the number of the run's first part
+    (a continuing run's: :func:`next_part_number`).
     """
 
     def __init__(
@@ -256,13 +334,15 @@ class RotatingLog(_PartOutput):
         *,
         force: bool = False,
         on_rotate: Callable[[int], None] | None = None,
+        run: str = "",
+        first_part: int = 1,
     ) -> None:
-        refuse_existing_parts(target, force, "log")
         self.target = target
         self.policy = policy
         self.on_rotate = on_rotate
+        self.run = run
         self._make_writer = make_writer
-        self._parts = _Parts(target, "log", force, policy.keep)
+        self._parts = _Parts(target, "log", force, policy.keep, first_part - 1, policy.resume)
         #: the header records of each device, written at the head of every part
         self.headers: list[DeviceHeader] = []
         self.lines_written = 0
@@ -330,7 +410,7 @@ class RotatingLog(_PartOutput):
         old = self._writer
         # no file name in it: a replay into other names writes the same bytes
         n = self._parts.number
-        old.write_comment(f"end of part {n}: the run goes on in part {n + 1}")
+        old.write_comment(f"end of part {n}{_of_run(self.run)}: the run goes on in part {n + 1}")
         self._lines_before += old.lines_written
         old.close()  # flushed (and synced) whole: the scan boundary is the part's end
         self._parts.close_current()
@@ -364,13 +444,16 @@ class RotatingLog(_PartOutput):
     def write_scan(self, scan: Scan, records: Any = "plain", geometry=None, config=None) -> int:
         if self._due(scan):
             self._rotate()
+        if self._part_scans == 0:
+            # before the part's first data line (after its head records): whose part it is
+            self._writer.write_comment(f"part {self._parts.number}{_of_run(self.run)}")
         lines = self._writer.write_scan(scan, records, geometry, config)
         if self._part_scans == 0:
             self._part_t0 = scan.timestamp
             out = self._parts.current
             if out is not None and not out.committed:
                 self._writer.flush()  # the part's first scan is on disk: now it is a part
-                out.commit()
+                self.commit()
                 if self._holding:
                     self._writer.hold()
         self._part_scans += 1
@@ -412,7 +495,10 @@ class RotatingCapture(_PartOutput):
     (:meth:`rotate`), so capture part N holds the bytes read while log part N was being
     written. Each part is a whole capture (header with the run's metadata and ``part``);
     replaying the parts in order is replaying the run. ``version`` 2: a capture of several
-    devices (a device byte per chunk), every part of it."""
+    devices (a device byte per chunk), every part of it. Each part's metadata has
+    ``part`` (its number, as in its name) and ``run_part`` (1, 2, ... within the run; the
+    run's id is the metadata's ``run``); ``first_part`` and ``resume`` as for
+    :class:`RotatingLog`."""
 
     def __init__(
         self,
@@ -423,23 +509,25 @@ class RotatingCapture(_PartOutput):
         keep: int | None = None,
         fsync_interval: float | None = None,
         version: int = 1,
+        first_part: int = 1,
+        resume: bool = False,
     ) -> None:
         from ranger_driver.capture import encode_header
 
-        refuse_existing_parts(target, force, "capture")
+        self._parts = _Parts(target, "capture", force, keep, first_part - 1, resume)
         encode_header(metadata, version)  # a bad metadata dict fails before any file exists
         self.target = target
         self.version = version
         self._metadata = metadata
         self._fsync = fsync_interval
-        self._parts = _Parts(target, "capture", force, keep)
         self._writer = self._open_part()
 
     def _open_part(self):
         from ranger_driver.capture import CaptureWriter
 
         out = self._parts.open_next()
-        meta = dict(self._metadata, part=self._parts.number)
+        number = self._parts.number
+        meta = dict(self._metadata, part=number, run_part=number - self._parts.first + 1)
         try:
             return CaptureWriter(out.path, meta, fsync_interval=self._fsync, version=self.version)
         except BaseException:
@@ -454,11 +542,10 @@ class RotatingCapture(_PartOutput):
         """Close the current part and begin the next one (committed at once: a later
         part is only opened once the log's first part holds a scan)."""
         self._writer.close()
-        self._parts.current.commit()  # type: ignore[union-attr]
+        self.commit()
         self._parts.close_current()
         self._writer = self._open_part()
-        self._parts.current.commit()  # type: ignore[union-attr]
-        self._parts.prune()
+        self.commit()
 
     def write_chunk(self, direction: str, time_ns: int, data: bytes, device: int = 0) -> None:
         self._writer.write_chunk(direction, time_ns, data, device)
@@ -476,9 +563,13 @@ __all__ = [
     "RotatingCapture",
     "RotatingLog",
     "RotationPolicy",
+    "add_continue_argument",
     "add_rotation_arguments",
     "find_parts",
     "join_parts",
+    "new_run_id",
+    "next_part_number",
+    "numbered_parts",
     "parse_size",
     "part_name",
     "policy_for",

@@ -124,6 +124,7 @@ FLAG_KEYS = {
     "rotate_time": "log.rotate_time",
     "keep": "log.keep",
     "fsync": "log.fsync",
+    "rotate_continue": "log.rotate_continue",
     "pose": "geometry.pose",
     "size": "geometry.size",
     "bins": "scan.bins",

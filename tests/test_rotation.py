@@ -305,7 +305,8 @@ def test_log_rotates_by_time(tmp_path: Path) -> None:
     for part in parts:
         check_valid(part)
         span = _stamps(part)
-        assert span[-1] - span[0] < 0.5
+        # the cut compares the scans' own stamps; the log's are rounded to 1 ms
+        assert span[-1] - span[0] < 0.5 + 1e-3
 
 
 def test_sighup_begins_a_new_part_and_keep_prunes(tmp_path: Path) -> None:

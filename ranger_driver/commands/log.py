@@ -45,7 +45,10 @@ from ranger_driver.rotation import (
     RotatingCapture,
     RotatingLog,
     RotationPolicy,
+    add_continue_argument,
     add_rotation_arguments,
+    new_run_id,
+    next_part_number,
     policy_for,
     refuse_existing_parts,
 )
@@ -88,7 +91,9 @@ def _fsync_interval(config, in_place: bool = False) -> float | None:
 
 def _rotation(config, out: str) -> RotationPolicy | None:
     keys = ("rotate_size", "rotate_time", "keep")
-    return policy_for(*(config.get(f"log.{k}") for k in keys), out)
+    return policy_for(
+        *(config.get(f"log.{k}") for k in keys), out, config.get("log.rotate_continue")
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -137,6 +142,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " (0: after every write; off: never); default 1 for files, never for stdout and pipes",
     )
     add_rotation_arguments(parser, "scans (SIGHUP: at once); the capture follows")
+    add_continue_argument(parser)
     parser.add_argument(
         "--no-calibrate",
         action="store_const",
@@ -157,10 +163,12 @@ def _device_metadata(config, url: str) -> dict:
     }
 
 
-def _capture_metadata(devices: list[_Device], start_ns: int, args) -> dict:
+def _capture_metadata(devices: list[_Device], start_ns: int, args, run_id: str) -> dict:
     """One device: its url, adapter, settings and config at the top (version 1); several:
-    a ``devices`` list of those with each one's index (version 2)."""
+    a ``devices`` list of those with each one's index (version 2). ``run``: the run's id
+    (replay tells the runs of one rotated capture apart by it)."""
     run = {
+        "run": run_id,
         "start_ns": start_ns,
         "scans": args.scans,
         "duration": args.duration,
@@ -239,18 +247,20 @@ class StatusLine:
             sys.stderr.flush()
 
 
-def _open_outputs(args: argparse.Namespace, out: str, urls: list[str], rotating: bool):
+def _open_outputs(args: argparse.Namespace, out: str, urls: list[str], policy):
     """The log's and the capture's safe outputs (refused before anything is changed).
-    Rotated outputs are opened part by part later (their parts are checked here)."""
+    Rotated outputs are opened part by part later (their parts are checked here, unless
+    the run continues after them)."""
     check_distinct(
         [("config", getattr(args, "config", None))] + [("port", url) for url in urls],
         [("log", out), ("capture", args.capture)],
     )
     group = OutputGroup(force=args.force)
-    if rotating:
-        refuse_existing_parts(out, args.force, "log")
-        if args.capture:
-            refuse_existing_parts(args.capture, args.force, "capture")
+    if policy is not None:
+        if not policy.resume:
+            refuse_existing_parts(out, args.force, "log")
+            if args.capture:
+                refuse_existing_parts(args.capture, args.force, "capture")
         return group, None, None
     log_out = group.add(out, "log")
     cap_out = group.add(args.capture, "capture") if args.capture else None
@@ -327,7 +337,7 @@ def _stop_fakes(devices: list[_Device]) -> None:
             dev.fake = None
 
 
-def _open_writer(config, out: str, policy, log_out, group, args):
+def _open_writer(config, out: str, policy, log_out, group, args, run_id: str, first: int):
     if policy is None:
         fsync = _fsync_interval(config, log_out.in_place)
         return open_writer(config, log_out.path, fsync_interval=fsync, name=out)
@@ -336,12 +346,14 @@ def _open_writer(config, out: str, policy, log_out, group, args):
     def make_part(path: str, name: str):
         return open_writer(config, path, fsync_interval=fsync, name=name)
 
-    writer = RotatingLog(out, policy, make_part, force=args.force)
+    writer = RotatingLog(out, policy, make_part, force=args.force, run=run_id, first_part=first)
     group.outputs.append(writer)
     return writer
 
 
-def _open_capture(config, metadata: dict, policy, cap_out, group, writer, args, version: int):
+def _open_capture(
+    config, metadata: dict, policy, cap_out, group, writer, args, version: int, first: int
+):
     if policy is None:
         from ranger_driver.capture import CaptureWriter
 
@@ -354,6 +366,8 @@ def _open_capture(config, metadata: dict, policy, cap_out, group, writer, args, 
         keep=policy.keep,
         fsync_interval=_fsync_interval(config),
         version=version,
+        first_part=first,
+        resume=policy.resume,
     )
     group.outputs.append(capture)
     writer.on_rotate = capture.rotate
@@ -453,9 +467,7 @@ def run(args: argparse.Namespace) -> int:
         if not out:
             raise ConfigError("no output: give -o OUT or log.path")
         policy = _rotation(config, out)
-        group, log_out, cap_out = _open_outputs(
-            args, out, [d.url for d in devices], policy is not None
-        )
+        group, log_out, cap_out = _open_outputs(args, out, [d.url for d in devices], policy)
         for dev in devices:
             dev.port = dev.url
             if dev.url.startswith("fake://"):
@@ -489,8 +501,12 @@ def run(args: argparse.Namespace) -> int:
 
     start_wall = devices[0].transport.clock.now_ns()
     deadline = start_wall / 1e9 + args.duration if args.duration else None
+    run_id = new_run_id(start_wall)
+    # a continuing run's parts follow the highest of either output's: part N of the log
+    # and of the capture stay one stretch of the run
+    first = next_part_number(out, args.capture) if policy and policy.resume else 1
     try:
-        writer = _open_writer(config, out, policy, log_out, group, args)
+        writer = _open_writer(config, out, policy, log_out, group, args, run_id, first)
     except (OSError, LogWriteError, OutputError) as exc:
         warn(f"{out}: cannot write the log: {exc}")
         close_transports()
@@ -499,9 +515,10 @@ def run(args: argparse.Namespace) -> int:
     capture = None
     try:
         if args.capture:
-            metadata = _capture_metadata(devices, start_wall, args)
+            metadata = _capture_metadata(devices, start_wall, args, run_id)
+            version = 2 if several else 1
             capture = _open_capture(
-                config, metadata, policy, cap_out, group, writer, args, 2 if several else 1
+                config, metadata, policy, cap_out, group, writer, args, version, first
             )
     except (OSError, TypeError, ValueError, OutputError) as exc:
         warn(f"{args.capture}: cannot write the capture: {exc}")

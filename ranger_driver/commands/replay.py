@@ -8,7 +8,10 @@ byte; a capture made by ``log --capture`` replays to the log that run wrote.
 A rotated capture (``cap-0001.cap``, ...; give the ``--capture`` name) replays
 from its first part to the live parts joined into one log; with the live run's
 ``--rotate-size``/``--rotate-time`` it writes the live parts themselves (a
-SIGHUP's cut is not recorded: those parts are only equal joined).
+SIGHUP's cut is not recorded: those parts are only equal joined). Parts of several runs
+(``log --rotate-continue``) are replayed one run at a time: ``--run RUN`` names it, and
+without it such a capture exits 2 listing its runs; each run replays to its own log, equal
+to that run's log parts joined.
 
 A capture of several devices (version 2) routes each chunk to its device's adapter and
 pipeline, in file order, through the same merged writer as the live run (its recorded
@@ -57,6 +60,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="epoch seconds added to relative times (flexiport, raw); default 0",
     )
     parser.add_argument("--scans", type=positive_int, metavar="N", help="stop after N scans")
+    parser.add_argument(
+        "--run",
+        metavar="RUN",
+        help="of a rotated capture with parts of several runs (log --rotate-continue):"
+        " replay the run with this id (the message without it lists them)",
+    )
     add_rotation_arguments(parser, "scan stamps")
     add_run_arguments(parser)
 
@@ -250,7 +259,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         source = open_replay(
-            args.capture, args.format, start_time=args.start_time, skip_corrupt=args.skip_corrupt
+            args.capture,
+            args.format,
+            start_time=args.start_time,
+            skip_corrupt=args.skip_corrupt,
+            run=args.run,
         )
     except FileNotFoundError:
         warn(f"{args.capture}: no such file")
@@ -284,6 +297,7 @@ def run(args: argparse.Namespace) -> int:
                 policy,
                 lambda path, name: open_writer(config, path, flush_lines=False, name=name),
                 force=args.force,
+                **_live_parts(metadata),
             )
     except (ConfigError, OutputError) as exc:
         warn(str(exc))
@@ -379,6 +393,18 @@ def run(args: argparse.Namespace) -> int:
         rate = report.scans / elapsed if elapsed > 0 else 0.0
         warn(f"{report.summary()} (elapsed {elapsed:.2f} s, {rate:.0f} scans/s)")
     return status
+
+
+def _live_parts(metadata: dict) -> dict:
+    """The run id and first part number the live run's parts had (a replay into parts
+    writes the same part comments, so the same bytes)."""
+    run, part = metadata.get("run"), metadata.get("part")
+    return {
+        "run": run if isinstance(run, str) else "",
+        "first_part": part
+        if isinstance(part, int) and not isinstance(part, bool) and part > 0
+        else 1,
+    }
 
 
 def _total(multi: _MultiReplay):
