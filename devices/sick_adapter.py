@@ -982,8 +982,9 @@ class SickLmsAdapter(Adapter):
             # sick-lms200.md section 7, byte 4: flag 0x02 "send real-time indices", the
             # other flags kept. Written with 0x77 in installation mode (entered above, as
             # sicktoolbox's _setSickConfig needs) and left set at the end: the notes name no
-            # restore step and neither Player nor sicktoolbox restores the block; a later
-            # run without the setting reads the indices as they come.
+            # restore step, and neither driver restores the block on shutdown (sicktoolbox's
+            # Uninitialize restores the operating mode and the baud rate, Player's Shutdown
+            # the rate); a later run without the setting reads the indices as they come.
             flag = block[CONFIG_AVAILABILITY] & ~AVAILABILITY_REALTIME
             block[CONFIG_AVAILABILITY] = flag | (AVAILABILITY_REALTIME if realtime else 0)
         if bytes(block) == reply.block:

@@ -18,7 +18,9 @@ listing, sicktoolbox and Player's sicklms200 driver), no third-party code:
   (password SICK_LMS), as sicktoolbox's _setSickConfig does. The adapter's
   ``sick_realtime`` setting does the same (read 0x74, flip flag 0x02, keep the other bytes,
   write 0x77 after 0x20 0x00 + password) and leaves the flag as set when it stops: the
-  notes name no restore step, and neither Player nor sicktoolbox restores the block.
+  notes name no restore step, and neither driver restores the block on shutdown
+  (sicktoolbox's ``Uninitialize`` restores the operating mode and baud rate, Player's
+  ``Shutdown`` the rate).
 """
 
 from __future__ import annotations
