@@ -519,18 +519,19 @@ def _ultra_distances(cab: np.ndarray, next_first: np.ndarray) -> np.ndarray:
     # the two predictions are signed 10-bit fields: shift them to the top, then back down
     p1 = (words << 10).view(np.int32) >> 22
     p2 = words.view(np.int32) >> 22
-    nxt = np.empty_like(major_code)
-    nxt[:, :-1] = major_code[:, 1:]
-    nxt[:, -1] = np.asarray(next_first, dtype=np.uint32) & 0xFFF
     major, s1 = _VBS_MM32.take(major_code), _VBS_SHIFT32.take(major_code)
-    nmajor, s2 = _VBS_MM32.take(nxt), _VBS_SHIFT32.take(nxt)
+    # the next cabin's major: this capsule's next column, the next capsule's first at the end
+    last = (np.asarray(next_first, dtype=np.uint32) & 0xFFF).astype(np.intp)
+    nmajor, s2 = np.empty_like(major), np.empty_like(s1)
+    nmajor[:, :-1], s2[:, :-1] = major[:, 1:], s1[:, 1:]
+    nmajor[:, -1], s2[:, -1] = _VBS_MM32.take(last), _VBS_SHIFT32.take(last)
     borrow = (major == 0) & (nmajor != 0)
     if borrow.any():
         base1 = np.where(borrow, nmajor, major)
         s1 = np.where(borrow, s2, s1)
     else:
         base1 = major
-    out = np.empty((n, 32, 3), dtype=np.int64)
+    out = np.empty((n, 32, 3), dtype=np.int32)  # int32 throughout, one widening at the end
     out[:, :, 0] = major
     d1 = base1 + (p1 << s1)
     d1[(p1 == 0x1FF) | (p1 == -512)] = 0
@@ -538,7 +539,7 @@ def _ultra_distances(cab: np.ndarray, next_first: np.ndarray) -> np.ndarray:
     d2[(p2 == 0x1FF) | (p2 == -512)] = 0
     np.maximum(d1, 0, out=out[:, :, 1])
     np.maximum(d2, 0, out=out[:, :, 2])
-    return out.reshape(n, 96)
+    return out.reshape(n, 96).astype(np.int64)
 
 
 def encode_ultra(start_deg: float, dist_mm: np.ndarray, next_first_mm: int, *, new_scan=False):
