@@ -84,6 +84,9 @@ LASER_STATES = {
     "004": "multi scan", "005": "sleep", "006": "waking", "900": "error detected",
 }  # fmt: skip
 _SCAN_COMMANDS = frozenset(("GD", "GS", "GE", "MD", "MS", "ME", "G"))
+_SCIP2_SCAN_REQUESTS = frozenset((b"GD", b"GS", b"GE", b"MD", b"MS", b"ME"))
+#: command, start step, end step and cluster count: the echo's part that must equal the request
+_SCAN_PARAMS = 12
 _PHASE_STATE = {
     "idle": "opening",
     "stream": "streaming",
@@ -194,6 +197,8 @@ class HokuyoAdapter(Adapter):
         # TM calibration: send times of TM1 requests not answered yet (both modes), TM1
         # answers of the burst, whether TM0 put the unit into adjust mode (live)
         self._tm1_sent: deque[float] = deque()
+        #: the parameters (command, start, end, cluster) of the last scan request sent
+        self._scan_sent: bytes | None = None
         self._tm_answers = 0
         self._tm_adjust = False
         self._tm0_status = ""
@@ -251,6 +256,8 @@ class HokuyoAdapter(Adapter):
         paired with a later request, whose send time is no bound on it).
         """
         for line in data.replace(b"\r", b"\n").split(b"\n"):
+            if line[:2] in _SCIP2_SCAN_REQUESTS and len(line) >= _SCAN_PARAMS:
+                self._scan_sent = line[:_SCAN_PARAMS]
             if line.startswith(b"TM1"):
                 self._tm1_sent.append(t)
             elif line.startswith((b"TM0", b"TM2")):
@@ -351,6 +358,20 @@ class HokuyoAdapter(Adapter):
             self._emit(spec)
 
     def _on_scan(self, ev: ScanReply, now: float) -> None:
+        sent = self._scan_sent
+        if sent is not None and ev.echo[:2] == sent[:2] and ev.echo[:_SCAN_PARAMS] != sent:
+            # The echo line carries no checksum: a flipped digit of its step range or cluster
+            # count can leave the reply self-consistent (a one-step scan), and the values
+            # would then be placed at the wrong angles. The request we sent is the truth.
+            self._emit(
+                Rejected(
+                    "echo",
+                    f"scan echo {ev.echo[:_SCAN_PARAMS].decode('latin-1')!r} differs from"
+                    f" the request {sent.decode('latin-1')!r}",
+                    ev.offset,
+                )
+            )
+            return
         if self._spec is None:
             if self._v_pp is not None:
                 self._emit_spec(self._make_spec(self._v_pp, "V"))

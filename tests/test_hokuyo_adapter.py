@@ -883,3 +883,32 @@ def test_any_sends_and_answers_pair_only_answers_after_their_request(steps, cloc
         samples += of(adapter.next_events(), ClockSample)
     for s in samples:
         assert s.device_time == clock_value and s.t_sent <= s.t_received
+
+
+def test_scan_whose_echo_differs_from_the_request_is_rejected():
+    # SCIP 2.0 (scip.md): the echo line of a reply has no checksum. A one-step scan whose
+    # cluster digits were flipped ("01" -> "10") is still self-consistent (ceil(1/10) = 1
+    # value), so only the request we sent can tell that its angles would be wrong.
+    dev = Scripted("URG-04LX")
+    good = dev.scan_bytes(b"GD0384038401", b"00", "GD", 384, 384)
+    flipped = good.replace(b"GD0384038401", b"GD0384038410", 1)
+    for passive in (False, True):
+        adapter = create({"model": "URG-04LX", "calibrate": False}, passive=passive)
+        adapter.start(0.0)
+        adapter.sent(b"GD0384038401\n", 0.5)  # live: the session reports it; replay: the capture
+        adapter.receive_data(flipped + good, 1.0)
+        events = [e for e in adapter.next_events() if isinstance(e, (Rejected, DeviceFrame))]
+        assert [type(e) for e in events] == [Rejected, DeviceFrame]
+        assert events[0].reason == "echo" and "GD0384038410" in events[0].detail
+        assert events[1].cluster == 1 and events[1].first_step == 384
+
+
+def test_echo_is_not_checked_before_any_request_is_known():
+    # a raw dump has no host->device bytes: nothing to compare an echo with
+    dev = Scripted("URG-04LX")
+    data = dev.scan_bytes(b"GD0384038410", b"00", "GD", 384, 384)
+    adapter = create({"model": "URG-04LX"}, passive=True)
+    adapter.start(0.0)
+    adapter.receive_data(data, 1.0)
+    (frame,) = [e for e in adapter.next_events() if isinstance(e, DeviceFrame)]
+    assert frame.cluster == 10

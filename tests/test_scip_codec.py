@@ -392,9 +392,13 @@ def test_corrupted_byte_never_gives_a_wrong_scan(case, data):
     events = ScipParser().feed(bad + follow)
     scans = [e for e in events if isinstance(e, ScanReply)]
     for ev in scans:  # a change in the tag, skip or remaining count is not protected
-        assert (ev.command, ev.start, max(ev.cluster, 1), ev.timestamp) == (
-            expect["command"], expect["start"], max(expect["cluster"], 1), expect["timestamp"],
-        )  # fmt: skip
+        placed = (ev.command, ev.start, max(ev.cluster, 1))
+        if placed != (expect["command"], expect["start"], max(expect["cluster"], 1)):
+            # The echo has no checksum: a one-step scan stays self-consistent with a flipped
+            # cluster digit. Then the echo differs from the request, which is what the
+            # Hokuyo adapter compares it with (test_hokuyo_adapter: the echo test).
+            assert pos < 12 and ev.echo[:12] != reply[:12]
+        assert ev.timestamp == expect["timestamp"]
         assert ev.ranges.tolist() == expect["ranges"]
         got_i = None if ev.intensities is None else ev.intensities.tolist()
         assert got_i == expect["intensities"]
