@@ -276,22 +276,7 @@ def test_garbage_only_raises_capture_format_error(data):
             pass
 
 
-@settings(max_examples=200, deadline=None)
-@given(st.data())
-def test_any_damage_is_reported_and_never_passes_a_bad_chunk(data):
-    whole = bytearray(capture_bytes(SAMPLE))
-    pos = data.draw(st.integers(0, len(whole) - 1))
-    whole[pos] ^= data.draw(st.integers(1, 255))
-    got = []
-    try:
-        reader = CaptureReader(io.BytesIO(bytes(whole)))
-        for c in reader:
-            got.append((c.direction, c.time_ns, c.data))
-    except CaptureFormatError:
-        pass
-    else:
-        assert reader.warnings, "a damaged capture was read without a warning"
-    assert got == SAMPLE[: len(got)]
+# Any damage to a capture (either version): tests/test_multi_capture.py, one test over both.
 
 
 def test_repair_capture(tmp_path):

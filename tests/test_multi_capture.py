@@ -1,7 +1,8 @@
 """Issue 19: captures of several devices (format version 2: a device byte per chunk).
 
 Round trips, damage rules and garbage on the version-2 layout; version 1 stays as it was
-(tests/test_capture.py); the rotating capture of a multi-device run.
+(tests/test_capture.py; the damage property test here runs over both versions); the
+rotating capture of a multi-device run.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import tempfile
 import threading
 from pathlib import Path
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -100,10 +102,22 @@ def test_garbage_after_a_version_2_header_never_crashes(data):
         pass
 
 
-@settings(max_examples=200)
-@given(st.data())
-def test_any_damage_is_reported_and_never_passes_a_bad_chunk(data):
-    whole = bytearray(_bytes(SAMPLE))
+#: the sample of each format version: version 1 has no device byte (every chunk device 0)
+SAMPLES = {
+    1: [(d, 0, t, data) for d, dev, t, data in SAMPLE if dev != RUN_DEVICE],
+    MULTI_VERSION: SAMPLE,
+}
+
+
+@pytest.mark.parametrize("version", sorted(SAMPLES))
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_any_damage_is_reported_and_never_passes_a_bad_chunk(version, data):
+    sample = SAMPLES[version]
+    whole = bytearray(
+        encode_header(META, version)
+        + b"".join(encode_chunk(d, t, b, dev if version > 1 else None) for d, dev, t, b in sample)
+    )
     pos = data.draw(st.integers(0, len(whole) - 1))
     whole[pos] ^= data.draw(st.integers(1, 255))
     got = []
@@ -115,7 +129,7 @@ def test_any_damage_is_reported_and_never_passes_a_bad_chunk(data):
         pass
     else:
         assert reader.warnings, "a damaged capture was read without a warning"
-    assert got == SAMPLE[: len(got)]
+    assert got == sample[: len(got)]
 
 
 def test_torn_tail_and_corruption_name_their_offsets():

@@ -129,7 +129,10 @@ def test_a_torn_last_part_is_left_as_it_is(tmp_path: Path) -> None:
     assert torn.read_bytes() == cut
     assert [_owner(p)[0] for p in find_parts(tmp_path / "scans.log")] == [1, 2, 3, 4, 5]
     proc = run_cli("check", torn)
-    assert "last line is cut off" in proc.stdout + proc.stderr, proc.stdout + proc.stderr
+    said = proc.stdout + proc.stderr
+    assert proc.returncode == 1 and "scans-0003.log:20: last line is cut off" in said, said
+    later = run_ok("check", tmp_path / "scans-0004.log").stdout
+    assert "part: 4 of run run-b" in later and "end of a part" in later
 
 
 def test_a_continuing_capture_is_aligned_and_says_its_run_and_place(tmp_path: Path) -> None:

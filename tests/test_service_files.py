@@ -32,7 +32,8 @@ def test_unit_restarts_on_failure_but_not_on_a_configuration_error():
     assert s["Restart"] == ["on-failure"]
     assert s["RestartPreventExitStatus"] == ["2"]  # exit 2: configuration/usage error
     assert "dialout" in s["SupplementaryGroups"][0].split()
-    assert s["ExecStart"][0].endswith("log --config /etc/ranger-driver.toml")
+    # a restarted run continues after its parts rather than refusing them with exit 2
+    assert s["ExecStart"][0].endswith("log --config /etc/ranger-driver.toml --rotate-continue")
     assert s["KillSignal"] == ["SIGINT"]  # the logger stops the device and closes the log
     assert "/var/log/ranger-driver" in s["ReadWritePaths"][0]
 

@@ -141,6 +141,9 @@ def _print_summary(path: str, s: Summary, reader: LogReader) -> None:
     ended = _ends_with_run_comment(path)
     from ranger_driver.rotation import END_OF_PART
 
+    part = _part_line(path)
+    if part:
+        print(f"part: {part[len(b'# part ') :].decode('utf-8', 'replace')}")
     if not ended and _last_line(path).startswith(END_OF_PART):
         print("end-of-run comment: no, end of a part (the run goes on in the next part)")
     else:
@@ -173,6 +176,34 @@ def _last_line(path: str) -> bytes:
         fh.seek(max(fh.tell() - 65536, 0))
         lines = [line for line in fh.read().splitlines() if line.strip()]
     return lines[-1].strip() if lines else b""
+
+
+#: how far into a log the ``# part N of run RUN`` comment is looked for (it comes right
+#: after the head records, before the first scan)
+_PART_HEAD = 1 << 20
+
+
+def _part_line(path: str) -> bytes:
+    """A rotated part's ``# part N of run RUN`` line (b"" for a log that is not a part)."""
+    import gzip
+    import zlib
+
+    from ranger_driver.rotation import START_OF_PART
+
+    try:
+        opener = gzip.open if path.endswith(".gz") else open
+        with opener(path, "rb") as fh:
+            head = fh.read(_PART_HEAD)
+    except (EOFError, zlib.error, OSError):
+        return b""
+    for line in head.splitlines():
+        if line.startswith(START_OF_PART):
+            return line.strip()
+        if line[:1].isdigit():
+            fields = line.split(None, 7)
+            if len(fields) > 6 and fields[5] != b"004":
+                return b""  # data before any part comment: not a part
+    return b""
 
 
 def _ends_with_run_comment(path: str) -> bool:
