@@ -36,8 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ranger_driver.devices.angles import wrap360
-
 SYNC = 0xA5
 SYNC2 = 0x5A
 DESCRIPTOR_SIZE = 7
@@ -692,8 +690,9 @@ def _decode_capsules(
     this start (any sign), ``next_first`` the successors' first cabin bytes (ultra)."""
     n = rows.shape[0]
     k = CAPSULE_SAMPLES[answer_type]
+    delta = np.asarray(delta) % 360.0
     if raw is None:  # the interpolated angles before the per-sample offsets
-        raw = omega[:, None] + (np.asarray(delta) % 360.0)[:, None] * _FRACTIONS[k][None, :]
+        raw = omega[:, None] + delta[:, None] * _FRACTIONS[k][None, :]
     if answer_type == ANS_CAPSULE:
         cab = np.ascontiguousarray(rows[:, 4:84]).view(_CABIN)
         w = cab["distance"]  # (n, 16, 2) words: distance << 2 | angle offset bits 5..4
@@ -713,7 +712,32 @@ def _decode_capsules(
         angles = raw
     else:
         raise ValueError(f"answer type 0x{answer_type:02X} is not a capsule type")
-    return wrap360(angles), dist
+    low, high = _OFFSETS.get(answer_type, (0.0, 0.0))
+    if angles is raw:
+        angles = raw.copy()
+    return wrap_rows(angles, omega, delta, low, high), dist
+
+
+#: the least and the greatest per-sample angle offset (deg, subtracted) of each capsule type
+_OFFSETS = {
+    ANS_CAPSULE: (0.0, 63 * 0.125),
+    ANS_ULTRA: (float(_ULTRA_OFFSET.min()), float(_ULTRA_OFFSET.max())),
+}
+
+
+def wrap_rows(
+    angles: np.ndarray, omega: np.ndarray, delta: np.ndarray, low: float, high: float
+) -> np.ndarray:
+    """``np.mod(angles, 360.0)`` in place, for capsule rows whose angles lie between
+    ``omega - high`` and ``omega + delta - low`` (interpolated between this start and the
+    next, less offsets within [low, high]): a row inside [0, 360) keeps its angles, which is
+    what np.mod gives them, so only the rows that may leave it (the capsule that crosses 0,
+    a bad start angle) are wrapped — one row in a few dozen instead of every sample."""
+    margin = 1e-6  # rounding of the interpolation and the offsets: such rows are wrapped too
+    unsafe = np.flatnonzero((omega - high < margin) | (omega + delta - low >= 360.0 - margin))
+    if unsafe.size:
+        angles[unsafe] = np.mod(angles[unsafe], 360.0)
+    return angles
 
 
 # --- the incremental decoder -------------------------------------------------------------
@@ -944,7 +968,7 @@ class ReplyDecoder:
         # a turn starts where the interpolated angle passes 0 (as the SDK's sync flag): the
         # per-sample offsets (express, ultra) would scatter the samples back and forth there
         if self._type in (ANS_CAPSULE, ANS_ULTRA):
-            raw = wrap360(raw).ravel()
+            raw = wrap_rows(raw, omega, delta, 0.0, 0.0).ravel()
         else:
             raw = angles
         starts = _wraps(raw, self._last_angle)

@@ -507,3 +507,21 @@ def test_ld08_correction_by_lookup_equals_the_masked_formula(points):
     got_angles, got_range = ldlidar.ld08_correct(angles, dist)
     assert got_angles.tobytes() == want_angles.tobytes()
     assert got_range.tolist() == want_range.tolist()
+
+
+@pytest.mark.parametrize("kind", [rp.ANS_CAPSULE, rp.ANS_DENSE, rp.ANS_ULTRA])
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 50))
+def test_capsule_rows_wrap_as_np_mod(kind, seed, n):
+    """Only the capsule rows that may leave [0, 360) are wrapped: the angles are np.mod's,
+    bit for bit, start angles anywhere a 15-bit field puts them (up to 512 degrees)."""
+    rng = np.random.default_rng(seed)
+    k = rp.CAPSULE_SAMPLES[kind]
+    low, high = rp._OFFSETS.get(kind, (0.0, 0.0))
+    omega = np.where(rng.random(n) < 0.3, rng.uniform(350, 360, n), rng.uniform(0, 512, n))
+    omega[rng.random(n) < 0.2] = 0.0
+    delta = rng.uniform(0, 360, n) * (rng.random(n) < 0.2) + rng.uniform(0, 3, n)
+    raw = omega[:, None] + delta[:, None] * rp._FRACTIONS[k][None, :]
+    angles = raw - rng.uniform(low, high, raw.shape)
+    want = np.mod(angles, 360.0)
+    assert rp.wrap_rows(angles.copy(), omega, delta, low, high).tobytes() == want.tobytes()
