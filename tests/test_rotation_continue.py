@@ -187,9 +187,12 @@ def _runs_of(parts: list[Path]) -> dict[str, list[Path]]:
     return runs
 
 
-def _assert_each_run_replays_to_its_parts(tmp_path: Path, out: Path, cap: Path) -> None:
+def _assert_each_run_replays_to_its_parts(
+    tmp_path: Path, out: Path, cap: Path, rotate: tuple[str, ...]
+) -> None:
     """Replay of the mixed capture exits 2 naming the runs; with --run, each run gives
-    its own joined log parts, byte for byte; the capture parts are aligned with the log's."""
+    its own joined log parts, byte for byte, and with the live ``rotate`` flags the run's
+    parts themselves (numbered as live); the capture parts are aligned with the log's."""
     logs = find_parts(out)
     runs = _runs_of(logs)
     assert len(runs) == 2, runs
@@ -209,6 +212,11 @@ def _assert_each_run_replays_to_its_parts(tmp_path: Path, out: Path, cap: Path) 
         run_ok("replay", cap, "--run", run, "-o", replayed, "--quiet")
         assert replayed.read_bytes() == join_parts(parts), run
         check_valid(replayed)
+        again = tmp_path / f"again-{k}" / out.name
+        again.parent.mkdir()
+        run_ok("replay", cap, "--run", run, "-o", again, *rotate, "--quiet")
+        assert [p.name for p in find_parts(again)] == [p.name for p in parts]
+        assert [p.read_bytes() for p in find_parts(again)] == [p.read_bytes() for p in parts]
 
 
 def test_the_systemd_cycle_a_failed_run_then_the_same_command_continues(
@@ -242,7 +250,7 @@ def test_the_systemd_cycle_a_failed_run_then_the_same_command_continues(
     assert numbers == list(range(1, len(logs) + 1)) and len(logs) > len(first_run)
     for part in logs:
         check_valid(part)
-    _assert_each_run_replays_to_its_parts(tmp_path, out, cap)
+    _assert_each_run_replays_to_its_parts(tmp_path, out, cap, ("--rotate-time", "0.5"))
 
 
 def test_two_devices_continue_and_replay_per_run(tmp_path: Path) -> None:
@@ -258,4 +266,4 @@ def test_two_devices_continue_and_replay_per_run(tmp_path: Path) -> None:
     for part in find_parts(cap):
         with CaptureReader(part) as reader:
             assert reader.version == 2
-    _assert_each_run_replays_to_its_parts(tmp_path, out, cap)
+    _assert_each_run_replays_to_its_parts(tmp_path, out, cap, ("--rotate-time", "0.5"))
