@@ -267,3 +267,46 @@ def test_two_devices_continue_and_replay_per_run(tmp_path: Path) -> None:
         with CaptureReader(part) as reader:
             assert reader.version == 2
     _assert_each_run_replays_to_its_parts(tmp_path, out, cap, ("--rotate-time", "0.5"))
+
+
+def test_a_run_killed_mid_part_is_continued_and_its_parts_left_as_they_are(
+    tmp_path: Path,
+) -> None:
+    """A power cut (SIGKILL): the killed run's parts, the torn one included, stay byte for
+    byte; the same command continues after the highest part of the log or capture."""
+    out, cap = tmp_path / "scans.log", tmp_path / "cap.cap"
+    argv = (
+        "log", FAKE, "-o", out, "--capture", cap, "--rotate-time", "0.5",
+        "--rotate-continue", "--scans", "240", "--quiet",
+    )  # fmt: skip
+    proc, err = start_cli(*argv, workdir=tmp_path)
+    try:
+        wait_for(lambda: len(find_parts(out)) >= 2, 60, "two parts of the first run")
+        proc.kill()
+        proc.wait(timeout=60)
+    finally:
+        stop_process(proc)
+    killed = {p: p.read_bytes() for p in find_parts(out) + find_parts(cap)}
+    highest = max(int(p.name.split("-")[-1].split(".")[0]) for p in killed)
+    last = killed[find_parts(out)[-1]].rstrip(b"\n").rsplit(b"\n", 1)[-1]
+    assert not last.startswith(b"# end of run"), "the first run ended before it was killed"
+    again = run_cli(*argv)
+    assert again.returncode == 0, again.stderr
+    assert {p: p.read_bytes() for p in killed} == killed
+    continued = [p for p in find_parts(out) if p not in killed]
+    assert _owner(continued[0])[0] == highest + 1
+    run = _owner(continued[0])[1]
+    assert {_owner(p)[1] for p in continued} == {run}
+    replayed = tmp_path / "replayed.log"
+    run_ok("replay", cap, "--run", run, "-o", replayed, "--quiet")
+    assert replayed.read_bytes() == join_parts(continued)
+
+
+def test_a_bad_rotate_continue_key_exits_2_naming_it(tmp_path: Path) -> None:
+    config = tmp_path / "run.toml"
+    config.write_text(
+        f'[device]\nurl = "{FAKE}"\n[log]\npath = "s.log"\nrotate_time = 1\n'
+        'rotate_continue = "yes"\n'
+    )
+    proc = run_cli("log", "--config", config)
+    assert proc.returncode == 2 and "log.rotate_continue" in proc.stderr, proc.stderr
