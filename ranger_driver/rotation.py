@@ -99,7 +99,8 @@ def add_continue_argument(parser: argparse.ArgumentParser) -> None:
 
 def new_run_id(start_ns: int, pid: int | None = None) -> str:
     """A run's id: its start time (UTC, to the second) and its process id, e.g.
-    ``20261217T233000Z-4242``; two runs of one host never share one."""
+    ``20261217T233000Z-4242``: runs of one host do not share one (a pid comes back only
+    after many other processes)."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(start_ns // 1_000_000_000))
     return f"{stamp}-{os.getpid() if pid is None else pid}"
 
@@ -245,8 +246,8 @@ class DeviceHeader:
 @dataclass
 class _Parts:
     """The run's parts of one output: their SafeOutputs and the names kept on disk
-    (``resume``: the parts of earlier runs count too, oldest first). ``number`` is the
-    part before the first one this run writes."""
+    (``resume``: the parts of earlier runs count too, oldest first; ``earlier`` of the
+    names are theirs). ``number`` is the part before the first one this run writes."""
 
     target: str
     label: str
@@ -256,10 +257,12 @@ class _Parts:
     resume: bool = False
     current: SafeOutput | None = None
     names: list[str] = field(default_factory=list)
+    earlier: int = 0
 
     def __post_init__(self) -> None:
         if self.resume:
             self.names = [os.fspath(p) for p in find_parts(self.target)]
+            self.earlier = len(self.names)
         else:
             refuse_existing_parts(self.target, self.force, self.label)
         self.first = self.number + 1
@@ -284,6 +287,7 @@ class _Parts:
             return
         while len(self.names) > self.keep:
             old = self.names.pop(0)
+            self.earlier = max(self.earlier - 1, 0)
             try:
                 os.unlink(old)
             except FileNotFoundError:
@@ -368,8 +372,8 @@ class RotatingLog(_PartOutput):
 
     @property
     def part_names(self) -> list[str]:
-        """The parts of this run still on disk, oldest first."""
-        return list(self._parts.names)
+        """The parts of this run still on disk, oldest first (not an earlier run's)."""
+        return self._parts.names[self._parts.earlier :]
 
     def _open_part(self) -> Any:
         out = self._parts.open_next()
@@ -536,7 +540,7 @@ class RotatingCapture(_PartOutput):
 
     @property
     def part_names(self) -> list[str]:
-        return list(self._parts.names)
+        return self._parts.names[self._parts.earlier :]
 
     def rotate(self, number: int | None = None) -> None:
         """Close the current part and begin the next one (committed at once: a later

@@ -78,7 +78,7 @@ def test_a_continuing_run_numbers_its_parts_after_the_highest_on_disk(tmp_path: 
     ]  # fmt: skip
     last = parts[3].read_bytes().rstrip().rsplit(b"\n", 1)[-1]
     assert last == END_OF_PART + b"4 of run run-b: the run goes on in part 5"
-    assert log.part_names == [str(p) for p in parts]  # the earlier run's parts count too
+    assert log.part_names == [str(p) for p in parts[3:]]  # this run's own
     # each run's parts join to that run's one log (one header, its own scans)
     for run in (parts[:3], parts[3:]):
         joined = join_parts(run)
@@ -99,7 +99,8 @@ def test_keep_counts_the_parts_of_every_run_oldest_first(tmp_path: Path) -> None
     assert [_owner(p) for p in find_parts(tmp_path / "scans.log")] == [
         (3, "run-a"), (4, "run-b"), (5, "run-b"), (6, "run-b"),
     ]  # fmt: skip
-    _run(tmp_path, "run-c", 10, 7, keep=2)
+    log = _run(tmp_path, "run-c", 10, 7, keep=2)
+    assert log.part_names == [str(tmp_path / "scans-0007.log")]
     assert [_owner(p) for p in find_parts(tmp_path / "scans.log")] == [(6, "run-b"), (7, "run-c")]
 
 
@@ -135,16 +136,23 @@ def test_a_torn_last_part_is_left_as_it_is(tmp_path: Path) -> None:
     assert "part: 4 of run run-b" in later and "end of a part" in later
 
 
-def test_a_continuing_capture_is_aligned_and_says_its_run_and_place(tmp_path: Path) -> None:
-    target = str(tmp_path / "cap.cap")
+def _two_runs_of_captures(folder: Path, keep: int | None = None) -> str:
+    """Capture parts 1..3 of run a, then 4..5 of run b continuing (each chunk: its run)."""
+    folder.mkdir(exist_ok=True)
+    target = str(folder / "cap.cap")
     for run, first, parts in (("run-a", 1, 3), ("run-b", 4, 2)):
-        cap = RotatingCapture(target, {"run": run}, keep=4, first_part=first, resume=first > 1)
+        cap = RotatingCapture(target, {"run": run}, keep=keep, first_part=first, resume=first > 1)
         cap.commit()
         for k in range(parts):
-            cap.write_chunk("r", k, b"x")
+            cap.write_chunk("r", k, run.encode())
             if k < parts - 1:
                 cap.rotate()
         cap.close()
+    return target
+
+
+def test_a_continuing_capture_is_aligned_and_says_its_run_and_place(tmp_path: Path) -> None:
+    target = _two_runs_of_captures(tmp_path, keep=4)
     metas = []
     for part in find_parts(target):
         with CaptureReader(part) as reader:
@@ -310,3 +318,33 @@ def test_a_bad_rotate_continue_key_exits_2_naming_it(tmp_path: Path) -> None:
     )
     proc = run_cli("log", "--config", config)
     assert proc.returncode == 2 and "log.rotate_continue" in proc.stderr, proc.stderr
+
+
+def test_open_replay_reads_one_run_and_names_the_runs_otherwise(tmp_path: Path) -> None:
+    from ranger_driver.replay_source import open_replay
+
+    target = _two_runs_of_captures(tmp_path)
+    with pytest.raises(ValueError, match="parts of 2 runs on disk: run-a .*; run-b .*--run RUN"):
+        open_replay(target)
+    with pytest.raises(ValueError, match="no run run-c among its parts on disk"):
+        open_replay(target, run="run-c")
+    for run, parts in (("run-a", 3), ("run-b", 2)):
+        source = open_replay(target, run=run)
+        assert len(source.paths) == parts and source.metadata["run"] == run
+        assert {c.data for c in source} == {run.encode()}
+
+
+def test_a_run_without_its_first_or_a_middle_part_is_refused(tmp_path: Path) -> None:
+    from ranger_driver.replay_source import open_replay
+
+    target = _two_runs_of_captures(tmp_path, keep=4)  # run a's part 1 deleted
+    with pytest.raises(ValueError, match="the first part of run run-a is missing"):
+        open_replay(target, run="run-a")
+    assert len(open_replay(target, run="run-b").paths) == 2
+    (tmp_path / "cap-0003.cap").unlink()
+    with pytest.raises(ValueError, match="the first part of run run-a is missing"):
+        open_replay(target, run="run-a")
+    target = _two_runs_of_captures(tmp_path / "b")
+    (tmp_path / "b" / "cap-0002.cap").unlink()
+    with pytest.raises(ValueError, match="part 2 of run run-a is missing"):
+        open_replay(target, run="run-a")
