@@ -74,7 +74,11 @@ def encode_packet(index: int, rpm10: int, intensities, ranges) -> bytes:
 
 def check_rows(rows: np.ndarray) -> np.ndarray:
     """Whether each row (k x 42 bytes) passes the sum-8 rule with byte 40 or byte 41."""
-    return _EITHER_FF.take((rows @ _SUMS).view("<u2")[:, 0])
+    if rows.shape[0] <= 64:  # a live read: one small product is the fewest calls
+        return _EITHER_FF.take((rows @ _SUMS).view("<u2")[:, 0])
+    # a replay block: numpy's integer product has no fast loop, a row sum does
+    s = np.add.reduce(rows[:, :40], axis=1, dtype=np.uint8)  # wraps modulo 256
+    return ((s + rows[:, 40]) == 0xFF) | ((s + rows[:, 41]) == 0xFF)
 
 
 def decode_rows(rows: np.ndarray) -> Decoded:

@@ -98,7 +98,7 @@ _VALID = ((_WORD & (INVALID << 8)) == 0) & (_DISTANCE > 0)
 def check_rows(rows: np.ndarray) -> np.ndarray:
     """Whether each row (k x 22 bytes) carries its own fold checksum."""
     words = rows.view("<u2")
-    c = words @ _WEIGHTS
+    c = words[:, :10].astype(np.int64) @ _WEIGHTS[:10]  # int64 @ int64: numpy's fast loop
     return (((c & 0x7FFF) + (c >> 15)) & 0x7FFF) == words[:, 10]
 
 

@@ -66,9 +66,14 @@ def ref_ldlidar(p: bytes) -> list[tuple]:
 
 def _lds01_packet(rng: np.random.Generator, index: int) -> bytes:
     ranges = rng.integers(0, 4000, 6).tolist()
-    return lds01.encode_packet(
-        index, int(rng.integers(0, 4000)), rng.integers(0, 65536, 6).tolist(), ranges
+    packet = bytearray(
+        lds01.encode_packet(
+            index, int(rng.integers(0, 4000)), rng.integers(0, 65536, 6).tolist(), ranges
+        )
     )
+    if rng.random() < 0.3:  # the sum in only one of the two check bytes
+        packet[40 + int(rng.integers(0, 2))] ^= int(rng.integers(1, 256))
+    return bytes(packet)
 
 
 def _xv11_packet(rng: np.random.Generator, index: int) -> bytes:
@@ -182,14 +187,19 @@ def test_streaming_samples_with_garbage_equal_the_reference(name, seed, junk, cu
 
 @pytest.mark.parametrize("name", STREAMING)
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), where=st.integers(0, 10**6), value=st.integers(0, 255))
-def test_streaming_one_byte_corruption_equals_the_reference(name, seed, where, value):
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    where=st.integers(0, 10**6),
+    value=st.integers(0, 255),
+    n=st.sampled_from([6, 80]),  # a live read's run, a replay block's (other check paths)
+)
+def test_streaming_one_byte_corruption_equals_the_reference(name, seed, where, value, n):
     """One byte changed anywhere in a run of consecutive packets: the decoder keeps exactly
     the packets the reference accepts (the corrupted one only when its check still holds),
     in a single feed and byte by byte."""
     size = STREAMING[name][1]
-    packets = _packets(name, seed, 6, "consecutive")
-    k, i = divmod(where % (6 * size), size)
+    packets = _packets(name, seed, n, "consecutive")
+    k, i = divmod(where % (n * size), size)
     bad = bytearray(packets[k])
     bad[i] = value
     packets[k] = bytes(bad)
