@@ -285,7 +285,7 @@ def test_a_run_killed_mid_part_is_continued_and_its_parts_left_as_they_are(
     out, cap = tmp_path / "scans.log", tmp_path / "cap.cap"
     argv = (
         "log", FAKE, "-o", out, "--capture", cap, "--rotate-time", "0.5",
-        "--rotate-continue", "--scans", "240", "--quiet",
+        "--rotate-continue", "--scans", "240",
     )  # fmt: skip
     proc, err = start_cli(*argv, workdir=tmp_path)
     try:
@@ -300,6 +300,8 @@ def test_a_run_killed_mid_part_is_continued_and_its_parts_left_as_they_are(
     assert not last.startswith(b"# end of run"), "the first run ended before it was killed"
     again = run_cli(*argv)
     assert again.returncode == 0, again.stderr
+    begins = f"continuing after the parts on disk: this run begins at {out.parent}/scans-"
+    assert f"{begins}{highest + 1:04d}.log" in again.stderr, again.stderr
     assert {p: p.read_bytes() for p in killed} == killed
     continued = [p for p in find_parts(out) if p not in killed]
     assert _owner(continued[0])[0] == highest + 1
@@ -348,3 +350,15 @@ def test_a_run_without_its_first_or_a_middle_part_is_refused(tmp_path: Path) -> 
     (tmp_path / "b" / "cap-0002.cap").unlink()
     with pytest.raises(ValueError, match="part 2 of run run-a is missing"):
         open_replay(target, run="run-a")
+
+
+def test_run_of_a_capture_that_is_not_rotated_must_match(tmp_path: Path) -> None:
+    from ranger_driver.capture import CaptureWriter
+    from ranger_driver.replay_source import open_replay
+
+    path = tmp_path / "one.cap"
+    with CaptureWriter(path, {"run": "run-a"}) as writer:
+        writer.write_chunk("r", 1, b"x")
+    assert open_replay(path, run="run-a").metadata["run"] == "run-a"
+    with pytest.raises(ValueError, match="one.cap: is not of run run-b \\(its run: run-a\\)"):
+        open_replay(path, run="run-b")

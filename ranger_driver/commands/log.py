@@ -49,6 +49,7 @@ from ranger_driver.rotation import (
     add_rotation_arguments,
     new_run_id,
     next_part_number,
+    part_name,
     policy_for,
     refuse_existing_parts,
 )
@@ -505,6 +506,8 @@ def run(args: argparse.Namespace) -> int:
     # a continuing run's parts follow the highest of either output's: part N of the log
     # and of the capture stay one stretch of the run
     first = next_part_number(out, args.capture) if policy and policy.resume else 1
+    if first > 1 and not args.quiet:
+        warn(f"continuing after the parts on disk: this run begins at {part_name(out, first)}")
     try:
         writer = _open_writer(config, out, policy, log_out, group, args, run_id, first)
     except (OSError, LogWriteError, OutputError) as exc:
