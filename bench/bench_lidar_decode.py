@@ -1,7 +1,7 @@
 """Rotating lidars: decode throughput against a naive per-byte decoder, and live logging CPU.
 
-Part 1 (in-process, no I/O): each family's fake produces a few seconds of its
-stream in its fastest or typical mode; the family's decoder decodes it in
+Part 1 (in-process, no I/O): each family's fake produces ``--seconds`` of its
+stream in its fastest or typical mode (8 s: several 64 KiB blocks even for the slowest); the family's decoder decodes it in
 64 KiB blocks (as a replay reads a capture) and in reads of ``--live-chunk``
 s of data (as a live session reads, 50 ms), and a naive decoder — a
 byte-at-a-time state machine that builds Python values sample by sample,
@@ -25,7 +25,7 @@ the logging process's CPU in steady state (from schedstat, see logproc.py)
 per second of data (the run is real time: ms of CPU per s of log). Target: each lidar <=
 UTM-30LX.
 
-    python bench/bench_lidar_decode.py [--seconds 4] [--rounds 5] [--duration 20] [--no-live]
+    python bench/bench_lidar_decode.py [--seconds 8] [--rounds 5] [--duration 20] [--no-live]
 """
 
 from __future__ import annotations
@@ -428,7 +428,7 @@ def live_part(duration: float) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=4.0, help="seconds of stream to decode")
+    ap.add_argument("--seconds", type=float, default=8.0, help="seconds of stream to decode")
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of each live run")
     ap.add_argument("--live-chunk", type=float, default=0.05, help="seconds of data per live read")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds per stream")
