@@ -25,7 +25,7 @@ failure) leaves the parts on disk as they are, a torn last one included, and num
 own from :func:`next_part_number` on: the log and the capture alike (aligned, so capture
 part N always holds the bytes read while log part N was written, whichever run wrote
 them). ``keep`` then counts every part on disk, the oldest going first whatever run wrote
-them.
+them, as each part is opened (before its first byte, so a full disk gets room).
 """
 
 from __future__ import annotations
@@ -272,6 +272,8 @@ class _Parts:
         name = part_name(self.target, self.number)
         self.current = SafeOutput(name, force=self.force, label=f"{self.label} part")
         self.names.append(name)
+        # before the part's first byte: on a full disk the oldest part makes the room
+        self.prune()
         return self.current
 
     def close_current(self) -> None:
@@ -282,7 +284,9 @@ class _Parts:
             self.current = None
 
     def prune(self) -> None:
-        """Delete the oldest parts beyond ``keep`` (the current one counts)."""
+        """Delete the oldest parts beyond ``keep`` (the current one counts; a run that ends
+        before its first scan removes its part again, so restarts that fail at once cost
+        one old part, not one each)."""
         if self.keep is None:
             return
         while len(self.names) > self.keep:
@@ -306,12 +310,9 @@ class _PartOutput:
         return out is None or out.committed
 
     def commit(self) -> None:
-        """Commit the current part at its first data; only then are the oldest parts
-        beyond ``keep`` deleted (a run that fails before it deletes nothing)."""
         out = self._parts.current
-        if out is not None and not out.committed:
+        if out is not None:
             out.commit()
-            self._parts.prune()
 
     def vanished(self) -> str | None:
         out = self._parts.current
@@ -421,7 +422,6 @@ class RotatingLog(_PartOutput):
         self._writer = self._open_part()
         if self._holding:
             self._writer.hold()
-        self._parts.prune()
         if self.on_rotate is not None:
             self.on_rotate(self._parts.number)
 
@@ -457,7 +457,7 @@ class RotatingLog(_PartOutput):
             out = self._parts.current
             if out is not None and not out.committed:
                 self._writer.flush()  # the part's first scan is on disk: now it is a part
-                self.commit()
+                out.commit()
                 if self._holding:
                     self._writer.hold()
         self._part_scans += 1
@@ -546,10 +546,10 @@ class RotatingCapture(_PartOutput):
         """Close the current part and begin the next one (committed at once: a later
         part is only opened once the log's first part holds a scan)."""
         self._writer.close()
-        self.commit()
+        self._parts.current.commit()  # type: ignore[union-attr]
         self._parts.close_current()
         self._writer = self._open_part()
-        self.commit()
+        self._parts.current.commit()  # type: ignore[union-attr]
 
     def write_chunk(self, direction: str, time_ns: int, data: bytes, device: int = 0) -> None:
         self._writer.write_chunk(direction, time_ns, data, device)

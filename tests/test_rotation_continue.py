@@ -9,6 +9,7 @@ capture parts of the runs replay one run at a time, each to its own run's joined
 
 from __future__ import annotations
 
+import errno
 import re
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import pytest
 from helpers import FakeProcesses, check_valid, run_cli, run_ok, start_cli, stop_process, wait_for
 
 from ranger_driver.capture import CaptureReader
-from ranger_driver.logwriter import LogWriter
+from ranger_driver.logwriter import LogWriteError, LogWriter
 from ranger_driver.model import Geometry, RangerConfig, Scan
 from ranger_driver.rotation import (
     END_OF_PART,
@@ -104,19 +105,55 @@ def test_keep_counts_the_parts_of_every_run_oldest_first(tmp_path: Path) -> None
     assert [_owner(p) for p in find_parts(tmp_path / "scans.log")] == [(6, "run-b"), (7, "run-c")]
 
 
-def test_a_run_that_fails_before_its_first_scan_deletes_nothing(tmp_path: Path) -> None:
-    _run(tmp_path, "run-a", 30)
-    before = {p.name: p.read_bytes() for p in find_parts(tmp_path / "scans.log")}
-    log = RotatingLog(
-        str(tmp_path / "scans.log"),
-        RotationPolicy(seconds=0.25, keep=1, resume=True),
-        lambda path, target: LogWriter(path, name=target),
-        run="run-b",
-        first_part=4,
-    )
-    log.close()  # no scan: its part goes, and keep deleted none of the others
-    assert {p.name: p.read_bytes() for p in find_parts(tmp_path / "scans.log")} == before
+def _resumed(tmp_path: Path, make_writer, keep: int) -> RotatingLog:
+    target = str(tmp_path / "scans.log")
+    policy = RotationPolicy(seconds=0.25, keep=keep, resume=True)
+    return RotatingLog(target, policy, make_writer, run="run-b", first_part=4)
+
+
+def test_restarts_that_fail_before_their_first_scan_cost_one_old_part(tmp_path: Path) -> None:
+    _run(tmp_path, "run-a", 30)  # parts 1..3
+    for _ in range(3):  # keep 3: the opened part 4 counts, part 1 goes; then it is removed
+        _resumed(tmp_path, lambda path, target: LogWriter(path, name=target), 3).close()
+        assert [p.name for p in find_parts(tmp_path / "scans.log")] == [
+            "scans-0002.log",
+            "scans-0003.log",
+        ]
     assert not list(tmp_path.glob("*.partial"))
+
+
+def test_a_full_disk_at_a_restart_gets_the_room_of_the_oldest_part(tmp_path: Path) -> None:
+    """keep deletes before the new part's first byte: the run that found the disk full
+    can write once the oldest part beyond keep is gone."""
+    _run(tmp_path, "run-a", 30)
+    seen: list[list[str]] = []
+
+    def make(path: str, target: str) -> LogWriter:
+        seen.append([p.name for p in find_parts(tmp_path / "scans.log")])
+        return LogWriter(path, name=target)
+
+    _resumed(tmp_path, make, 3).close()
+    assert seen == [["scans-0002.log", "scans-0003.log"]]  # part 1 gone before part 4's header
+
+
+def test_a_full_disk_at_the_start_of_a_run_exits_1_so_systemd_restarts_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from ranger_driver.cli import main
+    from ranger_driver.commands import log as log_command
+
+    def full(config, path, **options):
+        raise LogWriteError(path, "write failed: No space left on device", errno.ENOSPC)
+
+    monkeypatch.setattr(log_command, "open_writer", full)
+    out = tmp_path / "scans.log"
+    argv = ["log", FAKE, "-o", str(out), "--rotate-time", "1", "--rotate-continue", "-q"]
+    assert main(argv) == 1
+    monkeypatch.undo()
+    # a directory that is not there is the configuration's fault: exit 2, not restarted
+    argv[3] = str(tmp_path / "missing" / "scans.log")
+    assert main(argv) == 2
+    assert not list(tmp_path.iterdir())
 
 
 def test_a_torn_last_part_is_left_as_it_is(tmp_path: Path) -> None:

@@ -16,6 +16,7 @@ thread per device was chosen over one selector loop by measurement
 from __future__ import annotations
 
 import argparse
+import errno
 import gc
 import json
 import math
@@ -514,7 +515,7 @@ def run(args: argparse.Namespace) -> int:
         warn(f"{out}: cannot write the log: {exc}")
         close_transports()
         cleanup()
-        return 2
+        return _open_failure_status(exc)
     capture = None
     try:
         if args.capture:
@@ -528,7 +529,7 @@ def run(args: argparse.Namespace) -> int:
         close_transports()
         writer.close()
         cleanup()
-        return 2
+        return _open_failure_status(exc)
 
     lock = threading.RLock() if several else None
     merged = MergedLog(writer, on_late=warn) if several else None
@@ -674,6 +675,17 @@ def _finish(args, devices: list[_Device], writer, merged, capture, group, out: s
             names = writer.part_names
             warn(f"parts: {names[0]}" + (f" .. {names[-1]} ({len(names)})" if names[1:] else ""))
     return status
+
+
+#: write failures at the start of a run that are the machine's state, not the configuration:
+#: exit 1, so a service is restarted (and may find the room that a full disk lacked)
+_RUNTIME_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO})
+
+
+def _open_failure_status(exc: BaseException) -> int:
+    """Exit 1 for an output that could not be opened because the disk is full (or failing),
+    2 for everything else (a missing directory, no permission, an existing output)."""
+    return 1 if getattr(exc, "errno", None) in _RUNTIME_ERRNOS else 2
 
 
 def _untouched(args, out: str) -> str:
