@@ -345,8 +345,12 @@ class PacketDecoder:
                     return batch, pos, True
                 if pos + DESCRIPTOR_SIZE > n:
                     break
-                d = parse_descriptor(bytes(buf[pos : pos + DESCRIPTOR_SIZE]))
-                if d.streaming:
+                head = bytes(buf[pos : pos + DESCRIPTOR_SIZE])
+                d = parse_descriptor(head)
+                # only the scan descriptor itself: an A5 5A inside a damaged packet's samples
+                # parses as some streaming descriptor too, and taking it would eat the next
+                # packet's header
+                if head == SCAN_DESCRIPTOR:
                     skip_from = self._flush_skip(out, skip_from, pos)
                     out.append(Reply(d, b"", self._offset + pos))
                     pos += DESCRIPTOR_SIZE

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ranger_driver.devices import ldlidar, lds01, xv11
@@ -308,6 +308,8 @@ def test_ydlidar_samples_equal_the_reference_cut_at_every_byte(tof, width):
 @pytest.mark.parametrize(("tof", "width"), YD_MODES)
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), where=st.integers(0, 10**6), value=st.integers(0, 255))
+# a damaged header left an A5 5A of the samples to be read as a streaming descriptor (CI)
+@example(seed=21809, where=144, value=0)
 def test_ydlidar_one_byte_corruption_in_a_regular_run(tof, width, seed, where, value):
     """One byte changed inside a run of back-to-back packets of one LSN (the strided fast
     walk): every packet the change leaves intact comes out exactly as the reference has it,
