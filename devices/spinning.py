@@ -144,6 +144,7 @@ class PacketFramer:
     _sync_byte: bytes = b""
     _second_map: bytes = b""  # translate table: 1 for a valid second byte, 0 otherwise
     _skip_end: int = -1  # stream offset where the last skipped stretch ended
+    _expect: int = -(1 << 62)  # stream offset just after the last good packet
 
     def __post_init__(self) -> None:
         self._sync_byte = bytes([self.sync])
@@ -170,6 +171,23 @@ class PacketFramer:
                 pos = p
             if end - p < 2:
                 break
+            expect = self._expect - self._offset  # where the packet after the last good one began
+            stride = expect + size
+            if expect < p < stride and self._second_map[buf[p + 1]]:
+                # A candidate inside a damaged packet: the slot after that packet first. A
+                # packet that starts there is the stream going on, and a false packet framed
+                # across its header would take its place (an 8-bit check, LDS-01's or LDROBOT's,
+                # passes 1 in 256 of those).
+                # (the header is there whenever the candidate is whole, unless the candidate
+                # begins right after the damaged packet's first byte: then it is judged alone)
+                if (
+                    end - stride >= 2
+                    and buf[stride] == sync[0]
+                    and self._second_map[buf[stride + 1]]
+                ):
+                    self._skip(buf, p, stride)
+                    pos = stride
+                    continue
             if not self._second_map[buf[p + 1]]:
                 found = self.other(buf, p) if self.other is not None else (0, None)
                 if found is None:
@@ -194,6 +212,7 @@ class PacketFramer:
                 good = r
             if good:
                 out.append(Run(rows[:good], self._offset + p + good * size))
+                self._expect = self._offset + p + good * size
             if good < r:
                 bad = self._offset + p + good * size
                 if bad >= self._quiet_until:

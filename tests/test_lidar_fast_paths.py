@@ -537,3 +537,21 @@ def test_capsule_rows_wrap_as_np_mod(kind, seed, n):
     angles = raw - rng.uniform(low, high, raw.shape)
     want = np.mod(angles, 360.0)
     assert rp.wrap_rows(angles.copy(), omega, delta, low, high).tobytes() == want.tobytes()
+
+
+def test_a_false_packet_inside_a_damaged_one_never_takes_the_next_real_ones_place():
+    """LDS-01's check is a sum of bytes (8 bits): one false packet in 256 passes it. Packet 1
+    lost its sync byte; inside its bytes an FA with a valid index byte (offset 70) frames a
+    packet across packet 2's header whose check passes. The slot after the damaged packet is
+    tried first, so packet 2 comes through, in one feed and byte by byte (found by the
+    corruption property in CI: seed 49, byte 42 set to 0)."""
+    packets = _packets("lds01", 49, 6, "consecutive")
+    packets[1] = b"\0" + packets[1][1:]
+    data = b"".join(packets)
+    assert (
+        data[70] == lds01.SYNC and lds01.check_rows(np.frombuffer(data[70:112], np.uint8)[None])[0]
+    )
+    want = _reference("lds01", packets)
+    assert len(want) == 5 * 6
+    assert _decoded("lds01", [data]) == want
+    assert _decoded("lds01", [bytes([b]) for b in data]) == want
