@@ -31,6 +31,11 @@ _log = logging.getLogger(__name__)
 #: bytes asked for per read (a pty hands over at most ~4 kB at a time, a socket all it holds)
 READ_SIZE = 1 << 16
 
+#: a tty read at least this long emptied a full line-discipline buffer (4 kB): the rest of
+#: the burst is almost always there already and is taken in the same call (a UTM-30LX ME
+#: reply is ~6.7 kB: one pass of the read loop and one select less per scan)
+FULL_TTY_READ = 3584
+
 
 class TransportError(Exception):
     """The port cannot be opened, or vanished while in use."""
@@ -91,6 +96,25 @@ class HostClock:
     def step_since_ns(self) -> int:
         """The ``now_ns`` time from which :attr:`step_ns` counts."""
         return self._steps.since_ns + self._steps.epoch_ns
+
+
+def _read_rest(fd: int, data: bytes) -> bytes:
+    """``data`` and what follows it on the (non-blocking) descriptor while each read fills
+    the tty buffer again; stops at the first short or refused read, or at READ_SIZE. A
+    hang-up is left for the next read to report (what came before it is returned now)."""
+    parts = [data]
+    got = len(data)
+    chunk = data
+    while len(chunk) >= FULL_TTY_READ and got < READ_SIZE:
+        try:
+            chunk = os.read(fd, READ_SIZE)
+        except OSError:  # BlockingIOError: nothing more yet; EIO: the next read says so
+            break
+        if not chunk:
+            break
+        parts.append(chunk)
+        got += len(chunk)
+    return parts[0] if len(parts) == 1 else b"".join(parts)
 
 
 def _describe_open_error(url: str, exc: Exception) -> TransportError:
@@ -185,6 +209,8 @@ class SerialTransport:
         self._fd: int | None = (
             port.fd if type(port).__module__ == "serial.serialposix" and "://" not in url else None
         )
+        # (pyserial's descriptor is non-blocking; were it not, reading on could hang)
+        self._read_on = self._fd is not None and not os.get_blocking(self._fd)
         # socket:// likewise from its socket: pyserial's socket in_waiting is select's 0 or 1,
         # so "read what is waiting" fetched one byte per call (67,208 reads for 10 UST scans)
         self._sock = getattr(port, "_socket", None) if url.startswith("socket://") else None
@@ -247,6 +273,8 @@ class SerialTransport:
                         raise OSError(
                             errno.EIO, "disconnected (the port reports data but returns none)"
                         )
+                    if len(data) >= FULL_TTY_READ and self._read_on:
+                        data = _read_rest(fd, data)
         except (OSError, ValueError) as exc:
             self.hung_up = getattr(exc, "errno", None) == errno.EIO
             raise TransportError(self.url, f"read failed: {exc}") from exc

@@ -9,6 +9,7 @@ speak SCIP 2.0 on a TCP port) and every ``SerialTransport.read`` is counted.
 
 from __future__ import annotations
 
+import os
 import socket
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from ranger_driver import cli
 from ranger_driver.fakes.hokuyo import HokuyoFake
 from ranger_driver.fakes.pty import PtyHost, TcpHost
 from ranger_driver.logreader import iter_records
-from ranger_driver.transport import SerialTransport, TransportError
+from ranger_driver.transport import FULL_TTY_READ, SerialTransport, TransportError, _read_rest
 
 SCANS = 10
 
@@ -70,3 +71,31 @@ def test_socket_read_takes_everything_and_reports_a_closed_connection() -> None:
         with pytest.raises(TransportError, match="closed the connection"):
             transport.read(1.0)
         transport.close()
+
+
+def _pipe_with(data: bytes) -> tuple[int, int]:
+    r, w = os.pipe()
+    os.set_blocking(r, False)
+    os.write(w, data)
+    return r, w
+
+
+def test_a_full_tty_read_takes_the_rest_of_the_burst_in_the_same_call() -> None:
+    """After a read that emptied a full tty buffer, what is already there comes with it
+    (a UTM-30LX reply, ~6.7 kB, in one pass of the read loop instead of two)."""
+    burst = bytes(range(256)) * 40  # 10,240 bytes
+    first = burst[:FULL_TTY_READ]
+    r, w = _pipe_with(burst[FULL_TTY_READ:])
+    try:
+        assert _read_rest(r, first) == burst  # then nothing more: a refused read ends it
+        os.write(w, b"x" * 100)
+        assert _read_rest(r, b"short") == b"short"  # a short read: nothing is waiting
+        assert os.read(r, 1000) == b"x" * 100
+        os.write(w, b"tail")
+        os.close(w)
+        w = -1
+        assert _read_rest(r, first) == first + b"tail"  # the end is left for the next read
+    finally:
+        os.close(r)
+        if w >= 0:
+            os.close(w)
