@@ -425,13 +425,20 @@ def _toml_blocks(doc: str) -> list[str]:
 
 @pytest.mark.parametrize("doc", ["README.md", "docs/service.md"])
 def test_the_documented_device_tables_resolve(doc):
-    (block,) = [b for b in _toml_blocks(doc) if "[[device]]" in b]
+    (block,) = [b for b in _toml_blocks(doc) if 'adapter = "rplidar"' in b]
     front, rear = devices_from(_args(), tomllib.loads(block), doc)
     assert (front.get("log.index"), rear.get("log.index")) == (0, 1)
     assert (front.get("device.adapter"), rear.get("device.adapter")) == ("hokuyo", "rplidar")
     assert front.get("scan.intensities") is True
     assert rear.assembly_settings().geometry.element_poses[0].yaw == pytest.approx(math.pi, 1e-5)
     assert front.get("log.path") == rear.get("log.path")
+
+
+def test_the_documented_rangefinder_batch_resolves():
+    (block,) = [b for b in _toml_blocks("README.md") if "read_interval" in b]
+    (config,) = devices_from(_args(), tomllib.loads(block), "README.md")
+    assert config.get("device.adapter") == "rangefinder"
+    assert config.adapter_settings()["rangefinder"] == {"read_interval": 0.1}
 
 
 # --- through the command line: exit 2, nothing written -------------------------------
