@@ -384,7 +384,11 @@ class LiveSession:
         warn: Callable[[str], None] = warn,
         lock: contextlib.AbstractContextManager | None = None,
         on_read: Callable[[float], None] | None = None,
+        max_read_interval: float | None = None,
     ) -> None:
+        #: a cap on the adapter's ``read_interval``: a run of several devices orders its
+        #: lines within a hold, so a batching device must not read less often than that
+        self.max_read_interval = max_read_interval
         self.lock = lock if lock is not None else contextlib.nullcontext()
         self.on_read = on_read
         self.open_transport = open_transport
@@ -455,10 +459,16 @@ class LiveSession:
             return self.idle_timeout
         return min(max(when - self._now(), 0.001), self.idle_timeout)
 
+    def _read_interval(self) -> float:
+        interval = self.adapter.read_interval
+        if self.max_read_interval is not None:
+            return min(interval, self.max_read_interval)
+        return interval
+
     def _pace(self) -> None:
         """For an adapter that batches (``read_interval``): let data collect until that long
         after the last read that brought some, or until the adapter's next deadline."""
-        interval = self.adapter.read_interval
+        interval = self._read_interval()
         if not interval or self._last_data is None:
             return
         wake = self._last_data + interval
@@ -501,7 +511,7 @@ class LiveSession:
         # a floor, so that a busy host's scheduling hiccup is not taken for a hung device
         limit = max(self.watchdog_periods / rate, self.watchdog_floor)
         # frames of an adapter that batches its reads come that far apart
-        limit = max(limit, self.watchdog_periods * self.adapter.read_interval)
+        limit = max(limit, self.watchdog_periods * self._read_interval())
         if self._awaiting_first:
             limit = max(limit, self.first_scan_grace)
         if t - self._last_frame <= limit:

@@ -98,6 +98,18 @@ def test_hokuyo_and_rangefinder_one_log_and_its_replay(fakes: FakeProcesses, tmp
     _replays_the_same(cap, out)
 
 
+def test_a_batching_rangefinder_is_read_often_enough_to_be_ordered(tmp_path: Path):
+    # A TFmini batches its reads (0.25 s alone): the oldest frame of a batch came later than
+    # the 0.2 s hold, so lines were written out of order. In a run of several devices a
+    # device is read at least every hold / 2.
+    out = tmp_path / "hr.log"
+    run_ok(
+        "log", "fake://hokuyo?model=UTM-30LX", "fake://rangefinder?preset=tfmini",
+        "-o", out, "--duration", "3", "--quiet",
+    )  # fmt: skip
+    _assert_merged(out, {0, 1})
+
+
 def test_hokuyo_and_sick_from_device_tables(fakes: FakeProcesses, tmp_path: Path):
     hokuyo = fakes.start("hokuyo", "--model", MODEL, truth=True)
     sick = fakes.start("sick", "--variant", "180,1")

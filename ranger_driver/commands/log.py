@@ -588,6 +588,8 @@ def run(args: argparse.Namespace) -> int:
             watchdog_periods=args.watchdog,
             lock=lock,
             on_read=on_read,
+            # a batch's oldest frame must reach the merge within its hold, or it is late
+            max_read_interval=merged.hold / 2 if several else None,
         )
     if os.environ.get(LATENCY_ENV) and not several:
         devices[0].pipeline.latency_probe = _latency_probe(
