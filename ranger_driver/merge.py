@@ -16,9 +16,11 @@ the run's capture writes the same bytes:
   are never reordered), ties broken by device index, then by order of arrival;
 - :meth:`MergedLog.finish` writes whatever is still held, in key order.
 
-Every device's 4:1 and 4:5 come first: the first scan written brings out the first
-header records of every device that has a scan held (stamped as that scan, so no line
-is older than the one before it); a device whose first scan comes later has its header
+Every device's 4:1 and 4:5 come first: at the start of the log nothing is written until
+every device has a scan held, for at most ``START_HOLD`` seconds of merge clock after the
+first scan; then the first scan written brings out the first header records of every
+device that has a scan held (stamped as that scan, so no line is older than the one
+before it). A device whose first scan comes later still than that has its header
 records just before its first scan (and a rotated part repeats every device's).
 
 A device whose scans come later than the hold is not dropped: its scans are written
@@ -39,6 +41,10 @@ from ranger_driver.model import Geometry, RangerConfig, Scan
 
 #: how long a scan is held to be ordered among the other devices' scans (seconds)
 HOLD = 0.2
+#: at the start of a log, how long (merge clock, from the first scan) the scans wait for every
+#: device's first scan, so that every device's 4:1/4:5 come first (an RPLIDAR spins its
+#: motor up for about a second; a SICK may hunt its bit rate for longer)
+START_HOLD = 3.0
 #: a written line older than the one before it by more than this counts as late
 LATE_SLACK = 0.001
 #: the capture event of a live tick that released held scans (every device silent)
@@ -77,10 +83,16 @@ class MergedLog:
         writer: Any,
         *,
         hold: float = HOLD,
+        start_hold: float = START_HOLD,
         on_late: Callable[[str], None] | None = None,
     ) -> None:
         self.writer = writer
         self.hold = hold
+        self.start_hold = start_hold
+        #: until every device has a scan or the start hold is over, nothing is written
+        self._starting = True
+        self._first_arrival = math.inf
+        self._seen: set[int] = set()
         self.on_late = on_late
         self.clock = -math.inf
         #: scans written older than the line before them by more than LATE_SLACK
@@ -108,8 +120,19 @@ class MergedLog:
         """How many scans are waiting to be written."""
         return len(self._heap)
 
+    def _started(self, now: float) -> bool:
+        """Whether the log's start is over: every device gave a scan, or the start hold
+        passed (a device that starts later has its 4:1/4:5 just before its first scan)."""
+        if self._starting and (
+            len(self._seen) >= len(self._views) or now >= self._first_arrival + self.start_hold
+        ):
+            self._starting = False
+        return not self._starting
+
     def due(self, now: float) -> bool:
         """Whether a merge clock of ``now`` would release a held scan (a live tick asks)."""
+        if not self._started(max(now, self.clock)):
+            return False
         arrivals = self._by_arrival
         while arrivals and arrivals[0][2].written:
             heapq.heappop(arrivals)
@@ -119,6 +142,8 @@ class MergedLog:
         """Move the merge clock to ``now`` (if later) and write every scan now due."""
         if now > self.clock:
             self.clock = now
+        if not self._started(self.clock):
+            return
         heap = self._heap
         limit = self.clock - self.hold
         # the smallest key goes first while ANY held scan is due: a due scan waits for no
@@ -155,6 +180,8 @@ class MergedLog:
     def _push(self, held: _Held, first: bool) -> None:
         if first:
             self._fresh.add(held.device)
+            self._seen.add(held.device)
+            self._first_arrival = min(self._first_arrival, held.arrival)
         heapq.heappush(self._heap, held)
         heapq.heappush(self._by_arrival, (held.arrival, held.seq, held))
 
@@ -264,4 +291,4 @@ class DeviceView:
         pass
 
 
-__all__ = ["HOLD", "RELEASE_EVENT", "DeviceView", "MergedLog", "scan_lines"]
+__all__ = ["HOLD", "RELEASE_EVENT", "START_HOLD", "DeviceView", "MergedLog", "scan_lines"]

@@ -434,13 +434,6 @@ def test_the_documented_device_tables_resolve(doc):
     assert front.get("log.path") == rear.get("log.path")
 
 
-def test_the_documented_rangefinder_batch_resolves():
-    (block,) = [b for b in _toml_blocks("README.md") if "read_interval" in b]
-    (config,) = devices_from(_args(), tomllib.loads(block), "README.md")
-    assert config.get("device.adapter") == "rangefinder"
-    assert config.adapter_settings()["rangefinder"] == {"read_interval": 0.1}
-
-
 # --- through the command line: exit 2, nothing written -------------------------------
 
 

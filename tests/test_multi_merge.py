@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from ranger_driver.logreader import ConfigRecord, GeometryRecord, LogReader, RangesRecord
 from ranger_driver.logwriter import LogWriter
-from ranger_driver.merge import MergedLog
+from ranger_driver.merge import START_HOLD, MergedLog
 from ranger_driver.model import Geometry, Pose, RangerConfig, Scan, Size
 from ranger_driver.rotation import RotatingLog, RotationPolicy, join_parts
 
@@ -33,9 +33,12 @@ def _scan(stamp: float, value: float = 1.0) -> Scan:
 class _Feed:
     """Feeds (device, arrival, stamp) triples to a MergedLog as the runner does."""
 
-    def __init__(self, writer, devices: int = 2, hold: float = 0.2) -> None:
+    def __init__(
+        self, writer, devices: int = 2, hold: float = 0.2, start_hold: float = 0.0
+    ) -> None:
+        # start_hold 0 unless a test is about the start: the others are about the hold rule
         self.late: list[str] = []
-        self.merged = MergedLog(writer, hold=hold, on_late=self.late.append)
+        self.merged = MergedLog(writer, hold=hold, start_hold=start_hold, on_late=self.late.append)
         self.views = [self.merged.view(i) for i in range(devices)]
         self.started = [False] * devices
 
@@ -55,10 +58,12 @@ def _records(data: bytes, tmp_path: Path) -> list:
     return list(LogReader(path))
 
 
-def _merged_bytes(triples, hold: float = 0.2, devices: int = 2) -> tuple[bytes, _Feed]:
+def _merged_bytes(
+    triples, hold: float = 0.2, devices: int = 2, start_hold: float = 0.0
+) -> tuple[bytes, _Feed]:
     buf = io.BytesIO()
     writer = LogWriter(buf)
-    feed = _Feed(writer, devices, hold)
+    feed = _Feed(writer, devices, hold, start_hold)
     for device, arrival, stamp in triples:
         feed.feed(device, arrival, stamp)
     feed.merged.finish()
@@ -319,3 +324,32 @@ def test_the_release_rule_is_the_plain_one(inputs) -> None:
         if line.split()[5:7] == [b"001", b"001"]
     ]
     assert got == _reference_order(rows, 0.2)
+
+
+def test_every_devices_header_comes_first_when_one_starts_late(tmp_path: Path) -> None:
+    # device 1 (an RPLIDAR spinning up) gives its first scan 1.2 s after device 0's first:
+    # the start of the log waits for it, so both 4:1/4:5 pairs lead the log
+    triples = [(0, 100.0 + k * 0.025, 100.0 + k * 0.025) for k in range(80)]
+    triples += [(1, 101.2 + k * 0.1, 101.15 + k * 0.1) for k in range(8)]
+    triples.sort(key=lambda t: t[1])
+    data, feed = _merged_bytes(triples, start_hold=START_HOLD)
+    records = _records(data, tmp_path)
+    heads = [type(r) for r in records[:4]]
+    assert heads.count(GeometryRecord) == 2 and heads.count(ConfigRecord) == 2
+    stamps = [r.timestamp for r in records if isinstance(r, RangesRecord)]
+    assert len(stamps) == 88 and stamps == sorted(stamps) and feed.merged.late == 0
+
+
+def test_the_start_hold_is_bounded(tmp_path: Path) -> None:
+    # device 1 never gives a scan: device 0's scans go out once the start hold is over,
+    # and then within the ordinary hold
+    buf = io.BytesIO()
+    writer = LogWriter(buf)
+    feed = _Feed(writer, devices=2, start_hold=START_HOLD)
+    for k in range(200):
+        feed.feed(0, 100.0 + k * 0.025, 100.0 + k * 0.025)
+        t = 100.0 + k * 0.025
+        if t < 100.0 + feed.merged.start_hold:
+            assert feed.merged.written == 0
+    assert feed.merged.written > 0
+    assert feed.merged.held <= 0.2 / 0.025 + 1
