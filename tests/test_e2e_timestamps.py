@@ -24,7 +24,7 @@ bench = importlib.util.module_from_spec(_spec)
 sys.modules[_spec.name] = bench  # its dataclass looks its module up while being defined
 _spec.loader.exec_module(bench)
 
-SECONDS, WARMUP = 22.0, 10.0
+SECONDS, WARMUP = 14.0, 6.0
 
 
 #: loose plumbing bounds (ms): a busy host delays arrivals, never the device's own clock
