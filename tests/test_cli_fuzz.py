@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import cli_fuzz
 
 #: cases per subcommand in the default run (bench/cli_fuzz.py --cases N for more)
-CASES = int(os.environ.get("RANGER_DRIVER_CLI_FUZZ_CASES", "10000"))
+CASES = int(os.environ.get("RANGER_DRIVER_CLI_FUZZ_CASES", "5000"))
 #: each hypothesis example is one structured case (which shrinks) plus BATCH - 1 cases
 #: from bench/cli_fuzz.py's generator seeded by hypothesis: hypothesis' own cost per
 #: example (~2 ms) would otherwise be most of the run

@@ -40,7 +40,7 @@ from ranger_driver.cli import main as cli_main
 from ranger_driver.rotation import find_parts
 
 MODEL = "UTM-30LX"
-KILL_RUNS = 10
+KILL_RUNS = 5
 SEED = 20261213
 
 

@@ -50,7 +50,15 @@ def _passive_run(motor_ppm, clock_start):
     )
 
 
-@CASES
+@pytest.mark.parametrize(
+    ("motor_ppm", "clock_start"),
+    [
+        # the calibrated test below runs an unlocked motor too: this variant only in full runs
+        pytest.param(1200.0, 0, marks=pytest.mark.slow),
+        (None, (1 << 24) - 5000),
+    ],
+    ids=["unlocked-motor", "locked-motor-24-bit-wrap-5s-in"],
+)
 def test_device_stamps_follow_the_device_clock(motor_ppm, clock_start):
     run = _passive_run(motor_ppm, clock_start)
     ms = run.errors * 1000
@@ -104,7 +112,14 @@ def test_two_minutes_calibrated(motor_ppm, clock_start, p99, mean):
 
 @pytest.mark.parametrize(
     "fake_args",
-    [("--mirror", "host"), ("--mirror", "free", "--motor-ppm", "1200", "--jitter-us", "50")],
+    [
+        ("--mirror", "host"),
+        # every mirror relation is stalled in the sans-I/O bench table; this one in full runs
+        pytest.param(
+            ("--mirror", "free", "--motor-ppm", "1200", "--jitter-us", "50"),
+            marks=pytest.mark.slow,
+        ),
+    ],
     ids=["host-locked-mirror", "free-mirror"],
 )
 def test_stopping_the_logger_moves_no_stamp_off_the_device_clock(fake_args):
