@@ -221,7 +221,9 @@ class RplidarFake(CommandLidarFake):
 
     def _nodes(self, s: _Stream, t: np.ndarray) -> bytes:
         turns = self.spinner.turns(t)
-        q6 = np.round((turns % 1.0) * rp.FULL_TURN_Q6).astype(np.int64) % rp.FULL_TURN_Q6
+        # the encoder's count: rounding would give a sample measured at 359.995 deg the angle
+        # 0 at the end of its own turn, before the next turn's start flag
+        q6 = np.floor((turns % 1.0) * rp.FULL_TURN_Q6).astype(np.int64) % rp.FULL_TURN_Q6
         angles = q6 / 64.0
         revs = self._revs(turns, angles)
         prev = np.concatenate([[s.last_turns], turns[:-1]])
@@ -250,7 +252,7 @@ class RplidarFake(CommandLidarFake):
 
     def _omega(self, t: np.ndarray) -> np.ndarray:
         turns = self.spinner.turns(t)
-        q6 = np.round((turns % 1.0) * rp.FULL_TURN_Q6).astype(np.int64) % rp.FULL_TURN_Q6
+        q6 = np.floor((turns % 1.0) * rp.FULL_TURN_Q6).astype(np.int64) % rp.FULL_TURN_Q6
         return q6 / 64.0
 
     def _capsules(self, s: _Stream, starts: np.ndarray, k: int, period: float) -> bytes:
