@@ -84,7 +84,7 @@ LASER_STATES = {
     "004": "multi scan", "005": "sleep", "006": "waking", "900": "error detected",
 }  # fmt: skip
 _SCAN_COMMANDS = frozenset(("GD", "GS", "GE", "MD", "MS", "ME", "G"))
-_SCIP2_SCAN_REQUESTS = frozenset((b"GD", b"GS", b"GE", b"MD", b"MS", b"ME"))
+_SCIP2_SCAN_REQUESTS = frozenset(c.encode() for c in _SCAN_COMMANDS if len(c) == 2)
 #: command, start step, end step and cluster count: the echo's part that must equal the request
 _SCAN_PARAMS = 12
 _PHASE_STATE = {

@@ -177,9 +177,9 @@ class PacketFramer:
                 # A candidate inside a damaged packet: the slot after that packet first. A
                 # packet that starts there is the stream going on, and a false packet framed
                 # across its header would take its place (an 8-bit check, LDS-01's or LDROBOT's,
-                # passes 1 in 256 of those).
-                # (the header is there whenever the candidate is whole, unless the candidate
-                # begins right after the damaged packet's first byte: then it is judged alone)
+                # passes 1 in 256 of those). That header is in the buffer whenever the
+                # candidate is whole, unless the candidate begins one byte into the damaged
+                # packet: then it is judged alone.
                 if (
                     end - stride >= 2
                     and buf[stride] == sync[0]
