@@ -259,6 +259,10 @@ def test_two_loggers_on_one_output(tmp_path):
         )
         assert second.returncode == 2, second.stderr
         assert f"being written by process {first.pid}" in second.stderr
+        # A run stopped before its first scan exits 1 (nothing logged), so the first is
+        # stopped only once its first scan has committed the log: on a busy machine the
+        # second can be refused before the first has read anything.
+        wait_for(out.exists, 30, "first log's first scan")
     finally:
         first.terminate()
         first.wait(timeout=30)
