@@ -611,6 +611,23 @@ class Envelope:
         self._add_point(self._tau, te, arrival, residual, key)
         return False
 
+    def behind(self, t: float, t_sent: float) -> bool:
+        """True if a reading of the device clock at device seconds ``t`` (a TM1 answer), taken
+        after host time ``t_sent``, is seconds later than the current segment allows.
+
+        The envelope maps a device time to the earliest arrival of its event, never before
+        the event itself; a reading the device took after ``t_sent`` therefore maps to no
+        earlier than ``t_sent``, less a tick and what an unknown drift may have moved the
+        envelope since its lowest point. A reading far below that means the device clock
+        restarted behind the segment (a unit powered by its USB link, replugged) and the
+        counter did not show it; late arrivals alone never could (they are only latency).
+        """
+        if self.ref is None or not self.points or not self._pin:
+            return False
+        tau = self._tau + max(0.0, t - self.last_t)
+        limit = self._thr + 2.0 * self.tick + self._s_max * (tau - self._pin[0][0])
+        return self.at(t) < t_sent - limit
+
     def _add_point(
         self, tau: float, t: float, arrival: float, residual: float | None, key: tuple | None
     ) -> None:
@@ -1192,7 +1209,8 @@ class DeviceClock:
         The device read its clock somewhere in between, so its true host time is the midpoint
         give or take half the round trip. Used for :attr:`calibrated_latency`,
         :attr:`path_latency` and for mapping before the first scan arrives; it does not move
-        the envelope.
+        the envelope, but a reading the envelope puts well before ``t_sent`` (the clock
+        restarted behind it, :meth:`Envelope.behind`) re-anchors as :meth:`reset` does.
         """
         raw = self.counter.check(device_time)
         t_sent = _check_arrival(t_sent, "t_sent")
@@ -1200,6 +1218,10 @@ class DeviceClock:
         if t_received < t_sent:
             raise ValueError(f"t_received {t_received} is before t_sent {t_sent}")
         x, _ = self._unwrap_commit(raw)
+        if self.envelope.behind(x * self.tick, t_sent):
+            # true host time says the clock restarted, though the counter went on plausibly
+            self.reset()
+            x, _ = self._unwrap_commit(raw)
         self.calibration.add(x, t_sent, t_received, self.envelope.seg, self._resets)
 
 

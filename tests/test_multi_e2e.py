@@ -35,6 +35,8 @@ from ranger_driver.rotation import find_parts, join_parts
 
 MODEL = "UTM-30LX"  # 40 scans/s
 PERIOD = 1 / 40
+#: 10 scans/s; powered by its USB link, so its clock counts from 0 again after a replug
+UNPLUGGED = "URG-04LX-UG01"
 
 
 def _split(log: Path, index: int) -> Path:
@@ -162,7 +164,7 @@ def test_two_hokuyos_rotated_by_size_replay_to_the_same_parts(fakes: FakeProcess
 
 def test_one_device_unplugged_for_3_s_the_other_goes_on(fakes: FakeProcesses, tmp_path: Path):
     truth, link = tmp_path / "truth.txt", tmp_path / "tty"
-    host = PtyHost(HokuyoFake(MODEL, truth=TruthWriter(str(truth))), str(link))
+    host = PtyHost(HokuyoFake(UNPLUGGED, truth=TruthWriter(str(truth))), str(link))
     host.start()
     other = fakes.start("hokuyo", "--model", MODEL, "--seed", "3", truth=True)
     out = tmp_path / "unplug.log"
@@ -183,7 +185,9 @@ def test_one_device_unplugged_for_3_s_the_other_goes_on(fakes: FakeProcesses, tm
                 wait_for(lambda: condition() or proc.poll() is not None, 60, what)
                 assert proc.poll() is None, err.read_text()
 
-            waited("scans of both devices", lambda: scans(0) >= 5 and scans(1) >= 5)
+            # unplugged early: the unit's count after the replug lies near its old one, which
+            # only the TM burst of the reopened port tells from a clock that ran on
+            waited("scans of both devices", lambda: scans(0) >= 2 and scans(1) >= 5)
             host.disconnect(3.0)
             waited("the reconnect", lambda: "reconnected to" in err.read_text())
             before = scans(0)
@@ -194,11 +198,18 @@ def test_one_device_unplugged_for_3_s_the_other_goes_on(fakes: FakeProcesses, tm
             stop_process(proc)
     finally:
         host.stop()
-    assert host.outages == 1
+    assert host.outages == 1 and host.device.reboots == 1  # powered up again at the replug
+    # in order after the reconnect too: the restarted clock was re-anchored at once
     _assert_merged(out, {0, 1})
     unplugged, _, times0 = logged(_split(out, 0))
-    match_scene(MODEL, read_truth(str(truth)), unplugged)
+    truth_rows = read_truth(str(truth))
+    found = match_scene(UNPLUGGED, truth_rows, unplugged)
     assert max(np.diff(times0)) > 2.5  # the outage is in the log of the unplugged device
+    err = np.array(times0) - [truth_rows[k]["t_first_wall"] for k in found]
+    after = err[int(np.argmax(np.diff(times0))) + 1 :]
+    # loose bounds (a busy host delays arrivals); a restart the filter missed leaves the
+    # stamps behind by the uptime and the outage, over 3 s
+    assert after.size >= 5 and -0.05 < after.min() and after.max() < 0.15, after
     ranges, _, times = logged(_split(out, 1))
     rows = other.rows()
     found = match_scene(MODEL, rows, ranges, seed=3)

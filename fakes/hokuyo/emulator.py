@@ -15,7 +15,11 @@ that reply; MD/MS/ME acknowledge at the tick, then send one ``99`` message
 per (skip+1) revolutions. QT stops the stream after what was already sent.
 
 Device clock. ``dev_ms(t) = clock_start + (t - t_ref) * 1000 * (1 + ppm/1e6)``,
-mod 2^24; RS/RT set it to 0, a reboot fault restarts it at 0.
+mod 2^24; RS/RT set it to 0, a reboot fault restarts it at 0. A unit powered by its
+USB link (``reset_on_reconnect``, by default the URG-04LX-UG01, which has no other
+power input) is off while the link is down and powers up when it comes back: its
+clock counts from 0 from the replug, not from the unplug. (The mirror keeps the
+revolution grid of the first power-up, so that scene indices stay unique.)
 
 SCIP 2.x state commands, where the model has them (``state_commands``,
 ``reboot_command``): ``%ST`` answers the state as 3 digits (no checksum
@@ -104,8 +108,8 @@ class HokuyoFake:
     ``ScanTruth``; faults: ``FaultConfig``; serial_baud: emulate an RS-232
     link at this rate (None = USB/Ethernet, any rate works; at a different
     line speed output becomes garbage and input is ignored); reset_on_reconnect:
-    a link outage power-cycles the unit (default: the USB-bus-powered
-    URG-04LX-UG01 only); start_time: monotonic s of power-up (default: the
+    the link powers the unit: off while it is down, powered up when it is back
+    (default: the USB-bus-powered URG-04LX-UG01 only); start_time: monotonic s of power-up (default: the
     first ``receive``/``output`` call); motor_ppm: rate error of the motor
     if it is not locked to the clock crystal (default: same as clock_ppm, so
     scans are exactly 60000/SCAN device ms apart; with motor_ppm=1200 and
@@ -166,6 +170,7 @@ class HokuyoFake:
         self.scans_sent = 0
         self.replies_sent = 0
         self.reboots = 0
+        self._powered_off = False  # a link-powered unit whose link is down
         self.scene_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._chars_cache: dict[tuple[int, str, int, int, int], bytes] = {}
         if start_time is not None:
@@ -279,18 +284,25 @@ class HokuyoFake:
         return self.faults.due_disconnect(now)
 
     def link_down(self, now: float) -> None:
-        """The host dropped the link: bytes in flight are lost."""
+        """The host dropped the link: bytes in flight are lost. A unit powered by its link
+        (``reset_on_reconnect``) is switched off: nothing runs until ``link_up``."""
         self._ensure(now)
         self._advance(now)
         self._out.clear()
         self._parser = CommandParser()
         self._requests.clear()
         if self.reset_on_reconnect:
-            self.reboot(now)
+            self._stream = self._pending = None
+            self.laser = False
+            self._powered_off = True
 
     def link_up(self, now: float) -> None:
+        """The link is back; a unit it powers starts up now, its clock counting from 0."""
         self._ensure(now)
         self._advance(now)
+        if self._powered_off:
+            self._powered_off = False
+            self.reboot(now)
 
     def reboot(self, now: float) -> None:
         """Power cycle: back to the power-up protocol, laser off, clock restarted at 0."""
