@@ -161,6 +161,19 @@ class ClockSample:
 
 
 @dataclass(frozen=True, slots=True)
+class ClockReading:
+    """A coarse reading of the device clock (Hokuyo ``II`` TIME), taken no earlier than host
+    time ``earliest``.
+
+    Too loosely placed to calibrate with, it still shows a clock that restarted behind the
+    stamps (a unit that lost power); the assembler feeds it to ``DeviceClock.check_reading``.
+    """
+
+    device_time: int
+    earliest: float
+
+
+@dataclass(frozen=True, slots=True)
 class Stopped:
     """The device acknowledged the stop command (or the adapter gave up waiting for it)."""
 
@@ -174,5 +187,6 @@ Event = (
     | Rejected
     | DeviceFailure
     | ClockSample
+    | ClockReading
     | Stopped
 )

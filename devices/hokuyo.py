@@ -20,6 +20,7 @@ from typing import Any
 
 from ranger_driver.devices.adapter import Adapter, AdapterSettings, Restart
 from ranger_driver.devices.events import (
+    ClockReading,
     ClockSample,
     DeviceFailure,
     DeviceFrame,
@@ -65,6 +66,9 @@ HUNT_RATES = RS232_RATES
 HUNT_TIMEOUT = 0.35  # s for QT at a hunted rate (one send: a unit answers within a revolution)
 TM_SAMPLES = 16  # TM1 round trips of the start-up clock calibration
 TM1_TIMEOUT = 0.3  # s for one TM1 answer (in adjust mode a unit answers within ~1 ms)
+# Where in its reply delay (a scan cycle: 100 ms on a URG-04LX) a unit samples II TIME is
+# not known: taken as no earlier than this long before the request was sent.
+II_TIME_EARLY = 0.25
 HEALTHY_STAT = (
     "Sensor works well",
     "Stable 000 no error",
@@ -197,6 +201,7 @@ class HokuyoAdapter(Adapter):
         # TM calibration: send times of TM1 requests not answered yet (both modes), TM1
         # answers of the burst, whether TM0 put the unit into adjust mode (live)
         self._tm1_sent: deque[float] = deque()
+        self._ii_sent: deque[float] = deque(maxlen=8)  # send times of II requests
         #: the parameters (command, start, end, cluster) of the last scan request sent
         self._scan_sent: bytes | None = None
         self._tm_answers = 0
@@ -258,6 +263,8 @@ class HokuyoAdapter(Adapter):
         for line in data.replace(b"\r", b"\n").split(b"\n"):
             if line[:2] in _SCIP2_SCAN_REQUESTS and len(line) >= _SCAN_PARAMS:
                 self._scan_sent = line[:_SCAN_PARAMS]
+            if line.startswith(b"II"):
+                self._ii_sent.append(t)
             if line.startswith(b"TM1"):
                 self._tm1_sent.append(t)
             elif line.startswith((b"TM0", b"TM2")):
@@ -307,6 +314,13 @@ class HokuyoAdapter(Adapter):
             self._v_pp = parse_v_params(ev.fields)
             self._emit(DeviceInfo(dict(ev.fields), kind="version"))
             return
+        if ev.command == "II" and self._ii_sent:
+            # the clock as II reports it, placed by its request's send time: after a reopen
+            # it shows a unit that lost power (counting from 0 again) with calibration off too
+            t_sent = self._ii_sent.popleft()
+            time = parse_ii(ev.fields).time if is_ok(ev.status) else None
+            if time is not None:
+                self._emit(ClockReading(time, t_sent - II_TIME_EARLY))
         if not is_ok(ev.status):
             return
         if ev.command == "VV":

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ranger_driver.clock import DeviceClock, WallMap, step_time_offset
-from ranger_driver.devices.events import ClockSample, DeviceFrame, SensorSpec
+from ranger_driver.devices.events import ClockReading, ClockSample, DeviceFrame, SensorSpec
 from ranger_driver.model import Geometry, RangerConfig, Scan
 
 INVALID_POLICIES = ("raw", "zero", "max", "last-valid")
@@ -225,6 +225,17 @@ class ScanAssembler:
             self.clock.add_calibration(sample.device_time, sample.t_sent, sample.t_received)
         except ValueError:
             pass  # not a usable sample (out of range, times out of order): no calibration
+
+    def check_clock_reading(self, reading: ClockReading) -> None:
+        """A coarse device clock reading (Hokuyo II TIME): re-anchors the device clock if it
+        restarted behind the stamps (:meth:`DeviceClock.check_reading`). Ignored in host mode,
+        before any scan or sample made a clock, and for a reading the clock rejects."""
+        if self.settings.timestamps != "device" or self.clock is None:
+            return
+        try:
+            self.clock.check_reading(reading.device_time, reading.earliest)
+        except ValueError:
+            pass  # not a usable reading (out of range): nothing to check
 
     def assemble(self, frame: DeviceFrame) -> Scan:
         """One frame -> one Scan (ranges in metres, policy applied, inverted if mounted so)."""

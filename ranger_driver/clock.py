@@ -1217,12 +1217,25 @@ class DeviceClock:
         t_received = _check_arrival(t_received, "t_received")
         if t_received < t_sent:
             raise ValueError(f"t_received {t_received} is before t_sent {t_sent}")
+        x = self._commit_reading(raw, t_sent)
+        self.calibration.add(x, t_sent, t_received, self.envelope.seg, self._resets)
+
+    def check_reading(self, device_time: int, earliest: float) -> bool:
+        """A coarse reading of the device clock, taken no earlier than host time ``earliest``
+        (a Hokuyo's II TIME): advances the counter, and re-anchors as :meth:`reset` does if
+        the envelope puts it well before ``earliest`` (:meth:`Envelope.behind`). True if so."""
+        raw = self.counter.check(device_time)
+        resets = self._resets
+        self._commit_reading(raw, _check_arrival(earliest, "earliest"))
+        return self._resets != resets
+
+    def _commit_reading(self, raw: int, earliest: float) -> int:
         x, _ = self._unwrap_commit(raw)
-        if self.envelope.behind(x * self.tick, t_sent):
+        if self.envelope.behind(x * self.tick, earliest):
             # true host time says the clock restarted, though the counter went on plausibly
             self.reset()
             x, _ = self._unwrap_commit(raw)
-        self.calibration.add(x, t_sent, t_received, self.envelope.seg, self._resets)
+        return x
 
 
 def _check_arrival(value: float, name: str = "arrival") -> float:

@@ -28,6 +28,7 @@ from ranger_driver.clock import WallMap
 from ranger_driver.console import warn
 from ranger_driver.devices.adapter import Adapter, Restart
 from ranger_driver.devices.events import (
+    ClockReading,
     ClockSample,
     DeviceFailure,
     DeviceFrame,
@@ -303,6 +304,8 @@ class ScanPipeline:
                 self.failure_runtime = event.runtime
             elif isinstance(event, ClockSample):
                 self.assembler.add_clock_sample(event)
+            elif isinstance(event, ClockReading):
+                self.assembler.check_clock_reading(event)
             elif isinstance(event, Stopped):
                 self.stopped = True
 

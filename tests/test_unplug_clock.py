@@ -34,6 +34,9 @@ import pytest
 from helpers.scip_messages import drive, messages, scan_of
 
 from ranger_driver.clock import DeviceClock
+from ranger_driver.devices.events import ClockReading
+from ranger_driver.devices.hokuyo import II_TIME_EARLY, create
+from ranger_driver.devices.scip import encode_info_reply
 from ranger_driver.fakes.hokuyo import HokuyoFake
 
 UP = 1_765_000_000.0  # host time (epoch s) of the first power-up
@@ -70,6 +73,12 @@ def tm_burst(clock: DeviceClock, unit: Unit, at: float, rng: np.random.Generator
         t = received + rng.uniform(0.0, 0.004)
 
 
+def ii_reading(clock: DeviceClock, unit: Unit, at: float, rng: np.random.Generator) -> None:
+    """An II request sent at ``at``: its TIME is sampled somewhere in the ~100 ms reply delay."""
+    ms = math.floor(unit.ms(at + rng.uniform(0.0, 0.1)))
+    clock.check_reading(ms % WRAP, at - II_TIME_EARLY)
+
+
 def stream(
     clock: DeviceClock, unit: Unit, start: float, stop: float, rng: np.random.Generator
 ) -> tuple[list[float], list[float]]:
@@ -90,12 +99,18 @@ def stream(
 
 
 def unplugged(
-    *, uptime: float, reopened_after: float, bus_powered: bool = True, seed: int = 0
+    *,
+    uptime: float,
+    reopened_after: float,
+    bus_powered: bool = True,
+    reading: str | None = "tm",
+    seed: int = 0,
 ) -> tuple[DeviceClock, np.ndarray, np.ndarray]:
     """Stamp errors (s) of the scans before the unplug and after the replug, and the clock.
 
-    ``reopened_after``: s from the replug to the TM burst of the reopened port (the counter
-    then reads about that much on a unit that powered up at the replug).
+    ``reopened_after``: s from the replug to the clock reading of the reopened port (the
+    counter then reads about that much on a unit that powered up at the replug); ``reading``:
+    a TM burst ("tm"), the II request's TIME alone (calibration off, "ii"), or none.
     """
     rng = np.random.default_rng(seed)
     clock = DeviceClock()
@@ -106,7 +121,9 @@ def unplugged(
     replug = UP + uptime + OUTAGE
     if bus_powered:
         unit = Unit(replug, phase_ms=reopened_after * 1000.0 + 150.81)
-    tm_burst(clock, unit, replug + reopened_after, rng)
+    if reading is not None:
+        read = tm_burst if reading == "tm" else ii_reading
+        read(clock, unit, replug + reopened_after, rng)
     start = replug + reopened_after + 0.1
     stamps, truth = stream(clock, unit, start, start + 12.0, rng)
     return clock, before, np.array(stamps) - np.array(truth)
@@ -127,8 +144,11 @@ def assert_bounded(err: np.ndarray) -> None:
     ],
     ids=["back-under-1s", "forward", "back-over-1s"],
 )
-def test_a_bus_powered_unit_replugged_is_re_anchored_by_its_tm_burst(uptime, reopened_after):
-    clock, before, after = unplugged(uptime=uptime, reopened_after=reopened_after)
+@pytest.mark.parametrize("reading", ["tm", "ii"])
+def test_a_bus_powered_unit_replugged_is_re_anchored_by_its_clock_reading(
+    uptime, reopened_after, reading
+):
+    clock, before, after = unplugged(uptime=uptime, reopened_after=reopened_after, reading=reading)
     assert clock.resets == 1 and clock.last_discontinuity == "device reset"
     assert_bounded(before[5:])
     # every scan after the replug, the first ones included: they were uptime + outage late
@@ -136,26 +156,24 @@ def test_a_bus_powered_unit_replugged_is_re_anchored_by_its_tm_burst(uptime, reo
     assert_bounded(after)
 
 
-def test_a_self_powered_unit_keeps_its_segment_across_the_reopen():
-    # a UTM-30LX: its clock ran on through the outage, and the burst agrees with the envelope
-    clock, before, after = unplugged(uptime=4.5, reopened_after=0.35, bus_powered=False)
+@pytest.mark.parametrize("reading", ["tm", "ii"])
+def test_a_self_powered_unit_keeps_its_segment_across_the_reopen(reading):
+    # a UTM-30LX: its clock ran on through the outage, and the reading agrees with the envelope
+    clock, before, after = unplugged(
+        uptime=4.5, reopened_after=0.35, bus_powered=False, reading=reading
+    )
     # (a drift fitted over 4 s may re-anchor the envelope after the gap: "device clock ahead")
     assert clock.resets == 0
     assert_bounded(after)
 
 
-def test_without_a_burst_the_filter_cannot_tell_and_the_old_segment_stands():
-    """Documents the limit: with calibration off a restarted counter that stepped back less
-    than ``max_backward`` is seen as jitter until the old minima leave ``offset_window``."""
-    rng = np.random.default_rng(5)
-    clock = DeviceClock()
-    unit = Unit(UP, phase_ms=600.37)
-    stream(clock, unit, UP + 0.55, UP + 1.3, rng)
-    replug = UP + 1.3 + OUTAGE
-    stamps, truth = stream(clock, Unit(replug, 500.81), replug + 0.45, replug + 2.0, rng)
+def test_without_a_reading_the_filter_cannot_tell_and_the_old_segment_stands():
+    """The limit: with no clock reading after the reopen, a restarted counter that stepped
+    back less than ``max_backward`` is taken for jitter until the old minima leave
+    ``offset_window`` (this is what every reopen did before the readings were checked)."""
+    clock, _, after = unplugged(uptime=1.3, reopened_after=0.35, reading=None)
     assert clock.resets == 0
-    err = np.array(stamps) - np.array(truth)
-    assert err.max() < -OUTAGE  # the whole uptime and outage behind
+    assert after.max() < -OUTAGE  # the whole uptime and outage behind
 
 
 def test_behind_needs_more_than_the_envelope_s_slack():
@@ -194,3 +212,14 @@ def test_the_fake_s_clock_across_an_unplug(model: str, counts_from_replug: bool)
     # a bus-powered unit was off for the 3 s outage and counts from the replug
     assert ms == pytest.approx(500 if counts_from_replug else 5500, abs=150)
     assert dev.reboots == (1 if counts_from_replug else 0)
+
+
+def test_the_adapter_places_ii_time_by_its_request_s_send_time() -> None:
+    adapter = create({}, passive=True)
+    adapter.start(0.0)
+    fields = [("MODL", "URG-04LX-UG01"), ("TIME", "001957"), ("STAT", "Sensor works well.")]
+    adapter.sent(b"II\n", 2.0)
+    adapter.receive_data(encode_info_reply(b"II", fields), 2.1)
+    adapter.receive_data(encode_info_reply(b"II", fields), 2.2)  # no request left for it
+    readings = [e for e in adapter.next_events() if isinstance(e, ClockReading)]
+    assert readings == [ClockReading(0x1957, 2.0 - II_TIME_EARLY)]
