@@ -14,18 +14,31 @@ sub-ms phase crawls (100 ppm at 40 Hz: a tick in 10 s) or races (-1100 ppm). Ste
 also print how long after the event the error was last above 1.5 ms, and the figures from 3 s
 after it. Then times ``update``: mean and p99 microseconds per call (target < 20 us).
 
-    /work/venv/bin/python bench/bench_clock.py [--seeds N] [--seconds S]
+``--old-clock CLOCK_PY`` times another clock.py beside this one in the same run (alternate
+repeats, every call pooled): ``update()`` per call, and the block closes on its stamp path
+(``Envelope._close_block``, once a device second, with the phase line's refit every fifth
+one), for the acceptance scenario and for the crystal-locked mirror (the fake's default), and
+checks that both give the very same stamps. ``--speed-only`` skips the accuracy table.
+
+    python bench/bench_clock.py [--seeds N] [--seconds S] [--old-clock CLOCK_PY] [--speed-only]
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
+from ranger_driver import clock as this_clock
 from ranger_driver.clock import DeviceClock, HostSteps, WallMap
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stamp_sim import load_clock
 
 WRAP = 1 << 24
 T0 = 1_765_000_000.0
@@ -165,15 +178,77 @@ def speed(seconds: float, repeats: int = 5) -> None:
     )
 
 
+def _timed_calls(module: ModuleType, pairs: list[tuple[int, float]]) -> tuple[list, list, list]:
+    """(stamps, update() ns per call, block close ns per close) of one run of ``module``."""
+    closes: list[int] = []
+    envelope = module.Envelope
+    close = envelope._close_block
+    clock_ns = time.perf_counter_ns
+
+    def timed_close(self: object, tau: float) -> None:
+        t = clock_ns()
+        close(self, tau)
+        closes.append(clock_ns() - t)
+
+    envelope._close_block = timed_close
+    try:
+        update = module.DeviceClock().update
+        stamps, calls = [], []
+        for r, a in pairs:
+            t = clock_ns()
+            stamps.append(update(r, a))
+            calls.append(clock_ns() - t)
+    finally:
+        envelope._close_block = close
+    return stamps, calls, closes
+
+
+def _us(ns: list[int]) -> str:
+    a = np.array(ns) / 1e3
+    return (
+        f"median {np.median(a):7.1f}  p99 {np.percentile(a, 99):7.1f}  "
+        f"max {a.max():7.0f} us  ({len(a)})"
+    )
+
+
+def compare_speed(old_path: str, seconds: float, repeats: int = 3) -> None:
+    """update() and its block closes, this clock.py against ``old_path``, in one run."""
+    old = sys.modules[load_clock(old_path).__module__]
+    versions = (("new", this_clock), ("old", old))
+    print(f"\nthis clock.py (new) against {old_path} (old), {repeats} alternate repeats pooled")
+    for sc in (SCENARIOS[0], next(s for s in SCENARIOS if s.locked)):
+        _, raw, arrival, _, _ = simulate(sc, seconds, 0)
+        pairs = list(zip(raw.tolist(), arrival.tolist(), strict=True))
+        calls: dict[str, list[int]] = {name: [] for name, _ in versions}
+        closes: dict[str, list[int]] = {name: [] for name, _ in versions}
+        stamps: dict[str, list[float]] = {}
+        for _ in range(repeats):
+            for name, module in versions:
+                got, per_call, per_close = _timed_calls(module, pairs)
+                calls[name] += per_call
+                closes[name] += per_close
+                stamps[name] = got
+        same = "identical" if stamps["new"] == stamps["old"] else "DIFFERENT"
+        print(f"{sc.name}, {len(pairs)} stamps: new and old stamps {same}")
+        for name, _ in versions:
+            print(f"  {name}  update()       {_us(calls[name])}")
+            print(f"  {name}  _close_block   {_us(closes[name])}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5, help="runs per scenario (default 5)")
     parser.add_argument("--seconds", type=float, default=120.0, help="run length (default 120)")
+    parser.add_argument("--old-clock", metavar="CLOCK_PY", help="time this clock.py beside")
+    parser.add_argument("--speed-only", action="store_true", help="no accuracy table")
     args = parser.parse_args()
     if args.seconds < 30.0 or args.seeds < 1:
         parser.error("need --seconds >= 30 (warm-up, then events half-way) and --seeds >= 1")
-    accuracy(args.seconds, args.seeds)
+    if not args.speed_only:
+        accuracy(args.seconds, args.seeds)
     speed(args.seconds)
+    if args.old_clock:
+        compare_speed(args.old_clock, args.seconds)
 
 
 if __name__ == "__main__":

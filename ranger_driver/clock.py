@@ -66,6 +66,54 @@ _PHASE_FIT_MARGIN = 0.05
 _PHASE_REFIT_BLOCKS = 5
 
 
+class _Rows:
+    """Rows appended one at a time and read now and then as numpy columns (float64).
+
+    An append only keeps the row in a list; a read copies the rows that came since the last
+    read into a reused array, so the block closes that read a window of points convert only
+    the block's own points. The caller keeps the window's length (a deque of what its own
+    logic needs) and names it at each read: the rows are the latest ``n`` appended. The
+    caller reads now and then (each block's close), which keeps the list of new rows short.
+    """
+
+    def __init__(self, width: int) -> None:
+        self._buf = np.empty((width, 256))
+        self._lo = self._hi = 0  # the rows read last time are buf[:, lo:hi]
+        self._new: list[tuple] = []
+
+    def append(self, row: tuple) -> None:
+        self._new.append(row)
+
+    def clear(self) -> None:
+        self._lo = self._hi = 0
+        self._new.clear()
+
+    def latest(self, n: int) -> np.ndarray:
+        """The latest ``n`` rows as columns: a (width, n) view, valid until the next read
+        (writes into it stay for later reads)."""
+        new = self._new
+        if len(new) > n:
+            del new[: len(new) - n]
+        old = min(n - len(new), self._hi - self._lo)
+        lo, hi = self._hi - old, self._hi
+        if new:
+            buf = self._buf
+            need = old + len(new)
+            if hi + len(new) > buf.shape[1]:
+                if need > buf.shape[1] // 2:
+                    grown = np.empty((buf.shape[0], 2 * need))
+                    grown[:, :old] = buf[:, lo:hi]
+                    self._buf = buf = grown
+                else:
+                    buf[:, :old] = buf[:, lo:hi]
+                lo, hi = 0, old
+            buf[:, hi : hi + len(new)] = np.array(new, dtype=np.float64).T
+            hi += len(new)
+            new.clear()
+        self._lo, self._hi = lo, hi
+        return self._buf[:, lo:hi]
+
+
 class PhaseLine:
     """Sub-tick device time of periodic events (revolutions) from their quantised stamps.
 
@@ -88,6 +136,8 @@ class PhaseLine:
         self.window_ticks = window_ticks
         self.epoch = 0
         self._items: deque[tuple[int, int]] = deque()  # (k, x - x0)
+        self._rows = _Rows(2)  # the same, as numpy columns for the fit
+        self._fit_buf = np.empty((_PHASE_GRID, 0))
         self.origin = 0
         self._period = 0.0  # ticks per event: rough from the stamps, then fitted
         self.model: tuple[float, float] | None = None  # (D relative to x0, P)
@@ -95,6 +145,7 @@ class PhaseLine:
     def reset(self) -> None:
         self.epoch += 1
         self._items.clear()
+        self._rows.clear()
         self.model = None
 
     def add(self, x: int) -> int:
@@ -103,6 +154,7 @@ class PhaseLine:
         if not items:
             self.origin = x
             items.append((0, 0))
+            self._rows.append((0, 0))
             return 0
         k_last, xr_last = items[-1]
         dx = x - self.origin - xr_last
@@ -118,7 +170,9 @@ class PhaseLine:
             self.reset()
             return self.add(x)
         k = k_last + m
-        items.append((k, x - self.origin))
+        row = (k, x - self.origin)
+        items.append(row)
+        self._rows.append(row)
         while items[-1][1] - items[0][1] > self._window:
             items.popleft()
         k0, xr0 = items[0]
@@ -142,17 +196,26 @@ class PhaseLine:
     def fit(self) -> None:
         items = self._items
         self.model = None
+        k, x = self._rows.latest(len(items))  # read at every fit: the list of new rows stays short
         if len(items) < _PHASE_MIN_EVENTS:
             return
-        arr = np.array(items, dtype=np.float64)
-        k, x = arr[:, 0], arr[:, 1]
         span = k[-1] - k[0]
         if span <= 0:
             return
+        if self._fit_buf.shape[1] < len(k):
+            # reused: a fresh array this large costs more in page faults than the arithmetic
+            self._fit_buf = np.empty((_PHASE_GRID, 2 * len(k)))
+        buf = self._fit_buf[:, : len(k)]
 
         def width(p: np.ndarray) -> np.ndarray:
-            u = x[None, :] - p[:, None] * k[None, :]
+            u = np.multiply(p[:, None], k[None, :], out=buf)
+            np.subtract(x[None, :], u, out=u)
             return u.min(axis=1) + 1.0 - u.max(axis=1)
+
+        def width_at(p: float) -> float:
+            u = np.multiply(p, k, out=buf[0])
+            np.subtract(x, u, out=u)
+            return u.min() + 1.0 - u.max()
 
         # Any line through the window has a slope within about a tick over the span of this.
         centre = (x[-1] - x[0]) / span
@@ -175,7 +238,7 @@ class PhaseLine:
             good, bad = float(grid[i]), float(grid[j])
             for _ in range(_PHASE_BISECTIONS):
                 mid = 0.5 * (good + bad)
-                if width(np.array([mid]))[0] >= floor:
+                if width_at(mid) >= floor:
                     good = mid
                 else:
                     bad = mid
@@ -486,16 +549,15 @@ class PhaseFit:
         psi = self.phase_of(key)
         return t if psi is None else (key[2] + psi) * self.tick
 
-    def retime_columns(self, epochs: deque, ks: deque, t: np.ndarray) -> np.ndarray | None:
-        """:meth:`retime` of stored points held as columns; None when none is of the line."""
+    def retime_columns(self, epochs: np.ndarray, k: np.ndarray, t: np.ndarray) -> np.ndarray | None:
+        """:meth:`retime` of stored points held as columns (``epochs``, event indices ``k``,
+        device seconds ``t``); None when none is of the line."""
         line = self.line
         if line is None or line.model is None:
             return None
-        n = len(t)
-        mine = np.fromiter(epochs, np.int64, n) == line.epoch
+        mine = epochs == line.epoch
         if not mine.any():
             return None
-        k = np.fromiter(ks, np.float64, n)
         d, p = line.model
         return np.where(mine, (line.origin + d + k * p) * self.tick, t)
 
@@ -531,9 +593,11 @@ class Envelope:
         #: device seconds of the latest sample (no phase)
         self.last_t = 0.0
         self._seg_last_x = 0
-        # Points of the offset window as columns (numpy rebuilds them fast): tau, t (with the
-        # phase), arrival, and the phase key: epoch (-1: none), event index, ticks.
-        self._pts = tuple(deque() for _ in range(6))
+        # Points of the offset window: their tau (for the expiry), and as rows read as numpy
+        # columns when the block closes: tau, t (with the phase), arrival, and the phase key's
+        # epoch (-1: none) and event index.
+        self._taus: deque[float] = deque()
+        self._rows = _Rows(5)
         self._pin: deque[tuple[float, float]] = deque()  # (tau, v): ascending v, sliding minimum
         self._drop_tau: float | None = None  # start of the latest fall of the envelope, and
         self._drop_c = 0.0  # the intercept before it
@@ -555,8 +619,8 @@ class Envelope:
         """Forget the intercept; the next point anchors a new segment."""
         self.seg += 1
         self.points = 0
-        for col in self._pts:
-            col.clear()
+        self._taus.clear()
+        self._rows.clear()
         self._pin.clear()
         self._drop_tau = None
         self._drop_c = 0.0
@@ -637,18 +701,11 @@ class Envelope:
         if self.points == 0:
             self._seg_tau = tau
         self.points += 1
-        cols = self._pts
-        cols[0].append(tau)
-        cols[1].append(t)
-        cols[2].append(arrival)
+        self._taus.append(tau)
         if key is None:
-            cols[3].append(-1)
-            cols[4].append(0)
-            cols[5].append(0)
+            self._rows.append((tau, t, arrival, -1, 0))
         else:
-            cols[3].append(key[0])
-            cols[4].append(key[1])
-            cols[5].append(key[2])
+            self._rows.append((tau, t, arrival, key[0], key[1]))
         pin = self._pin
         while pin and pin[-1][1] >= v:
             pin.pop()
@@ -689,6 +746,8 @@ class Envelope:
             self._blocks = blocks
         if self._fit_drift() or refitted:
             self._rebuild_pin()
+        else:
+            self._rows.latest(len(self._taus))  # read at every close: the new rows stay few
 
     def _fit_drift(self) -> bool:
         """Least-squares slope through the window's block minima, one intercept per segment,
@@ -736,18 +795,14 @@ class Envelope:
         self._drop_tau = None  # the intercept just moved: an earlier one is no reference
         pin = self._pin
         pin.clear()
-        cols = self._pts
-        n = len(cols[0])
+        n = len(self._taus)
         if not n:
             return
-        tau = np.fromiter(cols[0], np.float64, n)
-        t = np.fromiter(cols[1], np.float64, n)
-        arrival = np.fromiter(cols[2], np.float64, n)
+        cols = self._rows.latest(n)
+        tau, t, arrival = cols[0], cols[1], cols[2]
         retimed = self._phase.retime_columns(cols[3], cols[4], t)
         if retimed is not None:
-            t = retimed
-            cols[1].clear()
-            cols[1].extend(t.tolist())
+            t[:] = retimed  # kept for the later rebuilds
         v = arrival - self.ref - t - self.s * t
         # the sliding minimum holds the points lower than every later one
         later = np.minimum.accumulate(v[::-1])[::-1]
@@ -763,11 +818,9 @@ class Envelope:
         """Drop the points older than ``offset_window``: the intercept is the lowest point of
         it, which late arrivals cannot lower and nothing but time raises."""
         horizon = self._tau - self._offset_window
-        cols = self._pts
-        taus = cols[0]
+        taus = self._taus
         while len(taus) > 1 and taus[0] < horizon:
-            for col in cols:
-                col.popleft()
+            taus.popleft()
         pin = self._pin
         while len(pin) > 1 and pin[0][0] < horizon:
             pin.popleft()
