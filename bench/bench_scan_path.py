@@ -1,0 +1,205 @@
+"""Per-scan CPU of the live path, stage by stage: a recorded UTM-30LX ME run fed through
+adapter -> assembler -> writer, offline, in microseconds per scan.
+
+First a short live run is recorded (the fake UTM-30LX at its real 40 Hz, ``ranger-driver
+log --intensities --capture``), unless ``--capture FILE`` names one. Its device->host
+chunks are then fed, as the live run read them and paced as it was (a sleep until each
+chunk's recorded time: a process woken 40 times a second works with cold caches, which a
+tight loop would hide), through the objects a replay builds: the passive Hokuyo adapter,
+the scan assembler, and a log writer of ``--records stamped`` lines on a file with the
+live run's default ``--fsync 1``. Each stage is timed around its own call, per scan:
+
+- ``decode``: ``adapter.receive_data`` + ``next_events`` (SCIP framing, checksums, values)
+- ``stamp``: the assembler's timestamp (the device clock filter)
+- ``assemble``: the rest of ``ScanAssembler.assemble`` (units, policy, the Scan)
+- ``format``: the writer's formatting of the scan's lines
+- ``write``: handing them to the OS (and the periodic fsync's bookkeeping)
+- ``pipeline``: what is left of the chunk's handling (dispatch, report, the timers above)
+- ``total``: the whole feed of the scan's chunks; ``cpu``: the process's CPU time per scan
+  (all threads, sleeps excluded), the figure closest to what the live bench measures
+
+Medians over the scans. ``--baseline DIR`` runs the same measurement on another source tree
+(``DIR/ranger_driver``: a worktree of an older commit) alternately in the same run, prints
+both side by side and checks that both wrote the same log, byte for byte (sha256). The
+transport's reads (select, read) are not in these figures: ``bench/bench_live.py`` has them.
+
+    python bench/bench_scan_path.py [--seconds 10] [--rounds 3] [--capture CAP]
+                                    [--baseline DIR] [--speed 1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+STAGES = ("decode", "stamp", "assemble", "format", "write", "pipeline", "total", "cpu")
+
+
+def record(work: Path, seconds: float) -> Path:
+    """A capture of ``seconds`` of the fake UTM-30LX, 40 Hz ME with intensities."""
+    from bench_live import Fake
+    from logproc import CLI
+
+    fake = Fake(work, "UTM-30LX")
+    cap = work / "live.cap"
+    try:
+        argv = [fake.path, "--intensities", "--records", "stamped", "--duration", str(seconds)]
+        argv += ["-o", str(work / "live.log"), "--capture", str(cap), "-q"]
+        subprocess.run([*CLI, "log", *argv], check=True, stdin=subprocess.DEVNULL)
+    finally:
+        fake.stop()
+    return cap
+
+
+class Stages:
+    """Nanoseconds per stage, gathered per scan."""
+
+    def __init__(self) -> None:
+        self.current = dict.fromkeys(STAGES, 0)
+        self.scans: list[dict[str, int]] = []
+
+    def wrap(self, obj: object, attr: str, stage: str) -> None:
+        """Time every call of ``obj.attr`` into ``stage`` (an instance attribute shadows
+        the method, so the object's own calls go through it too)."""
+        inner = getattr(obj, attr)
+        current = self.current
+        clock = time.perf_counter_ns
+
+        def timed(*args, **kwargs):
+            t0 = clock()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                current[stage] += clock() - t0
+
+        setattr(obj, attr, timed)
+
+    def close_scan(self, cpu_ns: int) -> None:
+        cur = self.current
+        # exclusive times: the stamp is inside assemble, every stage inside total
+        cur["assemble"] -= cur["stamp"]
+        inner = sum(cur[k] for k in ("decode", "stamp", "assemble", "format", "write"))
+        cur["pipeline"] = cur["total"] - inner
+        cur["cpu"] = cpu_ns
+        self.scans.append(dict(cur))
+        for key in cur:
+            cur[key] = 0
+
+
+def child(capture: Path, out: Path, speed: float) -> None:
+    """One measured feed of ``capture`` (run in the tree under test); prints JSON."""
+    import gc
+
+    from ranger_driver.assembler import AssemblySettings, ScanAssembler
+    from ranger_driver.capture import CaptureReader
+    from ranger_driver.devices.hokuyo import create
+    from ranger_driver.logwriter import LogWriter
+    from ranger_driver.session import ScanPipeline
+
+    chunks = [c for c in CaptureReader(str(capture)) if c.direction in "rw"]
+    writer = LogWriter(str(out), fsync_interval=1.0)
+    adapter = create({"intensities": True}, passive=True)
+    pipeline = ScanPipeline(ScanAssembler(AssemblySettings()), writer, records="stamped")
+    stages = Stages()
+    stages.wrap(adapter, "receive_data", "decode")
+    stages.wrap(adapter, "next_events", "decode")
+    stages.wrap(pipeline.assembler, "assemble", "assemble")
+    stages.wrap(pipeline.assembler, "_timestamp", "stamp")
+    stages.wrap(writer, "_scan_parts", "format")
+    stages.wrap(writer, "_emit", "write")
+    current = stages.current
+    clock = time.perf_counter_ns
+    cpu = time.process_time_ns
+    gc.freeze()  # as the live run does once it is set up
+    t_first = chunks[0].time_ns
+    start = clock()
+    adapter.start(t_first / 1e9)
+    scans = 0
+    cpu_mark = cpu()
+    for chunk in chunks:
+        t = chunk.time_ns / 1e9
+        if chunk.direction == "w":
+            adapter.sent(chunk.data, t)
+            continue
+        delay = (chunk.time_ns - t_first) / speed - (clock() - start)
+        if delay > 0:
+            time.sleep(delay / 1e9)
+        t0 = clock()
+        adapter.receive_data(chunk.data, t)
+        pipeline.handle(adapter.next_events())
+        current["total"] += clock() - t0
+        if pipeline.report.scans != scans:
+            scans = pipeline.report.scans
+            now = cpu()
+            stages.close_scan(now - cpu_mark)
+            cpu_mark = now
+    writer.close()
+    got = {k: statistics.median(s[k] for s in stages.scans[1:]) / 1e3 for k in STAGES}
+    sha = hashlib.sha256(out.read_bytes()).hexdigest()
+    print(json.dumps({"us": got, "scans": scans, "sha256": sha}))
+
+
+def measure(tree: Path | None, capture: Path, out: Path, speed: float) -> dict:
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)  # before the editable install's path
+    cmd = [sys.executable, __file__, "--child", str(capture), str(out), "--speed", str(speed)]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tree)
+    if done.returncode:
+        sys.exit(f"benchmark: the measurement failed:\n{done.stderr}")
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0, help="live run to record (s)")
+    ap.add_argument("--rounds", type=int, default=3, help="measurements of each tree")
+    ap.add_argument("--capture", type=Path, help="feed this capture instead of recording one")
+    ap.add_argument("--baseline", type=Path, metavar="DIR", help="also measure DIR's tree")
+    ap.add_argument("--speed", type=float, default=1.0, help="pace: times real time")
+    ap.add_argument("--child", nargs=2, type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        child(args.child[0], args.child[1], args.speed)
+        return 0
+    with tempfile.TemporaryDirectory(prefix="bench_scan_path.") as tmp:
+        work = Path(tmp)
+        capture = args.capture or record(work, args.seconds)
+        trees: dict[str, Path | None] = {"ours": None}
+        if args.baseline:
+            trees["base"] = args.baseline.resolve()
+        got: dict[str, list[dict]] = {name: [] for name in trees}
+        for k in range(args.rounds):
+            names = list(trees)[k % len(trees) :] + list(trees)[: k % len(trees)]
+            for name in names:
+                run = measure(trees[name], capture, work / f"{name}.log", args.speed)
+                got[name].append(run)
+                print(f"round {k + 1} {name:<4} " + "  ".join(
+                    f"{s} {run['us'][s]:.1f}" for s in STAGES) + f"  ({run['scans']} scans)",
+                    flush=True)  # fmt: skip
+        print(f"median us per scan over {args.rounds} rounds (UTM-30LX ME + intensities, "
+              f"1:2 + 1:4 lines):")  # fmt: skip
+        print(f"  {'stage':<9}" + "".join(f"{name:>9}" for name in trees)
+              + ("    ratio" if len(trees) > 1 else ""))  # fmt: skip
+        for stage in STAGES:
+            med = [statistics.median(r["us"][stage] for r in got[n]) for n in trees]
+            ratio = f"{med[0] / med[1]:9.2f}" if len(med) > 1 and med[1] else ""
+            print(f"  {stage:<9}" + "".join(f"{m:9.1f}" for m in med) + ratio)
+        shas = {r["sha256"] for runs in got.values() for r in runs}
+        print("logs: " + ("identical (sha256 " + next(iter(shas))[:16] + "...)"
+                          if len(shas) == 1 else f"DIFFER: {sorted(shas)}"))  # fmt: skip
+        return 0 if len(shas) == 1 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
