@@ -236,11 +236,19 @@ SMALL = ClockParams(window=4.0, offset_window=3.0, block=0.25, phase_window=2.5)
 SMALL_16BIT = ClockParams(
     window=4.0, offset_window=3.0, block=0.25, phase_window=2.5, wrap_bits=16, max_gap=20.0
 )
+SMALL_FINE_TICK = ClockParams(
+    window=4.0, offset_window=3.0, block=0.25, phase_window=2.5, tick=2.5e-4
+)
+SMALL_FIXED_PHASE = ClockParams(window=4.0, offset_window=3.0, block=0.25, tick_phase=0.3)
 
 
 @st.composite
 def streams(draw: st.DrawFn) -> Stream:
-    params = draw(st.sampled_from([SMALL, SMALL, SMALL_16BIT, ClockParams()]))
+    params = draw(
+        st.sampled_from(
+            [SMALL, SMALL, SMALL_16BIT, SMALL_FINE_TICK, SMALL_FIXED_PHASE, ClockParams()]
+        )
+    )
     n = draw(st.integers(20, 1500 if params.phase_window < 10 else 2400))
     modulus = 1 << params.wrap_bits
     return Stream(
@@ -265,7 +273,7 @@ def streams(draw: st.DrawFn) -> Stream:
     )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(streams())
 def test_every_output_equals_the_plain_algorithm(s: Stream) -> None:
     assert_identical(s)
