@@ -166,5 +166,9 @@ def test_calibrated_live_run_replays_to_the_same_stamps(tmp_path):
     # A UTM-30LX finishes its revolution 18.8 ms after step 0 and the path adds under 5 ms;
     # in 3 s the drift is not known yet (100 ppm: up to 0.3 ms) and where in its tick the
     # locked mirror passes step 0 is unobservable (half a tick either way).
-    # A busy host adds its own delays: the bound is loose above.
-    assert latency is not None and 0.017 < latency < 0.040
+    # A busy host adds its own delays, both ways: late answers raise it, and a logger
+    # descheduled between writing TM1 and reading its clock dates the send after the fake
+    # read its clock, which lowers it (seen: 16.8 ms with two test workers beside two busy
+    # loops). Accuracy is proven with simulated times in test_clock.py; this checks the
+    # plumbing, so the bounds are loose both ways.
+    assert latency is not None and 0.010 < latency < 0.040
