@@ -13,7 +13,8 @@ calibration (the default) and without it (``--no-calibrate``), and for host mode
 ``--table`` runs the same path sans-I/O in simulated time (``bench/stamp_sim.py``: the real
 session, adapter, assembler and clock against the fake and its timing model) for every mirror
 relation, with and without the issue's logger stall pattern (six 0.3 s stops from 20 s): no
-machine load reaches those figures. ``--old-clock`` puts another clock.py's figures beside.
+machine load reaches those figures. ``--old-clock`` puts another clock.py's figures beside,
+and says whether the two gave every stamp bit for bit the same.
 
 The log stores times as %.3f, so every logged stamp carries up to 0.5 ms of
 rounding; the figures include it (that is what a user of the log gets).
@@ -282,7 +283,8 @@ def _figures(errors: np.ndarray) -> str:
 def table(seconds: float, warmup: float, old_clock: str | None) -> None:
     """Every mirror relation with and without the logger stall patterns, sans-I/O (stamp_sim):
     mean, p99, max |stamp - truth| in ms as the log keeps the stamps (1 ms), and the largest
-    move of any stamp by the pattern; with ``old_clock`` (a clock.py) its figures beside."""
+    move of any stamp by the pattern; with ``old_clock`` (a clock.py) its figures beside, and
+    whether the two gave every stamp bit for bit the same."""
     from stamp_sim import BUSY, STALLS, load_clock, sim_run
 
     from ranger_driver.fakes.timing import TimingConfig
@@ -294,24 +296,33 @@ def table(seconds: float, warmup: float, old_clock: str | None) -> None:
         "|error| ms: mean p99 max; 'moved': largest stamp change caused by the pattern"
     )
     head = "  ".join(f"{name + ' mean/p99/max':>20s}" for name, _ in versions)
-    print(f"{'relation':32s} {'pattern':12s} {head}  moved(ms)")
+    same_head = "  same stamps" if old_clock else ""
+    print(f"{'relation':32s} {'pattern':12s} {head}  moved(ms){same_head}")
     for label, knobs, ppm in TABLE_CASES:
         timing = TimingConfig(**knobs)
         base = {}
         for pattern, extra in patterns:
-            cells, moved = [], []
+            cells, moved, stamps = [], [], []
             for name, factory in versions:
                 run = sim_run(
                     timing, seconds=seconds, warmup=warmup, clock_ppm=ppm,
                     clock_factory=factory, **extra,
                 )  # fmt: skip
                 cells.append(f"{_figures(run.errors()):>20s}")
+                stamps.append(run.stamps)
                 if not extra:
                     base[name] = run
                 else:
                     shift = np.abs(run.stamps - base[name].stamps).max() * 1000
                     moved.append(f"{name} {shift:.3f}")
-            print(f"{label:32s} {pattern:12s} {'  '.join(cells)}  {', '.join(moved)}", flush=True)
+            same = ""
+            if len(stamps) == 2:
+                equal = stamps[0].shape == stamps[1].shape and bool((stamps[0] == stamps[1]).all())
+                same = "  yes" if equal else "  NO"
+            print(
+                f"{label:32s} {pattern:12s} {'  '.join(cells)}  {', '.join(moved)}{same}",
+                flush=True,
+            )
 
 
 def main() -> None:
