@@ -19,8 +19,10 @@ live run's default ``--fsync 1``. Each stage is timed around its own call, per s
   (all threads, sleeps excluded), the figure closest to what the live bench measures
 
 Medians over the scans. ``--baseline DIR`` runs the same measurement on another source tree
-(``DIR/ranger_driver``: a worktree of an older commit) alternately in the same run, prints
-both side by side and checks that both wrote the same log, byte for byte (sha256). The
+(``DIR/ranger_driver``: a worktree of an older commit) at the same time, in its own process
+(both are paced, so they hardly compete, and what else loads the machine loads both alike),
+prints both side by side and checks that both wrote the same log, byte for byte (sha256).
+``stamp`` is the device clock filter: unchanged code in both shows the pairing's noise. The
 transport's reads (select, read) are not in these figures: ``bench/bench_live.py`` has them.
 
     python bench/bench_scan_path.py [--seconds 10] [--rounds 3] [--capture CAP]
@@ -96,7 +98,7 @@ class Stages:
             cur[key] = 0
 
 
-def child(capture: Path, out: Path, speed: float) -> None:
+def child(capture: Path, out: Path, speed: float, phase: float) -> None:
     """One measured feed of ``capture`` (run in the tree under test); prints JSON."""
     import gc
 
@@ -121,7 +123,7 @@ def child(capture: Path, out: Path, speed: float) -> None:
     clock = time.perf_counter_ns
     cpu = time.process_time_ns
     gc.freeze()  # as the live run does once it is set up
-    t_first = chunks[0].time_ns
+    t_first = chunks[0].time_ns - int(phase * 1e9)
     start = clock()
     adapter.start(t_first / 1e9)
     scans = 0
@@ -149,15 +151,27 @@ def child(capture: Path, out: Path, speed: float) -> None:
     print(json.dumps({"us": got, "scans": scans, "sha256": sha}))
 
 
-def measure(tree: Path | None, capture: Path, out: Path, speed: float) -> dict:
-    env = dict(os.environ)
-    if tree is not None:
-        env["PYTHONPATH"] = str(tree)  # before the editable install's path
-    cmd = [sys.executable, __file__, "--child", str(capture), str(out), "--speed", str(speed)]
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tree)
-    if done.returncode:
-        sys.exit(f"benchmark: the measurement failed:\n{done.stderr}")
-    return json.loads(done.stdout.splitlines()[-1])
+def measure(trees: dict[str, Path | None], capture: Path, work: Path, speed: float) -> dict:
+    """One measurement of every tree, all at once: each is idle most of the time (paced),
+    so they hardly compete, and whatever else loads the machine loads them alike."""
+    procs = {}
+    for k, (name, tree) in enumerate(trees.items()):
+        env = dict(os.environ)
+        if tree is not None:
+            env["PYTHONPATH"] = str(tree)  # before the editable install's path
+        out = work / f"{name}.log"
+        cmd = [sys.executable, __file__, "--child", str(capture), str(out), "--speed", str(speed)]
+        cmd += ["--phase", str(k * 0.0125)]  # half a scan apart: they never wake together
+        procs[name] = subprocess.Popen(
+            cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tree
+        )
+    got = {}
+    for name, proc in procs.items():
+        stdout, stderr = proc.communicate()
+        if proc.returncode:
+            sys.exit(f"benchmark: the measurement of {name} failed:\n{stderr}")
+        got[name] = json.loads(stdout.splitlines()[-1])
+    return got
 
 
 def main() -> int:
@@ -168,9 +182,10 @@ def main() -> int:
     ap.add_argument("--baseline", type=Path, metavar="DIR", help="also measure DIR's tree")
     ap.add_argument("--speed", type=float, default=1.0, help="pace: times real time")
     ap.add_argument("--child", nargs=2, type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--phase", type=float, default=0.0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        child(args.child[0], args.child[1], args.speed)
+        child(args.child[0], args.child[1], args.speed, args.phase)
         return 0
     with tempfile.TemporaryDirectory(prefix="bench_scan_path.") as tmp:
         work = Path(tmp)
@@ -180,9 +195,7 @@ def main() -> int:
             trees["base"] = args.baseline.resolve()
         got: dict[str, list[dict]] = {name: [] for name in trees}
         for k in range(args.rounds):
-            names = list(trees)[k % len(trees) :] + list(trees)[: k % len(trees)]
-            for name in names:
-                run = measure(trees[name], capture, work / f"{name}.log", args.speed)
+            for name, run in measure(trees, capture, work, args.speed).items():
                 got[name].append(run)
                 print(f"round {k + 1} {name:<4} " + "  ".join(
                     f"{s} {run['us'][s]:.1f}" for s in STAGES) + f"  ({run['scans']} scans)",

@@ -440,9 +440,13 @@ class LogWriter:
         (pieces, so the buffered sink copies each byte once instead of joining first)."""
         if records not in ("plain", "stamped", "both"):
             raise ValueError(f"records must be plain, stamped or both, got {records!r}")
+        tail = self._stamped_tail(geometry, config) if records != "plain" else None
         if scan.ranges.size <= fmt.SMALL_LINE:
-            tail = self._stamped_tail(geometry, config) if records != "plain" else None
             return self._small_scan_parts(scan, records, tail)
+        if scan.exact is not None:
+            got = self._exact_scan_parts(scan, records, tail)
+            if got is not None:
+                return got
         t = scan.timestamp
         intens = scan.intensities
         mm, counts = scan.exact or (None, None)
@@ -460,6 +464,32 @@ class LogWriter:
         lines = (1 + (intens is not None)) * (2 if records == "both" else 1)
         return parts, lines
 
+    def _exact_scan_parts(
+        self, scan: Scan, records: Records, stamped_tail: bytes | None
+    ) -> tuple[list[bytes], int] | None:
+        """``_scan_parts`` for a scan whose values are known as integers (``Scan.exact``:
+        the live path's): each line's values straight from the tables, the time and the
+        count formatted once for all its lines. None when an integer is not in a table
+        (then the values are formatted from the floats)."""
+        mm, counts = scan.exact
+        n = scan.ranges.size
+        if mm is None or mm.dtype != np.int64 or mm.size != n:
+            return None
+        ranges = fmt.format_table_indexes(mm, fmt.MM_TABLE)
+        if ranges is None:
+            return None
+        intens = None
+        if scan.intensities is not None:
+            if counts is None or counts.dtype != np.int64 or counts.size != n:
+                return None
+            intens = fmt.format_table_indexes(counts, fmt.INT_TABLE)
+            if intens is None:
+                return None
+        count = fmt.format_count(n)
+        return self._lines(
+            _time_field(scan.timestamp), count, ranges, intens, records, stamped_tail
+        )
+
     def _small_scan_parts(
         self, scan: Scan, records: Records, stamped_tail: bytes | None
     ) -> tuple[list[bytes], int]:
@@ -472,19 +502,34 @@ class LogWriter:
         intens = None
         if scan.intensities is not None:
             intens = count + fmt.format_values_small(scan.intensities)
+        return self._lines(stamp, b"", ranges, intens, records, stamped_tail)
+
+    def _lines(
+        self,
+        stamp: bytes,
+        count: bytes,
+        ranges: bytes,
+        intens: bytes | None,
+        records: Records,
+        stamped_tail: bytes | None,
+    ) -> tuple[list[bytes], int]:
+        """A scan's lines from its formatted time, count and values (``intens`` None: no
+        1:3/1:4 lines; ``stamped_tail`` None: no 1:2/1:4 lines), as pieces, and how many
+        lines they make."""
         rest = self._header_after_time
         data = fmt.TYPE_DATA
         parts: list[bytes] = []
         if records != "stamped":
-            parts.append(stamp + rest(data, fmt.DATA_RANGE) + ranges + b"\n")
+            parts += (stamp, rest(data, fmt.DATA_RANGE), count, ranges, b"\n")
             if intens is not None:
-                parts.append(stamp + rest(data, fmt.DATA_INTNS) + intens + b"\n")
+                parts += (stamp, rest(data, fmt.DATA_INTNS), count, intens, b"\n")
         if stamped_tail is not None:
-            tail = stamped_tail + b"\n"
-            parts.append(stamp + rest(data, fmt.DATA_RANGESTAMPED) + ranges + tail)
+            parts += (stamp, rest(data, fmt.DATA_RANGESTAMPED), count, ranges, stamped_tail, b"\n")
             if intens is not None:
-                parts.append(stamp + rest(data, fmt.DATA_INTNSSTAMPED) + intens + tail)
-        return parts, len(parts)
+                parts += (stamp, rest(data, fmt.DATA_INTNSSTAMPED), count, intens, stamped_tail)
+                parts.append(b"\n")
+        lines = (1 + (intens is not None)) * (2 if records == "both" else 1)
+        return parts, lines
 
     def write_geometry(self, timestamp: float, geometry: Geometry) -> None:
         self._emit(self.format_geometry(timestamp, geometry), 1)

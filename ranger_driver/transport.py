@@ -211,6 +211,11 @@ class SerialTransport:
         )
         # (pyserial's descriptor is non-blocking; were it not, reading on could hang)
         self._read_on = self._fd is not None and not os.get_blocking(self._fd)
+        # registered once: a select() call builds and parses fd sets from lists every time
+        self._poll = None
+        if self._fd is not None:
+            self._poll = select.poll()
+            self._poll.register(self._fd, select.POLLIN)
         # socket:// likewise from its socket: pyserial's socket in_waiting is select's 0 or 1,
         # so "read what is waiting" fetched one byte per call (67,208 reads for 10 UST scans)
         self._sock = getattr(port, "_socket", None) if url.startswith("socket://") else None
@@ -263,7 +268,8 @@ class SerialTransport:
         ``timeout`` for data, then take everything there is in one read."""
         data = b""
         try:
-            if select.select([fd], [], [], timeout)[0]:
+            # a hang-up or an error is an event too: the read then says what it is
+            if self._poll.poll(timeout * 1000.0):
                 try:
                     data = os.read(fd, READ_SIZE)
                 except BlockingIOError:

@@ -266,3 +266,76 @@ def test_latency_probe_sees_each_written_frames_arrival(tmp_path):
     pipeline.handle([spec, *frames])
     writer.close()
     assert seen == [1.0, 1.025]  # the third is past max_scans: not written, not probed
+
+
+def _data_lines(seed: int, chars: int) -> bytes:
+    """The data lines of a SCIP 2.0 reply carrying ``chars`` encoded characters."""
+    rng = np.random.default_rng(seed)
+    values = encode_values(rng.integers(0, 1 << 18, -(-chars // 3)), 3)[:chars]
+    lines = encode_scan_reply(b"MD0000000001000", b"99", 1234, values).split(b"\n")
+    return b"".join(line + b"\n" for line in lines[3:-2])  # after echo, status, timestamp
+
+
+@PROPS
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    chars=st.sampled_from([1, 2, 3, 63, 64, 65, 128, 129, 500, 3243, 6486]),
+    damage=st.lists(st.tuples(st.integers(0, 10**5), st.integers(0, 255)), max_size=3),
+)
+def test_data_fast_gives_the_line_by_line_digits_or_refuses(seed, chars, damage):
+    from ranger_driver.devices.scip.blocks import _data_slow
+    from ranger_driver.devices.scip.fast import data_fast
+
+    block = bytearray(_data_lines(seed, chars))
+    for pos, byte in damage:
+        block[pos % (len(block) - 1)] = byte  # the last LF stays: callers check it
+    block = bytes(block)
+    fast, slow = data_fast(block, 0), _data_slow(block, 0)
+    if fast is not None:  # accepted: the digits the careful path reads
+        assert isinstance(slow, np.ndarray) and fast.dtype == slow.dtype == np.float32
+        assert fast.tolist() == slow.tolist()
+    elif not damage:
+        pytest.fail("a flawless standard block was refused")
+    if not isinstance(slow, np.ndarray):  # the careful path finds a fault: never accepted
+        assert fast is None
+
+
+@PROPS
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.sampled_from([1, 3, 8, 9, 50, 1081]),
+    records=st.sampled_from(["plain", "stamped", "both"]),
+    intens=st.booleans(),
+    big=st.booleans(),
+    tails=st.booleans(),
+)
+def test_exact_integer_scans_format_as_their_floats_do(seed, n, records, intens, big, tails):
+    """The live path's scans (``Scan.exact``: whole mm and integer intensities straight
+    from the tables, time and count formatted once) against the same scan formatted from
+    its floats, and every line against a plain per-value '%.3f' reference."""
+    rng = np.random.default_rng(seed)
+    mm = rng.integers(0, 70000 if big else 9999, n)  # past 65535: not in the table
+    counts = rng.integers(0, 70000 if big else 5000, n) if intens else None
+    t = float(rng.uniform(0, 2e9))
+    geometry = Geometry.single_element() if tails else None
+    config = RangerConfig(-1.0, 1.0, 0.01, 0.02, 30.0, 0.001, 40.0) if tails else None
+    fl = None if counts is None else counts.astype(float)
+    exact = Scan._from_owned(t, mm / 1000.0, fl, 7, 3, (mm, counts))
+    plain = Scan(t, mm / 1000.0, None if fl is None else fl.copy(), 7, 3)
+    w = LogWriter(os.devnull)
+    got = w.format_scan(exact, records, geometry, config)
+    assert got == w.format_scan(plain, records, geometry, config)
+    tail = fmt.format_stamped_tail(geometry, config)
+    subtypes = [(1, mm / 1000.0), (3, fl)] if records != "stamped" else []
+    subtypes += [(2, mm / 1000.0), (4, fl)] if records != "plain" else []
+    want = b"".join(
+        fmt.line_header(t, w.host, w.robot, w.index, 1, sub)
+        + fmt.format_count(n)
+        + _reference(values)
+        + (tail if sub in (2, 4) else b"")
+        + b"\n"
+        for sub, values in subtypes
+        if values is not None
+    )
+    assert got == want
+    w.close()

@@ -21,6 +21,7 @@ from .values import ENCODED_CHARS, WEIGHTS, ZERO, combine, decode_int
 _LINE = DATA_LINE + 2  # data chars + checksum + LF
 _ONES = np.ones(DATA_LINE, np.float32)
 _F32_63 = int(np.array(63.0, np.float32).view(np.uint32))
+_F32_ZERO = np.float32(ZERO)
 # checksum character for every possible sum of a line's 64 digits (0..64*63)
 _CHECKSUM_OF_SUM = ((np.arange(DATA_LINE * 63 + 1) & 0x3F) + 0x30).astype(np.uint8)
 _LFS = [b"\n" * i for i in range(MAX_BLOCK // _LINE + 2)]
@@ -55,15 +56,30 @@ def _run_layout(size: int, echo_len: int) -> _RunLayout:
     return lay
 
 
-def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[ScanReply, int] | None:
-    """The SCIP 2.0 scan reply at ``pos`` and the position after its empty line, when it
-    is complete and flawless in the standard layout; None otherwise (then the generic
-    path decides, with the same result for a flawless reply). ``base``: the stream offset
-    of ``buf[0]``."""
-    e = buf.find(b"\n", pos, pos + 64)
-    if e < 0:
-        return None
-    m = SCAN_ECHO_RE.fullmatch(buf, pos, e)
+@dataclass(frozen=True, slots=True)
+class _Echo:
+    """What a scan echo line says, and the reply's layout that follows from it."""
+
+    command: str
+    start: int
+    end: int
+    cluster: int
+    skip: int | None
+    remaining: int | None
+    tag: str | None
+    width: int  # characters per value
+    pairs: bool  # range + intensity per step
+    stop: int  # the reply's last LF (before its empty line), counted from the echo's LF
+
+
+#: echo lines seen (a stream repeats its echo; a count-limited one counts down), bounded
+_ECHOES: dict[bytes, _Echo] = {}
+_MAX_ECHOES = 256
+
+
+def _parse_echo(echo: bytes) -> _Echo | None:
+    """The layout of a standard scan reply with this echo line; None if it is not one."""
+    m = SCAN_ECHO_RE.fullmatch(echo)
     if m is None:
         return None
     cmd_b, g_start, g_end, g_cluster, g_skip, g_rem, tag = m.groups()
@@ -77,8 +93,34 @@ def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[Scan
     width = SCAN_WIDTH[cmd]
     per_step = width * 2 if cmd_b[1] == 0x45 else width  # 'E': range + intensity
     chars = expected_counts(start, end, cluster)[1] * per_step
-    data_at = e + 11  # after "SSC\n" status and "TTTTC\n" timestamp lines
-    stop = data_at + chars + 2 * (-(-chars // DATA_LINE))
+    # after "SSC\n" status and "TTTTC\n" timestamp lines: the data lines
+    stop = 11 + chars + 2 * (-(-chars // DATA_LINE))
+    return _Echo(
+        cmd, start, end, cluster,
+        int(g_skip) if multi else None, int(g_rem) if multi else None,
+        None if tag is None else tag.decode(), width, per_step != width, stop,
+    )  # fmt: skip
+
+
+def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[ScanReply, int] | None:
+    """The SCIP 2.0 scan reply at ``pos`` and the position after its empty line, when it
+    is complete and flawless in the standard layout; None otherwise (then the generic
+    path decides, with the same result for a flawless reply). ``base``: the stream offset
+    of ``buf[0]``."""
+    e = buf.find(b"\n", pos, pos + 64)
+    if e < 0:
+        return None
+    echo = bytes(buf[pos:e])
+    lay = _ECHOES.get(echo)
+    if lay is None:
+        lay = _parse_echo(echo)
+        if lay is None:
+            return None
+        if len(_ECHOES) >= _MAX_ECHOES:
+            _ECHOES.clear()
+        _ECHOES[echo] = lay
+    data_at = e + 11
+    stop = e + lay.stop
     if stop >= n or stop - pos >= MAX_BLOCK or buf[stop - 1] != 10 or buf[stop] != 10:
         return None
     head = bytes(buf[e + 1 : data_at])
@@ -95,12 +137,10 @@ def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[Scan
     digits = data_fast(buf, data_at, stop)
     if digits is None:
         return None
-    ranges, intensities = combine(digits, width, per_step != width)
+    ranges, intensities = combine(digits, lay.width, lay.pairs)
     reply = ScanReply(
-        bytes(buf[pos:e]), cmd, start, end, cluster,
-        int(g_skip) if multi else None, int(g_rem) if multi else None,
-        status[0], decode_int(head[4:8]), ranges, intensities, base + pos,
-        None if tag is None else tag.decode(),
+        echo, lay.command, lay.start, lay.end, lay.cluster, lay.skip, lay.remaining,
+        status[0], decode_int(head[4:8]), ranges, intensities, base + pos, lay.tag,
     )  # fmt: skip
     return reply, stop + 1
 
@@ -194,10 +234,11 @@ def data_fast(block: bytes | bytearray, at: int, end: int = -1) -> np.ndarray | 
     digits as float32 (exact: values stay below 2**24), every checksum and character
     verified; None when anything differs (the slow path then says what).
 
-    A strided bytes slice checks the line breaks, one unsigned max the characters, and
-    float32 lets BLAS do the per-line sums (and, in ``combine``, the 6-bit
-    recombination): a fixed dozen numpy calls per reply instead of a per-value loop
-    (bench/bench_decode.py: ~20 us against ~400 us for a 1081-step ME reply).
+    Strided bytes slices check the line breaks, one ``bytes.translate`` every character
+    (what it leaves must be exactly the line breaks), and float32 lets BLAS do the
+    per-line sums (and, in ``combine``, the 6-bit recombination): a fixed dozen calls per
+    reply instead of a per-value loop (bench/bench_decode.py: ~20 us against ~400 us for a
+    1081-step ME reply). Few calls matter live, where the caches are cold at every scan.
     ``block[at:end]`` (``end`` -1: to the end) holds the data lines, last LF included.
     """
     if end < 0:
@@ -208,27 +249,23 @@ def data_fast(block: bytes | bytearray, at: int, end: int = -1) -> np.ndarray | 
         return None
     if block[at + _LINE - 1 : end : _LINE] != _LFS[full]:
         return None
-    flat = np.empty(full * DATA_LINE + max(rem - 2, 0), np.float32)
+    # the line breaks are where they belong, so this leaves them alone iff every other
+    # byte (data and checksum characters) is a 6-bit digit
+    if block[at:end].translate(None, ENCODED_CHARS) != _LFS[full + (rem > 0)]:
+        return None
+    chars = b""
     if full:
         grid = np.frombuffer(block, np.uint8, full * _LINE, at).reshape(full, _LINE)
-        lines = flat[: full * DATA_LINE].reshape(full, DATA_LINE)
-        np.subtract(grid[:, :DATA_LINE], ZERO, out=lines, dtype=np.float32)
+        chars = grid[:, :DATA_LINE].tobytes()
     if rem:
         tail = block[end - rem : end - 1]
         if (sum(tail[:-1]) & 0x3F) + 0x30 != tail[-1]:
             return None
-        np.subtract(
-            np.frombuffer(block, np.uint8, rem - 2, end - rem),
-            ZERO,
-            out=flat[full * DATA_LINE :],
-            dtype=np.float32,
-        )
-    # Every digit must be 0..63: as float32 bit patterns, negatives (LF, NUL, any byte
-    # below '0') sort above every positive float, so one unsigned max checks both ends.
-    if flat.view(np.uint32).max() > _F32_63:
-        return None
+        chars += tail[:-1]
+    flat = np.frombuffer(chars, np.uint8).astype(np.float32)
+    flat -= _F32_ZERO
     if full:
-        expected = _CHECKSUM_OF_SUM[(lines @ _ONES).astype(np.intp)].tobytes()
-        if expected != block[at + DATA_LINE : end : _LINE][:full]:
+        sums = (flat[: full * DATA_LINE].reshape(full, DATA_LINE) @ _ONES).astype(np.intp)
+        if _CHECKSUM_OF_SUM[sums].tobytes() != block[at + DATA_LINE : end : _LINE][:full]:
             return None
     return flat
