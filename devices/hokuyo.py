@@ -91,6 +91,9 @@ _SCAN_COMMANDS = frozenset(("GD", "GS", "GE", "MD", "MS", "ME", "G"))
 _SCIP2_SCAN_REQUESTS = frozenset(c.encode() for c in _SCAN_COMMANDS if len(c) == 2)
 #: command, start step, end step and cluster count: the echo's part that must equal the request
 _SCAN_PARAMS = 12
+#: the phases in which ``_step`` does something with a scan reply
+_SCAN_STEP_PHASES = frozenset({"ack", "poll", "stopping", "switch"})
+
 _PHASE_STATE = {
     "idle": "opening",
     "stream": "streaming",
@@ -236,11 +239,18 @@ class HokuyoAdapter(Adapter):
     def receive_data(self, data: bytes, now: float) -> None:
         self._last_rx = now
         for ev in self.parser.feed(data):
-            self._on_reply(ev, now)
+            scan = type(ev) is ScanReply
+            if scan:  # (what _on_reply does with one, a call less per scan)
+                self._on_scan(ev, now)
+            else:
+                self._on_reply(ev, now)
             if not self.passive:
-                if self._phase == "drain" and isinstance(ev, ScanReply):
+                phase = self._phase
+                if phase == "drain" and scan:
                     self._stream_seen = True
-                self._step(ev, now)
+                # a scan moves the sequence on only in these phases (see _step)
+                if not scan or phase in _SCAN_STEP_PHASES:
+                    self._step(ev, now)
         self._check_time(now)
 
     def tick(self, now: float) -> None:

@@ -191,6 +191,9 @@ def _format_with_table(values: np.ndarray, scale: float, table: np.ndarray) -> b
     return b"".join(chunks).translate(None, b"\0")
 
 
+_MAX = np.maximum.reduce
+
+
 def format_table_indexes(indexes: np.ndarray, table: np.ndarray) -> bytes | None:
     """Entries ``indexes`` (int64, exact table keys: whole millimetres for ``MM_TABLE``,
     integers for ``INT_TABLE``) joined; None when one is negative or past the table.
@@ -201,8 +204,9 @@ def format_table_indexes(indexes: np.ndarray, table: np.ndarray) -> bytes | None
     """
     if indexes.size == 0:
         return b""
-    # as uint64, negative values are huge: one max checks both ends
-    top = int(indexes.view(np.uint64).max())
+    # as uint64, negative values are huge: one max checks both ends (the ufunc's own
+    # reduce: ndarray.max goes through a Python wrapper first)
+    top = int(_MAX(indexes.view(np.uint64)))
     if top > TABLE_MAX:
         return None
     if top <= _NARROW_MAX and table is MM_TABLE:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -392,7 +393,9 @@ class LiveSession:
         #: a cap on the adapter's ``read_interval``: a run of several devices orders its
         #: lines within a hold, so a batching device must not read less often than that
         self.max_read_interval = max_read_interval
-        self.lock = lock if lock is not None else contextlib.nullcontext()
+        # one device alone: a lock of its own, never contended (acquired in C, where a
+        # nullcontext would cost two Python calls per read)
+        self.lock = lock if lock is not None else threading.RLock()
         self.on_read = on_read
         self.open_transport = open_transport
         self.make_adapter = make_adapter
@@ -583,7 +586,7 @@ class LiveSession:
                         self.adapter.stop(now)
                         stopping_since = now
                     self._send_pending()
-                    if stopping_since is None:
+                    if stopping_since is None and self.adapter.read_interval:
                         self._pace()
                     data, t = self.transport.read(self._read_timeout())
                     with self.lock:

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .encode import DATA_LINE, checksum
-from .framing import MAX_BLOCK, SCAN_ECHO_RE, SCAN_WIDTH, expected_counts, status_of
+from .framing import MAX_BLOCK, SCAN_ECHO_RE, SCAN_WIDTH, expected_counts
 from .replies import ReplyEvent, ScanReply
-from .values import ENCODED_CHARS, WEIGHTS, ZERO, combine, decode_int
+from .values import ENCODED_CHARS, WEIGHTS, ZERO, combine
 
 _LINE = DATA_LINE + 2  # data chars + checksum + LF
 _ONES = np.ones(DATA_LINE, np.float32)
@@ -72,6 +72,9 @@ class _Echo:
     stop: int  # the reply's last LF (before its empty line), counted from the echo's LF
 
 
+#: the status lines (with their LF) of a scan reply that carries data, and their status
+_SCAN_STATUS = {code + bytes([checksum(code)]) + b"\n": code.decode() for code in (b"00", b"99")}
+
 #: echo lines seen (a stream repeats its echo; a count-limited one counts down), bounded
 _ECHOES: dict[bytes, _Echo] = {}
 _MAX_ECHOES = 256
@@ -124,23 +127,26 @@ def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[Scan
     if stop >= n or stop - pos >= MAX_BLOCK or buf[stop - 1] != 10 or buf[stop] != 10:
         return None
     head = bytes(buf[e + 1 : data_at])
-    status = status_of(head[:3])
+    status = _SCAN_STATUS.get(head[:4])
+    # the timestamp line: 4 digits and their checksum (inline: each call costs a few
+    # microseconds live, where every scan starts with cold caches)
+    ts = head[4:8]
     if (
         status is None
-        or status[0] not in ("00", "99")
-        or head[3] != 10
         or head[9] != 10
-        or checksum(head[4:8]) != head[8]
-        or head[4:8].translate(None, ENCODED_CHARS)
+        or (sum(ts) & 0x3F) + 0x30 != head[8]
+        or ts.translate(None, ENCODED_CHARS)
     ):
         return None
     digits = data_fast(buf, data_at, stop)
     if digits is None:
         return None
     ranges, intensities = combine(digits, lay.width, lay.pairs)
+    a, b, c, d = ts
+    stamp = ((a - ZERO) << 18) | ((b - ZERO) << 12) | ((c - ZERO) << 6) | (d - ZERO)
     reply = ScanReply(
         echo, lay.command, lay.start, lay.end, lay.cluster, lay.skip, lay.remaining,
-        status[0], decode_int(head[4:8]), ranges, intensities, base + pos, lay.tag,
+        status, stamp, ranges, intensities, base + pos, lay.tag,
     )  # fmt: skip
     return reply, stop + 1
 

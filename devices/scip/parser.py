@@ -84,10 +84,13 @@ class ScipParser:
             if self._fast and buf[pos] != 10:
                 fast = fast_scan(buf, pos, n, self._base)
                 if fast is not None:
-                    out.append(fast[0])
+                    reply, nxt = fast
+                    out.append(reply)
                     # replay hands over megabytes: decode the run of same-layout replies
-                    # that follows in a few whole-array operations
-                    pos = searched = fast_run(buf, fast[0], pos, fast[1], n, self._base, out)
+                    # that follows in a few whole-array operations (a run is two or more)
+                    if n - nxt >= 2 * (nxt - pos):
+                        nxt = fast_run(buf, reply, pos, nxt, n, self._base, out)
+                    pos = searched = nxt
                     continue
             idx = find(b"\n\n", max(pos, searched))
             if idx < 0:

@@ -192,16 +192,26 @@ LATENCY_ENV = "RANGER_DRIVER_LATENCY_LOG"
 def _latency_probe(path: str, session):
     """Per written scan, one line "ARRIVAL WRITTEN" (host seconds, the transport's clock):
     when the read that completed the reply returned, and just after the scan's lines were
-    written. Off unless the benchmark asks for it; the file is flushed at exit."""
+    written. Off unless the benchmark asks for it. The times are kept in memory and the
+    file is written at exit, as bench/live_logger.c does with its own: what the probe
+    costs per scan is not the logger's."""
     import atexit
+    from array import array
 
-    side = open(path, "w", buffering=1 << 16)
-    atexit.register(side.close)
+    arrivals, written = array("d"), array("q")
+
+    def save() -> None:
+        with open(path, "w") as side:
+            side.writelines(
+                f"{a:.9f} {w / 1e9:.9f}\n" for a, w in zip(arrivals, written, strict=True)
+            )
+
+    atexit.register(save)
 
     def probe(arrival: float) -> None:
         clock = getattr(session.transport, "clock", None)
-        now_ns = clock.now_ns() if clock is not None else time.time_ns()
-        side.write(f"{arrival:.9f} {now_ns / 1e9:.9f}\n")
+        written.append(clock.now_ns() if clock is not None else time.time_ns())
+        arrivals.append(arrival)
 
     return probe
 
