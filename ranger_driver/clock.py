@@ -64,6 +64,11 @@ _PHASE_GRID = 65
 _PHASE_BISECTIONS = 8
 _PHASE_FIT_MARGIN = 0.05
 _PHASE_REFIT_BLOCKS = 5
+# How far behind its send a clock reading must map before the clock is taken to have
+# restarted: a host descheduled between writing a request and reading its own clock dates
+# the send late by that stall (tens of ms on a busy machine), while a restarted clock is
+# behind by the unit's whole uptime (a unit takes longer than this to boot).
+_RESTART_MARGIN = 0.2
 
 
 class _Rows:
@@ -690,6 +695,7 @@ class Envelope:
             return False
         tau = self._tau + max(0.0, t - self.last_t)
         limit = self._thr + 2.0 * self.tick + self._s_max * (tau - self._pin[0][0])
+        limit += _RESTART_MARGIN
         return self.at(t) < t_sent - limit
 
     def _add_point(

@@ -186,6 +186,9 @@ def test_behind_needs_more_than_the_envelope_s_slack():
     host_last = unit.host(t_last * 1000.0)
     # a reading taken as the envelope says, or a few ms after, is no contradiction
     assert not env.behind(t_last + 1.0, host_last + 1.0 + 0.003)
+    # nor is a send dated late by a host that was descheduled after the write (a busy machine:
+    # tens of ms); a URG-04LX's scans leave ~19 ms after step 0, so 150 ms is well beyond that
+    assert not env.behind(t_last + 1.0, host_last + 1.0 + 0.150)
     # one taken seconds after its device time maps to is one
     assert env.behind(t_last + 1.0, host_last + 1.0 + 2.0)
 
