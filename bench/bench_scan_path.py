@@ -151,11 +151,15 @@ def child(capture: Path, out: Path, speed: float, phase: float) -> None:
     print(json.dumps({"us": got, "scans": scans, "sha256": sha}))
 
 
-def measure(trees: dict[str, Path | None], capture: Path, work: Path, speed: float) -> dict:
+def measure(
+    trees: dict[str, Path | None], capture: Path, work: Path, speed: float, turn: int
+) -> dict:
     """One measurement of every tree, all at once: each is idle most of the time (paced),
-    so they hardly compete, and whatever else loads the machine loads them alike."""
+    so they hardly compete, and whatever else loads the machine loads them alike. Their
+    phases rotate with ``turn`` (a phase can be unlucky: other periodic work on the host)."""
     procs = {}
-    for k, (name, tree) in enumerate(trees.items()):
+    for j, (name, tree) in enumerate(trees.items()):
+        k = (j + turn) % len(trees)
         env = dict(os.environ)
         if tree is not None:
             env["PYTHONPATH"] = str(tree)  # before the editable install's path
@@ -195,7 +199,7 @@ def main() -> int:
             trees["base"] = args.baseline.resolve()
         got: dict[str, list[dict]] = {name: [] for name in trees}
         for k in range(args.rounds):
-            for name, run in measure(trees, capture, work, args.speed).items():
+            for name, run in measure(trees, capture, work, args.speed, k).items():
                 got[name].append(run)
                 print(f"round {k + 1} {name:<4} " + "  ".join(
                     f"{s} {run['us'][s]:.1f}" for s in STAGES) + f"  ({run['scans']} scans)",

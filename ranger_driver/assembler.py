@@ -255,15 +255,16 @@ class ScanAssembler:
         intens = frame.intensities
         counts = intens if type(intens) is np.ndarray and intens.dtype == np.int64 else None
         if self.settings.invert:
-            ranges = ranges[::-1]
+            ranges = np.array(ranges[::-1], dtype=np.float64)  # compact, and ours to freeze
             intens = intens[::-1] if intens is not None else None
             mm = mm[::-1] if mm is not None else None
             counts = counts[::-1] if counts is not None else None
-        if not ranges.flags.c_contiguous:
-            ranges = np.array(ranges, dtype=np.float64)  # compact, and ours to freeze
         if intens is not None:
             # always a new array: the frame's own stays as the adapter made it
-            intens = np.array(intens, dtype=np.float64).reshape(-1)
+            if type(intens) is np.ndarray and intens.ndim == 1:
+                intens = intens.astype(np.float64)  # (one call: a copy, whatever its dtype)
+            else:
+                intens = np.array(intens, dtype=np.float64).reshape(-1)
         scan = Scan._from_owned(
             self._timestamp(frame),
             ranges,
