@@ -890,9 +890,11 @@ class Calibration:
         #: the latest burst: (ticks read, sent, received), and the device resets before it
         self.burst: list[tuple[int, float, float]] = []
         self._burst_resets = 0
-        # scans within calibration_span after it: [ticks, phase key, arrival, device s after
-        # the burst, sub-tick phase last estimated]
-        self._scans: list[list] = []
+        # scans within calibration_span after it, as rows read as numpy columns: ticks,
+        # arrival, device s after the burst, phase key's epoch (-1: none), event index and
+        # ticks from the line's origin, sub-tick phase last estimated (NaN: none)
+        self._scans = _Rows(7)
+        self._scan_count = 0
         self._inputs: tuple | None = None  # what path_latency was last computed from
         # device time (s) before which it is not computed again: the drift and phase estimates
         # move a little with every scan, and each computation walks every recorded scan
@@ -909,11 +911,12 @@ class Calibration:
         resets, requested at host time ``t_sent`` and received at ``t_received``."""
         t = x * self.tick
         mid = 0.5 * (t_sent + t_received)
-        if self._scans or resets != self._burst_resets:
+        if self._scan_count or resets != self._burst_resets:
             # the first answer of a new burst (scans came since the last one, or the device
             # clock was reset): measure after it afresh
             self.burst.clear()
             self._scans.clear()
+            self._scan_count = 0
             self._inputs = None
             self._next = -math.inf
         self._burst_resets = resets
@@ -962,10 +965,16 @@ class Calibration:
             return  # no calibration, or the counter was renumbered since: the value stands
         since = last_t - burst[-1][0] * self.tick
         if 0.0 <= since <= self._span:
-            self._scans.append([x, key, arrival, since, None])
-        if not self._scans:
+            if key is None:
+                self._scans.append((x, arrival, since, -1, 0, 0, math.nan))
+            else:  # the line is of the key's epoch, so is its origin
+                self._scans.append(
+                    (x, arrival, since, key[0], key[1], x - phase.line.origin, math.nan)
+                )
+            self._scan_count += 1
+        if not self._scan_count:
             return
-        inputs = (s, phase.state, len(self._scans), phase.tick_phase)
+        inputs = (s, phase.state, self._scan_count, phase.tick_phase)
         if inputs == self._inputs or last_t < self._next:
             return
         self._inputs = inputs
@@ -1018,30 +1027,33 @@ class Calibration:
         span ``_CAL_LATE_SPAN`` (a host that has just started the run is slower).
         """
         rate = 1.0 + s
-        refresh = phase.line is not None and last_t - self.burst[-1][0] * self.tick <= (
-            phase.window
-        )
-        scans = self._scans
-        for point in scans:
-            x, key, arrival, since, psi = point
-            if refresh and key is not None:
-                fitted = phase.phase_of(key)
-                if fitted is not None:
-                    point[4] = fitted
+        line = phase.line
+        x, arrival, since, epochs, k, xr, psi = self._scans.latest(self._scan_count)
+        if (
+            line is not None
+            and line.model is not None
+            and last_t - self.burst[-1][0] * self.tick <= phase.window
+        ):
+            mine = epochs == line.epoch
+            if mine.any():
+                d, p = line.model
+                psi[mine] = (d + k * p - xr)[mine]  # PhaseLine.phase, kept for later
         # A scan without an estimated phase may be off by half a tick either way, and the
         # least of many such would be off by all of it: they count only if no scan has one.
-        if any(p[4] is not None for p in scans):
-            scans = [p for p in scans if p[4] is not None]
-        tick_phase = phase.tick_phase
-        late: list[tuple[float, float]] = []
-        early: list[tuple[float, float]] = []
-        for x, _, arrival, since, psi in scans:
-            te = (x + (tick_phase if psi is None else psi)) * self.tick
-            (late if since >= self._skip else early).append((since, arrival - zero - rate * te))
-        points = late if late and late[-1][0] - late[0][0] >= _CAL_LATE_SPAN else early + late
-        if not points:
+        known = ~np.isnan(psi)
+        if known.any():
+            x, arrival, since, te = x[known], arrival[known], since[known], x[known] + psi[known]
+        else:
+            te = x + phase.tick_phase
+        y = arrival - zero - rate * (te * self.tick)
+        late = since >= self._skip
+        if late.any():
+            spread = since[late]
+            if spread[-1] - spread[0] >= _CAL_LATE_SPAN:
+                y = y[late]
+        if not len(y):
             return None
-        value = min(y for _, y in points)
+        value = float(y.min())
         return value if math.isfinite(value) else None
 
 
