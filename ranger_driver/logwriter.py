@@ -73,11 +73,13 @@ class _FdSink:
             self._write_all(b"".join(parts))  # still one write: no torn line for a reader
 
     def _write_all(self, data: bytes | bytearray) -> None:
-        view = memoryview(data)
         try:
-            while view:
-                n = os.write(self._fd, view)
-                view = view[n:]
+            n = os.write(self._fd, data)  # all of it, almost always
+            if n < len(data):
+                view = memoryview(data)[n:]
+                while view:
+                    n = os.write(self._fd, view)
+                    view = view[n:]
         except OSError:
             # Cut back to the last whole line we know of, so no torn line stays behind.
             try:
@@ -303,13 +305,11 @@ class LogWriter:
         except ValueError as exc:  # a stream closed under us
             raise LogWriteError(self.path, f"write failed: {exc}") from exc
         self.lines_written += lines
-        if self._sync is not None:
-            self._sync_if_due()
-
-    def _sync_if_due(self) -> None:
-        """Start the periodic fsync when it is due (it runs in the background: see
-        PeriodicSync; with interval 0 it is done here)."""
         sync = self._sync
+        if sync is None:
+            return
+        # the periodic fsync, when it is due (it runs in the background: see PeriodicSync;
+        # with interval 0 it is done here)
         try:
             if sync.due():
                 sync.start(self._sink.sync_fd())
