@@ -25,6 +25,7 @@ import math
 import operator
 from collections import deque
 from dataclasses import dataclass, replace
+from itertools import chain
 
 import numpy as np
 
@@ -112,7 +113,8 @@ class _Rows:
                 else:
                     buf[:, :old] = buf[:, lo:hi]
                 lo, hi = 0, old
-            buf[:, hi : hi + len(new)] = np.array(new, dtype=np.float64).T
+            flat = np.fromiter(chain.from_iterable(new), np.float64, len(new) * buf.shape[0])
+            buf[:, hi : hi + len(new)] = flat.reshape(len(new), buf.shape[0]).T
             hi += len(new)
             new.clear()
         self._lo, self._hi = lo, hi
@@ -142,7 +144,7 @@ class PhaseLine:
         self.epoch = 0
         self._items: deque[tuple[int, int]] = deque()  # (k, x - x0)
         self._rows = _Rows(2)  # the same, as numpy columns for the fit
-        self._fit_buf = np.empty((_PHASE_GRID, 0))
+        self._fit_buf = np.empty(0)
         self.origin = 0
         self._period = 0.0  # ticks per event: rough from the stamps, then fitted
         self.model: tuple[float, float] | None = None  # (D relative to x0, P)
@@ -207,20 +209,22 @@ class PhaseLine:
         span = k[-1] - k[0]
         if span <= 0:
             return
-        if self._fit_buf.shape[1] < len(k):
+        n = len(k)
+        if len(self._fit_buf) < _PHASE_GRID * n:
             # reused: a fresh array this large costs more in page faults than the arithmetic
-            self._fit_buf = np.empty((_PHASE_GRID, 2 * len(k)))
-        buf = self._fit_buf[:, : len(k)]
+            self._fit_buf = np.empty(_PHASE_GRID * 2 * n)
 
         def width(p: np.ndarray) -> np.ndarray:
-            u = np.multiply(p[:, None], k[None, :], out=buf)
+            # rows kept contiguous: the rows of a wider array are slower to reduce
+            u = self._fit_buf[: len(p) * n].reshape(len(p), n)
+            np.multiply(p[:, None], k[None, :], out=u)
             np.subtract(x[None, :], u, out=u)
-            return u.min(axis=1) + 1.0 - u.max(axis=1)
+            return np.minimum.reduce(u, axis=1) + 1.0 - np.maximum.reduce(u, axis=1)
 
-        def width_at(p: float) -> float:
-            u = np.multiply(p, k, out=buf[0])
+        def width_at(p: float) -> float:  # width(np.array([p]))[0], with less numpy around it
+            u = np.multiply(p, k, out=self._fit_buf[:n])
             np.subtract(x, u, out=u)
-            return u.min() + 1.0 - u.max()
+            return np.minimum.reduce(u) + 1.0 - np.maximum.reduce(u)
 
         # Any line through the window has a slope within about a tick over the span of this.
         centre = (x[-1] - x[0]) / span
