@@ -17,8 +17,10 @@ after it. Then times ``update``: mean and p99 microseconds per call (target < 20
 ``--old-clock CLOCK_PY`` times another clock.py beside this one in the same run (alternate
 repeats, every call pooled): ``update()`` per call, and the block closes on its stamp path
 (``Envelope._close_block``, once a device second, with the phase line's refit every fifth
-one), for the acceptance scenario and for the crystal-locked mirror (the fake's default), and
-checks that both give the very same stamps. ``--speed-only`` skips the accuracy table.
+one), for the acceptance scenario and for the crystal-locked mirror (the fake's default) after
+a start-up TM burst (as the logger calibrates: the path latency is then recomputed when a
+block close moves the drift), and checks that both give the very same stamps and path
+latencies. ``--speed-only`` skips the accuracy table.
 
     python bench/bench_clock.py [--seeds N] [--seconds S] [--old-clock CLOCK_PY] [--speed-only]
 """
@@ -178,8 +180,22 @@ def speed(seconds: float, repeats: int = 5) -> None:
     )
 
 
-def _timed_calls(module: ModuleType, pairs: list[tuple[int, float]]) -> tuple[list, list, list]:
-    """(stamps, update() ns per call, block close ns per close) of one run of ``module``."""
+def tm_burst(sc: Scenario, n: int = 10) -> list[tuple[int, float, float]]:
+    """A start-up TM1 burst for ``sc``: (counter read, sent, received), 12 ms apart, 0.2 s
+    before the first scan, each read 0.3 ms after its request."""
+    burst = []
+    for j in range(n):
+        sent = T0 - 0.2 + 0.012 * j
+        ms = sc.start_ms + (sent + 3e-4 - T0) * 1000.0 * (1 + sc.ppm * 1e-6)
+        burst.append((int(ms) % WRAP, sent, sent + 6e-4 + 4e-4 * (j % 3)))
+    return burst
+
+
+def _timed_calls(
+    module: ModuleType, pairs: list[tuple[int, float]], burst: list[tuple[int, float, float]]
+) -> tuple[list, list, list]:
+    """(stamps and path latencies, update() ns per call, block close ns per close) of one run
+    of ``module``, after the TM readings ``burst``."""
     closes: list[int] = []
     envelope = module.Envelope
     close = envelope._close_block
@@ -192,12 +208,16 @@ def _timed_calls(module: ModuleType, pairs: list[tuple[int, float]]) -> tuple[li
 
     envelope._close_block = timed_close
     try:
-        update = module.DeviceClock().update
+        clock = module.DeviceClock()
+        for reading in burst:
+            clock.add_calibration(*reading)
+        update = clock.update
         stamps, calls = [], []
         for r, a in pairs:
             t = clock_ns()
-            stamps.append(update(r, a))
+            stamp = update(r, a)
             calls.append(clock_ns() - t)
+            stamps.append((stamp, clock.path_latency))
     finally:
         envelope._close_block = close
     return stamps, calls, closes
@@ -216,7 +236,8 @@ def compare_speed(old_path: str, seconds: float, repeats: int = 3) -> None:
     old = sys.modules[load_clock(old_path).__module__]
     versions = (("new", this_clock), ("old", old))
     print(f"\nthis clock.py (new) against {old_path} (old), {repeats} alternate repeats pooled")
-    for sc in (SCENARIOS[0], next(s for s in SCENARIOS if s.locked)):
+    locked = next(s for s in SCENARIOS if s.locked)
+    for sc, burst in ((SCENARIOS[0], []), (locked, tm_burst(locked))):
         _, raw, arrival, _, _ = simulate(sc, seconds, 0)
         pairs = list(zip(raw.tolist(), arrival.tolist(), strict=True))
         calls: dict[str, list[int]] = {name: [] for name, _ in versions}
@@ -224,12 +245,13 @@ def compare_speed(old_path: str, seconds: float, repeats: int = 3) -> None:
         stamps: dict[str, list[float]] = {}
         for _ in range(repeats):
             for name, module in versions:
-                got, per_call, per_close = _timed_calls(module, pairs)
+                got, per_call, per_close = _timed_calls(module, pairs, burst)
                 calls[name] += per_call
                 closes[name] += per_close
                 stamps[name] = got
         same = "identical" if stamps["new"] == stamps["old"] else "DIFFERENT"
-        print(f"{sc.name}, {len(pairs)} stamps: new and old stamps {same}")
+        tm = f", after a TM burst (path latency {stamps['new'][-1][1]:.6f} s)" if burst else ""
+        print(f"{sc.name}{tm}, {len(pairs)} stamps: new and old stamps {same}")
         for name, _ in versions:
             print(f"  {name}  update()       {_us(calls[name])}")
             print(f"  {name}  _close_block   {_us(closes[name])}")
