@@ -340,19 +340,23 @@ class LogWriter:
         intensities: bool,
         exact: np.ndarray | None = None,
     ) -> list[bytes]:
-        """A data line's pieces up to the values: header, count, values (from ``exact``, the
-        integers they were made from, when given: see ``Scan.exact``)."""
+        """A data line's pieces up to the values: header, count, values (see :meth:`_values`)."""
         values = np.asarray(values, dtype=np.float64).reshape(-1)
-        body = None
-        if exact is not None and exact.dtype == np.int64 and exact.size == values.size:
-            body = fmt.format_table_indexes(exact, fmt.INT_TABLE if intensities else fmt.MM_TABLE)
-        if body is None:
-            body = fmt.format_intensities(values) if intensities else fmt.format_ranges(values)
         return [
             self._header(timestamp, fmt.TYPE_DATA, subtype),
             fmt.format_count(values.size),
-            body,
+            self._values(values, intensities, exact),
         ]
+
+    @staticmethod
+    def _values(values: np.ndarray, intensities: bool, exact: np.ndarray | None) -> bytes:
+        """A line's values: from ``exact``, the integers they were made from (``Scan.exact``),
+        when it is given and every one is in the table; else formatted from the floats."""
+        if exact is not None and exact.dtype == np.int64 and exact.size == values.size:
+            body = fmt.format_table_indexes(exact, fmt.INT_TABLE if intensities else fmt.MM_TABLE)
+            if body is not None:
+                return body
+        return fmt.format_intensities(values) if intensities else fmt.format_ranges(values)
 
     def format_geometry(self, timestamp: float, geometry: Geometry) -> bytes:
         """The 4:1 line (GET_GEOM reply), without writing it."""
@@ -443,51 +447,16 @@ class LogWriter:
         tail = self._stamped_tail(geometry, config) if records != "plain" else None
         if scan.ranges.size <= fmt.SMALL_LINE:
             return self._small_scan_parts(scan, records, tail)
-        if scan.exact is not None:
-            got = self._exact_scan_parts(scan, records, tail)
-            if got is not None:
-                return got
-        t = scan.timestamp
         intens = scan.intensities
         mm, counts = scan.exact or (None, None)
-        parts: list[bytes] = []
-        if records in ("plain", "both"):
-            parts += self._values_line(t, fmt.DATA_RANGE, scan.ranges, False, mm)
-            parts.append(b"\n")
-            if intens is not None:
-                parts += self._values_line(t, fmt.DATA_INTNS, intens, True, counts)
-                parts.append(b"\n")
-        if records in ("stamped", "both"):
-            parts += self._stamped_line(t, scan.ranges, False, geometry, config, mm)
-            if intens is not None:
-                parts += self._stamped_line(t, intens, True, geometry, config, counts)
-        lines = (1 + (intens is not None)) * (2 if records == "both" else 1)
-        return parts, lines
-
-    def _exact_scan_parts(
-        self, scan: Scan, records: Records, stamped_tail: bytes | None
-    ) -> tuple[list[bytes], int] | None:
-        """``_scan_parts`` for a scan whose values are known as integers (``Scan.exact``:
-        the live path's): each line's values straight from the tables, the time and the
-        count formatted once for all its lines. None when an integer is not in a table
-        (then the values are formatted from the floats)."""
-        mm, counts = scan.exact
-        n = scan.ranges.size
-        if mm is None or mm.dtype != np.int64 or mm.size != n:
-            return None
-        ranges = fmt.format_table_indexes(mm, fmt.MM_TABLE)
-        if ranges is None:
-            return None
-        intens = None
-        if scan.intensities is not None:
-            if counts is None or counts.dtype != np.int64 or counts.size != n:
-                return None
-            intens = fmt.format_table_indexes(counts, fmt.INT_TABLE)
-            if intens is None:
-                return None
-        count = fmt.format_count(n)
+        # each value kind formatted once, for all the lines that carry it
         return self._lines(
-            _time_field(scan.timestamp), count, ranges, intens, records, stamped_tail
+            _time_field(scan.timestamp),
+            fmt.format_count(scan.ranges.size),
+            self._values(scan.ranges, False, mm),
+            None if intens is None else self._values(intens, True, counts),
+            records,
+            tail,
         )
 
     def _small_scan_parts(
