@@ -91,8 +91,11 @@ _SCAN_COMMANDS = frozenset(("GD", "GS", "GE", "MD", "MS", "ME", "G"))
 _SCIP2_SCAN_REQUESTS = frozenset(c.encode() for c in _SCAN_COMMANDS if len(c) == 2)
 #: command, start step, end step and cluster count: the echo's part that must equal the request
 _SCAN_PARAMS = 12
-#: the phases in which ``_step`` does something with a scan reply
-_SCAN_STEP_PHASES = frozenset({"ack", "poll", "stopping", "switch"})
+#: phases in which a scan reply goes to the request in flight (the exchange core judges it)
+_SCAN_ANSWERS = frozenset({"stopping", "switch"})
+#: the phases in which ``_step`` does something with a scan reply: those, and the two in
+#: which one moves the sequence on by itself (``_step_scan``)
+_SCAN_STEP_PHASES = _SCAN_ANSWERS | {"ack", "poll"}
 
 _PHASE_STATE = {
     "idle": "opening",
@@ -495,7 +498,7 @@ class HokuyoAdapter(Adapter):
         phase = self._phase
         if phase in ("drain", "idle", "failed", "stopped"):
             return
-        if isinstance(ev, ScanReply) and phase not in ("stopping", "switch"):
+        if isinstance(ev, ScanReply) and phase not in _SCAN_ANSWERS:
             self._step_scan(ev, now)
         elif phase == "poll" and isinstance(ev, BadReply) and ev.reason not in _NOT_A_REPLY:
             self._poll(now)  # our scan reply arrived damaged: the device is free, ask again
