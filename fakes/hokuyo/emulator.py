@@ -23,8 +23,8 @@ revolution grid of the first power-up, so that scene indices stay unique.)
 
 SCIP 2.x state commands, where the model has them (``state_commands``,
 ``reboot_command``): ``%ST`` answers the state as 3 digits (no checksum
-character), ``%SL`` sleeps (laser off until BM/MD/ME), ``RB`` answers 01, then 00 to a second RB within
-1 s, and about 1 s later the unit drops the link (``wants_disconnect``: the
+character), ``%SL`` sleeps (laser off until BM/MD/ME), ``RB`` answers 01, then 00
+to a second RB within 1 s, and about 1 s later the unit drops the link (``wants_disconnect``: the
 TCP host closes the socket, the pty host unplugs) and comes back in standby.
 Elsewhere they get 0E (command not defined), as any unknown command.
 
@@ -109,8 +109,9 @@ class HokuyoFake:
     link at this rate (None = USB/Ethernet, any rate works; at a different
     line speed output becomes garbage and input is ignored); reset_on_reconnect:
     the link powers the unit: off while it is down, powered up when it is back
-    (default: the USB-bus-powered URG-04LX-UG01 only); start_time: monotonic s of power-up (default: the
-    first ``receive``/``output`` call); motor_ppm: rate error of the motor
+    (default: the USB-bus-powered URG-04LX-UG01 only); start_time: monotonic s
+    of power-up (default: the first ``receive``/``output`` call); motor_ppm:
+    rate error of the motor
     if it is not locked to the clock crystal (default: same as clock_ppm, so
     scans are exactly 60000/SCAN device ms apart; with motor_ppm=1200 and
     clock_ppm=0 a URG-04LX shows the captured mix of 100 and 99 ms steps).
