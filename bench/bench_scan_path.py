@@ -196,6 +196,9 @@ def main() -> int:
         capture = args.capture or record(work, args.seconds)
         trees: dict[str, Path | None] = {"ours": None}
         if args.baseline:
+            from bench_live import check_tree
+
+            check_tree(args.baseline)  # as bench_live does: the baseline must be what runs
             trees["base"] = args.baseline.resolve()
         got: dict[str, list[dict]] = {name: [] for name in trees}
         for k in range(args.rounds):
