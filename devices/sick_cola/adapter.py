@@ -403,7 +403,7 @@ class ColaAdapter(PhasedAdapter):
     # --- live sequence: the steps in ``_STEPS`` --------------------------------------------
     def _go(self, phase: str, now: float) -> None:
         step = _STEPS[phase]
-        data = getattr(self, step.request)()
+        data = self._request(step)
         if data is None:  # a step that this configuration skips
             self._then(step, now)
             return
@@ -435,7 +435,7 @@ class ColaAdapter(PhasedAdapter):
         if req.tag == "ident" and self.settings.cola == "auto":
             # the port may speak the other dialect: ask in it
             self._dialect = "b" if self._dialect == "a" else "a"
-            req.data = self._req_ident()
+            req.data = self._plain(_STEPS["ident"])
             return
         if req.tag != "poll" or req.sends == 1:
             self._emit(DeviceWarning(f"no reply to {req.what} within {req.timeout:.3g} s; resent"))
@@ -487,23 +487,22 @@ class ColaAdapter(PhasedAdapter):
         self._go("halt", now)
 
     # requests of each step (None: skip the step)
-    def _req_ident(self) -> bytes:
-        return cmd.read(self._dialect, "DeviceIdent")
+    def _request(self, step: _Step) -> bytes | None:
+        """The request of ``step``: built by its own method, or, for a step without one,
+        the plain telegram its ``asks`` names (read a variable, call a method without
+        arguments, or start/end a subscription)."""
+        if step.request:
+            built: bytes | None = getattr(self, step.request)()
+            return built
+        return self._plain(step)
 
-    def _req_halt(self) -> bytes:
-        return cmd.subscribe(self._dialect, "LMDscandata", False)
-
-    def _req_serial(self) -> bytes:
-        return cmd.read(self._dialect, "SerialNumber")
-
-    def _req_firmware(self) -> bytes:
-        return cmd.read(self._dialect, "FirmwareVersion")
-
-    def _req_state(self) -> bytes:
-        return cmd.read(self._dialect, "SCdevicestate")
-
-    def _req_scanread(self) -> bytes:
-        return cmd.read(self._dialect, "LMPscancfg")
+    def _plain(self, step: _Step) -> bytes:
+        kind, name = step.asks
+        if kind == "sRN":
+            return cmd.read(self._dialect, name)
+        if kind == "sMN":
+            return cmd.method(self._dialect, name)
+        return cmd.subscribe(self._dialect, name, step.subscribe)
 
     def _req_login(self) -> bytes | None:
         s = self.settings
@@ -548,20 +547,6 @@ class ColaAdapter(PhasedAdapter):
         if start > stop:
             return None
         return cmd.set_output_range(self._dialect, step, start, stop)
-
-    def _req_startmeas(self) -> bytes:
-        return cmd.method(self._dialect, "LMCstartmeas")
-
-    def _req_run(self) -> bytes:
-        return cmd.method(self._dialect, "Run")
-
-    def _req_stream(self) -> bytes:
-        return cmd.subscribe(self._dialect, "LMDscandata", True)
-
-    def _req_poll(self) -> bytes:
-        return cmd.read(self._dialect, "LMDscandata")
-
-    _req_stopping = _req_halt
 
     # what each answer means
     def _after_state(self, now: float) -> None:
@@ -664,62 +649,47 @@ _INFO_NAMES = frozenset(
 
 @dataclass(frozen=True, slots=True)
 class _Step:
-    """One request of the sequence: what it asks (type, name), the method building it
-    (``_req_<phase>``), the methods its answer and its silence run, ``then``: the next
-    step (its phase, or a method to run) where the sequence goes on by itself (also when
-    the step is skipped),
-    ``tries`` (0: without end) and ``patience`` (timeouts of the configured one)."""
+    """One request of the sequence: what it asks (type, name), the methods its answer and
+    its silence run, ``then``: the next step (its phase, or a method to run) where the
+    sequence goes on by itself (also when the step is skipped), ``request``: the method
+    building a request with arguments (``_req_<phase>``; none: the plain telegram of
+    ``asks``, with ``subscribe`` for an ``sEN``), ``tries`` (0: without end) and
+    ``patience`` (timeouts of the configured one)."""
 
     asks: tuple[str, str]
-    request: str
     answered: str
     unanswered: str
     then: str = ""
+    request: str = ""
+    subscribe: bool = False
     tries: int = ATTEMPTS
     patience: float = 1.0
 
 
+_ON = "_going_on", "_unanswered_going_on"  # an informative step: go on whatever it says
+
 #: the open sequence, the polling loop and the stop
 _STEPS: dict[str, _Step] = {
-    "ident": _Step(("sRN", "DeviceIdent"), "_req_ident", "_ident_answered", "_no_ident", tries=4),
-    "halt": _Step(
-        ("sEN", "LMDscandata"), "_req_halt", "_going_on", "_unanswered_going_on", "serial"
-    ),
-    "serial": _Step(
-        ("sRN", "SerialNumber"), "_req_serial", "_going_on", "_unanswered_going_on", "firmware"
-    ),
-    "firmware": _Step(
-        ("sRN", "FirmwareVersion"), "_req_firmware", "_going_on", "_unanswered_going_on",
-        "state",
-    ),
-    "state": _Step(
-        ("sRN", "SCdevicestate"), "_req_state", "_going_on", "_unanswered_going_on",
-        "scanread",
-    ),
-    "scanread": _Step(
-        ("sRN", "LMPscancfg"), "_req_scanread", "_going_on", "_unanswered_going_on",
-        "_after_state", tries=1,
-    ),
+    "ident": _Step(("sRN", "DeviceIdent"), "_ident_answered", "_no_ident", tries=4),
+    "halt": _Step(("sEN", "LMDscandata"), *_ON, "serial"),
+    "serial": _Step(("sRN", "SerialNumber"), *_ON, "firmware"),
+    "firmware": _Step(("sRN", "FirmwareVersion"), *_ON, "state"),
+    "state": _Step(("sRN", "SCdevicestate"), *_ON, "scanread"),
+    "scanread": _Step(("sRN", "LMPscancfg"), *_ON, "_after_state", tries=1),
     "login": _Step(
-        ("sMN", "SetAccessMode"), "_req_login", "_login_answered", "_unanswered", "scancfg"
+        ("sMN", "SetAccessMode"), "_login_answered", "_unanswered", "scancfg", "_req_login"
     ),
     "scancfg": _Step(
-        ("sMN", "mLMPsetscancfg"), "_req_scancfg", "_scancfg_answered", "_unanswered",
-        "datacfg", patience=SLOW_TIMEOUT,
+        ("sMN", "mLMPsetscancfg"), "_scancfg_answered", "_unanswered", "datacfg",
+        "_req_scancfg", patience=SLOW_TIMEOUT,
     ),
-    "datacfg": _Step(
-        ("sWN", "LMDscandatacfg"), "_req_datacfg", "_written", "_unanswered", "range"
-    ),
-    "range": _Step(
-        ("sWN", "LMPoutputRange"), "_req_range", "_written", "_unanswered", "startmeas"
-    ),
-    "startmeas": _Step(
-        ("sMN", "LMCstartmeas"), "_req_startmeas", "_startmeas_answered", "_unanswered"
-    ),
-    "run": _Step(("sMN", "Run"), "_req_run", "_run_answered", "_unanswered", patience=SLOW_TIMEOUT),
-    "stream": _Step(("sEN", "LMDscandata"), "_req_stream", "_stream_answered", "_unanswered"),
-    "poll": _Step(("sRN", "LMDscandata"), "_req_poll", "_poll_answered", "_unanswered", tries=0),
-    "stopping": _Step(("sEN", "LMDscandata"), "_req_stopping", "_stop_answered", "_no_stop_answer"),
+    "datacfg": _Step(("sWN", "LMDscandatacfg"), "_written", "_unanswered", "range", "_req_datacfg"),
+    "range": _Step(("sWN", "LMPoutputRange"), "_written", "_unanswered", "startmeas", "_req_range"),
+    "startmeas": _Step(("sMN", "LMCstartmeas"), "_startmeas_answered", "_unanswered"),
+    "run": _Step(("sMN", "Run"), "_run_answered", "_unanswered", patience=SLOW_TIMEOUT),
+    "stream": _Step(("sEN", "LMDscandata"), "_stream_answered", "_unanswered", subscribe=True),
+    "poll": _Step(("sRN", "LMDscandata"), "_poll_answered", "_unanswered", tries=0),
+    "stopping": _Step(("sEN", "LMDscandata"), "_stop_answered", "_no_stop_answer"),
 }  # fmt: skip
 
 
