@@ -134,7 +134,7 @@ class FoxgloveStream:
     ``offer`` is the writer thread's side (cheap, never blocks); everything else of a scan
     happens on the stream's thread. Counters: ``offered`` (every scan the log took),
     ``published`` (scans handed to the SDK),
-    ``dropped`` (scans the queue had no room for), ``unwatched`` (scans logged while no
+    ``dropped`` (scans the queue had no room for), ``unwatched`` (scans that came while no
     viewer was subscribed: not encoded at all).
     """
 
@@ -324,7 +324,7 @@ class FoxgloveStream:
     def summary(self) -> str:
         text = (
             f"foxglove {self.url}: {self.published} scans streamed, {self.dropped} dropped"
-            f" (the stream's queue was full), {self.unwatched} logged while no viewer watched"
+            f" (the stream's queue was full), {self.unwatched} not streamed while no viewer watched"
         )
         if self.failure:
             text += f"; the stream stopped: {self.failure}"

@@ -74,7 +74,7 @@ def _view(proc: subprocess.Popen, stderr: Path, topics: set[str]) -> FoxgloveCli
 
 def _summary(stderr: Path) -> dict[str, int]:
     m = re.search(
-        r"(\d+) scans streamed, (\d+) dropped .*?, (\d+) logged while no viewer watched",
+        r"(\d+) scans streamed, (\d+) dropped .*?, (\d+) not streamed while no viewer watched",
         stderr.read_text(),
     )
     assert m, stderr.read_text()
