@@ -14,15 +14,15 @@ sub-ms phase crawls (100 ppm at 40 Hz: a tick in 10 s) or races (-1100 ppm). Ste
 also print how long after the event the error was last above 1.5 ms, and the figures from 3 s
 after it. Then times ``update``: mean and p99 microseconds per call (target < 20 us).
 
-``--old-clock CLOCK_PY`` times another clock.py beside this one in the same run (alternate
-repeats, every call pooled): ``update()`` per call, and the block closes on its stamp path
+``--old-clock CLOCK`` times another version of the clock (a clock/ folder or clock.py)
+beside this one in the same run (alternate repeats, every call pooled): ``update()`` per call, and the block closes on its stamp path
 (``Envelope._close_block``, once a device second, with the phase line's refit every fifth
 one), for the acceptance scenario and for the crystal-locked mirror (the fake's default) after
 a start-up TM burst (as the logger calibrates: the path latency is then recomputed when a
 block close moves the drift), and checks that both give the very same stamps and path
 latencies. ``--speed-only`` skips the accuracy table.
 
-    python bench/bench_clock.py [--seeds N] [--seconds S] [--old-clock CLOCK_PY] [--speed-only]
+    python bench/bench_clock.py [--seeds N] [--seconds S] [--old-clock CLOCK] [--speed-only]
 """
 
 from __future__ import annotations
@@ -261,7 +261,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5, help="runs per scenario (default 5)")
     parser.add_argument("--seconds", type=float, default=120.0, help="run length (default 120)")
-    parser.add_argument("--old-clock", metavar="CLOCK_PY", help="time this clock.py beside")
+    parser.add_argument(
+        "--old-clock", metavar="CLOCK", help="time this clock (folder or .py) beside"
+    )
     parser.add_argument("--speed-only", action="store_true", help="no accuracy table")
     args = parser.parse_args()
     if args.seconds < 30.0 or args.seeds < 1:

@@ -8,7 +8,7 @@ calibration (the default) and without it (``--no-calibrate``), and for host mode
 
     python bench/bench_timestamps.py [--seconds 130] [--warmup 10] [--ppm 100]
         [--motor-ppm 1200|0|locked] [--latency 0,8] [--model UTM-30LX] [--clock-start MS]
-    python bench/bench_timestamps.py --table [--seconds 130] [--old-clock OLD/clock.py]
+    python bench/bench_timestamps.py --table [--seconds 130] [--old-clock OLD/ranger_driver/clock]
 
 ``--table`` runs the same path sans-I/O in simulated time (``bench/stamp_sim.py``: the real
 session, adapter, assembler and clock against the fake and its timing model) for every mirror
@@ -17,7 +17,8 @@ or its layered delays (``fakes/timing.py``: processing, firmware loop, transfer 
 size, host frames), with and without the logger stall patterns (six 0.3 s stops from 20 s;
 a busy host): no machine load reaches those figures. It prints them on 6-digit logs
 (``--time-digits 6``) and on default 3-digit ones, and the worst row against issue 25's
-targets. ``--old-clock`` puts another clock.py's figures beside,
+targets. ``--old-clock`` puts another clock's figures beside (its package folder, or an
+older tree's clock.py),
 and says whether the two gave every stamp bit for bit the same.
 
 The log stores times as %.3f, so every logged stamp carries up to 0.5 ms of
@@ -293,7 +294,7 @@ def table(seconds: float, warmup: float, old_clock: str | None) -> None:
     """Every mirror relation x TM1 on tick / at once x hard / layered floor x logger stall
     pattern, sans-I/O (stamp_sim): mean, p99, max |stamp - truth| in ms on 6-digit logs and
     on default (3-digit) logs, the largest move of any stamp by the pattern, and the worst
-    row against the issue's targets; with ``old_clock`` (a clock.py) its figures beside,
+    row against the issue's targets; with ``old_clock`` (a clock package folder or clock.py) its figures beside,
     and whether the two gave every stamp bit for bit the same."""
     from stamp_sim import BUSY, STALLS, load_clock, sim_run, told_on_tick
 
@@ -376,7 +377,10 @@ def main() -> None:
         help="the sans-I/O table over every mirror relation, with and without logger stalls",
     )
     parser.add_argument(
-        "--old-clock", default=None, metavar="CLOCK_PY", help="with --table: compare this clock.py"
+        "--old-clock",
+        default=None,
+        metavar="CLOCK_PY",
+        help="with --table: compare this clock (folder or .py)",
     )
     args = parser.parse_args()
     if args.table:

@@ -14,6 +14,7 @@ import importlib.util
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -126,8 +127,17 @@ class SimRun:
 
 
 def load_clock(path: str) -> Callable[..., object]:
-    """DeviceClock of another version of clock.py (for the side-by-side table)."""
-    spec = importlib.util.spec_from_file_location("clock_other", path)
+    """DeviceClock of another version of the clock (for the side-by-side table): a clock.py
+    file, or a clock/ package folder (or its __init__.py)."""
+    where = Path(path)
+    if where.is_dir():
+        where = where / "__init__.py"
+    if where.name == "__init__.py":
+        spec = importlib.util.spec_from_file_location(
+            "clock_other", where, submodule_search_locations=[str(where.parent)]
+        )
+    else:
+        spec = importlib.util.spec_from_file_location("clock_other", where)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # its dataclasses look their module up there
     spec.loader.exec_module(module)

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ranger_driver.clock import ClockParams, Envelope, PhaseFit, _pair_slope
+from ranger_driver.clock import ClockParams, Envelope, PhaseFit
+from ranger_driver.clock.drift import _pair_slope
 
 T0 = 1_765_000_000.0
 

@@ -27,8 +27,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ranger_driver import clock as clock_module
 from ranger_driver.clock import ClockParams, DeviceClock, Envelope, PhaseLine
+from ranger_driver.clock import phase as phase_module
 
 T0 = 1_765_000_000.0
 
@@ -39,7 +39,7 @@ class _RefPhaseLine(PhaseLine):
     def fit(self) -> None:
         items = self._items
         self.model = None
-        if len(items) < clock_module._PHASE_MIN_EVENTS:
+        if len(items) < phase_module._PHASE_MIN_EVENTS:
             return
         arr = np.array(items, dtype=np.float64)
         k, x = arr[:, 0], arr[:, 1]
@@ -52,12 +52,12 @@ class _RefPhaseLine(PhaseLine):
             return u.min() + 1.0 - u.max()
 
         centre = (x[-1] - x[0]) / span
-        grid = np.linspace(centre - 2.0 / span, centre + 2.0 / span, clock_module._PHASE_GRID)
+        grid = np.linspace(centre - 2.0 / span, centre + 2.0 / span, phase_module._PHASE_GRID)
         w = np.array([width(p) for p in grid])
         w_max = float(w.max())
-        if w_max < -clock_module._PHASE_SLACK:
+        if w_max < -phase_module._PHASE_SLACK:
             return
-        floor = min(0.0, w_max) - clock_module._PHASE_FIT_MARGIN
+        floor = min(0.0, w_max) - phase_module._PHASE_FIT_MARGIN
         inside = [i for i in range(len(grid)) if w[i] >= floor]
         edges = []
         for i, j in ((inside[0], inside[0] - 1), (inside[-1], inside[-1] + 1)):
@@ -65,7 +65,7 @@ class _RefPhaseLine(PhaseLine):
                 edges.append(float(grid[i]))
                 continue
             good, bad = float(grid[i]), float(grid[j])
-            for _ in range(clock_module._PHASE_BISECTIONS):
+            for _ in range(phase_module._PHASE_BISECTIONS):
                 mid = 0.5 * (good + bad)
                 if width(mid) >= floor:
                     good = mid
@@ -82,7 +82,7 @@ class _RefEnvelope(Envelope):
     """The offset window as a deque of (tau, t, arrival, key), its points retimed and its
     sliding minimum rebuilt one point at a time."""
 
-    def __init__(self, params: ClockParams, phase: clock_module.PhaseFit) -> None:
+    def __init__(self, params: ClockParams, phase: phase_module.PhaseFit) -> None:
         self._ref_pts: deque[tuple[float, float, float, tuple | None]] = deque()
         super().__init__(params, phase)
 
