@@ -10,9 +10,10 @@ flags ``%d``, pose/size values ``%+07.3f``, config inside 1:2/1:4 ``%.4f``, the 
 config reply ``%f``.
 
 Whole-millimetre ranges (what a Hokuyo reports) go through a precomputed table instead of
-per-value float formatting; the table entries are produced by ``'%.3f'`` itself, and a
-value only takes the table path when it *is* the double that the table entry was made
-from, so the output is byte-identical to ``'%.3f' % v``.
+per-value float formatting; each table entry is byte for byte ``'%.3f'`` of its double
+(built from digit strings at import; the tests compare every one), and a value only takes
+the table path when it *is* the double that the table entry was made from, so the output
+is byte-identical to ``'%.3f' % v``.
 """
 
 from __future__ import annotations
@@ -119,19 +120,39 @@ TABLE_MAX: Final = 65535
 _TABLE_MAX_BITS: Final = int(np.array(float(TABLE_MAX)).view(np.uint64))
 
 
-def _table(scale: float, width: int) -> np.ndarray:
-    # Fixed-width entries, NUL padded: a gather plus one bytes.translate that deletes the
-    # padding gives the joined tokens without a Python object per value.
-    entries = [(b"%.3f " % (i / scale)).ljust(width, b"\0") for i in range(TABLE_MAX + 1)]
-    assert all(len(e) == width for e in entries)
-    return np.frombuffer(b"".join(entries), dtype=f"V{width}")
+def _table(decimals: bool, width: int) -> np.ndarray:
+    """Entry i is '%.3f ' of i/1000 (``decimals``) or of float(i), NUL padded to ``width``.
+
+    Built from digit strings in 66 blocks of 1,000 (i = 1000 h + r): start-up pays for it
+    on every run, and 131,072 float formats took about 50 ms (this: about 1 ms). They are
+    the format's own digits: '%.3f' rounds correctly, and the double nearest i/1000 lies
+    within 1e-16 of it, far from a rounding boundary, so it prints "h.rrr"; float(i) is
+    exact and prints "hrrr.000" (below 1000, r without leading zeros). The tests compare
+    every entry with '%'. Fixed-width entries: a gather plus one bytes.translate that
+    deletes the padding gives the joined tokens without a Python object per value.
+    """
+    blocks = -(-(TABLE_MAX + 1) // 1000)
+    out = np.zeros((blocks, 1000, width), np.uint8)
+    three = np.frombuffer(b"".join([b"%03d" % r for r in range(1000)]), np.uint8).reshape(-1, 3)
+    tail = np.frombuffer(b" " if decimals else b".000 ", np.uint8)
+    for h in range(blocks):
+        if h == 0 and not decimals:  # below 1000: r without its leading zeros
+            first = b"".join([(b"%d.000 " % r).ljust(width, b"\0") for r in range(1000)])
+            out[0] = np.frombuffer(first, np.uint8).reshape(1000, width)
+            continue
+        head = np.frombuffer(b"%d." % h if decimals else b"%d" % h, np.uint8)
+        k = head.size
+        out[h, :, :k] = head
+        out[h, :, k : k + 3] = three
+        out[h, :, k + 3 : k + 3 + tail.size] = tail
+    return out.reshape(-1, width)[: TABLE_MAX + 1].view(f"V{width}").reshape(-1)
 
 
 # Entry i is '%.3f ' of the double i/1000 (ranges, at most "65.535 ") or of float(i)
 # (intensities, at most "65535.000 "). Entries are exactly as wide as the longest one:
 # the padding the translate has to delete costs as much as the digits.
-MM_TABLE: Final[np.ndarray] = _table(1000.0, 7)
-INT_TABLE: Final[np.ndarray] = _table(1.0, 10)
+MM_TABLE: Final[np.ndarray] = _table(True, 7)
+INT_TABLE: Final[np.ndarray] = _table(False, 10)
 # |v| beyond this is never a table value; clipping to it first keeps v * 1000 finite.
 _CLIP: Final = 1.0e12
 # Below 10 m every range token is 6 bytes wide ("9.999 "): a table without padding needs no
