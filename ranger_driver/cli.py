@@ -66,6 +66,9 @@ _STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ranger_driver import process
+
+    process.tune()  # before numpy's import (see there)
     words = sys.argv[1:] if argv is None else argv
     first = next((w for w in words if not w.startswith("-")), None)
     command = first if first in COMMANDS else None

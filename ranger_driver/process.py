@@ -1,0 +1,38 @@
+"""Process-wide settings the command line makes before a command runs (not the library's).
+
+- **malloc thresholds** (glibc): a replay decodes and formats each 1 MiB feed in whole-array
+  steps whose temporaries are 0.1-2 MB each. With glibc's defaults such blocks are mapped
+  fresh and unmapped again, or handed back when the heap's top is trimmed, so a feed can
+  touch new pages every time; whether it does depends on what was freed before (glibc
+  moves its threshold with the blocks it frees). A 12,000-scan UTM-30LX ME replay took
+  12,000 minor page faults, or 130,000 (0.3 s of system time) after a change to how the
+  start-up builds its tables. Fixed thresholds make it the same every run: blocks below
+  4 MiB come from the heap, and up to 32 MiB of freed heap is kept for the next feed.
+- **one BLAS thread**: our products are small (per-line checksums); OpenBLAS's worker
+  threads only cost CPU time (about 30 ms at numpy's import on 2 cores). Set before numpy
+  is imported, unless the caller set it.
+"""
+
+from __future__ import annotations
+
+import os
+
+#: mallopt parameters (glibc malloc.h)
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD = 4 << 20
+TRIM_THRESHOLD = 32 << 20
+
+
+def tune() -> None:
+    """Apply both settings (idempotent; silently nothing where they do not apply)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    try:
+        import ctypes  # (numpy imports it anyway)
+
+        mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
+    except (ImportError, OSError):
+        return
+    if mallopt is not None:  # glibc; other C libraries have their own policies
+        mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)
+        mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD)
