@@ -61,21 +61,30 @@ SCENE_STEP = 1.0 / 64  # degrees between the scene's samples
 
 
 class NoWholeTurns(AssertionError):
-    """The client read for ``WAIT`` seconds without giving the turns asked for."""
+    """The client read for ``WAIT`` seconds (or its byte budget) without giving the turns
+    asked for."""
 
 
 class Transport:
     """What lds2d reads through (its ``transport=``): pyserial on the pty, with a deadline, so
     a client that never yields a turn fails the test instead of hanging it."""
 
-    def __init__(self, path: str, baud: int) -> None:
+    def __init__(self, path: str, baud: int, budget: int | None = None) -> None:
         self.port = serial.Serial(path, baud, timeout=0.1)
         self.deadline = time.monotonic() + WAIT
+        self.budget = budget  # bytes it may read, if bounded
 
     def read(self, size: int) -> bytes:
         if time.monotonic() > self.deadline:
             raise NoWholeTurns(f"no {TURNS} whole turns within {WAIT:g} s")
-        return self.port.read(size)
+        if self.budget is not None:
+            if self.budget <= 0:
+                raise NoWholeTurns(f"no {TURNS} whole turns in the bytes of {TURNS + 2}")
+            size = min(size, self.budget)
+        data = self.port.read(size)
+        if self.budget is not None:
+            self.budget -= len(data)
+        return data
 
     def write(self, data: bytes) -> int:
         return self.port.write(data)
@@ -149,8 +158,9 @@ NO_TURNS = {"XV11"}
 class Run:
     """The fake on a pty and lds2d reading it."""
 
-    def __init__(self, case: Case) -> None:
+    def __init__(self, case: Case, budget: int | None = None) -> None:
         self.case = case
+        self.budget = budget
         self.fake = case.make()
         self.host = PtyHost(self.fake)
 
@@ -158,7 +168,7 @@ class Run:
         self.host.start()
         kw = {"motor": Motor()} if getattr(_driver(self.case.client), "NEEDS_MOTOR", False) else {}
         self.lidar = Lidar.open(
-            self.case.client, transport=Transport(self.host.path, self.case.baud), **kw
+            self.case.client, transport=Transport(self.host.path, self.case.baud, self.budget), **kw
         )
         try:
             self.lidar.start()
@@ -308,7 +318,9 @@ def test_lds2d_ydlidar_turns_follow_the_zero_packets():
     "180 degrees, which mirrored angles never make: no turn is ever yielded",
 )
 def test_lds2d_xv11_scans_yields_turns():
-    with Run(CASES["XV11"]) as run:
+    # the bytes of TURNS + 2 turns (90 packets of 22 bytes a turn, fakes/xv11.py), not WAIT
+    # seconds: a client that has not split a turn by then never does
+    with Run(CASES["XV11"], budget=(TURNS + 2) * 90 * 22) as run:
         assert len(run.turns()) == TURNS
 
 

@@ -128,6 +128,17 @@ class FakeProcesses:
 
         ``truth``: the Hokuyo fake writes its truth file to ``fake.truth`` (``fake.rows()``).
         """
+        return self._ready(self._spawn(kind, args, truth), timeout)
+
+    def start_many(
+        self, specs: list[tuple[str, ...]], timeout: float = START_TIMEOUT
+    ) -> list[FakeProcess]:
+        """Each spec ``(KIND, ARGS...)`` started at once (their start-ups overlap, which
+        saves the suite time on two cores), returned once every one printed its path."""
+        spawned = [self._spawn(kind, args, False) for kind, *args in specs]
+        return [self._ready(fake, timeout) for fake in spawned]
+
+    def _spawn(self, kind: str, args: tuple[str, ...] | list[str], truth: bool) -> FakeProcess:
         n = len(self.started)
         truth_path = self.workdir / f"truth-{kind}-{n}.txt" if truth else None
         argv = (*CLI, "fake", kind, *args)
@@ -140,15 +151,20 @@ class FakeProcesses:
             )
         fake = FakeProcess(proc, kind, "", stderr_path, argv, truth_path)
         self.started.append(fake)
-        line = _read_first_line(proc, timeout)
+        return fake
+
+    def _ready(self, fake: FakeProcess, timeout: float) -> FakeProcess:
+        """``fake`` once it printed the path to open (its first stdout line)."""
+        line = _read_first_line(fake.proc, timeout)
+        argv = " ".join(fake.argv)
         if not line:
-            code = proc.poll()
+            code = fake.proc.poll()
             raise AssertionError(
-                f"{' '.join(argv)} printed no path within {timeout} s "
+                f"{argv} printed no path within {timeout} s "
                 f"(exit status {code}); stderr:\n{fake.stderr()}"
             )
         fake.path = line.decode().strip()
-        assert fake.path, f"{' '.join(argv)} printed an empty path"
+        assert fake.path, f"{argv} printed an empty path"
         return fake
 
     def close(self) -> None:

@@ -17,6 +17,7 @@ from ranger_driver.devices.ydlidar.models import MODELS as YD_MODELS
 
 STOP_WITHIN = 1.0  # s from SIGTERM to the process's exit
 STREAM_BYTES = 8_000  # read before the signal: the stream is flowing
+BACKED_UP = 2_048  # unread bytes that say a client has stopped reading (a pty holds 4,095)
 
 
 def _rplidar_scan(model: str) -> bytes:
@@ -51,10 +52,13 @@ CASES = [
 
 
 def test_every_family_stops_within_a_second_of_sigterm(fakes):
+    # all start at once: their start-ups overlap (the stream of a fake not yet read backs
+    # up in its pty and blocks it, as a client that stopped reading does)
+    started = fakes.start_many([(kind, "--model", model) for kind, model, *_ in CASES])
     took = {}
-    for kind, model, baud, start, client in CASES:
-        fake = fakes.start(kind, "--model", model)
+    for fake, (kind, model, baud, start, client) in zip(started, CASES, strict=True):
         port = serial.Serial(fake.path, baud, timeout=0.2)
+        port.reset_input_buffer()
         port.write(start)
         got, deadline = 0, time.monotonic() + 30.0
         while got < STREAM_BYTES:
@@ -63,7 +67,9 @@ def test_every_family_stops_within_a_second_of_sigterm(fakes):
         if client == "gone":
             port.close()
         if client == "not reading":
-            time.sleep(0.5)
+            while port.in_waiting < BACKED_UP:  # the stream backs up behind the client
+                assert time.monotonic() < deadline, f"{kind} {model}: the stream stopped"
+                time.sleep(0.02)
         took[f"{kind} {model} ({client})"] = fake.seconds_to_stop()
         port.close()
     assert max(took.values()) < STOP_WITHIN, took
