@@ -376,9 +376,11 @@ class ScanAssembler(AssemblerState):
 
     def _assemble_many(self, frame: DeviceFrame, raw: np.ndarray, timestamp: float) -> Scan:
         mm = self._exact_mm(raw)
-        ranges = mm / 1000.0 if mm is not None else self._apply_policy(raw)
         intens = frame.intensities
         counts = intens if type(intens) is np.ndarray and intens.dtype == np.int64 else None
+        if mm is not None and mm.ndim == 1 and (counts is None or counts.ndim == 1):
+            return self._assemble_exact(frame, mm, counts, timestamp)
+        ranges = mm / 1000.0 if mm is not None else self._apply_policy(raw)
         if self.settings.invert:
             ranges = np.array(ranges[::-1], dtype=np.float64)  # compact, and ours to freeze
             intens = intens[::-1] if intens is not None else None
@@ -398,6 +400,26 @@ class ScanAssembler(AssemblerState):
             self._seq,
             None if mm is None and counts is None else (mm, counts),
         )
+        self._seq += 1
+        return scan
+
+    def _assemble_exact(
+        self, frame: DeviceFrame, mm: np.ndarray, counts: np.ndarray | None, timestamp: float
+    ) -> Scan:
+        """``_assemble_many`` for whole millimetres: a Scan of the integers, whose floats are
+        made only if someone reads them (``Scan._from_exact``; the log is formatted from the
+        integers). The same values as the float path: ``mm / 1000`` and the counts as
+        float64, reversed when inverted."""
+        intens = frame.intensities if counts is None else None
+        if self.settings.invert:
+            mm = mm[::-1]
+            counts = counts[::-1] if counts is not None else None
+            intens = intens[::-1] if intens is not None else None
+        if intens is not None:
+            # not integers: float64 now, as the float path makes them (a copy: the frame's
+            # own array stays as the adapter made it)
+            intens = np.array(intens, dtype=np.float64).reshape(-1)
+        scan = Scan._from_exact(timestamp, mm, counts, intens, frame.device_time, self._seq)
         self._seq += 1
         return scan
 

@@ -612,19 +612,33 @@ class LogWriter:
         if records not in ("plain", "stamped", "both"):
             raise ValueError(f"records must be plain, stamped or both, got {records!r}")
         tail = self._stamped_tail(geometry, config) if records != "plain" else None
-        if scan.ranges.size <= fmt.SMALL_LINE:
+        size = scan.size
+        if size <= fmt.SMALL_LINE:
             return self._small_scan_parts(scan, records, tail)
-        intens = scan.intensities
         mm, counts = scan.exact or (None, None)
         # each value kind formatted once, for all the lines that carry it
         return self._lines(
             _time_field(scan.timestamp, self._time_form),
-            fmt.format_count(scan.ranges.size),
-            self._values(scan.ranges, False, mm),
-            None if intens is None else self._values(intens, True, counts),
+            fmt.format_count(size),
+            self._scan_values(scan, False, mm, size),
+            self._scan_values(scan, True, counts, size) if scan.has_intensities else None,
             records,
             tail,
         )
+
+    def _scan_values(
+        self, scan: Scan, intensities: bool, exact: np.ndarray | None, size: int
+    ) -> bytes:
+        """:meth:`_values` of a scan's ranges (or intensities): from ``exact`` without making
+        the scan's floats (``Scan._from_exact`` makes them only when read) when every value
+        is in the table, else from the floats."""
+        if exact is not None and exact.dtype == np.int64 and exact.size == size:
+            body = fmt.format_table_indexes(exact, fmt.INT_TABLE if intensities else fmt.MM_TABLE)
+            if body is not None:
+                return body
+        values = scan.intensities if intensities else scan.ranges
+        assert values is not None  # intensities: asked for only when the scan has them
+        return self._values(values, intensities, None)
 
     def _small_scan_parts(
         self, scan: Scan, records: Records, stamped_tail: bytes | None

@@ -68,7 +68,7 @@ class _Held:
 
 def scan_lines(scan: Scan, records: str) -> int:
     """How many lines ``LogWriter.write_scan`` writes for ``scan``."""
-    return (1 + (scan.intensities is not None)) * (2 if records == "both" else 1)
+    return (1 + scan.has_intensities) * (2 if records == "both" else 1)
 
 
 class MergedLog:

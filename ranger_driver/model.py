@@ -160,3 +160,100 @@ class Scan:
             intensities.flags.writeable = False
             scan._set_intensities(intensities)
         return scan
+
+    @classmethod
+    def _from_exact(
+        cls,
+        timestamp: float,
+        mm: np.ndarray,
+        counts: np.ndarray | None,
+        intensities: np.ndarray | None,
+        device_timestamp: int | None,
+        seq: int,
+    ) -> Scan:
+        """A Scan of whole millimetres ``mm`` (a 1-D int64 array) whose floats are made only
+        when someone reads them (:class:`_ExactScan`): ``ranges`` as ``mm / 1000``, and
+        ``intensities`` as float64 of ``counts`` (int64, as many) when given, else the
+        float64 array ``intensities`` handed over (or None). The log writer formats the
+        integers and never needs the floats; the same values as ``_from_owned`` of the
+        floats with ``exact=(mm, counts)``. For per-scan hot paths only."""
+        scan = object.__new__(_ExactScan)
+        setattr_ = object.__setattr__
+        setattr_(scan, "timestamp", timestamp)
+        setattr_(scan, "device_timestamp", device_timestamp)
+        setattr_(scan, "seq", seq)
+        setattr_(scan, "exact", (mm, counts))
+        if counts is None:
+            if intensities is not None:
+                if intensities.size != mm.size:
+                    raise ValueError(
+                        f"intensities has {intensities.size} values but ranges has {mm.size}"
+                    )
+                intensities = intensities.reshape(-1)
+                intensities.flags.writeable = False
+            _INTENSITIES_SLOT.__set__(scan, intensities)
+        elif counts.size != mm.size:
+            raise ValueError(f"intensities has {counts.size} values but ranges has {mm.size}")
+        return scan
+
+    @property
+    def size(self) -> int:
+        """The number of values (beams) of the scan."""
+        return self.ranges.size
+
+    @property
+    def has_intensities(self) -> bool:
+        """Whether the scan has intensities (without making their floats)."""
+        return self.intensities is not None
+
+
+# the slots' own descriptors: an _ExactScan fills them at the first read of its floats
+_RANGES_SLOT = Scan.__dict__["ranges"]
+_INTENSITIES_SLOT = Scan.__dict__["intensities"]
+
+
+class _ExactScan(Scan):
+    """A Scan made from exact integers (``Scan._from_exact``): its ``ranges`` (mm / 1000)
+    and ``intensities`` (the counts as float64) are made at their first read, read-only and
+    kept, so a scan that only goes into the log (formatted from ``exact``) never makes them.
+    An unfilled slot is what "not made yet" means."""
+
+    __slots__ = ()
+
+    @property
+    def ranges(self) -> np.ndarray:
+        try:
+            return _RANGES_SLOT.__get__(self, Scan)
+        except AttributeError:
+            exact = self.exact
+            assert exact is not None and exact[0] is not None  # set by _from_exact
+            ranges = exact[0] / 1000.0
+            ranges.flags.writeable = False
+            _RANGES_SLOT.__set__(self, ranges)
+            return ranges
+
+    @property
+    def intensities(self) -> np.ndarray | None:
+        try:
+            return _INTENSITIES_SLOT.__get__(self, Scan)
+        except AttributeError:
+            exact = self.exact
+            assert exact is not None and exact[1] is not None  # set by _from_exact
+            intens = exact[1].astype(np.float64)
+            intens.flags.writeable = False
+            _INTENSITIES_SLOT.__set__(self, intens)
+            return intens
+
+    @property
+    def size(self) -> int:
+        exact = self.exact
+        assert exact is not None and exact[0] is not None  # set by _from_exact
+        return exact[0].size
+
+    @property
+    def has_intensities(self) -> bool:
+        exact = self.exact
+        assert exact is not None  # set by _from_exact
+        if exact[1] is not None:
+            return True
+        return _INTENSITIES_SLOT.__get__(self, Scan) is not None

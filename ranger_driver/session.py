@@ -431,8 +431,8 @@ class ScanPipeline:
                 writer.write_geometry(scan.timestamp, geometry)
             writer.write_config(scan.timestamp, config)
             self._config_written = source.config_version
-        if len(scan.ranges) > self._values_fit:
-            self._warn_long_lines(len(scan.ranges), geometry)
+        if scan.size > self._values_fit:
+            self._warn_long_lines(scan.size, geometry)
         self.report.lines += writer.write_scan(scan, self.records, geometry, config)
         self._written(frame, scan)
 

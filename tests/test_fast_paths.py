@@ -3,6 +3,7 @@
 Covered: the SCIP parser's run decoding (many same-layout replies per numpy call) against
 reply-by-reply and generic parsing; the writer's narrow millimetre table and piecewise
 writes against '%.3f' and ``format_scan``; ``Scan._from_owned`` against the constructor;
+lazy scans (``Scan._from_exact``: floats made when read) against the float path;
 the assembler leaving the adapter's arrays alone; raw-replay chunk joining; the local-port
 read path of ``SerialTransport`` on a real pty.
 """
@@ -19,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ranger_driver import logformat as fmt
-from ranger_driver.assembler import AssemblySettings, ScanAssembler
+from ranger_driver.assembler import INVALID_POLICIES, AssemblySettings, ScanAssembler, fill_invalid
 from ranger_driver.capture import Chunk
 from ranger_driver.commands.replay import _coalesce_raw
 from ranger_driver.devices.events import DeviceFrame, SensorSpec
@@ -184,6 +185,66 @@ def test_from_owned_is_the_constructors_scan_without_the_copies():
     assert c.ranges.dtype == c.intensities.dtype == np.float64 and not c.intensities.flags.writeable
 
 
+def _unmade(scan: Scan) -> set[str]:
+    """The float arrays of a lazy scan not made yet (their slots still empty)."""
+    unmade = set()
+    for name in ("ranges", "intensities"):
+        try:
+            Scan.__dict__[name].__get__(scan, Scan)
+        except AttributeError:
+            unmade.add(name)
+    return unmade
+
+
+def _float_path(raw: np.ndarray, valid: np.ndarray, policy: str, top: float) -> np.ndarray:
+    """The plain path's ranges: metres first, then the invalid policy on the floats."""
+    metres = raw / 1000.0
+    if policy == "zero":
+        return np.where(valid, metres, 0.0)
+    if policy == "max":
+        return np.where(valid, metres, top)
+    return fill_invalid(metres, valid) if policy == "last-valid" else metres
+
+
+@PROPS
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(2, 1100),
+    policy=st.sampled_from(INVALID_POLICIES),
+    invert=st.booleans(),
+    intens=st.sampled_from(["none", "int64", "int32", "float"]),
+    max_value=st.sampled_from([60000, 65535]),
+)
+def test_lazy_scans_equal_the_float_path(seed, n, policy, invert, intens, max_value):
+    """A millimetre device's scans keep integers and make their floats only when read
+    (``Scan._from_exact``): what is read then, and the log lines, are the float path's."""
+    rng = np.random.default_rng(seed)
+    spec = SensorSpec(model="UTM-30LX", min_value=23, max_value=max_value, steps_per_rev=1440,
+                      front_step=540, first_step=0, last_step=1080, scan_rate=40.0)  # fmt: skip
+    asm = ScanAssembler(AssemblySettings(invert=invert, invalid=policy, timestamps="host"))
+    asm.set_spec(spec)
+    raw = rng.integers(0, 70000, n)
+    raw[rng.random(n) < 0.2] = rng.integers(0, 23)  # error codes
+    inten = None
+    if intens != "none":
+        inten = rng.integers(0, 9000, n).astype(intens.replace("float", "float64"))
+    scan = asm.assemble(DeviceFrame(values=raw, intensities=inten, arrival=5.0, first_step=0))
+    assert scan.exact is not None and scan.size == n and scan.has_intensities == (inten is not None)
+    formatted = LogWriter(os.devnull).format_scan(scan, "both")
+    order = slice(None, None, -1) if invert else slice(None)
+    want = _float_path(raw, raw >= 23, policy, max_value / 1000.0)[order]
+    assert scan.ranges.tolist() == want.tolist() and not scan.ranges.flags.writeable
+    if inten is None:
+        assert scan.intensities is None
+    else:
+        assert scan.intensities.tolist() == inten[order].astype(float).tolist()
+        assert scan.intensities.dtype == np.float64 and not scan.intensities.flags.writeable
+    plain = Scan(
+        scan.timestamp, want, None if inten is None else inten[order], scan.device_timestamp
+    )
+    assert formatted == LogWriter(os.devnull).format_scan(plain, "both")
+
+
 @pytest.mark.parametrize("invert", [False, True])
 def test_assembler_leaves_the_frames_arrays_alone(invert):
     spec = SensorSpec(model="UTM-30LX", min_value=23, max_value=60000, steps_per_rev=1440,
@@ -319,9 +380,16 @@ def test_exact_integer_scans_format_as_their_floats_do(seed, n, records, intens,
     fl = None if counts is None else counts.astype(float)
     exact = Scan._from_owned(t, mm / 1000.0, fl, 7, 3, (mm, counts))
     plain = Scan(t, mm / 1000.0, None if fl is None else fl.copy(), 7, 3)
+    lazy = Scan._from_exact(t, mm, counts, None, 7, 3)
     w = LogWriter(os.devnull)
     got = w.format_scan(exact, records, geometry, config)
     assert got == w.format_scan(plain, records, geometry, config)
+    assert w.format_scan(lazy, records, geometry, config) == got
+    if n > fmt.SMALL_LINE and not big:  # all in the tables: the lazy scan made no floats
+        assert _unmade(lazy) == ({"ranges", "intensities"} if intens else {"ranges"})
+    assert lazy.ranges.tolist() == plain.ranges.tolist() and lazy.size == n
+    assert lazy.has_intensities == intens
+    assert (lazy.intensities is None) if fl is None else lazy.intensities.tolist() == fl.tolist()
     tail = fmt.format_stamped_tail(geometry, config)
     subtypes = [(1, mm / 1000.0), (3, fl)] if records != "stamped" else []
     subtypes += [(2, mm / 1000.0), (4, fl)] if records != "plain" else []
