@@ -83,7 +83,7 @@ class SimTransport:
             return HOST_FLOOR + self.busy[2]
         return HOST_FLOOR
 
-    def read(self, timeout: float) -> tuple[bytes, float]:
+    def read(self, timeout: float, need=None) -> tuple[bytes, float]:
         t = self.clock.t + timeout
         floor = self._floor(self.clock.t)
         event = self.fake.next_deadline()  # the fake queues a message when its event is run

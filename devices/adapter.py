@@ -15,7 +15,7 @@ Optional capabilities have working defaults here (as python-can's ``BusABC``
 does), so the runner calls them on any adapter without probing:
 ``tick(now)`` (nothing), ``sent(data, t)`` (nothing), ``next_deadline()``
 (None: only data matters), ``wanted_baud`` (None: leave the port's rate),
-``wanted_dtr`` (None: leave the DTR line),
+``wanted_dtr`` (None: leave the DTR line), ``bytes_needed(data)`` (0: no reply size known),
 ``read_interval`` (0: read as data arrives). Clock samples travel as
 ``ClockSample`` events; an adapter that pairs them with its requests' send
 times does so in ``sent``.
@@ -103,6 +103,12 @@ class Adapter(ABC):
         """When ``tick`` next has something to do (None: only data matters now)."""
         return None
 
+    def bytes_needed(self, data: bytes) -> int:
+        """Bytes still to come, after ``data`` (read, not fed yet), for the reply it leaves
+        incomplete: the transport reads on for them before it returns, so a reply that
+        arrives in two reads is fed once. 0: nothing known to be missing (the default)."""
+        return 0
+
     def sent(self, data: bytes, t: float) -> None:  # noqa: B027 - optional hook
         """``data`` (taken from ``data_to_send``) was written at host time ``t``.
 
@@ -122,6 +128,8 @@ class Adapter(ABC):
 
     def data_to_send(self) -> bytes:
         """Bytes the adapter wants written to the device (empty when passive)."""
+        if not self._out:
+            return b""  # (asked on every pass of the session's loop: most have nothing)
         data = bytes(self._out)
         self._out.clear()
         return b"" if self.passive else data

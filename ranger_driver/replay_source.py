@@ -302,7 +302,9 @@ class ReplayTransport:
     def warnings(self) -> list[str]:
         return self.source.warnings
 
-    def read(self, timeout: float = 0.0) -> tuple[bytes, float]:
+    def read(self, timeout: float = 0.0, need: object = None) -> tuple[bytes, float]:
+        """The next recorded device->host chunk (``timeout`` and ``need`` do not apply: the
+        recording's chunks are what the live run read)."""
         if self._chunks is None:
             raise EOFError(f"{self.url}: replay closed")
         for chunk in self._chunks:

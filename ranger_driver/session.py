@@ -85,8 +85,9 @@ class HostTime(Protocol):
 class Transport(Protocol):
     """What the runner uses of a port (``transport.SerialTransport`` is one).
 
-    ``read(timeout)`` returns the bytes that came (empty on timeout) and their arrival in
-    seconds; ``write(data)`` returns when it was written. ``last_read_ns``/``last_write_ns``
+    ``read(timeout, need)`` returns the bytes that came (empty on timeout) and their arrival
+    in seconds, with the rest of a reply begun in them that ``need(data)`` (the adapter's
+    ``bytes_needed``) says is still missing, as far as it comes within the timeout; ``write(data)`` returns when it was written. ``last_read_ns``/``last_write_ns``
     are those same times as the integer nanoseconds a capture records, from ``clock``.
     ``baud``/``set_baud`` follow an adapter's ``wanted_baud``, ``dtr``/``set_dtr`` its
     ``wanted_dtr`` (a port without modem lines ignores it).
@@ -109,7 +110,9 @@ class Transport(Protocol):
 
     def set_dtr(self, asserted: bool) -> None: ...
 
-    def read(self, timeout: float) -> tuple[bytes, float]: ...
+    def read(
+        self, timeout: float, need: Callable[[bytes], int] | None = None
+    ) -> tuple[bytes, float]: ...
 
     def write(self, data: bytes) -> float: ...
 
@@ -585,10 +588,10 @@ class LiveSession:
         self.transport = self.open_transport()
         self._restart_adapter()
 
-    def _read_timeout(self) -> float:
+    def _read_timeout(self, adapter: Adapter) -> float:
         """How long a read may wait: until the adapter's next deadline, at most
         ``idle_timeout`` (each wake-up costs CPU)."""
-        when = self._device.next_deadline()
+        when = adapter.next_deadline()
         if when is None:
             return self.idle_timeout
         return min(max(when - self._now(), 0.001), self.idle_timeout)
@@ -717,10 +720,10 @@ class LiveSession:
                         now = self._mark_stop()
                         adapter.stop(now)
                         stopping_since = now
-                    self._send_pending()
+                    send_pending(adapter, transport, self.capture)
                     if stopping_since is None and adapter.read_interval:
                         self._pace()
-                    data, t = transport.read(self._read_timeout())
+                    data, t = transport.read(self._read_timeout(adapter), adapter.bytes_needed)
                     with self.lock:
                         self._follow_host_clock()
                         if data:

@@ -8,8 +8,10 @@ is written. ``last_read_ns`` keeps the exact integer nanoseconds that a capture 
 a replay reproduces the very same float.
 
 Contract shared with ``ranger_driver.replay_source.ReplayTransport``:
-``read(timeout) -> (bytes, seconds)`` (empty bytes on timeout; EOFError at
-the end of a recording; TransportError when the port vanishes),
+``read(timeout, need=None) -> (bytes, seconds)`` (empty bytes on timeout; EOFError at
+the end of a recording; TransportError when the port vanishes; ``need(data)``: the bytes a
+reply begun in ``data`` still needs, the adapter's ``bytes_needed``, read on for before
+returning, within the same timeout),
 ``write(data) -> seconds``, ``close()``.
 """
 
@@ -21,6 +23,7 @@ import os
 import re
 import select
 import time
+from collections.abc import Callable
 
 import serial
 
@@ -206,6 +209,9 @@ class SerialTransport:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise _describe_open_error(url, exc) from exc
         self.port = port
+        # the rate as pyserial holds it, kept here: the session compares it with the
+        # adapter's wanted rate on every pass of its loop
+        self._baud: int = port.baudrate
         self._dtr: bool | None = None
         self.pty_instance = _pty_instance(url, getattr(port, "fd", None))
         if expected is not None and self.pty_instance != expected:
@@ -228,13 +234,14 @@ class SerialTransport:
 
     @property
     def baud(self) -> int:
-        return self.port.baudrate
+        return self._baud
 
     def set_baud(self, baud: int) -> None:
         try:
             self.port.baudrate = baud
         except (serial.SerialException, OSError, ValueError) as exc:
             raise TransportError(self.url, f"cannot set {baud} bit/s: {exc}") from exc
+        self._baud = self.port.baudrate
 
     @property
     def dtr(self) -> bool | None:
@@ -250,11 +257,16 @@ class SerialTransport:
         except (serial.SerialException, OSError, ValueError) as exc:
             _log.debug("%s: cannot drive DTR (%s); a port without modem lines", self.url, exc)
 
-    def read(self, timeout: float) -> tuple[bytes, float]:
+    def read(
+        self, timeout: float, need: Callable[[bytes], int] | None = None
+    ) -> tuple[bytes, float]:
+        """Wait up to ``timeout`` for data and take all there is; with ``need`` (the adapter's
+        ``bytes_needed``), also the rest of a reply begun in it, as it comes, within the same
+        timeout: a reply that arrives in two reads is handed over whole, in one call."""
         if self._fd is not None:
-            return self._read_fd(self._fd, timeout)
+            return self._read_fd(self._fd, timeout, need)
         if self._sock is not None:
-            return self._read_socket(self._sock, timeout)
+            return self._read_socket(self._sock, timeout, need)
         try:
             if self.port.timeout != timeout:
                 self.port.timeout = timeout
@@ -269,9 +281,12 @@ class SerialTransport:
         self.last_read_ns = self.clock.now_ns()
         return data, self.last_read_ns / 1e9
 
-    def _read_fd(self, fd: int, timeout: float) -> tuple[bytes, float]:
+    def _read_fd(
+        self, fd: int, timeout: float, need: Callable[[bytes], int] | None
+    ) -> tuple[bytes, float]:
         """What pyserial's read does for a local port, minus its per-call overhead: wait up to
-        ``timeout`` for data, then take everything there is in one read."""
+        ``timeout`` for data, then take everything there is in one read (and what ``need``
+        says a reply still lacks)."""
         data = b""
         try:
             # a hang-up or an error is an event too: the read then says what it is
@@ -285,7 +300,12 @@ class SerialTransport:
                         raise OSError(
                             errno.EIO, "disconnected (the port reports data but returns none)"
                         )
-                    if len(data) >= FULL_TTY_READ and self._read_on:
+                    more = need(data) if need is not None and self._read_on else 0
+                    if need is not None and more > 0:
+                        data = self._read_more(
+                            self._fd_chunk, self._fd_wait, data, more, need, timeout
+                        )
+                    elif len(data) >= FULL_TTY_READ and self._read_on:
                         data = _read_rest(fd, data)
         except (OSError, ValueError) as exc:
             self.hung_up = getattr(exc, "errno", None) == errno.EIO
@@ -293,8 +313,64 @@ class SerialTransport:
         self.last_read_ns = self.clock.now_ns()
         return data, self.last_read_ns / 1e9
 
-    def _read_socket(self, sock, timeout: float) -> tuple[bytes, float]:
-        """As ``_read_fd`` for a ``socket://`` port: wait, then one recv of all there is."""
+    def _fd_chunk(self) -> bytes:
+        assert self._fd is not None  # (a local port)
+        return os.read(self._fd, READ_SIZE)
+
+    def _fd_wait(self, seconds: float) -> bool:
+        return bool(self._poll.poll(seconds * 1000.0))
+
+    def _sock_chunk(self) -> bytes:
+        assert self._sock is not None  # (a socket:// port)
+        return self._sock.recv(READ_SIZE)
+
+    def _sock_wait(self, seconds: float) -> bool:
+        assert self._sock is not None  # (a socket:// port)
+        return bool(select.select([self._sock], [], [], seconds)[0])
+
+    @staticmethod
+    def _read_more(
+        chunk_of: Callable[[], bytes],
+        wait: Callable[[float], bool],
+        data: bytes,
+        more: int,
+        need: Callable[[bytes], int],
+        timeout: float,
+    ) -> bytes:
+        """``data`` and the ``more`` bytes its reply still needs, read (``chunk_of``) as they
+        come (``wait``) for at most ``timeout``. A piece short of ``more`` asks ``need``
+        again, of everything so far: a reply that ends early (an error status) ends the wait.
+        A failed read ends it too, and so does a port that is readable but gives nothing (a
+        hang-up), for the next read to report (what came is returned)."""
+        parts = [data]
+        deadline = time.monotonic() + timeout
+        woken = False  # the last wait said readable
+        while more > 0:
+            try:
+                chunk = chunk_of()
+            except BlockingIOError:
+                chunk = b""
+            except OSError:
+                break
+            if not chunk:  # nothing yet (a tty without VMIN reads 0 bytes then, not EAGAIN)
+                left = deadline - time.monotonic()
+                if woken or left <= 0 or not wait(left):
+                    break
+                woken = True
+                continue
+            woken = False
+            parts.append(chunk)
+            if len(chunk) >= more:
+                break
+            parts = [b"".join(parts)]
+            more = need(parts[0])
+        return parts[0] if len(parts) == 1 else b"".join(parts)
+
+    def _read_socket(
+        self, sock, timeout: float, need: Callable[[bytes], int] | None
+    ) -> tuple[bytes, float]:
+        """As ``_read_fd`` for a ``socket://`` port: wait, then one recv of all there is (and
+        what ``need`` says a reply still lacks)."""
         data = b""
         try:
             if select.select([sock], [], [], timeout)[0]:
@@ -306,6 +382,11 @@ class SerialTransport:
                     if not data:  # readable but empty: the unit closed the connection
                         raise OSError(
                             errno.ECONNRESET, "disconnected (the device closed the connection)"
+                        )
+                    more = need(data) if need is not None else 0
+                    if need is not None and more > 0:
+                        data = self._read_more(
+                            self._sock_chunk, self._sock_wait, data, more, need, timeout
                         )
         except (OSError, ValueError, TypeError) as exc:
             # TypeError/ValueError: the socket was closed under us (fileno -1)

@@ -55,7 +55,7 @@ class ScriptedTransport:
     def set_baud(self, baud: int) -> None:
         pass
 
-    def read(self, timeout: float) -> tuple[bytes, float]:
+    def read(self, timeout: float, need=None) -> tuple[bytes, float]:
         self.clock.t += 0.005
         self.last_read_ns = self.clock.now_ns()
         return self.fake.output(self.clock.t), self.last_read_ns / 1e9

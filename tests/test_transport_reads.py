@@ -30,8 +30,8 @@ def counted_reads(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     sizes: list[int] = []
     real = SerialTransport.read
 
-    def read(self: SerialTransport, timeout: float) -> tuple[bytes, float]:
-        data, t = real(self, timeout)
+    def read(self: SerialTransport, timeout: float, need=None) -> tuple[bytes, float]:
+        data, t = real(self, timeout, need)
         sizes.append(len(data))
         return data, t
 

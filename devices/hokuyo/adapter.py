@@ -261,6 +261,11 @@ class HokuyoAdapter(PhasedAdapter):
                     self._step(ev, now)
         self._check_time(now)
 
+    def bytes_needed(self, data: bytes) -> int:
+        """What the scan reply being received still needs after ``data`` (its echo gives
+        its size): the transport reads on for it, and the reply is fed in one piece."""
+        return self.parser.still_needed(data)
+
     def tick(self, now: float) -> None:
         self._check_time(now)
 

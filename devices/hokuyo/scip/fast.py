@@ -105,6 +105,17 @@ def _parse_echo(echo: bytes) -> _Echo | None:
     )  # fmt: skip
 
 
+def scan_reply_size(echo: bytes) -> int | None:
+    """Bytes of the standard scan reply that starts with this echo line (without its LF),
+    from the echo's first byte to the LF of its empty line; None if it is no scan echo."""
+    lay = _ECHOES.get(echo)
+    if lay is None:
+        lay = _parse_echo(echo)
+        if lay is None:
+            return None
+    return len(echo) + lay.stop + 1
+
+
 def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[ScanReply, int] | None:
     """The SCIP 2.0 scan reply at ``pos`` and the position after its empty line, when it
     is complete and flawless in the standard layout; None otherwise (then the generic

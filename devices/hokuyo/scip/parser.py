@@ -9,7 +9,7 @@ it keeps (``MAX_BLOCK``).
 from __future__ import annotations
 
 from .blocks import parse_block
-from .fast import fast_run, fast_scan
+from .fast import fast_run, fast_scan, scan_reply_size
 from .framing import MAX_BLOCK
 from .replies import BadReply, InfoReply, Reply, ReplyEvent, ScanReply, SwitchReply
 
@@ -119,6 +119,38 @@ class ScipParser:
             key = ev.reason if type(ev) is BadReply else _KIND[type(ev)]
             counts[key] = counts.get(key, 0) + 1
         return out
+
+    def still_needed(self, data: bytes) -> int:
+        """Bytes still to come for the scan reply that the pending bytes and ``data`` (not
+        fed yet) leave incomplete: its size follows from its echo line (MD/ME... give the
+        steps, the cluster count and so the data lines). 0 when nothing is known to be
+        missing: no reply begun, its echo line not whole yet, or not a scan echo. A reply
+        that ends short of that (an error status) ends with its empty line, after which
+        this says 0 again. It only looks: ``feed`` parses."""
+        end = data.rfind(b"\n\n")
+        pending = self._buf
+        if end >= 0:
+            head, start = data, end + 2
+        elif pending and pending[-1] == 10 and data[:1] == b"\n":
+            head, start = data, 1  # the empty line across the two
+        elif pending:
+            # the reply began in the pending bytes (its echo line may go on in ``data``)
+            end = pending.rfind(b"\n\n")
+            start = end + 2 if end >= 0 else 0
+            head = bytes(pending[start : start + 64]) + data[:64]
+            have = len(pending) - start + len(data)
+            start = 0
+        else:
+            head, start = data, 0
+        if head is data:
+            have = len(data) - start
+        if have <= 0:
+            return 0
+        eol = head.find(b"\n", start, start + 64)
+        if eol < 0:
+            return 0
+        size = scan_reply_size(head[start:eol])
+        return 0 if size is None else max(size - have, 0)
 
     def _overflow(self, pos: int, out: list[ReplyEvent]) -> None:
         out.append(
