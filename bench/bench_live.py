@@ -21,8 +21,9 @@ What each does with the log: ours writes each scan's lines in one write() and, a
 default for a file, fsyncs it once a second (``--fsync 1``: on a background thread, so
 the disk's milliseconds are not in a scan's latency); the C logger fflushes every line
 and never fsyncs. ``--baseline DIR`` runs a third logger in the same rounds: ours from
-another source tree (``DIR/ranger_driver``, e.g. ``git archive COMMIT ranger_driver |
-tar -x -C DIR``), with the same command, and prints its figures beside ours.
+another source tree (``DIR``: a worktree of an older commit, its ``ranger_driver``,
+``devices`` and ``fakes`` all imported, see ``check_tree``), with the same command, and
+prints its figures beside ours.
 
 ``--transport`` instead compares our logger on a UST-10LX (the fake, 40 Hz ME) over a
 pty and over loopback TCP (``socket://``), alternately: the CPU of both, then, in one
@@ -39,6 +40,7 @@ can; alternating rounds and medians spread what remains over both loggers alike.
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import re
 import shutil
@@ -113,12 +115,31 @@ def ours(
     return run, latency_ms(lat)
 
 
-def check_tree(tree: Path) -> None:
-    """Exit unless ``python -m ranger_driver`` run in ``tree`` imports the tree's copy."""
-    probe = "import ranger_driver, sys; sys.stdout.write(ranger_driver.__file__)"
-    got = subprocess.run([sys.executable, "-c", probe], cwd=tree, capture_output=True, text=True)
-    if not Path(got.stdout).resolve().is_relative_to(tree.resolve()):
+def check_tree(tree: Path) -> Path:
+    """Where to run ``python -m ranger_driver`` so that it imports ``tree``'s code: a folder
+    (temporary, removed at exit) where symlinks lay the tree's ``ranger_driver``, ``devices``
+    and ``fakes`` out as the installed package does. Run in ``tree`` itself, a baseline
+    would import ``ranger_driver`` from it but ``ranger_driver.devices`` and ``.fakes`` from
+    the editable install's folders (its package-dir mapping), i.e. this tree's adapters and
+    decoders. Exits unless all three come from ``tree``."""
+    tree = tree.resolve()
+    root = Path(tempfile.mkdtemp(prefix="bench_tree."))
+    atexit.register(shutil.rmtree, root, True)
+    pkg = root / "ranger_driver"
+    pkg.mkdir()
+    for entry in (tree / "ranger_driver").iterdir():
+        if entry.name != "__pycache__":
+            (pkg / entry.name).symlink_to(entry)
+    for part in ("devices", "fakes"):
+        if (tree / part).is_dir() and not (pkg / part).exists():
+            (pkg / part).symlink_to(tree / part)
+    probe = "import ranger_driver as r, ranger_driver.devices as d, ranger_driver.fakes as f\n"
+    probe += "print(r.__file__, d.__file__, f.__file__, sep='\\n')"
+    got = subprocess.run([sys.executable, "-c", probe], cwd=root, capture_output=True, text=True)
+    files = got.stdout.split()
+    if len(files) != 3 or not all(Path(f).resolve().is_relative_to(tree) for f in files):
         sys.exit(f"benchmark: --baseline {tree}: imports {got.stdout or got.stderr!r}")
+    return root
 
 
 def theirs(exe: Path, port: str, work: Path, duration: float, tag: str):
@@ -231,7 +252,7 @@ def main() -> int:
     ap.add_argument("--baseline", metavar="DIR", type=Path, help="also run ours from DIR")
     args = ap.parse_args()
     if args.baseline:
-        check_tree(args.baseline)
+        args.baseline = check_tree(args.baseline)
     print(f"(load average at the start: {os.getloadavg()[0]:.2f})")
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_live."))
     work.mkdir(parents=True, exist_ok=True)

@@ -198,8 +198,8 @@ def main() -> int:
         if args.baseline:
             from bench_live import check_tree
 
-            check_tree(args.baseline)  # as bench_live does: the baseline must be what runs
-            trees["base"] = args.baseline.resolve()
+            # as bench_live does: the baseline must be what runs, devices/ included
+            trees["base"] = check_tree(args.baseline)
         got: dict[str, list[dict]] = {name: [] for name in trees}
         for k in range(args.rounds):
             for name, run in measure(trees, capture, work, args.speed, k).items():

@@ -153,7 +153,7 @@ def main() -> int:
     ap.add_argument("--baseline", metavar="DIR", type=Path, help="also replay with DIR's tree")
     args = ap.parse_args()
     if args.baseline:
-        check_tree(args.baseline)
+        args.baseline = check_tree(args.baseline)  # its devices/ too, not the install's
 
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_vs_c."))
     work.mkdir(parents=True, exist_ok=True)
