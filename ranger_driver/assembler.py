@@ -179,6 +179,8 @@ class ScanAssembler(AssemblerState):
         super().__init__(settings, clock_factory)
         self._layout: tuple[int, int, int, int] | None = None
         self._device_origin: tuple[int, float] | None = None
+        #: (first step, the revolution's finish, the first step's offset) of the last frame
+        self._offsets: tuple[int, float, float] | None = None
 
     def set_spec(self, spec: SensorSpec) -> None:
         """A (new) description of the sensor: the next frame recomputes the config."""
@@ -186,6 +188,7 @@ class ScanAssembler(AssemblerState):
             self.spec = spec
             self._divisor = metres_divisor(spec.unit)
             self._layout = None
+            self._offsets = None
             if self.clock is None:
                 self.clock = self._new_clock(spec)
 
@@ -256,22 +259,30 @@ class ScanAssembler(AssemblerState):
                 latency = clock.path_latency
             return t - (latency or 0.0)
         spec = self._known_spec()
-        finish = None
-        if spec.steps_per_rev and spec.scan_rate > 0:
-            # a scan is sent once its revolution reached the last measured step
-            finish = step_time_offset(spec.last_step + 1, spec.steps_per_rev, spec.scan_rate)
         t = clock.update(frame.device_time, frame.arrival)
         latency = self.settings.latency
         if latency is None:
             # measured by TM calibration: the path's whole minimum latency from the device
             # timestamp's event (step 0) to the arrival, kept across re-anchoring
             latency = clock.path_latency
-        if finish is not None:
+        if spec.steps_per_rev and spec.scan_rate > 0:
+            offsets = self._offsets  # (the same every scan: worked out once)
+            if offsets is None or offsets[0] != frame.first_step:
+                offsets = self._step_offsets(spec, frame.first_step)
+            _, finish, offset = offsets
             if latency is None:
                 latency = finish
-            # (finish is set only for a spec with steps_per_rev)
-            t += step_time_offset(frame.first_step, spec.steps_per_rev or 0, spec.scan_rate)
+            t += offset
         return t - (latency or 0.0)
+
+    def _step_offsets(self, spec: SensorSpec, first_step: int) -> tuple[int, float, float]:
+        """(``first_step``, when the revolution reaches the last measured step: a scan is
+        sent then, when it reaches ``first_step``), in seconds from step 0; kept for the
+        spec's frames of that first step."""
+        steps, rate = spec.steps_per_rev or 0, spec.scan_rate  # (set: the caller checked)
+        finish = step_time_offset(spec.last_step + 1, steps, rate)
+        self._offsets = (first_step, finish, step_time_offset(first_step, steps, rate))
+        return self._offsets
 
     def add_clock_sample(self, sample: ClockSample) -> None:
         """A device clock reading bounded by host send and receive times (Hokuyo TM1).

@@ -634,13 +634,12 @@ class LiveSession:
         again); level 2 also asks the device to reset (Hokuyo RS); level 3
         reopens the port.
         """
-        streaming = self._device.state == "streaming"
         if self.pipeline.report.frames != frames_before:
             self._last_frame = t
             self._watchdog_level = 0
             self._awaiting_first = False
             return
-        if not streaming:
+        if self._device.state != "streaming":
             self._last_frame = t
             self._awaiting_first = True
             return

@@ -18,6 +18,7 @@ returning, within the same timeout),
 from __future__ import annotations
 
 import errno
+import functools
 import logging
 import os
 import re
@@ -228,9 +229,12 @@ class SerialTransport:
         self._poll = select.poll()
         if self._fd is not None:
             self._poll.register(self._fd, select.POLLIN)
+            self._fd_chunk = functools.partial(os.read, self._fd, READ_SIZE)
         # socket:// likewise from its socket: pyserial's socket in_waiting is select's 0 or 1,
         # so "read what is waiting" fetched one byte per call (67,208 reads for 10 UST scans)
         self._sock = getattr(port, "_socket", None) if url.startswith("socket://") else None
+        if self._sock is not None:
+            self._sock_chunk = functools.partial(self._sock.recv, READ_SIZE)
 
     @property
     def baud(self) -> int:
@@ -313,16 +317,8 @@ class SerialTransport:
         self.last_read_ns = self.clock.now_ns()
         return data, self.last_read_ns / 1e9
 
-    def _fd_chunk(self) -> bytes:
-        assert self._fd is not None  # (a local port)
-        return os.read(self._fd, READ_SIZE)
-
     def _fd_wait(self, seconds: float) -> bool:
         return bool(self._poll.poll(seconds * 1000.0))
-
-    def _sock_chunk(self) -> bytes:
-        assert self._sock is not None  # (a socket:// port)
-        return self._sock.recv(READ_SIZE)
 
     def _sock_wait(self, seconds: float) -> bool:
         assert self._sock is not None  # (a socket:// port)

@@ -188,6 +188,9 @@ class HokuyoAdapter(PhasedAdapter):
         super().__init__(passive=passive)
         self.settings = settings
         self.parser = ScipParser()
+        # what the scan reply being received still needs: its echo gives its size (the
+        # parser's own method, a call less on every read)
+        self.bytes_needed = self.parser.still_needed  # type: ignore[method-assign]
         self._phase = "idle"  # a key of _STEPS while a request is in flight
         self._exchange: Exchange[ReplyEvent] = Exchange(self._send)
         self._drain_start = 0.0
@@ -260,11 +263,6 @@ class HokuyoAdapter(PhasedAdapter):
                 if not scan or phase in _SCAN_STEP_PHASES:
                     self._step(ev, now)
         self._check_time(now)
-
-    def bytes_needed(self, data: bytes) -> int:
-        """What the scan reply being received still needs after ``data`` (its echo gives
-        its size): the transport reads on for it, and the reply is fed in one piece."""
-        return self.parser.still_needed(data)
 
     def tick(self, now: float) -> None:
         self._check_time(now)

@@ -9,7 +9,7 @@ it keeps (``MAX_BLOCK``).
 from __future__ import annotations
 
 from .blocks import parse_block
-from .fast import fast_run, fast_scan, scan_reply_size
+from .fast import _ECHOES, fast_run, fast_scan, scan_reply_size
 from .framing import MAX_BLOCK
 from .replies import BadReply, InfoReply, Reply, ReplyEvent, ScanReply, SwitchReply
 
@@ -149,7 +149,9 @@ class ScipParser:
         eol = head.find(b"\n", start, start + 64)
         if eol < 0:
             return 0
-        size = scan_reply_size(head[start:eol])
+        echo = head[start:eol]
+        lay = _ECHOES.get(echo)  # (inline: asked once a read, live)
+        size = len(echo) + lay.stop + 1 if lay is not None else scan_reply_size(echo)
         return 0 if size is None else max(size - have, 0)
 
     def _overflow(self, pos: int, out: list[ReplyEvent]) -> None:
