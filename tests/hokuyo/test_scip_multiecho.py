@@ -19,6 +19,7 @@ from ranger_driver.devices.hokuyo.scip import (
     Reply,
     ScanReply,
     ScipParser,
+    SwitchReply,
     decode_echoes,
     encode_echoes,
     encode_reply,
@@ -123,7 +124,8 @@ def test_every_one_byte_corruption_is_caught_or_harmless(case, data):
 def test_garbage_data_never_raises(data, echo):
     body = b"99b\n00CBU\n" + data.replace(b"\n\n", b"\n")
     for ev in ScipParser().feed(echo + b"\n" + body + b"\n\n"):
-        assert isinstance(ev, ScanReply | BadReply | Reply)
+        # (garbage may hold a "SCIP2.0" line and a status: a switch reply, as on the wire)
+        assert isinstance(ev, ScanReply | BadReply | Reply | SwitchReply)
     assert isinstance(decode_echoes(data, 3, False), str | tuple)
 
 
