@@ -15,7 +15,7 @@ import sys
 import threading
 import traceback
 
-from ranger_driver import __version__
+from ranger_driver import __version__, process
 
 COMMANDS = ("log", "replay", "fake", "check", "info", "plot", "export", "import")
 
@@ -66,9 +66,9 @@ _STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ranger_driver import process
-
     process.tune()  # before numpy's import (see there)
+    if argv is None:  # the command is the process
+        process.loading()
     words = sys.argv[1:] if argv is None else argv
     first = next((w for w in words if not w.startswith("-")), None)
     command = first if first in COMMANDS else None
@@ -113,6 +113,8 @@ def _main(argv: list[str] | None, words: list[str], command: str | None) -> int:
     args = parser.parse_args(argv)
     args.own_process = argv is None  # the command is the process (not a caller's function)
     module = importlib.import_module(f"ranger_driver.commands.{args.command}")
+    if args.own_process:
+        process.loaded()
     try:
         return int(module.run(args) or 0)
     except BrokenPipeError:

@@ -11,10 +11,16 @@
 - **one BLAS thread**: our products are small (per-line checksums); OpenBLAS's worker
   threads only cost CPU time (about 30 ms at numpy's import on 2 cores). Set before numpy
   is imported, unless the caller set it.
+- **no cyclic collection while the modules load**: loading numpy and ours makes some
+  200,000 objects that live as long as the process; the collector ran about 50 times over
+  them, finding almost nothing (16-22 ms of a 12,000-scan replay). ``gc.freeze`` then puts
+  them out of its way for the rest of the run. Only for a command that is the process
+  itself: an in-process caller's collector is its own.
 """
 
 from __future__ import annotations
 
+import gc
 import os
 
 #: mallopt parameters (glibc malloc.h)
@@ -36,3 +42,15 @@ def tune() -> None:
     if mallopt is not None:  # glibc; other C libraries have their own policies
         mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)
         mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD)
+
+
+def loading() -> None:
+    """Start-up begins: no cyclic collection until :func:`loaded`."""
+    gc.disable()
+
+
+def loaded() -> None:
+    """The modules are loaded and the command starts: what start-up made goes to the
+    permanent generation, and the collector runs again."""
+    gc.freeze()
+    gc.enable()

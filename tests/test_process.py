@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import subprocess
 import sys
@@ -32,3 +33,35 @@ def test_the_command_line_applies_them_before_numpy_loads() -> None:
     )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
     assert out.stdout.split() == ["[False]"], out.stderr  # called once, numpy not loaded yet
+
+
+def test_no_collection_while_loading_then_the_start_frozen() -> None:
+    was = gc.isenabled()
+    try:
+        process.loading()
+        assert not gc.isenabled()
+        process.loaded()
+        assert gc.isenabled()
+        assert gc.get_freeze_count() > 0  # what start-up made: out of the collector's way
+    finally:
+        gc.unfreeze()
+        if not was:
+            gc.disable()
+
+
+def test_only_a_command_that_is_the_process_holds_the_collector() -> None:
+    probe = (
+        "import gc, sys\n"
+        "from ranger_driver import cli, process\n"
+        "calls = []\n"
+        "process.loading = lambda: (calls.append('loading'), gc.disable())\n"
+        "process.loaded = lambda: (calls.append(gc.isenabled()), gc.enable())\n"
+        "cli.main(['check', '/nonexistent.log'])\n"
+        "print(calls)\n"
+        "sys.argv = ['ranger-driver', 'check', '/nonexistent.log']\n"
+        "cli.main()\n"
+        "print(calls, gc.isenabled())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    lines = out.stdout.splitlines()
+    assert lines == ["[]", "['loading', False] True"], out.stderr
