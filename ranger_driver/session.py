@@ -571,17 +571,17 @@ class LiveSession:
     def _send_pending(self) -> None:
         send_pending(self._device, self._port, self.capture)
 
-    def _follow_host_clock(self) -> None:
+    def _follow_host_clock(self, transport: Transport) -> None:
         """A host clock step seen by the transport's clock: recorded (before the read's data,
         so a replay applies it at the same point) and added to the stamps from here on."""
-        clock = self._port.clock
+        clock = transport.clock
         step = clock.step_ns
         if step != self._host_step:
             self._host_step = step
             since = clock.step_since_ns
             if self.capture is not None:
                 event = clock_event(step, since)
-                self.capture.write_chunk("e", self._port.last_read_ns, event)
+                self.capture.write_chunk("e", transport.last_read_ns, event)
             self.pipeline.wall.set(step / 1e9, since / 1e9)
 
     def _connect(self) -> None:
@@ -712,7 +712,8 @@ class LiveSession:
                 try:
                     # this iteration's port and adapter (a restart or reconnect below makes
                     # new ones, then goes round again)
-                    adapter, transport = self._device, self._port
+                    adapter, transport = self.adapter, self.transport
+                    assert adapter is not None and transport is not None  # (connected)
                     if stopping_since is None and (
                         self.stop_requested or pipeline.done or pipeline.failure
                     ):
@@ -724,7 +725,7 @@ class LiveSession:
                         self._pace()
                     data, t = transport.read(self._read_timeout(adapter), adapter.bytes_needed)
                     with self.lock:
-                        self._follow_host_clock()
+                        self._follow_host_clock(transport)
                         if data:
                             self._last_data = t
                             pipeline.report.bytes_in += len(data)
