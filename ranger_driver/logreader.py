@@ -31,6 +31,7 @@ import numpy as np
 
 from ranger_driver import logformat as fmt
 from ranger_driver.model import Geometry, Pose, RangerConfig, Size
+from ranger_driver.process import keep_freed_heap
 from ranger_driver.valuedecode import decode_fixed3, decode_tokens, plain_tokens
 
 
@@ -595,6 +596,7 @@ class LogReader:
 
     def _block_records(self) -> Iterator[Record]:
         """Binary streams: blocks of whole lines, each decoded at once (``_block``)."""
+        keep_freed_heap()  # a block's temporaries: not fresh pages every block (see there)
         read: Callable[[int], bytes] = getattr(self._stream, "read1", self._stream.read)
         carry = b""
         while True:

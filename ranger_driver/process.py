@@ -1,13 +1,16 @@
-"""Process-wide settings the command line makes before a command runs (not the library's).
+"""Process-wide settings: what the command line sets before a command runs, and the one
+that reading a log sets too (:func:`keep_freed_heap`).
 
-- **malloc thresholds** (glibc): a replay decodes and formats each 1 MiB feed in whole-array
-  steps whose temporaries are 0.1-2 MB each. With glibc's defaults such blocks are mapped
-  fresh and unmapped again, or handed back when the heap's top is trimmed, so a feed can
-  touch new pages every time; whether it does depends on what was freed before (glibc
-  moves its threshold with the blocks it frees). A 12,000-scan UTM-30LX ME replay took
-  12,000 minor page faults, or 130,000 (0.3 s of system time) after a change to how the
-  start-up builds its tables. Fixed thresholds make it the same every run: blocks below
-  4 MiB come from the heap, and up to 32 MiB of freed heap is kept for the next feed.
+- **malloc thresholds** (glibc): a replay decodes and formats each 1 MiB feed, and the log
+  reader each 64 KiB block, in whole-array steps whose temporaries are 0.1-2 MB together.
+  With glibc's defaults such blocks are mapped fresh and unmapped again, or handed back
+  when the heap's top is trimmed, so a feed can touch new pages every time; whether it
+  does depends on what was freed before (glibc moves its thresholds with the blocks it
+  frees). A 12,000-scan UTM-30LX ME replay took 12,000 minor page faults, or 130,000
+  (0.3 s of system time) after a change to how the start-up builds its tables, and
+  ``read_scans`` of its 195 MB log 8,000 or 965,000 (2 s). Fixed thresholds make it the
+  same every run: blocks below 4 MiB come from the heap, and up to 32 MiB of freed heap
+  is kept for the next block.
 - **one BLAS thread**: our products are small (per-line checksums); OpenBLAS's worker
   threads only cost CPU time (about 30 ms at numpy's import on 2 cores). Set before numpy
   is imported, unless the caller set it.
@@ -30,9 +33,21 @@ MMAP_THRESHOLD = 4 << 20
 TRIM_THRESHOLD = 32 << 20
 
 
+_kept: list[bool] = []  # keep_freed_heap has run (once a process is enough)
+
+
 def tune() -> None:
-    """Apply both settings (idempotent; silently nothing where they do not apply)."""
+    """The command line's settings: one BLAS thread unless the caller chose, and the malloc
+    thresholds (idempotent; silently nothing where they do not apply)."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    keep_freed_heap()
+
+
+def keep_freed_heap() -> None:
+    """The fixed malloc thresholds (glibc's mallopt), once per process; nothing elsewhere."""
+    if _kept:
+        return
+    _kept.append(True)
     try:
         import ctypes  # (numpy imports it anyway)
 

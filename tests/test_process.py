@@ -6,6 +6,7 @@ import gc
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -65,3 +66,20 @@ def test_only_a_command_that_is_the_process_holds_the_collector() -> None:
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
     lines = out.stdout.splitlines()
     assert lines == ["[]", "['loading', False] True"], out.stderr
+
+
+def test_reading_a_log_keeps_freed_heap_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from ranger_driver import logreader
+
+    calls: list[int] = []
+    monkeypatch.setattr(logreader, "keep_freed_heap", lambda: calls.append(1))
+    log = tmp_path / "a.log"
+    log.write_bytes(b"## Player version 3.0.2 \n")
+    assert list(logreader.iter_records(log)) == []
+    assert calls == [1]
+    monkeypatch.setattr(process, "_kept", [])
+    process.keep_freed_heap()
+    process.keep_freed_heap()
+    assert process._kept == [True]  # the second call does nothing
