@@ -110,10 +110,12 @@ def _config_from_capture(metadata: dict, args: argparse.Namespace):
 
 
 #: raw dumps are fed in pieces this big: the parser decodes runs of replies together (about
-#: 150 UTM-30LX scans); 4 MiB feeds made every temporary of a feed (the joined bytes, its
-#: arrays, its lines) fresh memory to fault in, 12x the page faults of these, and 256 KiB
-#: ones cost 4 % more instructions (callgrind, 3,000 scans)
-RAW_FEED = 1 << 20
+#: 38 UTM-30LX scans). The replies' arrays (decoded together) are formatted after the whole
+#: feed is parsed, so a feed's arrays should stay in the CPU's caches until then: 256 KiB
+#: feeds took 5-10 % less CPU than 1 MiB ones (12,000-scan ME replay, 7-9 alternating runs
+#: at load 4.5-5: 613-619 ms against 648-684; 128 KiB 608-650, 64 KiB 747), though 1 % more
+#: instructions; 4 MiB feeds made every temporary fresh memory to fault in
+RAW_FEED = 1 << 18
 
 
 def _coalesce_raw(chunks: Iterable[Chunk], limit: int = RAW_FEED) -> Iterator[Chunk]:
