@@ -304,13 +304,16 @@ class SerialTransport:
                         raise OSError(
                             errno.EIO, "disconnected (the port reports data but returns none)"
                         )
-                    more = need(data) if need is not None and self._read_on else 0
-                    if need is not None and more > 0:
-                        data = self._read_more(
-                            self._fd_chunk, self._fd_wait, data, more, need, timeout
-                        )
-                    elif len(data) >= FULL_TTY_READ and self._read_on:
-                        data = _read_rest(fd, data)
+                    if self._read_on:
+                        # a full tty buffer: the rest is almost always there already (the
+                        # cheap way first; the hint is then asked of a reply mostly whole)
+                        if len(data) >= FULL_TTY_READ:
+                            data = _read_rest(fd, data)
+                        more = need(data) if need is not None else 0
+                        if need is not None and more > 0:
+                            data = self._read_more(
+                                self._fd_chunk, self._fd_wait, data, more, need, timeout
+                            )
         except (OSError, ValueError) as exc:
             self.hung_up = getattr(exc, "errno", None) == errno.EIO
             raise TransportError(self.url, f"read failed: {exc}") from exc
