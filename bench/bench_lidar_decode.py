@@ -13,19 +13,19 @@ rounds' own ratios; target >= 10x), and the CPU microseconds per live read, ours
 naive decoder's.
 
 The streaming families (LDROBOT, LDS-01, XV-11) are decoded by their adapter's
-vectorised framer and ``decode`` (what ``receive_data`` runs, without the event
-objects); their naive decoders walk the bytes one at a time, check each packet's
-checksum and build the samples in Python.
+``receive_data`` (its vectorised framer and ``decode``, the reads it holds until a turn
+ends, the SampleBatch events); their naive decoders walk the bytes one at a time, check
+each packet's checksum and build the samples in Python.
 
-Part 2 (live, subprocesses on a pty): ``ranger-driver log`` against the fake
-RPLIDAR A3 in Sensitivity mode (16 000 samples/s, 10 Hz), the fake LDROBOT
-STL-27L (21 600 samples/s, 10 Hz) and, in the same run, against the fake
-Hokuyo UTM-30LX (40 Hz, ME with intensities, the project's reference path);
-the logging process's CPU in steady state (from schedstat, see logproc.py)
-per second of data (the run is real time: ms of CPU per s of log). Target: each lidar <=
-UTM-30LX.
+Part 2 (live, subprocesses on a pty): ``ranger-driver log`` against the fake of every
+rotating family and mode above (``LIVE``; ``--only`` picks some) and then, in the same run,
+against the fake Hokuyo UTM-30LX (40 Hz, ME with intensities, the project's reference
+path); the logging process's CPU in steady state (from schedstat, see logproc.py) per
+second of data (the run is real time: ms of CPU per s of log). Target: each lidar <= half
+the UTM-30LX's.
 
     python bench/bench_lidar_decode.py [--seconds 8] [--rounds 5] [--duration 20] [--no-live]
+        [--only TEXT]
 """
 
 from __future__ import annotations
@@ -46,6 +46,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from logproc import CLI, run_log, stop, wait_for
 
 from ranger_driver.devices import ldlidar, lds01, xv11
+from ranger_driver.devices.command_lidar import HOLD_BELOW
+from ranger_driver.devices.events import SampleBatch
 from ranger_driver.devices.rplidar import protocol as rp
 from ranger_driver.devices.ydlidar import protocol as yp
 from ranger_driver.fakes.ldlidar import make_device as ldlidar_fake
@@ -211,19 +213,23 @@ def naive_fa(data: bytes, size: int, per: int, first_reading: int, reading: int)
 
 
 def streaming_fast(module, settings: dict | None = None) -> Callable[[list[bytes]], int]:
-    """The adapter's own decoding path: its framer, then its ``decode`` per run (the
-    family's ``decode_rows``, and the LD08's axis correction)."""
+    """The adapter's own path, one read after another: ``receive_data`` (its framer, its
+    ``decode`` per run of packets, and the LDS-01's and XV-11's reads inside a turn held
+    until the turn ends), the flush after the last; samples counted from its batches."""
 
     def run(chunks: list[bytes]) -> int:
-        adapter = module.create(settings or {})
-        framer = adapter.make_framer()
-        n = 0
+        adapter = module.create(settings or {}, passive=True)
+        adapter.start(0.0)
+        adapter.next_events()
+        n, t = 0, 0.0
         for c in chunks:
-            for item in framer.feed(c):
-                rows = getattr(item, "rows", None)
-                if rows is not None:
-                    n += adapter.decode(rows).values.size
-        return n
+            t += CHUNK_S
+            adapter.receive_data(c, t)
+            for e in adapter.next_events():
+                if type(e) is SampleBatch:
+                    n += e.values.size
+        adapter.flush(t)
+        return n + sum(e.values.size for e in adapter.next_events() if type(e) is SampleBatch)
 
     return run
 
@@ -245,24 +251,26 @@ def stream(fake, request: bytes, seconds: float) -> list[bytes]:
     return chunks
 
 
-def rplidar_fast(chunks: list[bytes]) -> int:
-    dec = rp.ReplyDecoder()
+def decoded(dec, kind: type, chunks: list[bytes]) -> int:
+    """Samples a command lidar's decoder gives for ``chunks`` as its adapter drives it: a
+    read short enough may be held until a turn starts in it (the decoder's ``hold``), the
+    rest fed; the held bytes fed at the end."""
     n = 0
-    for c in chunks:
+    for c in [*chunks, b""]:
+        if c and len(c) < HOLD_BELOW and dec.hold(c) is not None:
+            continue
         for item in dec.feed(c):
-            if isinstance(item, rp.Samples):
+            if type(item) is kind:
                 n += item.values.size
     return n
+
+
+def rplidar_fast(chunks: list[bytes]) -> int:
+    return decoded(rp.ReplyDecoder(), rp.Samples, chunks)
 
 
 def ydlidar_fast(chunks: list[bytes], tof: bool) -> int:
-    dec = yp.PacketDecoder(tof=tof)
-    n = 0
-    for c in chunks:
-        for item in dec.feed(c):
-            if isinstance(item, yp.Packets):
-                n += item.values.size
-    return n
+    return decoded(yp.PacketDecoder(tof=tof), yp.Packets, chunks)
 
 
 # (name, fake, request, RPLIDAR packet size and samples per packet | None, YDLIDAR tof)
@@ -318,7 +326,9 @@ def median_ratio(fast_t: list[float], fast_n: int, slow_t: list[float], slow_n: 
     )
 
 
-def decode_part(seconds: float, live_chunk: float, rounds: int) -> list[tuple[str, float, float]]:
+def decode_part(
+    seconds: float, live_chunk: float, rounds: int, only: str = ""
+) -> list[tuple[str, float, float]]:
     """Prints the side-by-side table; returns (stream, bulk ratio, live ratio) per stream.
 
     Rates are medians over the rounds; a ratio is the median of the rounds' own ratios
@@ -344,6 +354,8 @@ def decode_part(seconds: float, live_chunk: float, rounds: int) -> list[tuple[st
         cases.append((name, make, request, naive, fast, False))
     results = []
     for name, make, request, naive, fast, approximate in cases:
+        if only.lower() not in name.lower():
+            continue
         data = b"".join(stream(make(), request, seconds))
         rate = len(data) / seconds
         bulk, live = blocks(data, 1 << 16), blocks(data, max(1, int(rate * live_chunk)))
@@ -398,29 +410,56 @@ def live_run(work: Path, kind: str, fake_args: list[str], log_args: list[str], d
     return run
 
 
-def live_part(duration: float) -> None:
+# (name, fake kind, fake arguments, log arguments, data rate): every rotating family
+LIVE = [
+    ("RPLIDAR A1 Standard", "rplidar", ["--model", "A1"],
+     ["--adapter", "rplidar", "--model", "A1", "--scan-mode", "Standard"], "1970 samples/s"),
+    ("RPLIDAR A1 Express", "rplidar", ["--model", "A1"],
+     ["--adapter", "rplidar", "--model", "A1", "--scan-mode", "Express"], "3940 samples/s"),
+    ("RPLIDAR A3 Sensitivity", "rplidar", ["--model", "A3"],
+     ["--adapter", "rplidar", "--model", "A3"], "16000 samples/s, 10 Hz"),
+    ("RPLIDAR S2 DenseBoost", "rplidar", ["--model", "S2"],
+     ["--adapter", "rplidar", "--model", "S2", "--scan-mode", "DenseBoost"], "32000 samples/s"),
+    ("RPLIDAR S2 UltraDense", "rplidar", ["--model", "S2"],
+     ["--adapter", "rplidar", "--model", "S2", "--scan-mode", "UltraDense"], "32000 samples/s"),
+    ("YDLIDAR X4", "ydlidar", ["--model", "X4"], ["--adapter", "ydlidar", "--model", "X4"],
+     "5000 samples/s"),
+    ("YDLIDAR TG30", "ydlidar", ["--model", "TG30"], ["--adapter", "ydlidar", "--model", "TG30"],
+     "20000 samples/s"),
+    ("LDROBOT STL-27L", "ldlidar", ["--model", "STL-27L"],
+     ["--adapter", "ldlidar", "--model", "STL-27L"], "21600 samples/s, 10 Hz"),
+    ("LDROBOT LD06", "ldlidar", ["--model", "LD06"], ["--adapter", "ldlidar", "--model", "LD06"],
+     "4500 samples/s"),
+    ("LDROBOT LD08", "ldlidar", ["--model", "LD08"], ["--adapter", "ldlidar", "--model", "LD08"],
+     "2300 samples/s"),
+    ("ROBOTIS LDS-01", "lds01", [], ["--adapter", "lds01"], "1800 samples/s"),
+    ("Neato XV-11", "xv11", [], ["--adapter", "xv11"], "1800 samples/s"),
+]  # fmt: skip
+UTM = ("Hokuyo UTM-30LX ME", "hokuyo", ["--model", "UTM-30LX"],
+       ["--intensities", "--records", "stamped"], "1081 steps x 40 Hz")  # fmt: skip
+LIVE_TARGET = 0.5  # the issue's target: at most this share of the UTM-30LX path's CPU
+
+
+def live_part(duration: float, only: str = "") -> None:
+    """Each family's live run, then the UTM-30LX's, one after the other (the same machine,
+    minutes apart: a load change moves the ratios; run ``--rounds`` of it to see by how much)."""
     work = Path(tempfile.mkdtemp(prefix="bench_lidar."))
     try:
         print(
-            f"live logging CPU (steady state, {duration:g} s runs, same machine, one after the other)"
+            f"live logging CPU (steady state, {duration:g} s runs, same machine, one after the other;"
+            f" target <= {LIVE_TARGET:g} x the UTM-30LX path)"
         )
-        a3 = live_run(work, "rplidar", ["--model", "A3"], ["--adapter", "rplidar", "--model", "A3"],
-                      duration)  # fmt: skip
-        stl = live_run(work, "ldlidar", ["--model", "STL-27L"],
-                       ["--adapter", "ldlidar", "--model", "STL-27L"], duration)  # fmt: skip
-        utm = live_run(work, "hokuyo", ["--model", "UTM-30LX"],
-                       ["--intensities", "--records", "stamped"], duration)  # fmt: skip
-        for name, run, rate in (("RPLIDAR A3 Sensitivity", a3, "16000 samples/s, 10 Hz"),
-                                ("LDROBOT STL-27L", stl, "21600 samples/s, 10 Hz"),
-                                ("Hokuyo UTM-30LX ME", utm, "1081 steps x 40 Hz")):  # fmt: skip
+        cases = [c for c in LIVE if only.lower() in c[0].lower()]
+        runs = [(c, live_run(work, c[1], c[2], c[3], duration)) for c in [*cases, UTM]]
+        utm = runs[-1][1].steady_percent
+        for (name, _, _, _, rate), run in runs:
             pct = run.steady_percent
             text = f"{pct * 10:.1f} ms CPU per s of data" if pct is not None else "n/a"
-            print(f"  {name:<24} {text:>20}  ({rate}; exit {run.returncode})")
-        for name, run in (("A3", a3), ("STL-27L", stl)):
-            if run.steady_percent is not None and utm.steady_percent is not None:
-                ratio = run.steady_percent / utm.steady_percent
-                ok = "meets" if ratio <= 1 else "misses"
-                print(f"  {name} / UTM-30LX: {ratio:.2f} ({ok} the target <= 1)")
+            ratio = ""
+            if pct is not None and utm and name != UTM[0]:
+                r = pct / utm
+                ratio = f"  {r:.2f} x UTM ({'meets' if r <= LIVE_TARGET else 'misses'})"
+            print(f"  {name:<24} {text:>26}{ratio}  ({rate}; exit {run.returncode})")
         print(f"  (load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -433,10 +472,11 @@ def main() -> int:
     ap.add_argument("--live-chunk", type=float, default=0.05, help="seconds of data per live read")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds per stream")
     ap.add_argument("--no-live", action="store_true", help="decode throughput only")
+    ap.add_argument("--only", default="", help="only the streams whose name holds this text")
     args = ap.parse_args()
-    decode_part(args.seconds, args.live_chunk, args.rounds)
+    decode_part(args.seconds, args.live_chunk, args.rounds, args.only)
     if not args.no_live:
-        live_part(args.duration)
+        live_part(args.duration, args.only)
     return 0
 
 

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable
-from typing import Generic, TypeVar
+from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -50,12 +50,26 @@ from ranger_driver.devices.exchange import Exchange, Request
 SETTLE = 0.1  # s after STOP during which arriving bytes are dropped (SDK: >= 1 ms, then flush)
 RESET_WAIT = 1.0  # s after RESET (the unit reboots and prints a banner)
 REPLY_TIMEOUT = 0.5
+#: reads shorter than this (a live read: 50 ms of data is a few kB at most) may be held
+#: until a turn starts in them; a replay's blocks are decoded as they come
+HOLD_BELOW = 8192
 TRIES = 3
 BITS_PER_BYTE = 10  # 8N1
 
 
 #: the family's decoded reply (RPLIDAR ``SingleReply``, YDLIDAR ``Reply``)
 ReplyT = TypeVar("ReplyT")
+
+
+class FamilyDecoder(Protocol):
+    """What the base uses of a family's stream decoder (RPLIDAR ``ReplyDecoder``, YDLIDAR
+    ``PacketDecoder``)."""
+
+    def feed(self, data: bytes) -> list[Any]: ...
+
+    def hold(self, data: bytes) -> int | None: ...
+
+    def copy(self) -> Any: ...
 
 
 class CommandLidarAdapter(Adapter, Generic[ReplyT]):
@@ -66,6 +80,11 @@ class CommandLidarAdapter(Adapter, Generic[ReplyT]):
     #: tenth of the CPU, and the stamps do not suffer: every batch's ``wire_delay`` dates
     #: its first sample from the arrival of the read
     read_interval = 0.05
+    #: reads shorter than this may be held until a turn starts in them (0: never)
+    hold_below = HOLD_BELOW
+    decoder: FamilyDecoder
+    #: the family decoder's report of dropped bytes
+    skipped: type = object
 
     def __init__(self, baud: int, *, passive: bool = False) -> None:
         super().__init__(passive=passive)
@@ -86,6 +105,9 @@ class CommandLidarAdapter(Adapter, Generic[ReplyT]):
         self.lag_samples = 0  # samples a decoder holds back (capsule modes: one capsule)
         self.want_quality = False
         self._contiguous = False  # nothing lost since the last batch went out
+        #: reads held undecoded (``_hold``): (host time, samples the read could have let out,
+        #: its bytes)
+        self._held: list[tuple[float, int, bytes]] = []
 
     # --- Adapter --------------------------------------------------------------------------
     @property
@@ -109,13 +131,71 @@ class CommandLidarAdapter(Adapter, Generic[ReplyT]):
     def receive_data(self, data: bytes, now: float) -> None:
         if now < self._drop_until:
             self.dropped_bytes += len(data)  # the settle window: a stream from before
+        elif self._state == "streaming" and len(data) < self.hold_below and self._hold(data, now):
+            pass
+        elif self._held:
+            self._decode_held(data, now)
         else:
             self._decode(data, now)
         self.tick(now)
 
+    def flush(self, now: float) -> None:
+        """Decode the reads the decoder holds (the stop does it too)."""
+        if self._held:
+            self._decode_held(b"", now)
+
+    def _hold(self, data: bytes, now: float) -> bool:
+        """Whether the decoder keeps ``data`` for later (no turn starts in it: the decoder's
+        ``hold``); a held read's time, the samples it could have let out and its bytes are
+        kept for the batch that takes them."""
+        if not self._contiguous:
+            return False  # the batch after a loss goes out at its own read, as it would
+        if not self._held:
+            self._decoder_copy()
+        ready = self._decoder_hold(data)
+        if ready is None:
+            return False
+        self._held.append((now, ready, data))
+        return True
+
+    def _decode_held(self, data: bytes, now: float) -> None:
+        """Decode the held reads with ``data`` at once; when that drops bytes, the decoder as
+        it was before them decodes each held read at its own time instead (the samples then
+        lost break the count of what each read let out)."""
+        items = self._held_feed(data)
+        if items is not None:
+            self._take(items, now)
+        else:
+            held, self._held = self._held, []
+            for t, _, chunk in held:
+                self._decode(chunk, t)
+            self._decode(data, now)
+        self._held.clear()
+
     # --- for subclasses -------------------------------------------------------------------
     def _decode(self, data: bytes, now: float) -> None:
         raise NotImplementedError
+
+    def _take(self, items: list, now: float) -> None:
+        """Handle what the family decoder gave for a read at ``now``."""
+        raise NotImplementedError
+
+    def _decoder_hold(self, data: bytes) -> int | None:
+        """The family decoder's ``hold``: samples ready if it keeps ``data``, else None."""
+        return self.decoder.hold(data)
+
+    def _decoder_copy(self) -> None:
+        """Keep a copy of the family decoder as it is (before a first held read)."""
+        self._held_decoder = self.decoder.copy()
+
+    def _held_feed(self, data: bytes) -> list | None:
+        """The decoder's items for the held reads and ``data``, or None (and the decoder
+        put back as it was before them) when they dropped bytes."""
+        items = self.decoder.feed(data)
+        if any(isinstance(item, self.skipped) for item in items):
+            self.decoder = self._held_decoder
+            return None
+        return items
 
     def _wait(self, now: float, seconds: float, then: Callable[[float], None]) -> None:
         self._wait_until = now + seconds
@@ -211,36 +291,50 @@ class CommandLidarAdapter(Adapter, Generic[ReplyT]):
         rates: dict[int, float] | None = None,
     ) -> None:
         """SampleBatches of consecutive samples, split at revolution starts; ``rates``: the
-        revolution rate the device reports at some of those starts (YDLIDAR zero packets)."""
+        revolution rate the device reports at some of those starts (YDLIDAR zero packets).
+
+        Samples that held reads could have let out (nothing lost since) go out as the
+        batches those reads would have made, each with its own arrival: the same events,
+        later, so the stamps and rates downstream are the same to the bit."""
         n = values.size
         if n == 0:
             return
-        cuts = [0, *[int(s) for s in starts if 0 < s < n], n]
+        reads = [(now, n)]
+        if self._held and self._contiguous:
+            ready = [(t, k) for t, k, _ in self._held if 0 < k <= n]
+            reads = [
+                *(r for i, r in enumerate(ready) if i == 0 or r[1] > ready[i - 1][1]),
+                (now, n),
+            ]
+        self._held.clear()
         marked = set(int(s) for s in starts)
         period = self.sample_period
         tail = self.packet_bytes * BITS_PER_BYTE / self.baud if self.baud else 0.0
         if not self.want_quality:
             quality = None
-        for a, b in zip(cuts, cuts[1:], strict=False):
-            if a == b:
-                continue
-            after = n - 1 - a + self.lag_samples
-            self._emit(
-                SampleBatch(
-                    angles=angles[a:b],
-                    values=values[a:b],
-                    quality=None if quality is None else quality[a:b],
-                    valid=None,
-                    arrival=now,
-                    device_time=device_time if a == 0 else None,
-                    wire_delay=after * period + tail,
-                    revolution_start=a in marked,
-                    sample_period=period,
-                    rev_rate=(rates or {}).get(a) or None,
-                    contiguous=self._contiguous or a > 0,
+        lo = 0
+        for t, hi in reads:
+            cuts = [lo, *[int(s) for s in starts if lo < s < hi], hi]
+            for a, b in zip(cuts, cuts[1:], strict=False):
+                if a == b:
+                    continue
+                self._emit(
+                    SampleBatch(
+                        angles=angles[a:b],
+                        values=values[a:b],
+                        quality=None if quality is None else quality[a:b],
+                        valid=None,
+                        arrival=t,
+                        device_time=device_time if a == 0 else None,
+                        wire_delay=(hi - 1 - a + self.lag_samples) * period + tail,
+                        revolution_start=a in marked,
+                        sample_period=period,
+                        rev_rate=(rates or {}).get(a) or None,
+                        contiguous=self._contiguous or a > lo,
+                    )
                 )
-            )
-        self._contiguous = True
+            self._contiguous = True
+            lo = hi
 
 
 def _health_text(status: int, code: int) -> str:

@@ -125,16 +125,20 @@ def sum8_rows(rows: np.ndarray) -> np.ndarray:
     return ((s + rows[:, 40]) == 0xFF) | ((s + rows[:, 41]) == 0xFF)
 
 
+def timing_rows(rows: np.ndarray) -> tuple[float, float]:
+    """(seconds per sample, turns per second) from the packets' speed fields."""
+    return turn_timing(sum(rows.view("<u2")[:, 1].tolist()), rows.shape[0], 10.0)
+
+
 def decode_rows(rows: np.ndarray) -> Decoded:
     """Packets (k x 42 bytes) -> their 6 k samples.
 
     Every field is a little-endian u16 at an even offset, so the row is 21 words: the
     speed, then 6 x (intensity, range, reserved); one conversion gives them all, and the
     intensities and ranges are strided views of it."""
-    k = rows.shape[0]
     words = rows.view("<u2")
     readings = words[:, 2:20].astype(np.int64).reshape(-1)
-    period, rate = turn_timing(sum(words[:, 1].tolist()), k, 10.0)
+    period, rate = timing_rows(rows)
     return Decoded(degrees(rows, _ANGLES), readings[1::3], readings[0::3], None, period, rate, None)
 
 
@@ -153,15 +157,17 @@ class Lds01Adapter(SpinningAdapter):
         #: packets accepted, by the check-byte rule they passed (``RULES``; a packet may
         #: pass more than one)
         self.rules: Counter[str] = Counter()
+        self._new_rules: list[str] = []  # rules first passed by rows not decoded yet
         super().__init__(settings, passive=passive)
 
     def make_framer(self) -> PacketFramer:
-        return PacketFramer(SIZE, SYNC, INDICES, self._check)
+        return PacketFramer(SIZE, SYNC, INDICES, self._check, indexed=True)
 
     def _check(self, rows: np.ndarray) -> np.ndarray:
         if not self.checked:
             return np.ones(rows.shape[0], dtype=bool)
-        ok = check_rows(rows)
+        masks = rule_masks(rows)
+        ok = masks["sum-8"] | masks["fold"]
         if self.packets == 0 and not ok[0] and not ok.any():
             self._failures += rows.shape[0] if ok.size else 0
             if self._failures >= UNCHECKED_AFTER:
@@ -172,15 +178,23 @@ class Lds01Adapter(SpinningAdapter):
                         "XV-11 fold): packets are accepted on their header and index alone"
                     )
                 )
+        # the framer takes the rows up to the first that fails: count their rules here, once
+        # (decode would check them again), and name a new rule when they are decoded
+        good = ok.tobytes().find(b"\0")
+        for rule, mask in masks.items():
+            n = int(np.count_nonzero(mask[:good] if good >= 0 else mask))
+            if n and not self.rules[rule]:
+                self._new_rules.append(rule)
+            self.rules[rule] += n
         return ok
 
+    def timing(self, rows: np.ndarray) -> tuple[float, float]:
+        return timing_rows(rows)
+
     def decode(self, rows: np.ndarray) -> Decoded:
-        if self.checked:
-            for rule, mask in rule_masks(rows).items():
-                n = int(np.count_nonzero(mask))
-                if n and not self.rules[rule]:
-                    self._emit(DeviceInfo({"check bytes": RULES[rule]}, kind="stream"))
-                self.rules[rule] += n
+        for rule in self._new_rules:
+            self._emit(DeviceInfo({"check bytes": RULES[rule]}, kind="stream"))
+        self._new_rules.clear()
         return decode_rows(rows)
 
 

@@ -45,6 +45,9 @@ from ranger_driver.devices.events import (
 
 #: seconds without a single valid packet after the start before the adapter gives up
 NO_DATA_TIMEOUT = 3.0
+#: reads shorter than this (a live read: 50 ms of data is a few hundred bytes) may be held
+#: until a turn ends in them; a replay's blocks are framed as they come
+HOLD_BELOW = 8192
 
 
 @dataclass(frozen=True)
@@ -137,6 +140,9 @@ class PacketFramer:
     check: Callable[[np.ndarray], np.ndarray]
     other: Callable[[bytes, int], tuple[int, Any] | None] | None = None
     claim: Callable[[bytes], bool] | None = None
+    #: ``second`` is one turn's index bytes in order (LDS-01, XV-11): reads inside a turn
+    #: may then wait unframed (:meth:`hold`)
+    indexed: bool = False
     rejected: list[Rejected] = field(default_factory=list)
     _buf: bytes = b""
     _offset: int = 0  # stream offset of _buf[0]
@@ -145,6 +151,7 @@ class PacketFramer:
     _second_map: bytes = b""  # translate table: 1 for a valid second byte, 0 otherwise
     _skip_end: int = -1  # stream offset where the last skipped stretch ended
     _expect: int = -(1 << 62)  # stream offset just after the last good packet
+    _last_index: int = -1  # the index byte of the last good packet (indexed families)
 
     def __post_init__(self) -> None:
         self._sync_byte = bytes([self.sync])
@@ -213,6 +220,7 @@ class PacketFramer:
             if good:
                 out.append(Run(rows[:good], self._offset + p + good * size))
                 self._expect = self._offset + p + good * size
+                self._last_index = buf[p + (good - 1) * size + 1]
             if good < r:
                 bad = self._offset + p + good * size
                 if bad >= self._quiet_until:
@@ -224,6 +232,28 @@ class PacketFramer:
         self._buf = buf[pos:]
         self._offset += pos
         return out
+
+    def hold(self, data: bytes) -> int | None:
+        """Keep ``data`` unframed when the bytes waiting, with it, go on in order from the
+        last good packet inside its turn: whole packets with their sync and the next index
+        bytes up to the turn's last, then at most part of one more. Framing them later finds
+        the same packets (their checks are left to then), and no turn ends in them, so the
+        family decodes once for several reads. Returns how many whole packets wait now, or
+        None when ``data`` must be fed (nothing is kept)."""
+        if not self.indexed or self._expect != self._offset or self._last_index < 0:
+            return None
+        buf = self._buf + data if self._buf else data
+        size = self.size
+        k = len(buf) // size
+        stop = k * size
+        if buf[:1] != self._sync_byte or buf[0:stop:size].lstrip(self._sync_byte):
+            return None
+        p = self._last_index - self.second[0] + 1  # where the packet after the last good one is
+        want = self.second[p : p + k]
+        if len(want) != k or buf[1:stop:size] != want:
+            return None  # a turn ends here, a packet went missing, or these are not packets
+        self._buf = bytes(buf)
+        return k
 
     def _good_headers(self, buf: bytes, p: int, k: int) -> int:
         """How many of the ``k`` packet slots from ``p`` on start with a data header (the
@@ -336,6 +366,8 @@ class SpinningAdapter(Adapter):
     #: let 50 ms of packets collect per read (as the command lidars do): a revolution takes
     #: 100-200 ms, and each read's fixed cost is spread over a dozen packets or more
     read_interval = 0.05
+    #: reads shorter than this may be held until a turn ends in them (0: never)
+    hold_below = HOLD_BELOW
     start_command = b""
     stop_command = b""
     #: metres per raw distance unit and the distance resolution (m)
@@ -356,6 +388,8 @@ class SpinningAdapter(Adapter):
         self._rejects_seen = 0
         self.packets = 0
         self._run_end = -1  # stream offset where the last batch's packets ended
+        #: reads the framer holds (``PacketFramer.hold``): (host time, bytes fed by then)
+        self._held: list[tuple[float, int]] = []
 
     # --- family hooks -------------------------------------------------------------------
     def make_framer(self) -> PacketFramer:
@@ -364,6 +398,10 @@ class SpinningAdapter(Adapter):
     def decode(self, rows: np.ndarray) -> Decoded:
         """Good packets (k x size bytes) -> their samples."""
         raise NotImplementedError
+
+    def timing(self, rows: np.ndarray) -> tuple[float, float]:
+        """(seconds per sample, turns per second) of good packets, as ``decode`` gives them."""
+        return self.decode(rows)[4:6]
 
     @classmethod
     def settings_from(cls, values: Mapping[str, Any]) -> LidarSettings:
@@ -414,7 +452,13 @@ class SpinningAdapter(Adapter):
         # rate); then "streaming", where the session's watchdog looks after the stream
         self._state = "opening"
 
+    def flush(self, now: float) -> None:
+        """Frame and decode the reads the framer holds (the stop does it too)."""
+        if self._held:
+            self._frame(b"", now)
+
     def stop(self, now: float) -> None:
+        self.flush(now)  # the held packets are samples too
         if self.model.commands and self.stop_command:
             self._send(self.stop_command)
         if self._state != "failed":
@@ -444,6 +488,13 @@ class SpinningAdapter(Adapter):
             )
 
     def receive_data(self, data: bytes, now: float) -> None:
+        if self._state == "streaming" and len(data) < self.hold_below:
+            if self.framer.hold(data) is not None:
+                self._held.append((now, self.framer.fed))
+                return
+        self._frame(data, now)
+
+    def _frame(self, data: bytes, now: float) -> None:
         items = self.framer.feed(data)
         rejected = self.framer.rejected
         if rejected:
@@ -451,6 +502,7 @@ class SpinningAdapter(Adapter):
                 self._emit(r)
             rejected.clear()
         if not items:
+            self._held.clear()
             self.tick(now)
             return
         byte_time = 10.0 / self.baud
@@ -460,11 +512,56 @@ class SpinningAdapter(Adapter):
                 if item.event is not None:
                     self._emit(item.event)
                 continue
-            self._emit_batch(item, now, fed, byte_time)
+            rest: Run | None = self._emit_held(item, byte_time) if self._held else item
+            if rest is not None:
+                self._emit_batch(rest, now, fed, byte_time)
+        self._held.clear()
+
+    def _emit_held(self, run: Run, byte_time: float) -> Run | None:
+        """The packets of ``run`` that held reads had whole, decoded at once and sent out as
+        the batches those reads would have made (each read's packets, its arrival, its wire
+        delay, the sample period of its packets' speeds): the same events, later, so the
+        stamps downstream are the same to the bit. Returns the rest of the run (this read's
+        own packets), or None."""
+        size, rows = self.framer.size, run.rows.shape[0]
+        start = run.end - rows * size
+        k = 0
+        reads = []  # (arrival, first packet, end packet, bytes fed by then)
+        for t, fed in self._held:
+            whole = min((fed - start) // size, rows)
+            if whole > k:
+                reads.append((t, k, whole, fed))
+                k = whole
+        if not reads:
+            return run
+        decoded = self.decode(run.rows[:k])
+        per = decoded.values.size // k
+        angles, values, quality, valid, _, _, device_time = decoded
+        for t, p, q, fed in reads:
+            a, b = p * per, q * per
+            period, rate = self.timing(run.rows[p:q]) if len(reads) > 1 else decoded[4:6]
+            part = Decoded(
+                angles[a:b], values[a:b], quality[a:b], None if valid is None else valid[a:b],
+                period, rate, device_time if p == 0 else None,
+            )  # fmt: skip
+            end = start + q * size
+            delay = (size + fed - end) * byte_time + (b - a - 1) * period
+            self._emit_decoded(part, q - p, end, t, delay)
+        return Run(run.rows[k:], run.end) if k < rows else None
 
     def _emit_batch(self, run: Run, now: float, fed: int, byte_time: float) -> None:
-        angles, values, quality, valid, period, rate, device_time = self.decode(run.rows)
-        self.packets += run.rows.shape[0]
+        decoded = self.decode(run.rows)
+        trailing = fed - run.end
+        delay = (self.framer.size + trailing) * byte_time + (
+            decoded.values.size - 1
+        ) * decoded.period
+        self._emit_decoded(decoded, run.rows.shape[0], run.end, now, delay)
+
+    def _emit_decoded(
+        self, decoded: Decoded, rows: int, end: int, now: float, delay: float
+    ) -> None:
+        angles, values, quality, valid, period, rate, device_time = decoded
+        self.packets += rows
         if self._state == "opening":
             self._state = "streaming"
             self._emit(
@@ -475,12 +572,10 @@ class SpinningAdapter(Adapter):
                     kind="stream",
                 )
             )
-        trailing = fed - run.end
-        delay = (self.framer.size + trailing) * byte_time + (values.size - 1) * period
         # every byte since the last batch was a data packet: nothing lost (the assembler
         # needs no gap test, which the LD08's distance-dependent angles would fool)
-        contiguous = run.end - run.rows.shape[0] * self.framer.size == self._run_end
-        self._run_end = run.end
+        contiguous = end - rows * self.framer.size == self._run_end
+        self._run_end = end
         self._emit(
             SampleBatch(
                 angles,

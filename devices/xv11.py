@@ -96,15 +96,19 @@ def check_rows(rows: np.ndarray) -> np.ndarray:
     return fold_checksum(words, 10) == words[:, 10]
 
 
+def timing_rows(rows: np.ndarray) -> tuple[float, float]:
+    """(seconds per sample, turns per second) from the packets' speed fields."""
+    return turn_timing(sum(rows.view("<u2")[:, 1].tolist()), rows.shape[0], 64.0)
+
+
 def decode_rows(rows: np.ndarray) -> Decoded:
     """Packets (k x 22 bytes) -> their 4 k samples (invalid ones flagged).
 
     The row is 11 little-endian words: index, speed, 4 x (distance word, strength),
     checksum; the distance words go through tables (distance, validity)."""
-    k = rows.shape[0]
     words = rows.view("<u2")
     dist_words = words[:, 2:10:2]
-    period, rate = turn_timing(sum(words[:, 1].tolist()), k, 64.0)
+    period, rate = timing_rows(rows)
     return Decoded(
         degrees(rows, _ANGLES),
         _DISTANCE.take(dist_words).reshape(-1),
@@ -138,7 +142,7 @@ class Xv11Adapter(SpinningAdapter):
         super().__init__(settings, passive=passive)
 
     def make_framer(self) -> PacketFramer:
-        return PacketFramer(SIZE, SYNC, INDICES, check_rows, claim=self._claim)
+        return PacketFramer(SIZE, SYNC, INDICES, check_rows, claim=self._claim, indexed=True)
 
     def _claim(self, data: bytes) -> bool:
         """Boot banner text between packets: its lines become DeviceInfo. The stretch is
@@ -168,6 +172,9 @@ class Xv11Adapter(SpinningAdapter):
                     "packets of current firmware)"
                 )
             )
+
+    def timing(self, rows: np.ndarray) -> tuple[float, float]:
+        return timing_rows(rows)
 
     def decode(self, rows: np.ndarray) -> Decoded:
         return decode_rows(rows)

@@ -336,6 +336,7 @@ class RplidarAdapter(CommandLidarAdapter[rp.Answer]):
 
     # --- what was sent (live and replay) ------------------------------------------------
     def sent(self, data: bytes, t: float) -> None:
+        self.flush(t)  # held samples first: a request may end the stream
         buf = bytearray(data)
         for req in rp.parse_requests(buf):
             cmd = req.cmd
@@ -363,8 +364,15 @@ class RplidarAdapter(CommandLidarAdapter[rp.Answer]):
                     self._requested_mode = req.payload[0]
 
     # --- replies and samples --------------------------------------------------------------
+    decoder: rp.ReplyDecoder
+    skipped = rp.Skipped
+
     def _decode(self, data: bytes, now: float) -> None:
-        for item in self.decoder.feed(data):
+        self._take(self.decoder.feed(data), now)
+
+    def _take(self, items: list, now: float) -> None:
+        """What the decoder gave for a read at ``now``: samples, replies, skipped bytes."""
+        for item in items:
             if isinstance(item, rp.Samples):
                 if self._state == "streaming":
                     self._batches(item.angles, item.values, item.quality, item.starts, now)
@@ -494,6 +502,7 @@ class RplidarAdapter(CommandLidarAdapter[rp.Answer]):
 
     # --- stop -----------------------------------------------------------------------------
     def stop(self, now: float) -> None:
+        self.flush(now)
         if self._state in ("stopped", "failed") and self._stopped.done:
             return
         self.exchange.cancel()

@@ -30,9 +30,11 @@ q2 (0.25 mm) for standard nodes, mm for capsules.
 
 from __future__ import annotations
 
+import copy
 import math
 import struct
 from dataclasses import dataclass
+from typing import Self
 
 import numpy as np
 
@@ -688,6 +690,9 @@ def _words(rows: np.ndarray, at: int, count: int) -> np.ndarray:
 
 
 _START_ANGLE = (np.arange(1 << 16) & 0x7FFF) / 64.0  # of a start-angle word
+#: translate tables: a capsule's first byte has sync nibble 0xA, its second 0x5 (-> 0)
+_SYNC_A = bytes(0 if b >> 4 == 0xA else 1 for b in range(256))
+_SYNC_5 = bytes(0 if b >> 4 == 0x5 else 1 for b in range(256))
 
 
 def decode_capsules(
@@ -838,12 +843,15 @@ class ReplyDecoder:
         self._in_resync = False  # bytes dropped since the last good packet: one event
         self.resync_bytes = 0
         self._last_angle = -1.0  # last interpolated angle: revolution starts of capsule streams
+        self._held = 0  # whole capsules in the buffer that ``hold`` checked
+        self._held_angle = 0  # the start angle word of the last of them
 
     @property
     def answer_type(self) -> int | None:
         return self._type if self._streaming else None
 
     def expect_reply(self) -> None:
+        self._held = 0
         self._type = None
         self._streaming = False
         self._prev = None
@@ -858,6 +866,7 @@ class ReplyDecoder:
 
     def feed(self, data: bytes) -> list[Item]:
         self._buf += data
+        self._held = 0
         out: list[Item] = []
         while True:
             if self._type is None:
@@ -873,6 +882,56 @@ class ReplyDecoder:
                 self._stream(out)
                 break
         return out
+
+    def copy(self) -> Self:
+        """An independent copy of the decoder in its present state."""
+        other = copy.copy(self)
+        other._buf = bytearray(self._buf)
+        return other
+
+    def hold(self, data: bytes) -> int | None:
+        """Keep ``data`` undecoded when the capsule stream, with it, goes on inside a turn:
+        whole capsules (and part of one more) with their sync nibbles, no new-scan flag, each
+        starting further round than the one before, from the cached capsule on. Decoding
+        them later gives the same samples (their checksums are left to then), and no turn
+        starts in the samples they let out (a capsule's samples run to its successor's start
+        angle, and the cached capsule's first sample does not begin one either). Returns how
+        many samples could be decoded now, or None when ``data`` must be fed (nothing is
+        kept)."""
+        kind = self._type
+        prev = self._prev
+        if (
+            not self._streaming or kind is None or kind == ANS_NODE or prev is None
+            or self._in_resync
+        ):  # fmt: skip
+            return None
+        buf = bytes(self._buf) + data if self._buf else data
+        size = self._size
+        k = len(buf) // size
+        done = self._held  # whole capsules checked by earlier holds (none after a feed)
+        if k > done:
+            lo, stop = done * size, k * size
+            if buf[lo:stop:size].translate(_SYNC_A).lstrip(b"\0"):
+                return None
+            if buf[lo + 1 : stop : size].translate(_SYNC_5).lstrip(b"\0"):
+                return None
+            at = START_AT.get(kind, 2)
+            if done:
+                last = self._held_angle
+            else:
+                last = int(prev[at]) | (int(prev[at + 1]) << 8)
+                if self._last_angle - (last & 0x7FFF) / 64.0 > 180.0:
+                    return None  # the cached capsule begins a turn (``_wraps``)
+            for a, b in zip(
+                buf[lo + at : stop : size], buf[lo + at + 1 : stop : size], strict=True
+            ):
+                angle = a | (b << 8)  # bit 15, the new-scan flag, makes it "not further"
+                if angle <= last or angle >= 0x8000:
+                    return None
+                last = angle
+            self._held, self._held_angle = k, last
+        self._buf[:] = buf
+        return k * CAPSULE_SAMPLES[kind]
 
     def _consume(self, n: int) -> None:
         del self._buf[:n]

@@ -131,6 +131,7 @@ class YdlidarAdapter(CommandLidarAdapter[yp.Reply]):
 
     # --- what was sent (live and replay) ------------------------------------------------
     def sent(self, data: bytes, t: float) -> None:
+        self.flush(t)  # held samples first: a request may end the stream
         for cmd in yp.parse_commands(bytearray(data)):
             if cmd in (yp.CMD_STOP, yp.CMD_FORCE_STOP):
                 self._drop_for(t, SETTLE)
@@ -142,8 +143,15 @@ class YdlidarAdapter(CommandLidarAdapter[yp.Reply]):
                 self.decoder.expect_reply()
 
     # --- replies and samples --------------------------------------------------------------
+    decoder: yp.PacketDecoder
+    skipped = yp.Skipped
+
     def _decode(self, data: bytes, now: float) -> None:
-        for item in self.decoder.feed(data):
+        self._take(self.decoder.feed(data), now)
+
+    def _take(self, items: list, now: float) -> None:
+        """What the decoder gave for a read at ``now``: samples, replies, skipped bytes."""
+        for item in items:
             if isinstance(item, yp.Packets):
                 if self._state == "streaming":
                     # a zero packet reports the last revolution's rate (TOF units 3 Hz low,
@@ -221,6 +229,7 @@ class YdlidarAdapter(CommandLidarAdapter[yp.Reply]):
 
     # --- stop -----------------------------------------------------------------------------
     def stop(self, now: float) -> None:
+        self.flush(now)
         self.exchange.cancel()
         self._wait_until = None
         if not self.model.one_way:

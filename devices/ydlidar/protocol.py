@@ -25,8 +25,10 @@ reserved`` (cs = XOR of the other seven bytes) may precede a scan packet.
 
 from __future__ import annotations
 
+import copy
 import struct
 from dataclasses import dataclass
+from typing import Self
 
 import numpy as np
 
@@ -252,6 +254,10 @@ class PacketDecoder:
         self._times: list[tuple[int, int]] = []
         #: (start, packets, LSN) of the runs of back-to-back packets of one LSN _walk framed
         self._segments: list[list[int]] = []
+        #: what ``hold`` checked of the buffer: the offset of the first packet it did not
+        #: take whole, and the samples of those it took
+        self._held_pos = 0
+        self._held_samples = 0
 
     def expect_reply(self) -> None:
         self._want_reply = True
@@ -259,7 +265,43 @@ class PacketDecoder:
     def discard(self) -> None:
         self._offset += len(self._buf)
         self._buf.clear()
+        self._held_pos = self._held_samples = 0
         self._pending_time = None
+
+    def copy(self) -> Self:
+        """An independent copy of the decoder in its present state."""
+        other = copy.copy(self)
+        other._buf = bytearray(self._buf)
+        return other
+
+    def hold(self, data: bytes) -> int | None:
+        """Keep ``data`` undecoded when the bytes waiting, with it, are scan packets back to
+        back from the buffer start (and part of one more), none a zero packet (a turn's
+        start) and no time packet among them: decoding them later gives the same samples
+        (their checks are left to then) and no turn starts in them. Returns how many
+        samples could be decoded now, or None when ``data`` must be fed (nothing is kept)."""
+        if self._want_reply or self._pending_time is not None or self._reason != "sync":
+            return None
+        buf = bytes(self._buf) + data if self._buf else data
+        # from where earlier holds stopped checking (the buffer start after a feed)
+        n, pos, samples, width = len(buf), self._held_pos, self._held_samples, self.sample_bytes
+        while pos + HEADER_SIZE <= n:
+            if buf[pos] != 0xAA or buf[pos + 1] != 0x55:
+                return None
+            ct, lsn, fsa, lsa = _HEAD.unpack_from(buf, pos + 2)
+            if ct & 1 or not 0 < lsn <= MAX_LSN or not (fsa & lsa & 1):
+                return None  # a zero packet, or not a packet at all
+            end = pos + HEADER_SIZE + lsn * width
+            if end > n:
+                break
+            samples += lsn
+            pos = end
+        tail = buf[pos : pos + 2]
+        if tail and not b"\xaa\x55".startswith(tail):
+            return None  # what follows is no scan packet's start
+        self._buf[:] = buf
+        self._held_pos, self._held_samples = pos, samples
+        return samples
 
     def _consume(self, n: int) -> None:
         del self._buf[:n]
@@ -267,6 +309,7 @@ class PacketDecoder:
 
     def feed(self, data: bytes) -> list[Item]:
         self._buf += data
+        self._held_pos = self._held_samples = 0
         out: list[Item] = []
         while True:
             batch, pos, more = self._walk(out)

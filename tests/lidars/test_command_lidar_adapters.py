@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers import feed_passive
+from helpers.passive import Link
 
 from ranger_driver.devices.events import (
     DeviceFailure,
@@ -22,45 +23,6 @@ from ranger_driver.fakes.command_fake import CommandLidarFake
 from ranger_driver.fakes.faults import FaultConfig
 from ranger_driver.fakes.rplidar import RplidarFake
 from ranger_driver.fakes.ydlidar import YdlidarFake
-
-
-class Link:
-    """Adapter <-> fake with a simulated clock; records both directions like a capture."""
-
-    def __init__(self, adapter, fake, step: float = 0.01) -> None:
-        self.adapter, self.fake, self.step = adapter, fake, step
-        self.t = 0.0
-        self.events: list = []
-        self.chunks: list[tuple[str, float, bytes]] = []
-        self.written: list[bytes] = []
-        adapter.start(self.t)
-
-    def run(self, seconds: float) -> list:
-        end = self.t + seconds
-        while self.t < end and self.adapter.state not in ("failed", "stopped"):
-            self.flush()
-            self.t += self.step
-            data = self.fake.output(self.t)
-            if data:
-                self.chunks.append(("r", self.t, data))
-                self.adapter.receive_data(data, self.t)
-            else:
-                self.adapter.tick(self.t)
-            self.events += self.adapter.next_events()
-        return self.events
-
-    def flush(self) -> None:
-        out = self.adapter.data_to_send()
-        if out:
-            self.written.append(out)
-            self.chunks.append(("w", self.t, out))
-            self.fake.receive(out, self.t)
-            self.adapter.sent(out, self.t)
-
-    def stop(self) -> None:
-        self.adapter.stop(self.t)
-        self.flush()
-        self.events += self.adapter.next_events()
 
 
 def of(events, kind) -> list:

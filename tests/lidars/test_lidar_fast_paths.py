@@ -120,8 +120,11 @@ def _decoded(name: str, chunks: list[bytes]) -> list[tuple]:
     adapter = module.create(settings_)
     adapter.start(0.0)
     out: list[tuple] = []
-    for k, chunk in enumerate(chunks):
-        adapter.receive_data(chunk, 1.0 + k * 0.01)
+    for k, chunk in enumerate(chunks + [None]):
+        if chunk is None:
+            adapter.flush(1.0 + k * 0.01)  # what a read inside a turn left held
+        else:
+            adapter.receive_data(chunk, 1.0 + k * 0.01)
         for e in adapter.next_events():
             if isinstance(e, SampleBatch):
                 assert e.values.dtype == np.int64 and e.quality.dtype == np.int64

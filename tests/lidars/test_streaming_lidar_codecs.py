@@ -34,11 +34,14 @@ XV11_EXAMPLE = bytes.fromhex("FA A0 00 4B E8 03 F4 01 35 80 00 00 C4 49 28 00 FF
 
 
 def batches(adapter, chunks, t0: float = 1.0) -> list:
+    """The events of ``chunks`` fed one read apart, and of the flush after the last (a read
+    inside a turn may be held until the turn ends: ``SpinningAdapter.flush``)."""
     events = []
     for k, chunk in enumerate(chunks):
         adapter.receive_data(chunk, t0 + k * 0.001)
         events += adapter.next_events()
-    return events
+    adapter.flush(t0 + len(chunks) * 0.001)
+    return events + adapter.next_events()
 
 
 def samples(events) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
