@@ -166,7 +166,9 @@ def sim_run(
     seed: int = 1,
     clock_factory: Callable[[], object] | None = None,
     model: str = "UTM-30LX",
+    on_fake: Callable[[HokuyoFake], None] | None = None,
 ) -> SimRun:
+    """One run; ``on_fake`` sees the fake before it starts (a bench reading its insides)."""
     truths: dict[int, float] = {}
     fake = HokuyoFake(
         model,
@@ -177,6 +179,8 @@ def sim_run(
         timing=timing,
         truth=lambda row: truths.setdefault(row.device_ts, row.t_first),
     )
+    if on_fake is not None:
+        on_fake(fake)
     transport = SimTransport(fake, stalls, STALL_FOR, busy)
     assembler = (
         ScanAssembler() if clock_factory is None else ScanAssembler(clock_factory=clock_factory)

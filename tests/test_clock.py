@@ -546,9 +546,9 @@ def test_sub_tick_phase_of_a_steady_motor_is_tracked(
     err = abs_ms(feed(clock, run) - run.truth)[run.rel >= 20.0]
     assert clock.phase_tracked
     # Half a tick of quantisation would be a mean of 0.25 ms: tracking does better. At 10 Hz
-    # the drift (median slope of minima pooled to 40 scans, for layered floors) leaves 0.13
-    # ms, p99 0.51 (the lower hull, which a layered floor misleads, kept them under 0.1 and
-    # 0.35; see bench_timestamps --table for the layered floors)
+    # the drift (median slope of pooled minima, for layered floors) leaves 0.08 ms, p99 0.52
+    # (the lower hull, which a layered floor misleads, kept them under 0.1 and 0.35; see
+    # bench_timestamps --table for the layered floors)
     assert err.mean() <= mean_ms
     assert np.percentile(err, 99) <= p99_ms
     true_phase = (500_000.25 + run.rel[-1] * 1000.0 * (1 + ppm * 1e-6)) % 1.0

@@ -22,6 +22,8 @@ _MIN_FIT_SXX = 1.5
 _PAIR_MIN_BLOCKS = 8
 # Points a pool of consecutive blocks gathers before its lowest feeds the median slope.
 _POOL_POINTS = 40
+# How far above the pools' median (beyond 6 MADs) a pool counts as raised (s).
+_RAISED = 0.002
 
 
 def fit_drift(blocks: Iterable[_Block], seg: int, s: float) -> float | None:
@@ -33,7 +35,7 @@ def fit_drift(blocks: Iterable[_Block], seg: int, s: float) -> float | None:
     least-squares slope through the block minima, one intercept per segment.
     """
     blocks = list(blocks)
-    mine = pooled_minima(blocks, seg, s)
+    mine = _unraised(pooled_minima(blocks, seg, s), s)
     if len(mine) >= _PAIR_MIN_BLOCKS:
         slope = _pair_slope(mine)
         if slope is not None:
@@ -64,21 +66,38 @@ def fit_drift(blocks: Iterable[_Block], seg: int, s: float) -> float | None:
     return slope
 
 
+def _unraised(points: list[tuple[float, float]], s: float) -> list[tuple[float, float]]:
+    """``points`` without the minima far above the rest (a pool whose every arrival was late:
+    a stalled logger, a busy host), which would move the median slope by their ranks."""
+    if len(points) < _PAIR_MIN_BLOCKS:
+        return points
+    v = np.array([y - s * t for t, y in points])
+    med = float(np.median(v))
+    limit = med + 6.0 * float(np.median(np.abs(v - med))) + _RAISED
+    return [p for p, vi in zip(points, v.tolist(), strict=True) if vi <= limit]
+
+
 def pooled_minima(blocks: Iterable[_Block], seg: int, s: float) -> list[tuple[float, float]]:
     """Segment ``seg``'s block minima, consecutive blocks pooled until each pool has
     ``_POOL_POINTS`` points (at 10 scans a second, four blocks): the lowest of so many
-    arrivals comes nearer the floor, which the median slope needs more than pools."""
+    arrivals comes nearer the floor, which the median slope needs more than pools. Never
+    fewer pools than ``_PAIR_MIN_BLOCKS`` blocks make: a 10 Hz unit's median starts after 8
+    blocks, not 32 (its least squares before that cost it p99 0.52 ms against 0.41)."""
+    blocks = [b for b in blocks if b[1] == seg]
+    # a slow unit's first blocks pooled more thinly, so that the median slope has its pools
+    # as soon as it has its blocks
+    size = _POOL_POINTS
+    if blocks:
+        size = max(1, min(size, min(b[6] for b in blocks) * (len(blocks) // _PAIR_MIN_BLOCKS)))
     pools: list[tuple[float, float]] = []
     best: tuple[float, float, float] | None = None
     count = 0
-    for _, b_seg, t, y, _, _, n in blocks:
-        if b_seg != seg:
-            continue
+    for _, _, t, y, _, _, n in blocks:
         v = y - s * t
         if best is None or v < best[0]:
             best = (v, t, y)
         count += n
-        if count >= _POOL_POINTS:
+        if count >= size:
             pools.append((best[1], best[2]))
             best, count = None, 0
     return pools
@@ -120,8 +139,10 @@ def _pair_slope(points: list[tuple[float, float]]) -> float | None:
     busy host) moves it by one rank. Chosen by measurement (bench/bench_timestamps.py
     --table, 2-minute runs, every mirror relation, 6-digit logs): the hull's worst row was
     0.55 ms mean, this one's 0.22; the hull kept while inside this median's rank interval,
-    0.28. With a hard floor the hull does a little better (a URG-04LX at 10 Hz without TM
-    calibration: 0.09 ms mean against 0.13 with minima pooled to 40 scans).
+    0.28; the clock of issue 25's third round (phase window 60 s, the pooling below),
+    0.23 against 0.25 with the hull kept inside the median's +-2 sigma rank interval, whose
+    p99 rose to 0.95 ms. With a hard floor the hull does better (a URG-04LX at 10 Hz
+    without TM calibration, bench_clock.py: p99 0.27 ms against 0.41).
     """
     n = len(points)
     if n < 2:

@@ -52,7 +52,7 @@ class ClockParams:
     step_min: float = 0.002
     max_gap: float = 60.0
     max_backward: float = 1.0
-    phase_window: float = 20.0
+    phase_window: float = 60.0
     calibration_span: float = 60.0
     tm_on_tick: bool = False
 
