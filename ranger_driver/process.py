@@ -1,7 +1,7 @@
 """Process-wide settings: what the command line sets before a command runs, and the one
 that reading a log sets too (:func:`keep_freed_heap`).
 
-- **malloc thresholds** (glibc): a replay decodes and formats each 1 MiB feed, and the log
+- **malloc thresholds** (glibc): a replay decodes and formats each 256 KiB feed, and the log
   reader each 64 KiB block, in whole-array steps whose temporaries are 0.1-2 MB together.
   With glibc's defaults such blocks are mapped fresh and unmapped again, or handed back
   when the heap's top is trimmed, so a feed can touch new pages every time; whether it

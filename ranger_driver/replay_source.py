@@ -32,7 +32,13 @@ from ranger_driver.capture import CaptureReader, Chunk, is_capture
 from ranger_driver.flexiport import FlexiportLog, companion_paths, looks_like_flexiport
 
 FORMATS = ("auto", "capture", "flexiport", "raw")
-RAW_CHUNK = 1 << 16
+#: raw bytes are read (and fed) in pieces this big: the parser decodes a feed's run of
+#: replies together, and the pipeline formats them once the whole feed is parsed, so a
+#: feed's arrays should still be in the CPU's caches then. For a 12,000-scan UTM-30LX ME
+#: dump, 256 KiB feeds took 5-10 % less CPU than 1 MiB ones (7-9 alternating runs at load
+#: 4.5-5: 613-619 ms against 648-684; 128 KiB 608-650, 64 KiB 747) and reading them at
+#: this size instead of joining 64 KiB reads 3-7 % less again (593-704 ms against 610-755)
+RAW_CHUNK = 1 << 18
 
 
 def seconds_to_ns(seconds: float | int | str | Decimal) -> int:

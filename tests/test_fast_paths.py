@@ -21,8 +21,6 @@ from hypothesis import strategies as st
 
 from ranger_driver import logformat as fmt
 from ranger_driver.assembler import INVALID_POLICIES, AssemblySettings, ScanAssembler, fill_invalid
-from ranger_driver.capture import Chunk
-from ranger_driver.commands.replay import _coalesce_raw
 from ranger_driver.devices.events import DeviceFrame, SensorSpec
 from ranger_driver.devices.hokuyo.scip import (
     BadReply,
@@ -260,19 +258,6 @@ def test_assembler_leaves_the_frames_arrays_alone(invert):
     assert scan.ranges.tolist() == (values / 1000.0)[order].tolist()
     assert scan.intensities.tolist() == intens[order].astype(float).tolist()
     assert scan.ranges.flags.c_contiguous and scan.intensities.flags.c_contiguous
-
-
-def test_raw_chunks_are_joined_per_time_up_to_the_limit():
-    chunks = [Chunk("r", 5, bytes([k]) * 10, 10 * k) for k in range(7)]
-    chunks.insert(3, Chunk("e", 5, b"{}", 0))
-    chunks.append(Chunk("r", 6, b"late", 70))
-    out = list(_coalesce_raw(chunks, limit=25))
-    assert [(c.direction, c.time_ns, len(c.data), c.offset) for c in out] == [
-        ("r", 5, 30, 0), ("e", 5, 2, 0), ("r", 5, 30, 30), ("r", 5, 10, 60), ("r", 6, 4, 70),
-    ]  # fmt: skip
-    assert b"".join(c.data for c in out if c.direction == "r") == b"".join(
-        c.data for c in chunks if c.direction == "r"
-    )
 
 
 def test_local_port_reads_come_straight_from_the_descriptor():

@@ -87,7 +87,7 @@ def test_flexiport_source_with_start_time():
 
 
 def test_raw_source(tmp_path):
-    data = bytes(range(256)) * 1000  # 256000 bytes: four chunks
+    data = bytes(range(256)) * (RAW_CHUNK // 256 * 3 + 500)  # four chunks, the last short
     path = tmp_path / "dump.raw"
     path.write_bytes(data)
     src = open_replay(path, start_time=12.5)

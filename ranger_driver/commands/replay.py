@@ -109,43 +109,6 @@ def _config_from_capture(metadata: dict, args: argparse.Namespace):
     return recorded
 
 
-#: raw dumps are fed in pieces this big: the parser decodes runs of replies together (about
-#: 38 UTM-30LX scans). The replies' arrays (decoded together) are formatted after the whole
-#: feed is parsed, so a feed's arrays should stay in the CPU's caches until then: 256 KiB
-#: feeds took 5-10 % less CPU than 1 MiB ones (12,000-scan ME replay, 7-9 alternating runs
-#: at load 4.5-5: 613-619 ms against 648-684; 128 KiB 608-650, 64 KiB 747), though 1 % more
-#: instructions; 4 MiB feeds made every temporary fresh memory to fault in
-RAW_FEED = 1 << 18
-
-
-def _coalesce_raw(chunks: Iterable[Chunk], limit: int = RAW_FEED) -> Iterator[Chunk]:
-    """A raw dump's chunks (all device->host, all at the one start time) joined into bigger
-    feeds. Decoding does not depend on how bytes are cut and every byte keeps its time, so
-    the events are the same; fewer, bigger feeds let the parser batch more replies."""
-    pending: list[Chunk] = []
-    size = 0
-    for chunk in chunks:
-        if pending and (
-            chunk.direction != "r" or chunk.time_ns != pending[0].time_ns or size >= limit
-        ):
-            yield _joined(pending)
-            pending, size = [], 0
-        if chunk.direction != "r":
-            yield chunk
-            continue
-        pending.append(chunk)
-        size += len(chunk.data)
-    if pending:
-        yield _joined(pending)
-
-
-def _joined(chunks: list[Chunk]) -> Chunk:
-    first = chunks[0]
-    if len(chunks) == 1:
-        return first
-    return Chunk(first.direction, first.time_ns, b"".join(c.data for c in chunks), first.offset)
-
-
 class _Progress:
     """A tqdm bar on stderr for long replays; nothing when stderr is not a terminal."""
 
@@ -450,8 +413,6 @@ def _run(args: argparse.Namespace, streams: list) -> int:
     status = 0
     try:
         chunks = progress.wrap(source, pipeline)
-        if source.format == "raw":
-            chunks = _coalesce_raw(chunks)
         if args.realtime:
             chunks = paced(chunks)
         if multi is None:
