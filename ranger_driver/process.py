@@ -52,7 +52,7 @@ def keep_freed_heap() -> None:
         import ctypes  # (numpy imports it anyway)
 
         mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
-    except (ImportError, OSError):
+    except (ImportError, OSError, TypeError):  # no ctypes, or no C library to load
         return
     if mallopt is not None:  # glibc; other C libraries have their own policies
         mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)
