@@ -148,6 +148,7 @@ class Lds01Adapter(SpinningAdapter):
     name = "lds01"
     family = "lds01"
     MODELS = MODELS
+    speed_scale = 10.0
     start_command = START
     stop_command = STOP
 
@@ -187,9 +188,6 @@ class Lds01Adapter(SpinningAdapter):
                 self._new_rules.append(rule)
             self.rules[rule] += n
         return ok
-
-    def timing(self, rows: np.ndarray) -> tuple[float, float]:
-        return timing_rows(rows)
 
     def decode(self, rows: np.ndarray) -> Decoded:
         for rule in self._new_rules:

@@ -374,6 +374,8 @@ class SpinningAdapter(Adapter):
     unit = 0.001
     #: modulus of the packets' device clock (0: none or a power of two)
     clock_modulus = 0
+    #: the packets' u16 at bytes 2..3 is the speed in rpm x this (0: the family has none)
+    speed_scale = 0.0
 
     def __init__(self, settings: LidarSettings | Mapping[str, Any], *, passive: bool = False):
         super().__init__(passive=passive)
@@ -399,9 +401,14 @@ class SpinningAdapter(Adapter):
         """Good packets (k x size bytes) -> their samples."""
         raise NotImplementedError
 
-    def timing(self, rows: np.ndarray) -> tuple[float, float]:
-        """(seconds per sample, turns per second) of good packets, as ``decode`` gives them."""
-        return self.decode(rows)[4:6]
+    def timings(self, rows: np.ndarray, parts: list[tuple[int, int]]) -> list[tuple[float, float]]:
+        """(seconds per sample, turns per second) of the packets ``rows[p:q]`` for each
+        ``(p, q)`` of ``parts``, as ``decode`` gives them: from the speed words in one go
+        when the family has them at bytes 2..3 (``speed_scale``)."""
+        if self.speed_scale:
+            speeds = rows.view("<u2")[:, 1].tolist()
+            return [turn_timing(sum(speeds[p:q]), q - p, self.speed_scale) for p, q in parts]
+        return [self.decode(rows[p:q])[4:6] for p, q in parts]
 
     @classmethod
     def settings_from(cls, values: Mapping[str, Any]) -> LidarSettings:
@@ -512,17 +519,16 @@ class SpinningAdapter(Adapter):
                 if item.event is not None:
                     self._emit(item.event)
                 continue
-            rest: Run | None = self._emit_held(item, byte_time) if self._held else item
-            if rest is not None:
-                self._emit_batch(rest, now, fed, byte_time)
+            if not (self._held and self._emit_held(item, now, fed, byte_time)):
+                self._emit_batch(item, now, fed, byte_time)
         self._held.clear()
 
-    def _emit_held(self, run: Run, byte_time: float) -> Run | None:
-        """The packets of ``run`` that held reads had whole, decoded at once and sent out as
-        the batches those reads would have made (each read's packets, its arrival, its wire
+    def _emit_held(self, run: Run, now: float, fed_now: int, byte_time: float) -> bool:
+        """The packets of ``run``, decoded at once and sent out as the batches the reads
+        would have made, had none been held (each read's packets, its arrival, its wire
         delay, the sample period of its packets' speeds): the same events, later, so the
-        stamps downstream are the same to the bit. Returns the rest of the run (this read's
-        own packets), or None."""
+        stamps downstream are the same to the bit. False (nothing sent) when no held read
+        had one of them whole."""
         size, rows = self.framer.size, run.rows.shape[0]
         start = run.end - rows * size
         k = 0
@@ -533,13 +539,18 @@ class SpinningAdapter(Adapter):
                 reads.append((t, k, whole, fed))
                 k = whole
         if not reads:
-            return run
-        decoded = self.decode(run.rows[:k])
-        per = decoded.values.size // k
+            return False
+        if k < rows:
+            reads.append((now, k, rows, fed_now))  # this read's own
+        decoded = self.decode(run.rows)
+        per = decoded.values.size // rows
         angles, values, quality, valid, _, _, device_time = decoded
-        for t, p, q, fed in reads:
+        if len(reads) > 1:
+            timings = self.timings(run.rows, [(p, q) for _, p, q, _ in reads])
+        else:
+            timings = [decoded[4:6]]
+        for (t, p, q, fed), (period, rate) in zip(reads, timings, strict=True):
             a, b = p * per, q * per
-            period, rate = self.timing(run.rows[p:q]) if len(reads) > 1 else decoded[4:6]
             part = Decoded(
                 angles[a:b], values[a:b], quality[a:b], None if valid is None else valid[a:b],
                 period, rate, device_time if p == 0 else None,
@@ -547,7 +558,7 @@ class SpinningAdapter(Adapter):
             end = start + q * size
             delay = (size + fed - end) * byte_time + (b - a - 1) * period
             self._emit_decoded(part, q - p, end, t, delay)
-        return Run(run.rows[k:], run.end) if k < rows else None
+        return True
 
     def _emit_batch(self, run: Run, now: float, fed: int, byte_time: float) -> None:
         decoded = self.decode(run.rows)

@@ -133,6 +133,7 @@ class Xv11Adapter(SpinningAdapter):
     name = "xv11"
     family = "xv11"
     MODELS = MODELS
+    speed_scale = 64.0
 
     def __init__(self, settings, *, passive: bool = False) -> None:
         self._banner = b""
@@ -172,9 +173,6 @@ class Xv11Adapter(SpinningAdapter):
                     "packets of current firmware)"
                 )
             )
-
-    def timing(self, rows: np.ndarray) -> tuple[float, float]:
-        return timing_rows(rows)
 
     def decode(self, rows: np.ndarray) -> Decoded:
         return decode_rows(rows)
