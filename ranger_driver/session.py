@@ -841,9 +841,40 @@ class ReplayFeed:
         pipeline.handle(adapter.next_events())
 
 
+#: recorded seconds a replay goes on after its last scan (``max_scans``): what a live run
+#: reads while it stops, before it gives up on the device's answer (LiveSession's
+#: ``stop_timeout``, 2 s), with a margin
+REPLAY_LINGER = 3.0
+
+
+class ReplayEnd:
+    """When a replay has fed enough: once every pipeline has its ``max_scans``, the
+    chunks recorded up to ``linger`` seconds later (a live run's stop: its rejections
+    and counts are the live run's), and no more, so that replaying the first scans of a
+    long capture does not decode all of it."""
+
+    def __init__(self, pipelines: list[ScanPipeline], linger: float = REPLAY_LINGER) -> None:
+        self.pipelines = pipelines
+        self.linger_ns = int(linger * 1e9)
+        self.until: int | None = None
+
+    def reached(self, time_ns: int) -> bool:
+        """True when a chunk recorded at ``time_ns`` is past the end (call it after each
+        chunk fed, with the next one's time)."""
+        if self.until is None:
+            if all(p.done for p in self.pipelines):
+                self.until = time_ns + self.linger_ns
+            return False
+        return time_ns > self.until
+
+
 def run_replay(chunks: Iterable, adapter: Adapter, pipeline: ScanPipeline) -> RunReport:
-    """Feed recorded chunks (objects with .direction, .time_ns, .data) of one device."""
+    """Feed recorded chunks (objects with .direction, .time_ns, .data) of one device, up to
+    :class:`ReplayEnd`."""
     feed = ReplayFeed(adapter, pipeline).feed
+    end = ReplayEnd([pipeline]) if pipeline.max_scans is not None else None
     for chunk in chunks:
+        if end is not None and end.reached(chunk.time_ns):
+            break
         feed(chunk)
     return pipeline.report

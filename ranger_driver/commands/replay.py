@@ -39,7 +39,14 @@ from ranger_driver.merge import DeviceView, MergedLog
 from ranger_driver.rotation import RotatingLog, add_rotation_arguments, policy_for
 from ranger_driver.runsetup import add_run_arguments, resolve_config
 from ranger_driver.safeoutput import OutputError, SafeOutput, check_distinct, stdin_refused
-from ranger_driver.session import ReplayFeed, ScanPipeline, ScanTee, ScanWriter, run_replay
+from ranger_driver.session import (
+    ReplayEnd,
+    ReplayFeed,
+    ScanPipeline,
+    ScanTee,
+    ScanWriter,
+    run_replay,
+)
 
 HELP = "replay a captured serial stream into a Player ranger log"
 FORMATS = ("auto", "capture", "flexiport", "raw")
@@ -235,7 +242,10 @@ class _MultiReplay:
 
     def run(self, chunks: Iterable[Chunk]) -> None:
         feeds, merged = self.feeds, self.merged
+        end = ReplayEnd(self.pipelines) if self.pipelines[0].max_scans is not None else None
         for chunk in chunks:
+            if end is not None and end.reached(chunk.time_ns):
+                break
             if chunk.device < len(feeds):
                 feeds[chunk.device].feed(chunk)
             elif chunk.device == RUN_DEVICE and chunk.direction == "e":
