@@ -162,7 +162,10 @@ class Lds01Adapter(SpinningAdapter):
         super().__init__(settings, passive=passive)
 
     def make_framer(self) -> PacketFramer:
-        return PacketFramer(SIZE, SYNC, INDICES, self._check, indexed=True)
+        return PacketFramer(SIZE, SYNC, INDICES, self._check, indexed=True, verify=self._verify)
+
+    def _verify(self, rows: np.ndarray) -> np.ndarray:
+        return check_rows(rows) if self.checked else np.ones(rows.shape[0], dtype=bool)
 
     def _check(self, rows: np.ndarray) -> np.ndarray:
         if not self.checked:

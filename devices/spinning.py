@@ -143,6 +143,8 @@ class PacketFramer:
     #: ``second`` is one turn's index bytes in order (LDS-01, XV-11): reads inside a turn
     #: may then wait unframed (:meth:`hold`)
     indexed: bool = False
+    #: ``check`` without side effects (None: ``check`` has none), to weigh two candidates
+    verify: Callable[[np.ndarray], np.ndarray] | None = None
     rejected: list[Rejected] = field(default_factory=list)
     _buf: bytes = b""
     _offset: int = 0  # stream offset of _buf[0]
@@ -162,8 +164,10 @@ class PacketFramer:
         """Bytes fed so far."""
         return self._offset + len(self._buf)
 
-    def feed(self, data: bytes) -> list[Run | Other]:
-        """Add bytes; returns the runs of good packets and other packets, in stream order."""
+    def feed(self, data: bytes, final: bool = False) -> list[Run | Other]:
+        """Add bytes; returns the runs of good packets and other packets, in stream order.
+        ``final``: no more bytes will come (a candidate that waits for the packet after it
+        is judged without it)."""
         buf = self._buf + data if self._buf else bytes(data)
         out: list[Run | Other] = []
         pos, end, size, sync = 0, len(buf), self.size, self._sync_byte
@@ -192,9 +196,14 @@ class PacketFramer:
                     and buf[stride] == sync[0]
                     and self._second_map[buf[stride + 1]]
                 ):
-                    self._skip(buf, p, stride)
-                    pos = stride
-                    continue
+                    # unless bytes were put in rather than changed: then the candidate
+                    # passes its check and the packet at the slot does not
+                    if end - stride < size and not final:
+                        break  # the slot's packet decides: wait for it
+                    if not self._inserted(buf, p, stride):
+                        self._skip(buf, p, stride)
+                        pos = stride
+                        continue
             if not self._second_map[buf[p + 1]]:
                 found = self.other(buf, p) if self.other is not None else (0, None)
                 if found is None:
@@ -254,6 +263,18 @@ class PacketFramer:
             return None  # a turn ends here, a packet went missing, or these are not packets
         self._buf = bytes(buf)
         return k
+
+    def _inserted(self, buf: bytes, p: int, slot: int) -> bool:
+        """Whether the candidate at ``p`` passes its check and the packet at ``slot`` (which
+        begins inside it) does not, or is cut short by the end of the stream: garbage came
+        before the candidate, no packet was damaged."""
+        size = self.size
+        if len(buf) - p < size:
+            return False
+        tail = buf[slot : slot + size]
+        rows = np.frombuffer(buf[p : p + size] + tail.ljust(size, b"\0"), np.uint8)
+        ok = (self.verify or self.check)(rows.reshape(2, size))
+        return bool(ok[0]) and (len(tail) < size or not ok[1])
 
     def _good_headers(self, buf: bytes, p: int, k: int) -> int:
         """How many of the ``k`` packet slots from ``p`` on start with a data header (the
@@ -460,9 +481,9 @@ class SpinningAdapter(Adapter):
         self._state = "opening"
 
     def flush(self, now: float) -> None:
-        """Frame and decode the reads the framer holds (the stop does it too)."""
-        if self._held:
-            self._frame(b"", now)
+        """No more bytes will come: frame and decode what the framer holds (the stop does
+        it too)."""
+        self._frame(b"", now, final=True)
 
     def stop(self, now: float) -> None:
         self.flush(now)  # the held packets are samples too
@@ -501,8 +522,8 @@ class SpinningAdapter(Adapter):
                 return
         self._frame(data, now)
 
-    def _frame(self, data: bytes, now: float) -> None:
-        items = self.framer.feed(data)
+    def _frame(self, data: bytes, now: float, final: bool = False) -> None:
+        items = self.framer.feed(data, final)
         rejected = self.framer.rejected
         if rejected:
             for r in rejected:
@@ -510,7 +531,8 @@ class SpinningAdapter(Adapter):
             rejected.clear()
         if not items:
             self._held.clear()
-            self.tick(now)
+            if not final:
+                self.tick(now)
             return
         byte_time = 10.0 / self.baud
         fed = self.framer.fed
