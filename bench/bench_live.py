@@ -84,6 +84,12 @@ class Fake:
         stop(self.proc)
 
 
+#: issue 29's targets for ours against the C logger (CPU share ratio; p99 difference)
+CPU_TARGET_QUIET = 0.8
+CPU_TARGET_BUSY = 1.0
+P99_TARGET_MS = 0.3
+
+
 def build_c(work: Path) -> Path:
     exe = work / "live_logger"
     cc = shutil.which("gcc") or shutil.which("cc")
@@ -212,8 +218,9 @@ def side_by_side(work: Path, rounds: int, duration: float, tree: Path | None) ->
     cc, _, pc = med["C"]
     for name in [n for n in names if n != "C"]:
         co, _, po = med[name]
-        print(f"ratio {name} / C: CPU {co / cc:.2f} (target <= 1.00); p99 {name} - C: "
-              f"{po - pc:+.3f} ms (target <= +0.5 ms)")  # fmt: skip
+        print(f"ratio {name} / C: CPU {co / cc:.2f} (target <= {CPU_TARGET_QUIET:.2f} on a quiet"
+              f" machine, <= {CPU_TARGET_BUSY:.2f} beside two busy loops); p99 {name} - C:"
+              f" {po - pc:+.3f} ms (target <= +{P99_TARGET_MS:g} ms)")  # fmt: skip
 
 
 def transports(work: Path, rounds: int, duration: float) -> None:
