@@ -13,7 +13,9 @@ Whole-millimetre ranges (what a Hokuyo reports) go through a precomputed table i
 per-value float formatting; each table entry is byte for byte ``'%.3f'`` of its double
 (built from digit strings at import; the tests compare every one), and a value only takes
 the table path when it *is* the double that the table entry was made from, so the output
-is byte-identical to ``'%.3f' % v``.
+is byte-identical to ``'%.3f' % v``. Other ranges 0..65.535 m (a quarter-millimetre
+lidar's k/4000) take the same table at the thousandths ``'%.3f'`` rounds them to, computed
+exactly (:func:`nearest_thousandths`); only values outside the table are formatted one by one.
 """
 
 from __future__ import annotations
@@ -235,8 +237,19 @@ def _format_with_table(values: np.ndarray, scale: float, table: np.ndarray) -> b
     if not bool(finite.all()):
         bad = int(np.flatnonzero(~finite)[0])
         raise ValueError(f"value {bad} is {values[bad]!r}; log values must be finite")
+    if table is MM_TABLE:
+        # Not whole millimetres (a quarter-mm lidar's): '%.3f' still prints the table entry
+        # of the integer nearest the value's exact thousandfold, for every value >= +0.0.
+        clipped = np.minimum(values, _CLIP)
+        scaled = nearest_thousandths(np.maximum(clipped, -_CLIP, out=clipped))
+        ok = (scaled <= TABLE_MAX) & ~np.signbit(values)
+        if bool(ok.all()):
+            body = format_table_indexes(scaled.astype(np.int64), table)
+            assert body is not None  # every index is in the table
+            return body
+    else:
+        ok = exact & (scaled.view(np.uint64) <= _TABLE_MAX_BITS)
     # Mixed input: table where it is exact, '%.3f' for the rest, spliced in order.
-    ok = exact & (scaled.view(np.uint64) <= _TABLE_MAX_BITS)
     gathered = table.take(np.where(ok, scaled, 0.0).astype(np.intp))
     chunks = []
     start = 0
@@ -246,6 +259,37 @@ def _format_with_table(values: np.ndarray, scale: float, table: np.ndarray) -> b
         start = i + 1
     chunks.append(gathered[start:].tobytes())
     return b"".join(chunks).translate(None, b"\0")
+
+
+# 2**27 + 1: Veltkamp's constant, splitting a double into two halves of 26 bits each
+_SPLIT: Final = 134217729.0
+
+
+def nearest_thousandths(values: np.ndarray) -> np.ndarray:
+    """The integer nearest to 1000 times each value's exact binary value, as float64: the
+    digits ``'%.3f'`` prints (it rounds the exact value, ties to even). For values in
+    [0, 1e12]; others give garbage.
+
+    ``rint(v * 1000)`` is wrong where the product's rounding crosses a half: every
+    quarter millimetre k/4000 with k = 2 mod 4 lies within an ulp of one. With ``p`` the
+    rounded product and ``b = floor(p) + 0.5``, the answer is ``floor(p)`` plus whether the
+    exact ``1000 v`` exceeds ``b``, decided exactly: v = hi + lo (Veltkamp, 26 bits each)
+    makes ``1000 hi`` and ``1000 lo`` exact (36 bits), ``1000 hi - b`` is exact where they
+    are within a factor 2 (Sterbenz; b >= 0.5) and far from 0 where not, and a correctly
+    rounded sum has the sign of the exact one.
+    """
+    k = np.floor(values * 1000.0)
+    c = values * _SPLIT
+    hi = c - (c - values)
+    lo = values - hi
+    d = hi * 1000.0
+    d -= k + 0.5
+    d += lo * 1000.0
+    up = d > 0.0
+    # an exact tie (v a binary fraction, 0.1875 = 3/16): half to even, as '%.3f' rounds
+    up |= (d == 0.0) & (np.fmod(k, 2.0) == 1.0)
+    k += up
+    return k
 
 
 _MAX = np.maximum.reduce

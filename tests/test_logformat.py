@@ -82,6 +82,45 @@ def test_mixed_millimetre_and_other_values(mm: np.ndarray, data: st.DataObject) 
     assert fmt.format_ranges(values) == _reference(values)
 
 
+def test_every_quarter_millimetre_matches_percent_format() -> None:
+    """k / 4000 m for every k up to 65.535 m: a quarter of them (k = 2 mod 4) lie within an
+    ulp of a decimal tie, and some (0.1875 = 3/16) are exact binary ties."""
+    quarters = np.arange(4 * fmt.TABLE_MAX + 4) / 4000.0
+    assert fmt.format_ranges(quarters) == _reference(quarters)
+    ties = quarters[2::4]
+    for near in (np.nextafter(ties, 0.0), np.nextafter(ties, 100.0)):
+        assert fmt.format_ranges(near) == _reference(near)
+
+
+def _near_tie(k: int, ulps: int) -> float:
+    """A double ``ulps`` steps from the double nearest (k + 0.5) / 1000 m."""
+    v = (k + 0.5) / 1000.0
+    step = np.inf if ulps > 0 else -np.inf
+    for _ in range(abs(ulps)):
+        v = float(np.nextafter(v, step))
+    return v
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.one_of(
+            st.floats(0.0, 70.0),
+            st.floats(0.0, 1e12),
+            st.builds(_near_tie, st.integers(0, 70000), st.integers(-3, 3)),
+            st.integers(0, 70 * 2**16).map(lambda k: k / 2.0**16),  # binary fractions: ties
+        ),
+        min_size=1,
+        max_size=40,
+    )
+)
+def test_nearest_thousandths_are_the_digits_of_percent_format(values: list[float]) -> None:
+    v = np.array(values)
+    want = [int(("%.3f" % x).replace(".", "")) for x in values]  # noqa: UP031 - the spec
+    assert fmt.nearest_thousandths(v).tolist() == want
+    assert fmt.format_ranges(v) == _reference(v)
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_values_are_refused(bad: float) -> None:
     with pytest.raises(ValueError, match="finite"):
