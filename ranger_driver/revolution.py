@@ -233,7 +233,14 @@ class RevolutionAssembler(AssemblerState):
         furthest = np.maximum.accumulate(np.maximum(position, ahead))
         self._lead = float(furthest[-1] - position[-1])
         turns = np.floor(furthest / 360.0)
-        return np.flatnonzero(np.diff(turns, prepend=np.floor(ahead / 360.0)) > 0).tolist()
+        before = np.floor(ahead / 360.0)
+        if turns[-1] <= before:  # furthest never falls: no turn passed in this batch
+            return []
+        # (np.diff with prepend costs a concatenate and a broadcast every read)
+        passed = np.empty(turns.size, dtype=bool)
+        passed[0] = turns[0] > before
+        np.greater(turns[1:], turns[:-1], out=passed[1:])
+        return np.flatnonzero(passed).tolist()
 
     def _turned_in_gap(self, batch: SampleBatch, angles: np.ndarray, t_first: float) -> bool:
         """True when so much time passed since the previous batch (packets lost, the link

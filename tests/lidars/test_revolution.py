@@ -420,3 +420,36 @@ def test_bins_and_zero_offset_from_the_config_file():
     asm = RevolutionAssembler(settings)
     asm.set_spec(SPEC)
     assert asm.bins == 1080
+
+
+def _plain_wraps(last: float | None, lead: float, angles: np.ndarray) -> tuple[list[int], float]:
+    """The revolution starts of one batch, written the plain way (np.diff over every
+    sample): the reference for RevolutionAssembler._wraps and its early exit."""
+    prev = np.concatenate([[angles[0] if last is None else last], angles[:-1]])
+    step = np.mod(angles - prev, 360.0)
+    step[step > 350.0] -= 360.0
+    position = prev[0] + np.cumsum(step)
+    ahead = prev[0] + lead
+    furthest = np.maximum.accumulate(np.maximum(position, ahead))
+    turns = np.floor(furthest / 360.0)
+    starts = np.flatnonzero(np.diff(turns, prepend=np.floor(ahead / 360.0)) > 0).tolist()
+    return starts, float(furthest[-1] - position[-1])
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(
+        st.lists(st.floats(0.0, 360.0, exclude_max=True), min_size=1, max_size=30),
+        min_size=1,
+        max_size=12,
+    )
+)
+def test_wrap_detection_equals_the_plain_computation(batches: list[list[float]]) -> None:
+    asm = RevolutionAssembler()
+    last, lead = None, 0.0
+    for angles in batches:
+        a = np.array(angles)
+        want, lead = _plain_wraps(last, lead, a)
+        assert asm._wraps(a) == want
+        assert asm._lead == lead
+        asm._last_angle = last = float(a[-1])
