@@ -233,6 +233,7 @@ def test_replay_routes_each_chunk_to_its_device_and_the_run_events_to_the_merge(
     multi = object.__new__(_MultiReplay)
     multi.feeds = [SimpleNamespace(feed=lambda c, d=d: fed.append((d, c.data))) for d in (0, 1)]
     multi.merged = SimpleNamespace(advance=advanced.append, finish=lambda: fed.append("end"))
+    multi.pipelines = [SimpleNamespace(max_scans=None)] * 2  # no --scans: every chunk is fed
     chunks = list(CaptureReader(io.BytesIO(_bytes(SAMPLE))))
     multi.run(chunks)
     assert fed == [(dev, data) for _, dev, _, data in SAMPLE if dev != RUN_DEVICE] + ["end"]
