@@ -10,6 +10,7 @@ import numpy as np
 
 from .columns import _Rows
 from .params import ClockParams
+from .support import Support, WindowSupport
 
 # Forward counter steps seen before a common period of >= 2 ticks counts as phase locking.
 _LOCK_MIN_STEPS = 8
@@ -44,12 +45,17 @@ class PhaseLine:
     the envelope absorbs. Only the phase *differences* between events matter to the filter.
     """
 
+    #: fit over the window's hull points (:class:`~.support.WindowSupport`); False reads every
+    #: stamp (the plain fit the reduced one equals, kept for the tests to compare against)
+    _reduce = True
+
     def __init__(self, window_ticks: float) -> None:
         self._window = window_ticks
         self.window_ticks = window_ticks
         self.epoch = 0
         self._items: deque[tuple[int, int]] = deque()  # (k, x - x0)
         self._rows = _Rows(2)  # the same, as numpy columns for the fit
+        self._support = WindowSupport()  # the points the fit reads of the window
         self._fit_buf = np.empty(0)
         self.origin = 0
         self._period = 0.0  # ticks per event: rough from the stamps, then fitted
@@ -59,6 +65,7 @@ class PhaseLine:
         self.epoch += 1
         self._items.clear()
         self._rows.clear()
+        self._support.clear()
         self.model = None
 
     def add(self, x: int) -> int:
@@ -68,6 +75,7 @@ class PhaseLine:
             self.origin = x
             items.append((0, 0))
             self._rows.append((0, 0))
+            self._support.add(0, 0)
             return 0
         k_last, xr_last = items[-1]
         dx = x - self.origin - xr_last
@@ -86,6 +94,7 @@ class PhaseLine:
         row = (k, x - self.origin)
         items.append(row)
         self._rows.append(row)
+        self._support.add(*row)
         while items[-1][1] - items[0][1] > self._window:
             items.popleft()
         k0, xr0 = items[0]
@@ -110,30 +119,60 @@ class PhaseLine:
         items = self._items
         self.model = None
         k, x = self._rows.latest(len(items))  # read at every fit: the list of new rows stays short
+        self._support.evict(len(items))
         if len(items) < _PHASE_MIN_EVENTS:
             return
         span = k[-1] - k[0]
         if span <= 0:
             return
-        n = len(k)
-        if len(self._fit_buf) < _PHASE_GRID * n:
-            # reused: a fresh array this large costs more in page faults than the arithmetic
-            self._fit_buf = np.empty(_PHASE_GRID * 2 * n)
+        # Any line through the window has a slope within about a tick over the span of this.
+        centre = (x[-1] - x[0]) / span
+        # the window's hull points give every band below, of a few hundred points
+        support = self._support.points(k, x) if self._reduce else None
+        self._fit_band(k, x, support, centre, span)
 
-        def width(p: np.ndarray) -> np.ndarray:
+    def _fit_band(
+        self,
+        k_all: np.ndarray,
+        x_all: np.ndarray,
+        support: Support | None,
+        centre: float,
+        span: float,
+    ) -> None:
+        """The model from the band ``[max(x - pk), min(x - pk) + 1)`` over the window's rows
+        (``k_all``, ``x_all``; read through ``support`` but near its ties), for slopes ``p``
+        within two ticks over ``span`` events of ``centre``."""
+        if len(self._fit_buf) < _PHASE_GRID * len(k_all):
+            # reused: a fresh array this large costs more in page faults than the arithmetic
+            self._fit_buf = np.empty(_PHASE_GRID * 2 * len(k_all))
+
+        def band(p: np.ndarray, k: np.ndarray, x: np.ndarray) -> np.ndarray:
             # rows kept contiguous: the rows of a wider array are slower to reduce
-            u = self._fit_buf[: len(p) * n].reshape(len(p), n)
+            u = self._fit_buf[: len(p) * len(k)].reshape(len(p), len(k))
             np.multiply(p[:, None], k[None, :], out=u)
             np.subtract(x[None, :], u, out=u)
             return np.minimum.reduce(u, axis=1) + 1.0 - np.maximum.reduce(u, axis=1)
 
+        def width(p: np.ndarray) -> np.ndarray:
+            if support is None:
+                return band(p, k_all, x_all)
+            w = band(p, support.k, support.x)
+            near = support.near(p)
+            if near.any():
+                w[near] = band(p[near], k_all, x_all)
+            return w
+
+        def rows(p: float) -> tuple[np.ndarray, np.ndarray]:
+            if support is None or support.near_one(p):
+                return k_all, x_all
+            return support.k, support.x
+
         def width_at(p: float) -> float:  # width(np.array([p]))[0], with less numpy around it
-            u = np.multiply(p, k, out=self._fit_buf[:n])
+            k, x = rows(p)
+            u = np.multiply(p, k, out=self._fit_buf[: len(k)])
             np.subtract(x, u, out=u)
             return np.minimum.reduce(u) + 1.0 - np.maximum.reduce(u)
 
-        # Any line through the window has a slope within about a tick over the span of this.
-        centre = (x[-1] - x[0]) / span
         grid = np.linspace(centre - 2.0 / span, centre + 2.0 / span, _PHASE_GRID)
         w = width(grid)
         w_max = float(w.max())
@@ -159,6 +198,7 @@ class PhaseLine:
                     bad = mid
             edges.append(good)
         p = 0.5 * (edges[0] + edges[1])
+        k, x = rows(p)
         u = x - p * k
         self._period = p
         self.model = (0.5 * (float(u.max()) + float(u.min()) + 1.0), p)
