@@ -17,7 +17,7 @@ after it. Then times ``update``: mean and p99 microseconds per call (target < 20
 ``--old-clock CLOCK`` times another version of the clock (a clock/ folder or clock.py)
 beside this one in the same run (alternate repeats, every call pooled): ``update()`` per call, and the block closes on its stamp path
 (``Envelope._close_block``, once a device second, with the phase line's refit every fifth
-one), for the acceptance scenario and for the crystal-locked mirror (the fake's default) after
+one once its window is full, and every one before) and the fits in them (``PhaseLine.fit``), for the acceptance scenario and for the crystal-locked mirror (the fake's default) after
 a start-up TM burst (as the logger calibrates: the path latency is then recomputed when a
 block close moves the drift), and checks that both give the very same stamps and path
 latencies. ``--speed-only`` skips the accuracy table.
@@ -193,12 +193,15 @@ def tm_burst(sc: Scenario, n: int = 10) -> list[tuple[int, float, float]]:
 
 def _timed_calls(
     module: ModuleType, pairs: list[tuple[int, float]], burst: list[tuple[int, float, float]]
-) -> tuple[list, list, list]:
-    """(stamps and path latencies, update() ns per call, block close ns per close) of one run
-    of ``module``, after the TM readings ``burst``."""
+) -> tuple[list, list, list, list]:
+    """(stamps and path latencies, update() ns per call, block close ns per close, phase line
+    fit ns per fit) of one run of ``module``, after the TM readings ``burst``."""
     closes: list[int] = []
+    fits: list[int] = []
     envelope = module.Envelope
     close = envelope._close_block
+    line = sys.modules[sys.modules[envelope.__module__].PhaseFit.__module__].PhaseLine
+    fit = line.fit
     clock_ns = time.perf_counter_ns
 
     def timed_close(self: object, tau: float) -> None:
@@ -206,7 +209,13 @@ def _timed_calls(
         close(self, tau)
         closes.append(clock_ns() - t)
 
+    def timed_fit(self: object) -> None:
+        t = clock_ns()
+        fit(self)
+        fits.append(clock_ns() - t)
+
     envelope._close_block = timed_close
+    line.fit = timed_fit
     try:
         clock = module.DeviceClock()
         for reading in burst:
@@ -220,7 +229,8 @@ def _timed_calls(
             stamps.append((stamp, clock.path_latency))
     finally:
         envelope._close_block = close
-    return stamps, calls, closes
+        line.fit = fit
+    return stamps, calls, closes, fits
 
 
 def _us(ns: list[int]) -> str:
@@ -242,12 +252,14 @@ def compare_speed(old_path: str, seconds: float, repeats: int = 3) -> None:
         pairs = list(zip(raw.tolist(), arrival.tolist(), strict=True))
         calls: dict[str, list[int]] = {name: [] for name, _ in versions}
         closes: dict[str, list[int]] = {name: [] for name, _ in versions}
+        fits: dict[str, list[int]] = {name: [] for name, _ in versions}
         stamps: dict[str, list[float]] = {}
         for _ in range(repeats):
             for name, module in versions:
-                got, per_call, per_close = _timed_calls(module, pairs, burst)
+                got, per_call, per_close, per_fit = _timed_calls(module, pairs, burst)
                 calls[name] += per_call
                 closes[name] += per_close
+                fits[name] += per_fit
                 stamps[name] = got
         same = "identical" if stamps["new"] == stamps["old"] else "DIFFERENT"
         tm = f", after a TM burst (path latency {stamps['new'][-1][1]:.6f} s)" if burst else ""
@@ -255,6 +267,7 @@ def compare_speed(old_path: str, seconds: float, repeats: int = 3) -> None:
         for name, _ in versions:
             print(f"  {name}  update()       {_us(calls[name])}")
             print(f"  {name}  _close_block   {_us(closes[name])}")
+            print(f"  {name}  PhaseLine.fit  {_us(fits[name])}")
 
 
 def main() -> None:

@@ -167,11 +167,10 @@ class PhaseLine:
                 return k_all, x_all
             return support.k, support.x
 
-        def width_at(p: float) -> float:  # width(np.array([p]))[0], with less numpy around it
-            k, x = rows(p)
-            u = np.multiply(p, k, out=self._fit_buf[: len(k)])
-            np.subtract(x, u, out=u)
-            return np.minimum.reduce(u) + 1.0 - np.maximum.reduce(u)
+        def widths(p: np.ndarray) -> np.ndarray:  # width() of a slope or two, less numpy around
+            if support is None or any(support.near_one(q) for q in p.tolist()):
+                return band(p, k_all, x_all)
+            return band(p, support.k, support.x)
 
         grid = np.linspace(centre - 2.0 / span, centre + 2.0 / span, _PHASE_GRID)
         w = width(grid)
@@ -184,19 +183,21 @@ class PhaseLine:
         # wrapped only once in the window.
         floor = min(0.0, w_max) - _PHASE_FIT_MARGIN
         inside = np.nonzero(w >= floor)[0]
-        edges = []
-        for i, j in ((int(inside[0]), int(inside[0]) - 1), (int(inside[-1]), int(inside[-1]) + 1)):
-            if not 0 <= j < len(grid):
-                edges.append(float(grid[i]))
-                continue
-            good, bad = float(grid[i]), float(grid[j])
+        ends = ((int(inside[0]), int(inside[0]) - 1), (int(inside[-1]), int(inside[-1]) + 1))
+        edges = [float(grid[i]) for i, _ in ends]
+        # Each end within the grid bisected between its last slope in and first out; both at
+        # once, each slope's arithmetic as it would be alone (so the very same slopes).
+        moving = [n for n, (_, j) in enumerate(ends) if 0 <= j < len(grid)]
+        if moving:
+            good = grid[[ends[n][0] for n in moving]]
+            bad = grid[[ends[n][1] for n in moving]]
             for _ in range(_PHASE_BISECTIONS):
                 mid = 0.5 * (good + bad)
-                if width_at(mid) >= floor:
-                    good = mid
-                else:
-                    bad = mid
-            edges.append(good)
+                fits = widths(mid) >= floor
+                good = np.where(fits, mid, good)
+                bad = np.where(fits, bad, mid)
+            for n, edge in zip(moving, good.tolist(), strict=True):
+                edges[n] = edge
         p = 0.5 * (edges[0] + edges[1])
         k, x = rows(p)
         u = x - p * k

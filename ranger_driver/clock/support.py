@@ -94,29 +94,31 @@ class WindowSupport:
 
     def add(self, k: int, x: int) -> None:
         """The next row (``k`` greater than the last one's)."""
-        ties = self._ties
         lower = self._lower
         while len(lower) >= 2:
-            (k1, x1), (k2, x2) = lower[-2], lower[-1]
+            k2, x2 = lower[-1]
+            k1, x1 = lower[-2]
             turn = (k2 - k1) * (x - x1) - (x2 - x1) * (k - k1)
             if turn > 0:
                 break
-            if turn == 0:
-                ties.append((x2 - x1) / (k2 - k1))
+            if not turn:
+                self._ties.append((x2 - x1) / (k2 - k1))
             lower.pop()
-        lower.append((k, x))
         upper = self._upper
         while len(upper) >= 2:
-            (k1, x1), (k2, x2) = upper[-2], upper[-1]
+            k2, x2 = upper[-1]
+            k1, x1 = upper[-2]
             turn = (k2 - k1) * (x - x1) - (x2 - x1) * (k - k1)
             if turn < 0:
                 break
-            if turn == 0:
-                ties.append((x2 - x1) / (k2 - k1))
+            if not turn:
+                self._ties.append((x2 - x1) / (k2 - k1))
             upper.pop()
-        upper.append((k, x))
+        row = (k, x)
+        lower.append(row)
+        upper.append(row)
         self._rows += 1
-        if self._rows % _CHUNK == 0:
+        if not self._rows % _CHUNK:
             self._close()
 
     def _close(self) -> None:
@@ -157,9 +159,9 @@ class WindowSupport:
         tie_rows = self._tie_rows.latest(self._live[1])[0]
         if len(chunks) < _MIN_CHUNKS:
             return None
-        span = k[-1] - k[0]
-        p_most = abs(x[-1] - x[0]) / span + 2.0 / span
-        magnitude = p_most * max(abs(k[0]), abs(k[-1])) + max(abs(x[0]), abs(x[-1])) + 1.0
+        k0, k1, x0, x1 = float(k[0]), float(k[-1]), float(x[0]), float(x[-1])
+        p_most = (abs(x1 - x0) + 2.0) / (k1 - k0)
+        magnitude = p_most * max(abs(k0), abs(k1)) + max(abs(x0), abs(x1)) + 1.0
         # Rounding of x - p*k: half a unit in the last place of p*k and of the difference.
         if max(c.span for c in chunks) * magnitude >= _EXACT_LIMIT:
             return None
