@@ -11,9 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers.clock_streams import simulate
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ranger_driver.clock import DeviceClock
-from ranger_driver.clock.drift import _pair_slope, fit_drift, pooled_minima
+from ranger_driver.clock.drift import _median, _pair_slope, fit_drift, pooled_minima
 
 SLOPE = -100e-6  # host seconds per device second, less one: a unit 100 ppm fast
 
@@ -87,3 +89,10 @@ def test_a_slowly_crawling_phase_leaves_the_drift_right_at_20_s(seed: int) -> No
         clock.update(raw, arrival)
         errors.append(abs(clock.envelope.s - true) * 1e6)
     assert np.array(errors)[run.rel >= 20.0].max() <= 10.0
+
+
+@settings(max_examples=200)
+@given(st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=1, max_size=60))
+def test_median_of_a_few_values_is_numpys_bit_for_bit(values: list[float]) -> None:
+    """The block close's pure-Python median (no numpy call overhead) equals ``np.median``."""
+    assert _median(values) == float(np.median(np.array(values)))

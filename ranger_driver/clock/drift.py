@@ -71,10 +71,18 @@ def _unraised(points: list[tuple[float, float]], s: float) -> list[tuple[float, 
     a stalled logger, a busy host), which would move the median slope by their ranks."""
     if len(points) < _PAIR_MIN_BLOCKS:
         return points
-    v = np.array([y - s * t for t, y in points])
-    med = float(np.median(v))
-    limit = med + 6.0 * float(np.median(np.abs(v - med))) + _RAISED
-    return [p for p, vi in zip(points, v.tolist(), strict=True) if vi <= limit]
+    v = [y - s * t for t, y in points]
+    med = _median(v)
+    limit = med + 6.0 * _median([abs(vi - med) for vi in v]) + _RAISED
+    return [p for p, vi in zip(points, v, strict=True) if vi <= limit]
+
+
+def _median(values: list[float]) -> float:
+    """``np.median`` of a few finite values, bit for bit (the mean of the middle two is their
+    sum halved, as numpy's), without numpy's cost per call (two at each block close)."""
+    ordered = sorted(values)
+    mid = len(ordered) // 2
+    return ordered[mid] if len(ordered) % 2 else (ordered[mid - 1] + ordered[mid]) / 2.0
 
 
 def pooled_minima(blocks: Iterable[_Block], seg: int, s: float) -> list[tuple[float, float]]:
