@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -26,6 +25,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stagetable import print_medians, print_round
 
 STAGES = ("read", "feed", "handle", "loop", "total")
 SKIP = 60  # scans left out at the start (imports done, caches and clock filter settled)
@@ -131,17 +131,10 @@ def main() -> int:
         for k in range(args.rounds):
             for name, run in measure(trees, work, args.duration, k).items():
                 got[name].append(run)
-                print(f"round {k + 1} {name:<4} " + "  ".join(
-                    f"{s} {run['us'][s]:.1f}" for s in STAGES) + f"  ({run['scans']} scans)",
-                    flush=True)  # fmt: skip
-    print(f"median us of the logging thread's CPU per scan over {args.rounds} runs of "
-          f"{args.duration:g} s (UTM-30LX, 40 Hz ME + intensities, stamped):")  # fmt: skip
-    print(f"  {'stage':<7}" + "".join(f"{name:>9}" for name in trees)
-          + ("    ratio" if len(trees) > 1 else ""))  # fmt: skip
-    for stage in STAGES:
-        med = [statistics.median(r["us"][stage] for r in got[n]) for n in trees]
-        ratio = f"{med[0] / med[1]:9.2f}" if len(med) > 1 and med[1] else ""
-        print(f"  {stage:<7}" + "".join(f"{m:9.1f}" for m in med) + ratio)
+                print_round(k, name, run, STAGES)
+    title = (f"median us of the logging thread's CPU per scan over {args.rounds} runs of "
+             f"{args.duration:g} s (UTM-30LX, 40 Hz ME + intensities, stamped):")  # fmt: skip
+    print_medians(got, STAGES, 7, title)
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
     print(f"(load average at the end: {load} (1, 5, 15 min) on {os.cpu_count()} cores)")
     return 0

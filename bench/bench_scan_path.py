@@ -43,6 +43,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stagetable import print_medians, print_round
 
 STAGES = ("decode", "stamp", "assemble", "format", "write", "pipeline", "total", "cpu")
 
@@ -204,17 +205,10 @@ def main() -> int:
         for k in range(args.rounds):
             for name, run in measure(trees, capture, work, args.speed, k).items():
                 got[name].append(run)
-                print(f"round {k + 1} {name:<4} " + "  ".join(
-                    f"{s} {run['us'][s]:.1f}" for s in STAGES) + f"  ({run['scans']} scans)",
-                    flush=True)  # fmt: skip
-        print(f"median us per scan over {args.rounds} rounds (UTM-30LX ME + intensities, "
-              f"1:2 + 1:4 lines):")  # fmt: skip
-        print(f"  {'stage':<9}" + "".join(f"{name:>9}" for name in trees)
-              + ("    ratio" if len(trees) > 1 else ""))  # fmt: skip
-        for stage in STAGES:
-            med = [statistics.median(r["us"][stage] for r in got[n]) for n in trees]
-            ratio = f"{med[0] / med[1]:9.2f}" if len(med) > 1 and med[1] else ""
-            print(f"  {stage:<9}" + "".join(f"{m:9.1f}" for m in med) + ratio)
+                print_round(k, name, run, STAGES)
+        title = (f"median us per scan over {args.rounds} rounds (UTM-30LX ME + intensities, "
+                 "1:2 + 1:4 lines):")  # fmt: skip
+        print_medians(got, STAGES, 9, title)
         shas = {r["sha256"] for runs in got.values() for r in runs}
         print("logs: " + ("identical (sha256 " + next(iter(shas))[:16] + "...)"
                           if len(shas) == 1 else f"DIFFER: {sorted(shas)}"))  # fmt: skip
