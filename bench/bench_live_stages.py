@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from childstats import gather_json
 from stagetable import print_medians, print_round
 
 STAGES = ("read", "feed", "handle", "loop", "total")
@@ -95,13 +96,7 @@ def measure(trees: dict[str, Path | None], work: Path, duration: float, turn: in
             procs[name] = subprocess.Popen(
                 cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tree
             )
-        got = {}
-        for name, proc in procs.items():
-            stdout, stderr = proc.communicate()
-            if proc.returncode:
-                sys.exit(f"benchmark: the run of {name} failed:\n{stderr}")
-            got[name] = json.loads(stdout.splitlines()[-1])
-        return got
+        return gather_json(procs, "run")
     finally:
         for fake in fakes:
             fake.stop()

@@ -43,6 +43,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from childstats import gather_json
 from stagetable import print_medians, print_round
 
 STAGES = ("decode", "stamp", "assemble", "format", "write", "pipeline", "total", "cpu")
@@ -170,13 +171,7 @@ def measure(
         procs[name] = subprocess.Popen(
             cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tree
         )
-    got = {}
-    for name, proc in procs.items():
-        stdout, stderr = proc.communicate()
-        if proc.returncode:
-            sys.exit(f"benchmark: the measurement of {name} failed:\n{stderr}")
-        got[name] = json.loads(stdout.splitlines()[-1])
-    return got
+    return gather_json(procs, "measurement")
 
 
 def main() -> int:

@@ -8,8 +8,10 @@ machine, where wall time also counts the waits for a core.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 
@@ -44,3 +46,15 @@ def run_child(argv: list[str], *, capture: bool = False) -> ChildRun:
     out = proc.stdout.read() if proc.stdout else ""
     proc.returncode = os.waitstatus_to_exitcode(status)  # reaped by wait4 above
     return ChildRun(seconds, usage.ru_utime + usage.ru_stime, hwm, proc.returncode, out)
+
+
+def gather_json(procs: dict[str, subprocess.Popen[str]], what: str) -> dict[str, dict]:
+    """Each running child's last stdout line as JSON, by name; a child that failed ends the
+    benchmark, naming it (``what``: the run's kind) with its stderr."""
+    got = {}
+    for name, proc in procs.items():
+        stdout, stderr = proc.communicate()
+        if proc.returncode:
+            sys.exit(f"benchmark: the {what} of {name} failed:\n{stderr}")
+        got[name] = json.loads(stdout.splitlines()[-1])
+    return got
