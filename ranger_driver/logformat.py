@@ -26,7 +26,10 @@ from typing import Final
 
 import numpy as np
 
+from ranger_driver.devices.accel import load
 from ranger_driver.model import Geometry, RangerConfig
+
+_native = load("ranger_driver._logfast")
 
 INTERFACE: Final = "ranger"
 
@@ -301,8 +304,15 @@ def format_table_indexes(indexes: np.ndarray, table: np.ndarray) -> bytes | None
 
     The live path's formatter: the assembler knows the integers a scan was made from, so
     there is nothing to round or check but the range, and a woken process touches four
-    numpy routines per line instead of a dozen (each costs ~10 us with cold caches).
+    numpy routines per line instead of a dozen (each costs ~10 us with cold caches). With
+    the compiled kernel (``_logfast.c``, optional: ``devices.accel``) the same bytes are
+    written from the integers in one pass, without the tables' 7-10 bytes a value.
     """
+    if _native is not None and indexes.ndim == 1:
+        if table is MM_TABLE:
+            return _native.format_table(indexes, True)
+        if table is INT_TABLE:
+            return _native.format_table(indexes, False)
     if indexes.size == 0:
         return b""
     # as uint64, negative values are huge: one max checks both ends (the ufunc's own

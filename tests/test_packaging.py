@@ -1,9 +1,15 @@
-"""Packaging: the wheel holds ranger_driver, ranger_driver.devices and ranger_driver.fakes only."""
+"""Packaging: the wheel holds ranger_driver, ranger_driver.devices and ranger_driver.fakes only,
+with the compiled accelerators setup.py lists (where a compiler is) and their stubs; the sdist
+has their C sources."""
 
 from __future__ import annotations
 
+import ast
+import os
+import shutil
 import subprocess
 import sys
+import tarfile
 import zipfile
 from pathlib import Path
 
@@ -61,3 +67,38 @@ def test_module_and_script_entry_points_agree():
         timeout=60,
     )
     assert a.returncode == 0 and a.stdout.startswith("ranger-driver ")
+
+
+def _accelerators() -> list[tuple[str, str]]:
+    """setup.py's (module, C source) pairs, read without running it."""
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "ACCELERATORS":
+            return ast.literal_eval(node.value)
+    raise AssertionError("setup.py has no ACCELERATORS list")
+
+
+def test_wheel_has_each_accelerator_and_its_stub(wheel):
+    names = zipfile.ZipFile(wheel).namelist()
+    compiler = shutil.which(os.environ.get("CC", "cc")) is not None
+    for module, source in _accelerators():
+        path = module.replace(".", "/")
+        assert f"{path}.pyi" in names, f"{path}.pyi (the stub of {source}) is missing"
+        built = [n for n in names if n.startswith(path + ".") and n.endswith((".so", ".pyd"))]
+        # optional=True: without a compiler the wheel is pure, with one it must have it
+        assert built or not compiler, f"{source} was not compiled into the wheel"
+        assert not any(n.endswith(".c") for n in names)
+
+
+def test_sdist_has_setup_py_and_the_c_sources(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-c", f"from setuptools import build_meta as b; print(b.build_sdist({str(tmp_path)!r}))"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    with tarfile.open(tmp_path / proc.stdout.split()[-1]) as sdist:
+        names = {n.split("/", 1)[1] for n in sdist.getnames() if "/" in n}
+    assert "setup.py" in names and "pyproject.toml" in names
+    for _, source in _accelerators():
+        assert source in names, f"{source} is missing from the sdist"
+        assert source.removesuffix(".c") + ".pyi" in names

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ranger_driver.devices.hokuyo.scip import checksum
+from ranger_driver.devices.hokuyo.scip import ReplyEvent, ScanReply, checksum
 from ranger_driver.fuzzing.scip import decode_6bit
 
 
@@ -97,3 +97,14 @@ def messages(chunks: list[tuple[float, bytes]], scip1: bool = False) -> list[Msg
             m.t = t
             result.append(m)
     return result
+
+
+def event_key(ev: ReplyEvent) -> object:
+    """A comparable rendering of a parser event (arrays as lists; ScanReply has no ``==``)."""
+    if isinstance(ev, ScanReply):
+        return (
+            "scan", ev.echo, ev.command, ev.start, ev.end, ev.cluster, ev.skip, ev.remaining,
+            ev.status, ev.timestamp, ev.ranges.tolist(),
+            None if ev.intensities is None else ev.intensities.tolist(), ev.offset, ev.tag,
+        )  # fmt: skip
+    return ev

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.scip_messages import event_key as key
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -38,17 +39,6 @@ from ranger_driver.devices.hokuyo.scip import (
 )
 
 PROPS = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-
-def key(ev):
-    """A comparable rendering of an event (arrays as lists)."""
-    if isinstance(ev, ScanReply):
-        return (
-            "scan", ev.echo, ev.command, ev.start, ev.end, ev.cluster, ev.skip, ev.remaining,
-            ev.status, ev.timestamp, ev.ranges.tolist(),
-            None if ev.intensities is None else ev.intensities.tolist(), ev.offset, ev.tag,
-        )  # fmt: skip
-    return ev
 
 
 def feed_all(data: bytes, cuts: list[int] | None = None, fast: bool = True) -> list:

@@ -5,14 +5,21 @@ decoded with whole-buffer numpy operations instead of line by line; a run of
 replies with the same layout (a replay's multi-megabyte feed) is decoded in a
 few whole-array operations. Anything that is not flawless returns None and the
 generic path (``blocks``) decides, with the same events for a flawless reply.
+
+When the compiled kernel (``_scipfast.c``, optional: ``devices.accel``) is there, it does
+the checking and decoding of the data lines in one pass straight into the int64 values,
+without the float32 digit array (about 4 bytes per character touched); the numpy path
+below stays the reference it is tested against.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
+from ...accel import load
 from .encode import DATA_LINE, checksum
 from .framing import MAX_BLOCK, SCAN_ECHO_RE, SCAN_WIDTH, expected_counts
 from .replies import ReplyEvent, ScanReply
@@ -25,6 +32,7 @@ _F32_ZERO = np.float32(ZERO)
 # checksum character for every possible sum of a line's 64 digits (0..64*63)
 _CHECKSUM_OF_SUM = ((np.arange(DATA_LINE * 63 + 1) & 0x3F) + 0x30).astype(np.uint8)
 _LFS = [b"\n" * i for i in range(MAX_BLOCK // _LINE + 2)]
+_native = load(__package__ + "._scipfast")
 
 
 #: replies decoded together at most (bounds the temporaries of a replay's multi-MB feed)
@@ -69,6 +77,7 @@ class _Echo:
     tag: str | None
     width: int  # characters per value
     pairs: bool  # range + intensity per step
+    steps: int  # values per kind (ranges; intensities too with pairs)
     stop: int  # the reply's last LF (before its empty line), counted from the echo's LF
 
 
@@ -95,13 +104,14 @@ def _parse_echo(echo: bytes) -> _Echo | None:
     cmd = cmd_b.decode()
     width = SCAN_WIDTH[cmd]
     per_step = width * 2 if cmd_b[1] == 0x45 else width  # 'E': range + intensity
-    chars = expected_counts(start, end, cluster)[1] * per_step
+    steps = expected_counts(start, end, cluster)[1]
+    chars = steps * per_step
     # after "SSC\n" status and "TTTTC\n" timestamp lines: the data lines
     stop = 11 + chars + 2 * (-(-chars // DATA_LINE))
     return _Echo(
         cmd, start, end, cluster,
         int(g_skip) if multi else None, int(g_rem) if multi else None,
-        None if tag is None else tag.decode(), width, per_step != width, stop,
+        None if tag is None else tag.decode(), width, per_step != width, steps, stop,
     )  # fmt: skip
 
 
@@ -149,10 +159,17 @@ def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[Scan
         or ts.translate(None, ENCODED_CHARS)
     ):
         return None
-    digits = data_fast(buf, data_at, stop)
-    if digits is None:
-        return None
-    ranges, intensities = combine(digits, lay.width, lay.pairs)
+    if _native is not None:
+        steps = lay.steps
+        values = np.empty(2 * steps if lay.pairs else steps, np.int64)
+        if not _native.decode(buf, data_at, stop, lay.width, lay.pairs, values):
+            return None
+        ranges, intensities = (values[:steps], values[steps:]) if lay.pairs else (values, None)
+    else:
+        digits = data_fast(buf, data_at, stop)
+        if digits is None:
+            return None
+        ranges, intensities = combine(digits, lay.width, lay.pairs)
     a, b, c, d = ts
     stamp = ((a - ZERO) << 18) | ((b - ZERO) << 12) | ((c - ZERO) << 6) | (d - ZERO)
     reply = ScanReply(
@@ -182,6 +199,8 @@ def fast_run(
     """
     size = nxt - pos
     k = min((n - nxt) // size, _RUN)
+    if _native is not None:
+        return _native_run(_native, buf, first, pos, nxt, k, base, out)
     echo = first.echo
     le = len(echo)
     if k < 2 or buf[nxt : nxt + le + 5] != buf[pos : pos + le + 5]:
@@ -233,17 +252,57 @@ def fast_run(
         ranges, intens = both[0], both[1]
     else:
         ranges, intens = values.reshape(k, -1).astype(np.int64), None
-    cmd, start, end, cluster = first.command, first.start, first.end, first.cluster
-    skip, remaining, status, tag = first.skip, first.remaining, first.status, first.tag
-    at = base + nxt
-    for j in range(k):
+    _append_run(first, stamps, ranges, intens, base + nxt, size, out)
+    return nxt + k * size
+
+
+def _native_run(
+    kernel: ModuleType,
+    buf: bytes | bytearray,
+    first: ScanReply,
+    pos: int,
+    nxt: int,
+    k: int,
+    base: int,
+    out: list[ReplyEvent],
+) -> int:
+    """``fast_run`` by the compiled kernel: the same checks, reply by reply."""
+    size = nxt - pos
+    steps = first.ranges.size
+    pairs = first.intensities is not None
+    values = np.empty((k, 2 * steps if pairs else steps), np.int64)
+    head = len(first.echo) + 5  # echo and status lines
+    width = SCAN_WIDTH[first.command]
+    stamps = kernel.decode_run(buf, pos, nxt, size, k, head, width, pairs, values)
+    k = len(stamps)
+    if pairs:
+        _append_run(first, stamps, values[:, :steps], values[:, steps:], base + nxt, size, out)
+    else:
+        _append_run(first, stamps, values, None, base + nxt, size, out)
+    return nxt + k * size
+
+
+def _append_run(
+    first: ScanReply,
+    stamps: list[int],
+    ranges: np.ndarray,
+    intens: np.ndarray | None,
+    at: int,
+    size: int,
+    out: list[ReplyEvent],
+) -> None:
+    """The ScanReply events of a run: ``first``'s echo fields, row j's values and stamp."""
+    echo, cmd, start, end = first.echo, first.command, first.start, first.end
+    cluster, skip, remaining, status, tag = (
+        first.cluster, first.skip, first.remaining, first.status, first.tag
+    )  # fmt: skip
+    for j, stamp in enumerate(stamps):
         out.append(
             ScanReply(
-                echo, cmd, start, end, cluster, skip, remaining, status, stamps[j],
+                echo, cmd, start, end, cluster, skip, remaining, status, stamp,
                 ranges[j], None if intens is None else intens[j], at + j * size, tag,
             )
         )  # fmt: skip
-    return nxt + k * size
 
 
 def data_fast(block: bytes | bytearray, at: int, end: int = -1) -> np.ndarray | None:
@@ -262,7 +321,7 @@ def data_fast(block: bytes | bytearray, at: int, end: int = -1) -> np.ndarray | 
         end = len(block)
     size = end - at
     full, rem = divmod(size, _LINE)
-    if rem == 1 or rem == 2 or size == 0:
+    if rem == 1 or rem == 2 or size <= 0 or block[end - 1] != 10:
         return None
     if block[at + _LINE - 1 : end : _LINE] != _LFS[full]:
         return None
