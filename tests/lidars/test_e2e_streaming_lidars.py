@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import tty
 from pathlib import Path
 
@@ -18,16 +19,22 @@ import pytest
 from helpers import (
     check_valid,
     config_records,
+    count_scans,
     intensities_records,
     log_from,
     ranges_records,
     read_records,
     run_cli,
     run_ok,
+    start_cli,
+    stop_process,
+    wait_for,
 )
 
 from ranger_driver.devices import ldlidar, lds01, xv11
 from ranger_driver.devices.spinning import find_model
+from ranger_driver.fakes.ldlidar import make_device
+from ranger_driver.fakes.pty import PtyHost
 from ranger_driver.fakes.spinning import SceneSampler
 
 FAMILIES = {"ldlidar": ldlidar.MODELS, "lds01": lds01.MODELS, "xv11": xv11.MODELS}
@@ -324,20 +331,61 @@ def test_drops_and_noise_on_an_xv11_keep_scans_whole(fakes, tmp_path):
     assert len(scans) == 8 and {len(s.ranges) for s in scans} == {360}
 
 
-def test_unplug_and_replug_keeps_logging(fakes, tmp_path):
+def test_unplug_and_replug_keeps_logging(tmp_path):
+    """An LD19 unplugged twice while logging: the log reconnects and goes on. The fake runs
+    in this process behind a ``PtyHost`` so that each unplug comes once the logger is
+    logging: a fake process unplugging on its own schedule (``--disconnect-every``) could
+    unplug before a logger slowed by a busy machine has even opened the port."""
     link = tmp_path / "lidar"
-    fake = fakes.start(
-        "ldlidar", "--model", "LD19", "--link", str(link),
-        "--disconnect-every", "1.5", "--reappear-after", "0.5",
-    )  # fmt: skip
+    host = PtyHost(make_device({"model": "LD19"}), str(link))
+    host.start()
     out = tmp_path / "replug.log"
-    log_from(link, out, "--adapter", "ldlidar", "--model", "LD19", "--duration", "4.5")
-    fake.stop_cleanly()
+    try:
+        proc, err = start_cli(
+            "log", str(link), "--adapter", "ldlidar", "--model", "LD19", "--duration", "300",
+            "-o", str(out), "--quiet", workdir=tmp_path,
+        )  # fmt: skip
+        try:
+            for cycle in range(3):
+                seen = count_scans(out)
+                wait_for(
+                    lambda seen=seen: count_scans(out) >= seen + 3 or proc.poll() is not None,
+                    30,
+                    f"scans after reconnect {cycle}",
+                )
+                assert proc.poll() is None, err.read_text()
+                if cycle == 2:
+                    break
+                host.disconnect(0.5)
+                wait_for(
+                    lambda c=cycle: (
+                        err.read_text().count("reconnected to") > c or proc.poll() is not None
+                    ),
+                    30,
+                    f"reconnect {cycle + 1}",
+                )
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=15) == 0, err.read_text()
+        finally:
+            stop_process(proc)
+    finally:
+        host.stop()
+    assert host.outages == 2
     check_valid(out)
     summary = out.read_text().splitlines()[-1]
-    assert "reconnects 0" not in summary, summary
+    assert "reconnects 2," in summary, summary
     scans = ranges_records(read_records(out))
-    assert len(scans) >= 10 and one_count(scans, 450)
+    assert len(scans) >= 9 and one_count(scans, 450)
+
+
+def test_the_streaming_fakes_unplug_schedule_counts_from_its_start():
+    """``--disconnect-every 1.5 --reappear-after 0.5`` (sans-I/O): the first unplug 1.5 s
+    after the fake's start, then one every 2 s (1.5 s up, 0.5 s down); none in between."""
+    fake = make_device({"model": "LD19", "disconnect_every": 1.5, "reappear_after": 0.5})
+    t0 = 1000.0
+    asked = {t: fake.wants_disconnect(t0 + t) for t in (0.0, 1.0, 1.49, 1.5, 2.0, 3.4, 3.5, 3.6)}
+    assert asked == {0.0: None, 1.0: None, 1.49: None, 1.5: 0.5, 2.0: None, 3.4: None,
+                     3.5: 0.5, 3.6: None}  # fmt: skip
 
 
 @pytest.mark.parametrize("rate", [6.0, 12.0])
