@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import json
 import os
 import re
 import shutil
@@ -121,31 +122,71 @@ def ours(
     return run, latency_ms(lat)
 
 
+#: where each part of the installed package lives in a source tree (pyproject's package-dir)
+PARTS = (("ranger_driver", "ranger_driver"), ("ranger_driver/devices", "devices"),
+         ("ranger_driver/fakes", "fakes"))  # fmt: skip
+_PROBE = (
+    "import json, ranger_driver as r, ranger_driver.devices as d, ranger_driver.fakes as f\n"
+    "import ranger_driver.logformat, ranger_driver.devices.hokuyo.scip.fast\n"
+    "try:\n    from ranger_driver.devices.accel import STATE\nexcept ImportError:\n    STATE = {}\n"
+    "print(json.dumps({'files': [r.__file__, d.__file__, f.__file__], 'kernels': STATE}))"
+)
+
+
+def kernels(cwd: Path | None = None) -> dict:
+    """What ``python -m ranger_driver`` run in ``cwd`` imports: its three parts' files and
+    which compiled kernels it uses (``devices/accel.py``'s STATE; {} before there were any)."""
+    got = subprocess.run([sys.executable, "-c", _PROBE], cwd=cwd, capture_output=True, text=True)
+    try:
+        return json.loads(got.stdout)
+    except ValueError:
+        sys.exit(f"benchmark: probing {cwd or 'this tree'}: {got.stderr or got.stdout!r}")
+
+
 def check_tree(tree: Path) -> Path:
     """Where to run ``python -m ranger_driver`` so that it imports ``tree``'s code: a folder
-    (temporary, removed at exit) where symlinks lay the tree's ``ranger_driver``, ``devices``
-    and ``fakes`` out as the installed package does. Run in ``tree`` itself, a baseline
-    would import ``ranger_driver`` from it but ``ranger_driver.devices`` and ``.fakes`` from
-    the editable install's folders (its package-dir mapping), i.e. this tree's adapters and
-    decoders. Exits unless all three come from ``tree``."""
+    (temporary, removed at exit) where a symlink per source file lays the tree's
+    ``ranger_driver``, ``devices`` and ``fakes`` out as the installed package does, and
+    the tree's compiled kernels (its setup.py's, if it has one) are built from its own C
+    sources (compiled files in the tree itself are left out: they may be stale, or
+    another tree's). Run in ``tree`` itself, a baseline would import ``ranger_driver``
+    from it but ``ranger_driver.devices`` and ``.fakes`` from the editable install's folders
+    (its package-dir mapping), i.e. this tree's adapters and decoders. Exits unless all
+    three come from ``tree``; prints which kernels it uses."""
     tree = tree.resolve()
     root = Path(tempfile.mkdtemp(prefix="bench_tree."))
     atexit.register(shutil.rmtree, root, True)
-    pkg = root / "ranger_driver"
-    pkg.mkdir()
-    for entry in (tree / "ranger_driver").iterdir():
-        if entry.name != "__pycache__":
-            (pkg / entry.name).symlink_to(entry)
-    for part in ("devices", "fakes"):
-        if (tree / part).is_dir() and not (pkg / part).exists():
-            (pkg / part).symlink_to(tree / part)
-    probe = "import ranger_driver as r, ranger_driver.devices as d, ranger_driver.fakes as f\n"
-    probe += "print(r.__file__, d.__file__, f.__file__, sep='\\n')"
-    got = subprocess.run([sys.executable, "-c", probe], cwd=root, capture_output=True, text=True)
-    files = got.stdout.split()
-    if len(files) != 3 or not all(Path(f).resolve().is_relative_to(tree) for f in files):
-        sys.exit(f"benchmark: --baseline {tree}: imports {got.stdout or got.stderr!r}")
+    for inside, src in PARTS:
+        for path in sorted((tree / src).rglob("*")):
+            if path.is_dir() or "__pycache__" in path.parts or path.suffix in (".so", ".pyd"):
+                continue
+            target = root / inside / path.relative_to(tree / src)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.symlink_to(path)
+    if (tree / "setup.py").exists():
+        cmd = [sys.executable, "setup.py", "-q", "build_ext", "--build-lib", str(root)]
+        cmd += ["--build-temp", str(root / "build-temp")]
+        built = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
+        if built.returncode:
+            sys.exit(f"benchmark: --baseline {tree}: building its kernels: {built.stderr}")
+    got = kernels(root)
+    if not all(Path(f).resolve().is_relative_to(tree) for f in got["files"]):
+        sys.exit(f"benchmark: --baseline {tree}: imports {got['files']!r}")
+    print(f"baseline {tree}: kernels {got['kernels'] or 'none (pure Python only)'}")
     return root
+
+
+def print_our_kernels() -> None:
+    """Which kernels the tree under test uses; a warning when a C source is newer than
+    its in-place build (an editable install rebuilds only on ``pip install -e .``)."""
+    got = kernels()
+    print(f"ours: kernels {got['kernels'] or 'none (pure Python only)'}")
+    here = Path(__file__).resolve().parents[1]
+    for source in [*here.glob("ranger_driver/**/*.c"), *here.glob("devices/**/*.c")]:
+        builds = list(source.parent.glob(source.stem + ".*.so"))
+        if builds and max(b.stat().st_mtime for b in builds) < source.stat().st_mtime:
+            print(f"ours: WARNING {source.relative_to(here)} is newer than its build: "
+                  "run pip install -e . first")  # fmt: skip
 
 
 def theirs(exe: Path, port: str, work: Path, duration: float, tag: str):
@@ -258,6 +299,7 @@ def main() -> int:
     ap.add_argument("--keep", metavar="DIR", help="work in DIR and keep the files")
     ap.add_argument("--baseline", metavar="DIR", type=Path, help="also run ours from DIR")
     args = ap.parse_args()
+    print_our_kernels()
     if args.baseline:
         args.baseline = check_tree(args.baseline)
     print(f"(load average at the start: {os.getloadavg()[0]:.2f})")

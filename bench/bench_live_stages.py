@@ -112,10 +112,11 @@ def main() -> int:
     if args.child:
         child(args.child[0], Path(args.child[1]), args.duration)
         return 0
+    from bench_live import check_tree, print_our_kernels
+
+    print_our_kernels()
     trees: dict[str, Path | None] = {"ours": None}
     if args.baseline:
-        from bench_live import check_tree
-
         trees["base"] = check_tree(args.baseline)
     print(f"(load average at the start: {os.getloadavg()[0]:.2f})")
     got: dict[str, list[dict]] = {name: [] for name in trees}

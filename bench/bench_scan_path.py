@@ -187,13 +187,14 @@ def main() -> int:
     if args.child:
         child(args.child[0], args.child[1], args.speed, args.phase)
         return 0
+    from bench_live import check_tree, print_our_kernels
+
+    print_our_kernels()
     with tempfile.TemporaryDirectory(prefix="bench_scan_path.") as tmp:
         work = Path(tmp)
         capture = args.capture or record(work, args.seconds)
         trees: dict[str, Path | None] = {"ours": None}
         if args.baseline:
-            from bench_live import check_tree
-
             # as bench_live does: the baseline must be what runs, devices/ included
             trees["base"] = check_tree(args.baseline)
         got: dict[str, list[dict]] = {name: [] for name in trees}

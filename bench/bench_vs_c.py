@@ -49,7 +49,7 @@ from ranger_driver.fakes.hokuyo import find_model
 from ranger_driver.fakes.scene import scene_scan
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_live import check_tree
+from bench_live import check_tree, print_our_kernels
 
 C_SOURCE = Path(__file__).resolve().with_name("writelog_baseline.c")
 ME_LIMIT = (1 << 18) - 1  # 3 characters of 6 bits
@@ -152,6 +152,7 @@ def main() -> int:
     ap.add_argument("--keep", metavar="DIR", help="work in DIR and keep the files")
     ap.add_argument("--baseline", metavar="DIR", type=Path, help="also replay with DIR's tree")
     args = ap.parse_args()
+    print_our_kernels()
     if args.baseline:
         args.baseline = check_tree(args.baseline)  # its devices/ too, not the install's
 

@@ -109,6 +109,35 @@ def test_kernel_refuses_offsets_and_buffers_outside_the_contract():
     assert out.tolist() == [1, 2, 3]
 
 
+@settings(PROPS, max_examples=80)
+@given(st.sampled_from(["MD", "ME", "GS"]), st.integers(1, 40), st.data())
+def test_fast_scan_is_the_same_with_and_without_the_kernel(kind, steps, data):
+    """One reply, any byte of its head (status, timestamp lines) or data changed, in a
+    buffer that may end early: ``fast_scan`` (its kernel half: ``scan``) agrees."""
+    width = 2 if kind[1] == "S" else 3
+    echo = f"{kind}0000{steps - 1:04d}01{'000' if kind[0] == 'M' else ''}".encode()
+    values = data.draw(st.lists(st.integers(0, (1 << (6 * width)) - 1), min_size=steps * 2))
+    values = values[: steps * (2 if kind[1] == "E" else 1)]
+    status = data.draw(st.sampled_from([b"99", b"00", b"0E"]))
+    reply = bytearray(encode_scan_reply(echo, status, data.draw(st.integers(0, 1 << 24)),
+                                        encode_values(values, width)))  # fmt: skip
+    pos = data.draw(st.integers(len(echo), len(reply) - 1))  # after the echo: it keeps its layout
+    if data.draw(st.booleans()):
+        reply[pos] = data.draw(st.integers(0, 255))
+    buf = bytes(reply[: data.draw(st.sampled_from([len(reply), len(reply) - 1, pos]))])
+    saved = fast._native
+    try:
+        fast._native = kernel
+        native = fast.fast_scan(buf, 0, len(buf), 7)
+        fast._native = None
+        pure = fast.fast_scan(buf, 0, len(buf), 7)
+    finally:
+        fast._native = saved
+    assert (native is None) == (pure is None)
+    if native is not None and pure is not None:
+        assert (event_key(native[0]), native[1]) == (event_key(pure[0]), pure[1])
+
+
 @st.composite
 def runs(draw):
     """Scan replies of one layout back to back, one maybe damaged, then maybe other bytes."""

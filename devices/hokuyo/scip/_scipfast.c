@@ -94,6 +94,49 @@ check_span(Py_ssize_t at, Py_ssize_t end, Py_ssize_t len)
     return 1;
 }
 
+/* What decode() and scan() do with their (buf, a, b, width, pairs, out) arguments: -1
+ * for "not flawless", -2 with an exception set for arguments outside the contract. */
+typedef long (*span_kernel)(const uint8_t *buf, Py_ssize_t len, Py_ssize_t a, Py_ssize_t b,
+                            int width, int pairs, int64_t *out, Py_ssize_t nvalues);
+
+/* Parse (buf, a, b, width, pairs, out), run ``kernel``, release the buffers: its result
+ * as an int, or as a bool with ``as_bool``; NULL when the arguments are wrong. */
+static PyObject *
+run_span_kernel(PyObject *args, span_kernel kernel, int as_bool)
+{
+    Py_buffer buf, out;
+    Py_ssize_t a, b;
+    int width, pairs;
+    PyObject *out_obj;
+    if (!PyArg_ParseTuple(args, "y*nnipO", &buf, &a, &b, &width, &pairs, &out_obj))
+        return NULL;
+    if (!get_int64_out(out_obj, &out)) {
+        PyBuffer_Release(&buf);
+        return NULL;
+    }
+    Py_ssize_t nvalues = out.len / 8;
+    long got = -2;
+    if (width < 1 || width > 8 || (pairs && nvalues % 2))
+        PyErr_SetString(PyExc_ValueError, "width must be 1..8 and pairs need an even out");
+    else
+        got = kernel((const uint8_t *)buf.buf, buf.len, a, b, width, pairs, (int64_t *)out.buf,
+                     nvalues);
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&buf);
+    if (got == -2)
+        return NULL;
+    return as_bool ? PyBool_FromLong(got >= 0) : PyLong_FromLong(got);
+}
+
+static long
+decode_span(const uint8_t *buf, Py_ssize_t len, Py_ssize_t at, Py_ssize_t end, int width,
+            int pairs, int64_t *out, Py_ssize_t nvalues)
+{
+    if (!check_span(at, end, len))
+        return -2;
+    return decode_lines(buf + at, end - at, width, pairs, out, nvalues) ? 0 : -1;
+}
+
 PyDoc_STRVAR(decode_doc,
 "decode(buf, at, end, width, pairs, out) -> bool\n\n"
 "Check the standard-layout data lines buf[at:end] (last LF included) and store their\n"
@@ -102,37 +145,56 @@ PyDoc_STRVAR(decode_doc,
 "the intensities its second. False when anything differs from the layout, a character is\n"
 "no 6-bit digit, a checksum is wrong or the characters are not len(out) values.");
 
-static PyObject *
-decode(PyObject *Py_UNUSED(self), PyObject *args)
+/* A module function that runs a span kernel on its arguments (decode, scan). */
+#define SPAN_FUNCTION(name, kernel, as_bool)                                                   \
+    static PyObject *name(PyObject *Py_UNUSED(self), PyObject *args)                         \
+    {                                                                                        \
+        return run_span_kernel(args, kernel, as_bool);                                       \
+    }
+
+SPAN_FUNCTION(decode, decode_span, 1)
+
+/* A reply's timestamp line t[0:6] (4 digits, checksum, LF): the 24-bit stamp, or -1. */
+static long
+timestamp_line(const uint8_t *t)
 {
-    Py_buffer buf, out;
-    Py_ssize_t at, end;
-    int width, pairs;
-    PyObject *out_obj;
-    if (!PyArg_ParseTuple(args, "y*nnipO", &buf, &at, &end, &width, &pairs, &out_obj))
-        return NULL;
-    int ok = 0;
-    if (!get_int64_out(out_obj, &out)) {
-        PyBuffer_Release(&buf);
-        return NULL;
+    unsigned sum = 0, bad = 0, stamp = 0;
+    for (int i = 0; i < 4; i++) {
+        unsigned digit = t[i] - ZERO;
+        bad |= digit > 63;
+        sum += t[i];
+        stamp = (stamp << 6) | (digit & 63);
     }
-    Py_ssize_t nvalues = out.len / 8;
-    if (width < 1 || width > 8 || (pairs && nvalues % 2)) {
-        PyErr_SetString(PyExc_ValueError, "width must be 1..8 and pairs need an even out");
-        goto fail;
-    }
-    if (!check_span(at, end, buf.len))
-        goto fail;
-    ok = decode_lines((const uint8_t *)buf.buf + at, end - at, width, pairs,
-                      (int64_t *)out.buf, nvalues);
-    PyBuffer_Release(&out);
-    PyBuffer_Release(&buf);
-    return PyBool_FromLong(ok);
-fail:
-    PyBuffer_Release(&out);
-    PyBuffer_Release(&buf);
-    return NULL;
+    if (bad || t[4] != (uint8_t)((sum & 0x3F) + ZERO) || t[5] != '\n')
+        return -1;
+    return (long)stamp;
 }
+
+static long
+scan_span(const uint8_t *buf, Py_ssize_t len, Py_ssize_t eol, Py_ssize_t stop, int width,
+          int pairs, int64_t *out, Py_ssize_t nvalues)
+{
+    if (eol < 0 || !check_span(eol + 11, stop, len - 1))
+        return -2;
+    const uint8_t *r = buf + eol + 1; /* the status line */
+    int status = memcmp(r, "00P\n", 4) == 0 ? 0 : memcmp(r, "99b\n", 4) == 0 ? 1 : -1;
+    if (status < 0 || r[stop - eol - 1] != '\n')
+        return -1;
+    long stamp = timestamp_line(r + 4);
+    if (stamp < 0 || !decode_lines(r + 10, stop - eol - 11, width, pairs, out, nvalues))
+        return -1;
+    return stamp | ((long)status << 24);
+}
+
+PyDoc_STRVAR(scan_doc,
+"scan(buf, eol, stop, width, pairs, out) -> int\n\n"
+"The rest of a standard scan reply whose echo line ends at buf[eol] (its LF) and whose\n"
+"data lines end at buf[stop - 1], with the empty line's LF at buf[stop]: the status line\n"
+"(00 or 99, with checksum), the timestamp line, the data lines (decode()'s checks and\n"
+"``out`` layout). Returns the timestamp, plus 1 << 24 for status 99; -1 when anything\n"
+"differs.");
+
+SPAN_FUNCTION(scan, scan_span, 0)
 
 PyDoc_STRVAR(decode_run_doc,
 "decode_run(buf, tmpl, at, size, count, head, width, pairs, out) -> list[int]\n\n"
@@ -177,21 +239,13 @@ decode_run(PyObject *Py_UNUSED(self), PyObject *args)
         const uint8_t *r = b + at + j * size;
         if (memcmp(r, b + tmpl, head) != 0)
             break;
-        const uint8_t *ts = r + head;
-        unsigned sum = 0, bad = 0, stamp = 0;
-        for (int i = 0; i < 4; i++) {
-            unsigned digit = ts[i] - ZERO;
-            bad |= digit > 63;
-            sum += ts[i];
-            stamp = (stamp << 6) | (digit & 63);
-        }
-        if (bad || ts[4] != (uint8_t)((sum & 0x3F) + ZERO) || ts[5] != '\n'
-            || r[size - 1] != '\n')
+        long stamp = timestamp_line(r + head);
+        if (stamp < 0 || r[size - 1] != '\n')
             break;
-        if (!decode_lines(ts + 6, size - 1 - head - 6, width, pairs,
+        if (!decode_lines(r + head + 6, size - 1 - head - 6, width, pairs,
                           (int64_t *)out.buf + j * row, row))
             break;
-        PyObject *s = PyLong_FromUnsignedLong(stamp);
+        PyObject *s = PyLong_FromLong(stamp);
         if (s == NULL || PyList_Append(stamps, s) < 0) {
             Py_XDECREF(s);
             Py_CLEAR(stamps);
@@ -207,6 +261,7 @@ done:
 
 static PyMethodDef methods[] = {
     {"decode", decode, METH_VARARGS, decode_doc},
+    {"scan", scan, METH_VARARGS, scan_doc},
     {"decode_run", decode_run, METH_VARARGS, decode_run_doc},
     {NULL, NULL, 0, NULL},
 };

@@ -3,6 +3,7 @@
 from typing_extensions import Buffer
 
 def decode(buf: Buffer, at: int, end: int, width: int, pairs: bool, out: Buffer, /) -> bool: ...
+def scan(buf: Buffer, eol: int, stop: int, width: int, pairs: bool, out: Buffer, /) -> int: ...
 def decode_run(
     buf: Buffer,
     tmpl: int,

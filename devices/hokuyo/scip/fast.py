@@ -83,6 +83,8 @@ class _Echo:
 
 #: the status lines (with their LF) of a scan reply that carries data, and their status
 _SCAN_STATUS = {code + bytes([checksum(code)]) + b"\n": code.decode() for code in (b"00", b"99")}
+#: the status of ``_scipfast.scan``'s bit 24 (it checks for exactly these two lines)
+_NATIVE_STATUS = ("00", "99")
 
 #: echo lines seen (a stream repeats its echo; a count-limited one counts down), bounded
 _ECHOES: dict[bytes, _Echo] = {}
@@ -145,33 +147,39 @@ def fast_scan(buf: bytes | bytearray, pos: int, n: int, base: int) -> tuple[Scan
         _ECHOES[echo] = lay
     data_at = e + 11
     stop = e + lay.stop
-    if stop >= n or stop - pos >= MAX_BLOCK or buf[stop - 1] != 10 or buf[stop] != 10:
-        return None
-    head = bytes(buf[e + 1 : data_at])
-    status = _SCAN_STATUS.get(head[:4])
-    # the timestamp line: 4 digits and their checksum (inline: each call costs a few
-    # microseconds live, where every scan starts with cold caches)
-    ts = head[4:8]
-    if (
-        status is None
-        or head[9] != 10
-        or (sum(ts) & 0x3F) + 0x30 != head[8]
-        or ts.translate(None, ENCODED_CHARS)
-    ):
+    if stop >= n or stop - pos >= MAX_BLOCK:
         return None
     if _native is not None:
+        # status, timestamp and data lines in one call: every Python step costs live
         steps = lay.steps
         values = np.empty(2 * steps if lay.pairs else steps, np.int64)
-        if not _native.decode(buf, data_at, stop, lay.width, lay.pairs, values):
+        got = _native.scan(buf, e, stop, lay.width, lay.pairs, values)
+        if got < 0:
             return None
+        status, stamp = _NATIVE_STATUS[got >> 24], got & 0xFFFFFF
         ranges, intensities = (values[:steps], values[steps:]) if lay.pairs else (values, None)
     else:
+        if buf[stop - 1] != 10 or buf[stop] != 10:
+            return None
+        head = bytes(buf[e + 1 : data_at])
+        code = _SCAN_STATUS.get(head[:4])
+        # the timestamp line: 4 digits and their checksum (inline: each call costs a few
+        # microseconds live, where every scan starts with cold caches)
+        ts = head[4:8]
+        if (
+            code is None
+            or head[9] != 10
+            or (sum(ts) & 0x3F) + 0x30 != head[8]
+            or ts.translate(None, ENCODED_CHARS)
+        ):
+            return None
         digits = data_fast(buf, data_at, stop)
         if digits is None:
             return None
         ranges, intensities = combine(digits, lay.width, lay.pairs)
-    a, b, c, d = ts
-    stamp = ((a - ZERO) << 18) | ((b - ZERO) << 12) | ((c - ZERO) << 6) | (d - ZERO)
+        status = code
+        a, b, c, d = ts
+        stamp = ((a - ZERO) << 18) | ((b - ZERO) << 12) | ((c - ZERO) << 6) | (d - ZERO)
     reply = ScanReply(
         echo, lay.command, lay.start, lay.end, lay.cluster, lay.skip, lay.remaining,
         status, stamp, ranges, intensities, base + pos, lay.tag,
