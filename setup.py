@@ -12,6 +12,7 @@ from setuptools import Extension, setup
 ACCELERATORS = [
     ("ranger_driver.devices.hokuyo.scip._scipfast", "devices/hokuyo/scip/_scipfast.c"),
     ("ranger_driver._logfast", "ranger_driver/_logfast.c"),
+    ("ranger_driver.devices._lidarfast", "devices/_lidarfast.c"),
 ]
 
 setup(

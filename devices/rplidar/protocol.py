@@ -38,6 +38,8 @@ from typing import Self
 
 import numpy as np
 
+from ranger_driver.devices import accel
+
 SYNC = 0xA5
 SYNC2 = 0x5A
 DESCRIPTOR_SIZE = 7
@@ -392,6 +394,8 @@ _NODE_ANGLE_OK = bytes(1 if b < FULL_TURN_Q6 >> 7 else 0 for b in range(256))
 _NODE = np.dtype([("flags", "u1"), ("angle", "<u2"), ("distance", "<u2")])
 _NODE_QUALITY = np.arange(256, dtype=np.int64) >> 2
 _NODE_ANGLES = (np.arange(1 << 16) >> 1) / 64.0  # degrees of an angle word (check bit 0)
+#: the compiled capsule kernels (``devices/_lidarfast.c``), or None: the numpy path
+_native = accel.load("ranger_driver.devices._lidarfast")
 _NO_STARTS = np.zeros(0, dtype=np.intp)
 _NO_STARTS.flags.writeable = False
 
@@ -1014,10 +1018,14 @@ class ReplyDecoder:
         size = self._size
         while len(self._buf) >= size:
             n = len(self._buf) // size
-            rows = np.frombuffer(bytes(self._buf[: n * size]), dtype=np.uint8).reshape(n, size)
-            good = capsule_checksum_ok(rows).tobytes().find(b"\0")
-            if good < 0:
-                good = n
+            data = bytes(self._buf[: n * size])
+            rows = np.frombuffer(data, dtype=np.uint8).reshape(n, size)
+            if _native is not None:
+                good = _native.capsule_check(data, size)
+            else:
+                good = capsule_checksum_ok(rows).tobytes().find(b"\0")
+                if good < 0:
+                    good = n
             if good:
                 self._emit_capsules(rows[:good], out)
                 self._consume(good * size)
@@ -1062,14 +1070,26 @@ class ReplyDecoder:
         # a capsule whose successor was lost spans two capsules' angles: not decodable
         ref = self._prev_delta if self._prev_delta is not None else float(delta.min())
         keep = delta <= 1.8 * ref + 1e-9
-        cur, nxt_first = rows[:-1], rows[1:, 4:8]
+        cur, nxt = rows[:-1], rows[1:]
         if not keep.all():
             out.append(Skipped("gap", int((~keep).sum()) * self._size, self._offset))
             if not keep.any():
                 return
-            cur, nxt_first, delta, omega = cur[keep], nxt_first[keep], delta[keep], omega[:-1][keep]
+            cur, nxt, delta, omega = cur[keep], nxt[keep], delta[keep], omega[:-1][keep]
         self._prev_delta = float(delta[-1])
         omega = omega[: cur.shape[0]]
+        if _native is not None and kind in (ANS_CAPSULE, ANS_ULTRA):
+            n = cur.size // self._size * CAPSULE_SAMPLES[kind]
+            angles, dist = np.empty(n), np.empty(n, np.int64)
+            low, high = _OFFSETS[kind]
+            found, self._last_angle = _native.capsules(
+                kind, cur, nxt, omega, delta, low, high, self._last_angle, _ULTRA_OFFSET,
+                angles, dist,
+            )  # fmt: skip
+            starts = np.array(found, dtype=np.intp) if found else _NO_STARTS
+            out.append(Samples(angles, dist, None, starts))
+            return
+        nxt_first = nxt[:, 4:8]
         # delta is in [0, 360) already: these are the interpolated angles _decode_capsules
         # would compute, made once for it and for the turn starts
         raw = omega[:, None] + delta[:, None] * _FRACTIONS[CAPSULE_SAMPLES[kind]][None, :]

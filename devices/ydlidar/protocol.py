@@ -28,10 +28,12 @@ from __future__ import annotations
 import copy
 import struct
 from dataclasses import dataclass
+from itertools import accumulate
 from typing import Self
 
 import numpy as np
 
+from ranger_driver.devices import accel
 from ranger_driver.devices.angles import wrap360
 from ranger_driver.devices.rplidar.protocol import (
     DESCRIPTOR_SIZE,
@@ -128,6 +130,8 @@ _RUN_LOOKAHEAD = 64
 #: translate tables: 1 where bit 0 is clear (not a zero packet) / set (an angle check bit)
 _EVEN = bytes(1 - (b & 1) for b in range(256))
 _ODD = bytes(b & 1 for b in range(256))
+#: the compiled decode kernels (``devices/_lidarfast.c``), or None: the numpy path (``_samples``)
+_native = accel.load("ranger_driver.devices._lidarfast")
 _RECORD3 = np.dtype([("intensity", "u1"), ("word", "<u2")])
 _POSITIONS = np.arange(256, dtype=np.float64)  # a sample's index in its packet
 
@@ -285,6 +289,9 @@ class PacketDecoder:
         buf = bytes(self._buf) + data if self._buf else data
         # from where earlier holds stopped checking (the buffer start after a feed)
         n, pos, samples, width = len(buf), self._held_pos, self._held_samples, self.sample_bytes
+        if _native is not None:  # the whole packets; the loop below judges what stopped it
+            _, pos, more = _native.ydlidar_walk(buf, pos, width, False)
+            samples += more
         while pos + HEADER_SIZE <= n:
             if buf[pos] != 0xAA or buf[pos + 1] != 0x55:
                 return None
@@ -339,6 +346,7 @@ class PacketDecoder:
         batch: list[int] = []  # start offsets of framed packets
         segments: list[list[int]] = []  # [start, packets, LSN] of back-to-back runs
         self._segments = segments
+        self._framed_end = self._framed_samples = 0  # where the last packet framed ends
         # (index of the packet it precedes, ms) of the time packets framed, oldest first
         self._times = [] if self._pending_time is None else [(0, self._pending_time)]
         self._pending_time = None
@@ -380,6 +388,12 @@ class PacketDecoder:
                     break
                 if skip_from >= 0 or self._reason != "sync":
                     skip_from = self._flush_skip(out, skip_from, pos)
+                if _native is not None:  # this packet and the ones back to back after it
+                    starts, pos, samples = _native.ydlidar_walk(buf, pos, width, True)
+                    batch += starts
+                    self._framed_end = pos
+                    self._framed_samples += samples
+                    continue
                 size = end - pos
                 count = 1 if ct & 1 else self._regular(buf, pos, size, lsn)
                 last = segments[-1] if segments else None
@@ -389,6 +403,7 @@ class PacketDecoder:
                     segments.append([pos, count, lsn])
                 batch.extend(range(pos, pos + count * size, size))
                 pos += count * size
+                self._framed_end = pos
                 continue
             if b == 0xA5 and pos + 1 < n and buf[pos + 1] == 0x5A:
                 if batch:
@@ -455,59 +470,34 @@ class PacketDecoder:
         """Check a run of packets (their start offsets) at once and decode the good ones
         before the first bad one; returns the index of that bad packet or None.
 
-        Each back-to-back run of one LSN is one record view of the bytes (no copy); the
-        samples' XORs are one ``reduceat``; the headers are checked and the angles laid out
-        as packets x the longest packet (``_headers_many``, numpy; ``_headers_few`` in
-        Python for a live read's handful of packets), the real samples picked by a mask
-        when the packets differ in length: the numpy calls do not grow with the packets."""
+        The samples come from the compiled kernel (``_lidarfast.ydlidar_decode``: one call) when it is built,
+        else from :meth:`_samples` (numpy): the same arrays, bit for bit."""
         width = self.sample_bytes
-        segments = self._segments
-        start, count, lsn = segments[-1]
-        data = bytes(self._buf[: start + count * (HEADER_SIZE + lsn * width)])
-        if len(segments) == 1:
-            records = np.frombuffer(data, _packet_dtype(lsn, width), count, start)["samples"]
-            records = records.reshape(-1)
-        else:
-            records = np.concatenate(
-                [
-                    np.frombuffer(data, _packet_dtype(n, width), c, p)["samples"].reshape(-1)
-                    for p, c, n in segments
-                ]
+        data = bytes(self._buf[: self._framed_end])
+        if _native is not None:
+            total = self._framed_samples
+            angles, values = np.empty(total), np.empty(total, np.int64)
+            inten = None if width == 2 else np.empty(total, np.int64)
+            table = _CORRECTION_Q2 if self.correct else None
+            good, cts, lsns = _native.ydlidar_decode(
+                data, batch, width, table, angles, values, inten
             )
-        ends = [0]  # sample offset of each packet's first sample, and the total
-        for _, c, n in segments:
-            base = ends[-1]
-            ends += range(base + n, base + (c + 1) * n, n)
-        if width == 2:
-            words, inten = records, None
-            xor_items = words
+            # sample offset of each packet's first sample, and the total
+            ends = list(accumulate(lsns, initial=0))
+            zeros = _odd_at(cts)
         else:
-            words, inten = records["word"], records["intensity"]
-            xor_items = words ^ inten
-        sample_xor = np.bitwise_xor.reduceat(xor_items, ends[:-1])
-        lsn_set = {seg[2] for seg in segments}
-        longest = max(lsn_set)
-        if len(batch) <= _FEW_PACKETS:
-            good, lsns, cts, grid = _headers_few(data, batch, sample_xor.tolist(), longest)
-        else:
-            good, lsns, cts, grid = _headers_many(data, batch, sample_xor, longest)
+            segments = self._segments
+            ends = [0]
+            for _, c, n in segments:
+                base = ends[-1]
+                ends += range(base + n, base + (c + 1) * n, n)
+            good, cts, angles, values, inten = self._samples(data, batch, ends)
+            # zero packets are LSN 1 packets, each its own segment
+            lsn_one = any(s[2] == 1 for s in segments)
+            zeros = [k for k in range(good) if cts[k] & 1] if lsn_one else []
         bad = None if good == len(batch) else good
         if good == 0:
             return bad
-        n = ends[good]
-        if longest * good == n:
-            angles = grid.reshape(-1)
-        else:
-            angles = grid[_POSITIONS[:longest] < lsns[:, None]]
-        values = words[:n].astype(np.int64)
-        if width == 3:
-            values &= 0xFFFC  # the low 2 bits are flags or intensity bits, not distance
-        if self.correct:
-            angles += _CORRECTION_Q2.take(values)
-        angles = wrap360(angles)
-        inten = None if inten is None else inten[:n].astype(np.int64)
-        # zero packets are LSN 1 packets, each its own segment
-        zeros = [k for k in range(good) if cts[k] & 1] if 1 in lsn_set else []
         times = dict(self._times)
         cuts = sorted({0, *(k for k in times if 0 < k < good), good})
         for a, b in zip(cuts, cuts[1:], strict=False):
@@ -527,6 +517,66 @@ class PacketDecoder:
         if bad is not None and bad in times:
             self._pending_time = times[bad]  # its packet was bad: the time waits for the next
         return bad
+
+    def _samples(self, data: bytes, batch: list[int], ends: list[int]):
+        """The pure path of :meth:`_decode`: (good packets, their CTs, the angles, values and
+        intensities of their samples; arrays at least that long).
+
+        Each back-to-back run of one LSN is one record view of the bytes (no copy); the
+        samples' XORs are one ``reduceat``; the headers are checked and the angles laid out
+        as packets x the longest packet (``_headers_many``, numpy; ``_headers_few`` in
+        Python for a live read's handful of packets), the real samples picked by a mask
+        when the packets differ in length: the numpy calls do not grow with the packets."""
+        width = self.sample_bytes
+        segments = self._segments
+        if len(segments) == 1:
+            start, count, lsn = segments[0]
+            records = np.frombuffer(data, _packet_dtype(lsn, width), count, start)["samples"]
+            records = records.reshape(-1)
+        else:
+            records = np.concatenate(
+                [
+                    np.frombuffer(data, _packet_dtype(n, width), c, p)["samples"].reshape(-1)
+                    for p, c, n in segments
+                ]
+            )
+        if width == 2:
+            words, inten = records, None
+            xor_items = words
+        else:
+            words, inten = records["word"], records["intensity"]
+            xor_items = words ^ inten
+        sample_xor = np.bitwise_xor.reduceat(xor_items, ends[:-1])
+        longest = max(seg[2] for seg in segments)
+        if len(batch) <= _FEW_PACKETS:
+            good, lsns, cts, grid = _headers_few(data, batch, sample_xor.tolist(), longest)
+        else:
+            good, lsns, cts, grid = _headers_many(data, batch, sample_xor, longest)
+        if good == 0:
+            return 0, cts, None, None, None
+        n = ends[good]
+        if longest * good == n:
+            angles = grid.reshape(-1)
+        else:
+            angles = grid[_POSITIONS[:longest] < lsns[:, None]]
+        values = words[:n].astype(np.int64)
+        if width == 3:
+            values &= 0xFFFC  # the low 2 bits are flags or intensity bits, not distance
+        if self.correct:
+            angles += _CORRECTION_Q2.take(values)
+        angles = wrap360(angles)
+        inten = None if inten is None else inten[:n].astype(np.int64)
+        return good, cts, angles, values, inten
+
+
+def _odd_at(cts: bytes) -> list[int]:
+    """The indices of the odd bytes of ``cts`` (zero packets' CTs), found on the bytes."""
+    flags = cts.translate(_ODD)
+    out, k = [], flags.find(1)
+    while k >= 0:
+        out.append(k)
+        k = flags.find(1, k + 1)
+    return out
 
 
 def _headers_few(data: bytes, batch: list[int], sample_xor: list[int], longest: int):

@@ -1,0 +1,475 @@
+/* _lidarfast: the compiled kernels of the RPLIDAR capsule and YDLIDAR packet decodes
+ * (rplidar/protocol.py, ydlidar/protocol.py), optional.
+ *
+ * RPLIDAR: ``capsule_check`` finds the capsules that pass their sync nibbles and XOR
+ * checksum; ``capsules`` decodes a run of legacy express or ultra capsules: the per-sample
+ * angle offsets and distances (the ultra cabins' variable-bit scale and predictions), the
+ * interpolated angles, the wrap of the rows that may leave [0, 360) and the revolution
+ * starts. YDLIDAR: ``ydlidar_walk`` frames the AA 55 packets back to back from a header;
+ * ``ydlidar_decode`` checks them and lays out the samples of the good ones before the first
+ * bad one (start = (FSA >> 1) / 64, step = ((LSA >> 1) / 64 - start) mod 360 /
+ * (max(LSN, 2) - 1), angle j = step * j + start, plus the triangulation table's entry of
+ * the sample word, then modulo 360).
+ *
+ * The pure paths' two dozen numpy calls a read each cost more than their work on a live
+ * read's few packets when the caches are cold. The arithmetic is theirs, operation for
+ * operation in IEEE double (each product goes through a volatile, so no compiler fuses it
+ * into a multiply-add) and in 32-bit integers, so every value is the same to the bit.
+ *
+ * Only the buffer protocol: caller-made C-contiguous float64 and int64 outputs (numpy
+ * arrays), so no numpy headers are needed to build it. Every offset is checked against
+ * the buffers' lengths before a byte is read or written.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#define ANS_CAPSULE 0x82
+#define ANS_ULTRA 0x84
+#define MARGIN 1e-6 /* rplidar.protocol.wrap_rows' */
+#define HEADER_SIZE 10 /* a YDLIDAR scan packet's */
+#define MAX_LSN 80     /* ydlidar.protocol.MAX_LSN */
+
+/* A C-contiguous buffer of 8-byte items of format ``f`` (``q`` also takes ``l``), writable
+ * if asked; 0 with an exception set if not. */
+static int
+get8(PyObject *obj, Py_buffer *view, char f, int writable, const char *what)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0)
+        return 0;
+    const char *s = view->format ? view->format : "B";
+    if (*s == '<' || *s == '=' || *s == '@')
+        s++;
+    int ok = view->itemsize == 8 && s[1] == '\0' && (s[0] == f || (f == 'q' && s[0] == 'l'));
+    if (!ok) {
+        PyBuffer_Release(view);
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous %s buffer", what,
+                     f == 'd' ? "float64" : "int64");
+        return 0;
+    }
+    return 1;
+}
+
+/* numpy's float64 remainder (npy_divmod's ``mod``): fmod, moved into the divisor's sign. */
+static double
+np_remainder(double a, double b)
+{
+    double mod = fmod(a, b);
+    if (mod != 0.0) {
+        if ((b < 0) != (mod < 0))
+            mod += b;
+    }
+    else {
+        mod = copysign(0.0, b);
+    }
+    return mod;
+}
+
+/* --- RPLIDAR ------------------------------------------------------------------------ */
+
+/* capsule_check(data, size) -> good: how many of the whole capsules at the start of ``data`` pass
+ * (sync nibbles 0xA and 0x5, the XOR of bytes 2.. against the split checksum) before the
+ * first that does not. */
+static PyObject *
+capsule_check(PyObject *self, PyObject *args)
+{
+    Py_buffer data;
+    Py_ssize_t size;
+    if (!PyArg_ParseTuple(args, "y*n", &data, &size))
+        return NULL;
+    if (size < 3) {
+        PyBuffer_Release(&data);
+        PyErr_SetString(PyExc_ValueError, "size must be at least 3");
+        return NULL;
+    }
+    const uint8_t *d = (const uint8_t *)data.buf;
+    Py_ssize_t n = data.len / size, good = 0;
+    for (; good < n; good++) {
+        const uint8_t *r = d + good * size;
+        if ((r[0] >> 4) != 0xA || (r[1] >> 4) != 0x5)
+            break;
+        unsigned x = 0;
+        for (Py_ssize_t i = 2; i < size; i++)
+            x ^= r[i];
+        if (x != ((r[0] & 0xFu) | ((r[1] & 0xFu) << 4)))
+            break;
+    }
+    PyBuffer_Release(&data);
+    return PyLong_FromSsize_t(good);
+}
+
+/* The ultra capsule's variable-bit scale: 12-bit code -> mm and the shift of its steps. */
+static void
+varbit(unsigned code, int32_t *mm, int32_t *shift)
+{
+    static const int32_t cbase[] = {3328, 1792, 1280, 512, 0};
+    static const int32_t mbase[] = {16384, 4096, 2048, 512, 0};
+    static const int32_t sh[] = {4, 3, 2, 1, 0};
+    for (int i = 0; i < 5; i++) {
+        if ((int32_t)code >= cbase[i]) {
+            *mm = mbase[i] + (((int32_t)code - cbase[i]) << sh[i]);
+            *shift = sh[i];
+            return;
+        }
+    }
+}
+
+static uint32_t
+u32_at(const uint8_t *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+/* A signed 10-bit field at bit ``at`` of ``w``. */
+static int32_t
+field10(uint32_t w, int at)
+{
+    int32_t v = (int32_t)((w >> at) & 0x3FF);
+    return v >= 512 ? v - 1024 : v;
+}
+
+/* One prediction: base + p steps of 2^s mm; 0 (no return) for the two reserved codes. */
+static int64_t
+predicted(int32_t base, int32_t p, int32_t s)
+{
+    if (p == 0x1FF || p == -512)
+        return 0;
+    int32_t d = base + p * (1 << s);
+    return d > 0 ? d : 0;
+}
+
+/* capsules(kind, rows, nexts, omega, delta, low, high, last, offsets, angles, dist)
+ *   -> (starts, last)
+ *
+ * ``rows``, ``nexts``: n capsules and their successors (uint8, n x size, C-contiguous);
+ * ``omega``, ``delta``: float64 start angles and spans to the successors' (in [0, 360));
+ * ``low``, ``high``: the least and greatest per-sample offset (protocol._OFFSETS);
+ * ``last``: the angle the previous run ended at; ``offsets``: the ultra optical offset
+ * table (float64, protocol._ULTRA_OFFSET). Fills ``angles`` (float64) and ``dist`` (int64)
+ * with n x k samples; returns the revolution starts (sample indices where the interpolated
+ * angle falls back by more than half a turn) and the last interpolated angle. */
+static PyObject *
+capsules(PyObject *self, PyObject *args)
+{
+    int kind;
+    double low, high, last;
+    PyObject *omega_obj, *delta_obj, *table_obj, *angles_obj, *dist_obj;
+    Py_buffer rows, nexts, omega = {0}, delta = {0}, table = {0}, angles = {0}, dist = {0};
+    if (!PyArg_ParseTuple(args, "iy*y*OOdddOOO", &kind, &rows, &nexts, &omega_obj, &delta_obj,
+                          &low, &high, &last, &table_obj, &angles_obj, &dist_obj))
+        return NULL;
+    PyObject *result = NULL, *starts = NULL;
+    int got = 0; /* buffers acquired: omega, delta, table, angles, dist */
+    if (!get8(omega_obj, &omega, 'd', 0, "omega") || (got++, 0) ||
+        !get8(delta_obj, &delta, 'd', 0, "delta") || (got++, 0) ||
+        !get8(table_obj, &table, 'd', 0, "offsets") || (got++, 0) ||
+        !get8(angles_obj, &angles, 'd', 1, "angles") || (got++, 0) ||
+        !get8(dist_obj, &dist, 'q', 1, "dist") || (got++, 0))
+        goto done;
+    Py_ssize_t size, k;
+    if (kind == ANS_CAPSULE) {
+        size = 84;
+        k = 32;
+    }
+    else if (kind == ANS_ULTRA) {
+        size = 132;
+        k = 96;
+    }
+    else {
+        PyErr_SetString(PyExc_ValueError, "kind must be the express or the ultra capsule");
+        goto done;
+    }
+    Py_ssize_t n = omega.len / 8;
+    if (rows.len != n * size || nexts.len != n * size || delta.len / 8 != n ||
+        angles.len / 8 < n * k || dist.len / 8 < n * k) {
+        PyErr_SetString(PyExc_ValueError, "rows, nexts, omega, delta and the outputs disagree");
+        goto done;
+    }
+    const uint8_t *rb = (const uint8_t *)rows.buf, *nb = (const uint8_t *)nexts.buf;
+    const double *om = (const double *)omega.buf, *de = (const double *)delta.buf;
+    const double *off = (const double *)table.buf;
+    Py_ssize_t offs = table.len / 8;
+    double *out_a = (double *)angles.buf;
+    int64_t *out_d = (int64_t *)dist.buf;
+    starts = PyList_New(0);
+    if (starts == NULL)
+        goto done;
+    double prev = last;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const uint8_t *r = rb + i * size;
+        double o = om[i], span = de[i];
+        int unsafe = o - high < MARGIN || o + span - low >= 360.0 - MARGIN;
+        int raw_unsafe = o < MARGIN || o + span >= 360.0 - MARGIN;
+        double *a = out_a + i * k;
+        int64_t *dd = out_d + i * k;
+        if (kind == ANS_CAPSULE) {
+            for (int c = 0; c < 16; c++) {
+                const uint8_t *cab = r + 4 + 5 * c;
+                for (int s = 0; s < 2; s++) {
+                    unsigned w = cab[2 * s] | (cab[2 * s + 1] << 8);
+                    unsigned lo = s == 0 ? cab[4] & 0xF : cab[4] >> 4;
+                    dd[2 * c + s] = w >> 2;
+                    a[2 * c + s] = (double)(((w & 3) << 4) | lo) * 0.125; /* the offset */
+                }
+            }
+        }
+        else {
+            int32_t major[33], shift[33];
+            uint32_t words[32];
+            for (int c = 0; c < 32; c++) {
+                words[c] = u32_at(r + 4 + 4 * c);
+                varbit(words[c] & 0xFFF, &major[c], &shift[c]);
+            }
+            varbit(u32_at(nb + i * size + 4) & 0xFFF, &major[32], &shift[32]);
+            for (int c = 0; c < 32; c++) {
+                int32_t base1 = major[c], s1 = shift[c];
+                if (major[c] == 0 && major[c + 1] != 0) { /* borrow the next cabin's major */
+                    base1 = major[c + 1];
+                    s1 = shift[c + 1];
+                }
+                dd[3 * c] = major[c];
+                dd[3 * c + 1] = predicted(base1, field10(words[c], 12), s1);
+                dd[3 * c + 2] = predicted(major[c + 1], field10(words[c], 22), shift[c + 1]);
+            }
+            for (Py_ssize_t j = 0; j < k; j++) {
+                Py_ssize_t at = dd[j] < offs ? (Py_ssize_t)dd[j] : offs - 1; /* clip */
+                a[j] = off[at];
+            }
+        }
+        for (Py_ssize_t j = 0; j < k; j++) {
+            volatile double product = span * ((double)j / (double)k); /* rounded on its own */
+            double raw = o + product;
+            double angle = raw - a[j];
+            a[j] = unsafe ? np_remainder(angle, 360.0) : angle;
+            if (raw_unsafe)
+                raw = np_remainder(raw, 360.0);
+            Py_ssize_t index = i * k + j;
+            if (index == 0 ? last - raw > 180.0 : raw - prev < -180.0) {
+                PyObject *at = PyLong_FromSsize_t(index);
+                if (at == NULL || PyList_Append(starts, at) < 0) {
+                    Py_XDECREF(at);
+                    goto done;
+                }
+                Py_DECREF(at);
+            }
+            prev = raw;
+        }
+    }
+    result = Py_BuildValue("(Od)", starts, prev);
+done:
+    Py_XDECREF(starts);
+    PyBuffer_Release(&rows);
+    PyBuffer_Release(&nexts);
+    Py_buffer *views[] = {&omega, &delta, &table, &angles, &dist};
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(views[i]);
+    return result;
+}
+
+/* --- YDLIDAR ------------------------------------------------------------------------ */
+
+/* ydlidar_decode(data, starts, width, table, angles, values, intensity) -> (good, cts, lsns)
+ *
+ * ``starts``: the offsets of the framed packets in ``data`` (a list of int, each a whole
+ * packet); ``width`` 2 or 3 bytes a sample; ``table``: None or 65536 float64 degrees added
+ * per sample word (the triangulation correction); ``angles`` float64, ``values`` and
+ * ``intensity`` (None for width 2) int64 outputs, each at least the framed packets'
+ * samples long. ``good``: the packets before the first that fails its check; ``cts``
+ * and ``lsns`` their CT and LSN bytes. The outputs hold the good packets' samples in order. */
+static PyObject *
+ydlidar_decode(PyObject *self, PyObject *args)
+{
+    PyObject *starts, *table_obj, *angles_obj, *values_obj, *inten_obj;
+    Py_buffer data, table = {0}, angles, values, inten = {0};
+    int width;
+    if (!PyArg_ParseTuple(args, "y*O!iOOOO", &data, &PyList_Type, &starts, &width, &table_obj,
+                          &angles_obj, &values_obj, &inten_obj))
+        return NULL;
+    PyObject *result = NULL;
+    int have_table = 0, have_inten = 0, have_angles = 0, have_values = 0;
+    if (width != 2 && width != 3) {
+        PyErr_SetString(PyExc_ValueError, "width must be 2 or 3");
+        goto done;
+    }
+    if (table_obj != Py_None) {
+        if (!get8(table_obj, &table, 'd', 0, "table"))
+            goto done;
+        have_table = 1;
+        if (table.len != 65536 * 8) {
+            PyErr_SetString(PyExc_TypeError, "table must be 65536 float64");
+            goto done;
+        }
+    }
+    if (!get8(angles_obj, &angles, 'd', 1, "angles"))
+        goto done;
+    have_angles = 1;
+    if (!get8(values_obj, &values, 'q', 1, "values"))
+        goto done;
+    have_values = 1;
+    if (width == 3) {
+        if (!get8(inten_obj, &inten, 'q', 1, "intensity"))
+            goto done;
+        have_inten = 1;
+    }
+    else if (inten_obj != Py_None) {
+        PyErr_SetString(PyExc_TypeError, "intensity must be None for 2-byte samples");
+        goto done;
+    }
+
+    const uint8_t *d = (const uint8_t *)data.buf;
+    const double *corr = have_table ? (const double *)table.buf : NULL;
+    double *out_a = (double *)angles.buf;
+    int64_t *out_v = (int64_t *)values.buf;
+    int64_t *out_i = have_inten ? (int64_t *)inten.buf : NULL;
+    Py_ssize_t room = angles.len / 8;
+    if (values.len / 8 < room)
+        room = values.len / 8;
+    if (have_inten && inten.len / 8 < room)
+        room = inten.len / 8;
+    Py_ssize_t count = PyList_GET_SIZE(starts);
+    PyObject *cts = PyBytes_FromStringAndSize(NULL, 2 * count); /* CTs, then LSNs */
+    if (cts == NULL)
+        goto done;
+    uint8_t *ct_out = (uint8_t *)PyBytes_AS_STRING(cts), *lsn_out = ct_out + count;
+    Py_ssize_t good = 0, n = 0;
+    for (; good < count; good++) {
+        Py_ssize_t p = PyLong_AsSsize_t(PyList_GET_ITEM(starts, good));
+        if (p == -1 && PyErr_Occurred()) {
+            Py_DECREF(cts);
+            goto done;
+        }
+        if (p < 0 || p + HEADER_SIZE > data.len)
+            goto bounds;
+        const uint8_t *h = d + p;
+        unsigned ct = h[2], lsn = h[3];
+        unsigned fsa = h[4] | (h[5] << 8), lsa = h[6] | (h[7] << 8), cs = h[8] | (h[9] << 8);
+        if (p + HEADER_SIZE + (Py_ssize_t)lsn * width > data.len || n + (Py_ssize_t)lsn > room)
+            goto bounds;
+        const uint8_t *s = h + HEADER_SIZE;
+        unsigned x = 0x55AA ^ fsa ^ lsa ^ ((lsn << 8) | ct);
+        for (unsigned j = 0; j < lsn; j++) {
+            const uint8_t *r = s + j * width;
+            x ^= width == 2 ? (unsigned)(r[0] | (r[1] << 8)) : (unsigned)(r[0] ^ (r[1] | (r[2] << 8)));
+        }
+        if (x != cs)
+            break;
+        ct_out[good] = (uint8_t)ct;
+        lsn_out[good] = (uint8_t)lsn;
+        double start = (double)(fsa >> 1) / 64.0;
+        double step = np_remainder((double)(lsa >> 1) / 64.0 - start, 360.0);
+        step /= (double)((lsn > 2 ? lsn : 2) - 1);
+        for (unsigned j = 0; j < lsn; j++) {
+            const uint8_t *r = s + j * width;
+            unsigned word;
+            if (width == 2) {
+                word = r[0] | (r[1] << 8);
+            }
+            else {
+                word = (r[1] | (r[2] << 8)) & 0xFFFC; /* the low 2 bits are flags */
+                out_i[n] = r[0];
+            }
+            volatile double product = step * (double)j; /* rounded on its own */
+            double a = product + start;
+            if (corr != NULL)
+                a += corr[word];
+            out_a[n] = np_remainder(a, 360.0);
+            out_v[n] = word;
+            n++;
+        }
+    }
+    result = Py_BuildValue("(nNN)", good, PyBytes_FromStringAndSize((const char *)ct_out, good),
+                           PyBytes_FromStringAndSize((const char *)lsn_out, good));
+    Py_DECREF(cts);
+    goto done;
+bounds:
+    Py_DECREF(cts);
+    PyErr_SetString(PyExc_ValueError, "a packet runs past the data or the outputs");
+done:
+    PyBuffer_Release(&data);
+    if (have_table)
+        PyBuffer_Release(&table);
+    if (have_angles)
+        PyBuffer_Release(&angles);
+    if (have_values)
+        PyBuffer_Release(&values);
+    if (have_inten)
+        PyBuffer_Release(&inten);
+    return result;
+}
+
+/* ydlidar_walk(buf, pos, width, zeros) -> (starts, end, samples)
+ *
+ * The scan packets back to back in ``buf`` from ``pos``: each an AA 55 header with a
+ * sample count 1..MAX_LSN (1 for a zero packet, CT bit 0), both angle check bits set, and
+ * whole; a zero packet only when ``zeros`` is true. It stops at the first that is not one
+ * (or not whole): ``starts`` their offsets, ``end`` where the last ended (``pos`` if none),
+ * ``samples`` their samples. Their checks are left to ``ydlidar_decode``. */
+static PyObject *
+ydlidar_walk(PyObject *self, PyObject *args)
+{
+    Py_buffer data;
+    Py_ssize_t pos;
+    int width, zeros;
+    if (!PyArg_ParseTuple(args, "y*nip", &data, &pos, &width, &zeros))
+        return NULL;
+    PyObject *starts = NULL;
+    if (pos < 0 || (width != 2 && width != 3)) {
+        PyErr_SetString(PyExc_ValueError, "pos must be >= 0 and width 2 or 3");
+        goto done;
+    }
+    starts = PyList_New(0);
+    if (starts == NULL)
+        goto done;
+    const uint8_t *d = (const uint8_t *)data.buf;
+    Py_ssize_t n = data.len, samples = 0;
+    while (pos + HEADER_SIZE <= n && d[pos] == 0xAA && d[pos + 1] == 0x55) {
+        const uint8_t *h = d + pos;
+        unsigned ct = h[2], lsn = h[3];
+        if (lsn == 0 || lsn > MAX_LSN || ((ct & 1) && (lsn != 1 || !zeros)) || !(h[4] & h[6] & 1))
+            break;
+        Py_ssize_t end = pos + HEADER_SIZE + (Py_ssize_t)lsn * width;
+        if (end > n)
+            break;
+        PyObject *at = PyLong_FromSsize_t(pos);
+        if (at == NULL || PyList_Append(starts, at) < 0) {
+            Py_XDECREF(at);
+            Py_CLEAR(starts);
+            goto done;
+        }
+        Py_DECREF(at);
+        samples += lsn;
+        pos = end;
+    }
+done:
+    PyBuffer_Release(&data);
+    if (starts == NULL)
+        return NULL;
+    return Py_BuildValue("(Nnn)", starts, pos, samples);
+}
+
+static PyMethodDef methods[] = {
+    {"capsule_check", capsule_check, METH_VARARGS, "capsule_check(data, size) -> good"},
+    {"capsules", capsules, METH_VARARGS,
+     "capsules(kind, rows, nexts, omega, delta, low, high, last, offsets, angles, dist) -> "
+     "(starts, last)"},
+    {"ydlidar_walk", ydlidar_walk, METH_VARARGS,
+     "ydlidar_walk(buf, pos, width, zeros) -> (starts, end, samples)"},
+    {"ydlidar_decode", ydlidar_decode, METH_VARARGS,
+     "ydlidar_decode(data, starts, width, table, angles, values, intensity) -> "
+     "(good, cts, lsns)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_lidarfast", "The rotating lidars' decode kernels (optional).", -1,
+    methods,
+};
+
+PyMODINIT_FUNC
+PyInit__lidarfast(void)
+{
+    return PyModule_Create(&module);
+}

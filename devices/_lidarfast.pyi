@@ -1,0 +1,33 @@
+"""Types of the optional compiled lidar kernels (``_lidarfast.c``); see ``rplidar.protocol``
+and ``ydlidar.protocol``."""
+
+from typing_extensions import Buffer
+
+def capsule_check(data: Buffer, size: int, /) -> int: ...
+def capsules(
+    kind: int,
+    rows: Buffer,
+    nexts: Buffer,
+    omega: Buffer,
+    delta: Buffer,
+    low: float,
+    high: float,
+    last: float,
+    offsets: Buffer,
+    angles: Buffer,
+    dist: Buffer,
+    /,
+) -> tuple[list[int], float]: ...
+def ydlidar_walk(
+    buf: Buffer, pos: int, width: int, zeros: bool, /
+) -> tuple[list[int], int, int]: ...
+def ydlidar_decode(
+    data: Buffer,
+    starts: list[int],
+    width: int,
+    table: Buffer | None,
+    angles: Buffer,
+    values: Buffer,
+    intensity: Buffer | None,
+    /,
+) -> tuple[int, bytes, bytes]: ...

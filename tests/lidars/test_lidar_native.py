@@ -1,0 +1,228 @@
+"""The rotating lidars' compiled decode kernels against the numpy paths they accelerate:
+the same items, every array the same to the bit, on whatever byte stream and chunking
+(packets good and damaged, time packets, garbage between them); bad offsets and short
+outputs raise instead of reading or writing outside a buffer. Skipped per kernel where it
+was not built (no C compiler); the pure path is selected by setting the decoder module's
+``_native`` to None, so ``RANGER_DRIVER_PURE`` does not matter here."""
+
+from __future__ import annotations
+
+import importlib
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ranger_driver.devices.rplidar import protocol as rp
+from ranger_driver.devices.ydlidar import protocol as yp
+
+PROPS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def kernel(name: str):
+    try:
+        return importlib.import_module(name)
+    except ImportError:  # built without a C compiler: the pure path is all there is
+        pytest.skip(f"{name} is not built")
+
+
+@contextmanager
+def path_of(module, native):
+    """``module`` decodes with ``native`` (None: its numpy path) inside the block."""
+    saved = module._native
+    module._native = native
+    try:
+        yield
+    finally:
+        module._native = saved
+
+
+def item_key(item) -> tuple:
+    """An item as plain values, arrays as (dtype, bytes): equal only when bit for bit."""
+    out = [type(item).__name__]
+    for name in item.__slots__:
+        value = getattr(item, name)
+        if isinstance(value, np.ndarray):
+            value = (value.dtype.str, value.shape, value.tobytes())
+        out.append(value)
+    return tuple(out)
+
+
+def damaged(draw, buf: bytearray) -> bytes:
+    """``buf`` with a few bytes changed and a little garbage put in (drawn)."""
+    for pos, value in draw(st.lists(st.tuples(st.integers(0, 10**5), st.integers(0, 255)),
+                                    max_size=4)):  # fmt: skip
+        buf[pos % len(buf)] = value
+    for pos, junk in draw(st.lists(st.tuples(st.integers(0, 10**5), st.binary(max_size=30)),
+                                   max_size=2)):  # fmt: skip
+        pos %= len(buf)
+        buf[pos:pos] = junk
+    return bytes(buf)
+
+
+# --- YDLIDAR ----------------------------------------------------------------------------------
+
+
+@st.composite
+def ydlidar_streams(draw):
+    """(bytes, sample width, tof): packets of random LSNs and angles (zero packets, time
+    packets among them), some bytes changed, garbage put in."""
+    width, tof = draw(st.sampled_from([2, 3])), draw(st.booleans())
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    regular = int(rng.integers(1, yp.MAX_LSN + 1))
+    buf = bytearray()
+    for _ in range(draw(st.integers(1, 40))):
+        roll = rng.random()
+        if roll < 0.08:
+            buf += yp.encode_time_packet(int(rng.integers(0, 1 << 32)))
+            continue
+        zero = roll < 0.18
+        k = 1 if zero else regular if rng.random() < 0.7 else int(rng.integers(1, yp.MAX_LSN + 1))
+        a = float(rng.uniform(0, 360))
+        b = float(rng.uniform(0, 360)) if rng.random() < 0.3 else (a + 0.5 * k) % 360
+        inten = rng.integers(0, 256, k) if width == 3 else None
+        buf += yp.encode_packet(a, b, rng.integers(0, 65536, k), zero=zero,
+                                frequency=float(rng.uniform(0, 12)), intensity=inten)  # fmt: skip
+    return damaged(draw, buf), width, tof
+
+
+def held_items(dec, chunks: list[bytes]) -> list[tuple]:
+    """The items of decoder ``dec`` fed ``chunks`` (each held when ``hold`` takes it, as a
+    live read is, and what ``hold`` answered), and of the flush at the end."""
+    out: list[tuple] = []
+    for c in [*chunks, b""]:
+        held = dec.hold(c) if c else None
+        out.append(("held", held))
+        if held is None:
+            out += [item_key(item) for item in dec.feed(c)]
+    return out
+
+
+def ydlidar_items(chunks: list[bytes], width: int, tof: bool, native) -> list[tuple]:
+    with path_of(yp, native):
+        return held_items(yp.PacketDecoder(sample_bytes=width, tof=tof), chunks)
+
+
+def cut(data: bytes, cuts: list[int]) -> list[bytes]:
+    points = sorted({c % (len(data) + 1) for c in cuts})
+    return [data[a:b] for a, b in zip([0, *points], [*points, len(data)], strict=True)]
+
+
+@PROPS
+@given(stream=ydlidar_streams(), cuts=st.lists(st.integers(0, 10**5), max_size=8))
+def test_ydlidar_kernel_gives_the_numpy_path_items(stream, cuts):
+    native = kernel("ranger_driver.devices._lidarfast")
+    data, width, tof = stream
+    chunks = cut(data, cuts)
+    assert ydlidar_items(chunks, width, tof, native) == ydlidar_items(chunks, width, tof, None)
+
+
+@PROPS
+@given(data=st.binary(max_size=600), width=st.sampled_from([2, 3]), tof=st.booleans())
+def test_ydlidar_kernel_on_garbage_gives_the_numpy_path_items(data, width, tof):
+    native = kernel("ranger_driver.devices._lidarfast")
+    stream = yp.HEADER + data  # at least one header to frame from
+    assert ydlidar_items([stream], width, tof, native) == ydlidar_items([stream], width, tof, None)
+
+
+def test_ydlidar_kernel_refuses_offsets_outside_its_buffers():
+    native = kernel("ranger_driver.devices._lidarfast")
+    packet = yp.encode_packet(10.0, 20.0, np.arange(5))
+    out = np.empty(5), np.empty(5, np.int64)
+    assert native.ydlidar_decode(packet, [0], 2, None, *out, None)[0] == 1
+    for starts in ([-1], [len(packet) - 9], [len(packet)]):
+        with pytest.raises(ValueError):
+            native.ydlidar_decode(packet, starts, 2, None, *out, None)
+    with pytest.raises(ValueError):  # its samples run past the end
+        native.ydlidar_decode(packet[:-1], [0], 2, None, *out, None)
+    with pytest.raises(ValueError):  # outputs shorter than the samples
+        native.ydlidar_decode(packet, [0], 2, None, np.empty(4), np.empty(4, np.int64), None)
+    with pytest.raises(TypeError):  # angles must be float64, values int64
+        native.ydlidar_decode(packet, [0], 2, None, np.empty(5, np.float32), out[1], None)
+    with pytest.raises(TypeError):
+        native.ydlidar_decode(packet, [0], 2, None, out[0], np.empty(5), None)
+    with pytest.raises(TypeError):  # a correction table of the wrong size
+        native.ydlidar_decode(packet, [0], 2, np.zeros(10), *out, None)
+    assert native.ydlidar_walk(packet, 0, 2, True) == ([0], len(packet), 5)
+    assert native.ydlidar_walk(packet, len(packet) + 5, 2, True) == ([], len(packet) + 5, 0)
+    assert native.ydlidar_walk(packet[:-1], 0, 2, True) == ([], 0, 0)  # not whole
+    with pytest.raises(ValueError):
+        native.ydlidar_walk(packet, -1, 2, True)
+
+
+# --- RPLIDAR capsules -------------------------------------------------------------------------
+
+CAPSULE_KINDS = [rp.ANS_CAPSULE, rp.ANS_ULTRA, rp.ANS_DENSE, rp.ANS_ULTRA_DENSE]
+
+
+@st.composite
+def capsule_streams(draw):
+    """(kind, bytes): the descriptor, then capsules of random cabin bytes (every distance
+    code and prediction, the reserved ones too) whose start angles go round by a degree or
+    so (past 360, now and then a jump or a new-scan flag), some bytes changed, garbage put
+    in."""
+    kind = draw(st.sampled_from(CAPSULE_KINDS))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    size = rp.STREAM_SIZES[kind]
+    prefix = 6 if kind == rp.ANS_ULTRA_DENSE else 0  # the timestamp and status before it
+    buf = bytearray(rp.encode_descriptor(size, kind, streaming=True))
+    angle = float(rng.uniform(0, 360))
+    for _ in range(draw(st.integers(1, 40))):
+        body = rng.integers(0, 256, size - 4 - prefix, dtype=np.uint8).tobytes()
+        if rng.random() < 0.5:  # few distinct codes: the varbit scale's edges, predictions
+            body = bytes(b & 0x0F if i % 4 == 1 else b for i, b in enumerate(body))
+        flag = rng.random() < 0.05
+        head = rng.integers(0, 256, prefix, dtype=np.uint8).tobytes()
+        buf += rp._capsule_header(body, round(angle * 64), flag, head)
+        angle = (
+            angle + float(rng.uniform(0.5, 2.0) if rng.random() < 0.95 else rng.uniform(0, 360))
+        ) % 360.0
+    return kind, damaged(draw, buf)
+
+
+def rplidar_items(chunks: list[bytes], native) -> list[tuple]:
+    with path_of(rp, native):
+        return held_items(rp.ReplyDecoder(), chunks)
+
+
+@PROPS
+@given(stream=capsule_streams(), cuts=st.lists(st.integers(0, 10**5), max_size=8))
+def test_rplidar_kernel_gives_the_numpy_path_items(stream, cuts):
+    native = kernel("ranger_driver.devices._lidarfast")
+    _, data = stream
+    chunks = cut(data, cuts)
+    assert rplidar_items(chunks, native) == rplidar_items(chunks, None)
+
+
+@PROPS
+@given(data=st.binary(max_size=600), kind=st.sampled_from(CAPSULE_KINDS))
+def test_rplidar_kernel_on_garbage_gives_the_numpy_path_items(data, kind):
+    native = kernel("ranger_driver.devices._lidarfast")
+    stream = rp.encode_descriptor(rp.STREAM_SIZES[kind], kind, streaming=True) + data
+    assert rplidar_items([stream], native) == rplidar_items([stream], None)
+
+
+def test_rplidar_kernel_refuses_buffers_that_disagree():
+    native = kernel("ranger_driver.devices._lidarfast")
+    rows = np.zeros((2, 132), np.uint8)
+    omega, delta = np.zeros(2), np.ones(2)
+    table = rp._ULTRA_OFFSET
+    angles, dist = np.empty(192), np.empty(192, np.int64)
+    ultra = rp.ANS_ULTRA
+    assert native.capsules(ultra, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, angles, dist)
+    with pytest.raises(ValueError):  # fewer rows than start angles
+        native.capsules(ultra, rows[:1], rows[:1], omega, delta, 0.0, 0.0, 0.0, table, angles,
+                        dist)  # fmt: skip
+    with pytest.raises(ValueError):  # outputs too short
+        native.capsules(ultra, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, angles[:100],
+                        dist)  # fmt: skip
+    with pytest.raises(ValueError):  # not a kind it decodes
+        native.capsules(rp.ANS_DENSE, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, angles,
+                        dist)  # fmt: skip
+    with pytest.raises(TypeError):
+        native.capsules(ultra, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, dist, angles)
+    assert native.capsule_check(b"", 84) == 0
+    with pytest.raises(ValueError):
+        native.capsule_check(b"abc", 0)
