@@ -18,7 +18,12 @@ live run's default ``--fsync 1``. Each stage is timed around its own call, per s
 - ``total``: the whole feed of the scan's chunks; ``cpu``: the process's CPU time per scan
   (all threads, sleeps excluded), the figure closest to what the live bench measures
 
-Medians over the scans. ``--baseline DIR`` runs the same measurement on another source tree
+Medians over the scans. Then the tail: ``latency``, from the start of the feed of the chunk
+that completed a reply to the end of the write of its lines (what the live bench's
+read-to-written latency is, less the transport's read), p50 / p99 / max over the scans, and
+what the slowest 1 % of scans spent in each stage (means), beside ``close``: the device
+clock's block close (``Envelope._close_block``, once a device second), wherever it ran (in
+``stamp`` before its write, or after it). ``--baseline DIR`` runs the same measurement on another source tree
 (``DIR/ranger_driver``: a worktree of an older commit) at the same time, in its own process
 (both are paced, so they hardly compete, and what else loads the machine loads both alike),
 prints both side by side and checks that both wrote the same log, byte for byte (sha256).
@@ -47,6 +52,8 @@ from childstats import gather_json
 from stagetable import print_medians, print_round
 
 STAGES = ("decode", "stamp", "assemble", "format", "write", "pipeline", "total", "cpu")
+#: per scan besides the stages: the block close (wherever it ran) and the latency
+EXTRA = ("close", "latency")
 
 
 def record(work: Path, seconds: float) -> Path:
@@ -69,24 +76,38 @@ class Stages:
     """Nanoseconds per stage, gathered per scan."""
 
     def __init__(self) -> None:
-        self.current = dict.fromkeys(STAGES, 0)
+        self.current = dict.fromkeys(STAGES + EXTRA, 0)
         self.scans: list[dict[str, int]] = []
+        self.written_ns = 0  # perf_counter_ns at the end of the latest write
 
     def wrap(self, obj: object, attr: str, stage: str) -> None:
         """Time every call of ``obj.attr`` into ``stage`` (an instance attribute shadows
         the method, so the object's own calls go through it too)."""
-        inner = getattr(obj, attr)
+        setattr(obj, attr, self.timed(getattr(obj, attr), stage))
+
+    def timed(self, inner, stage: str):
+        """``inner`` timed into ``stage`` (a ``write`` also marks when it ended)."""
         current = self.current
         clock = time.perf_counter_ns
+        stages = self
 
         def timed(*args, **kwargs):
             t0 = clock()
             try:
                 return inner(*args, **kwargs)
             finally:
-                current[stage] += clock() - t0
+                end = clock()
+                current[stage] += end - t0
+                if stage == "write":
+                    stages.written_ns = end
 
-        setattr(obj, attr, timed)
+        return timed
+
+    def wrap_class(self, cls: type, attr: str, stage: str) -> None:
+        """Time every call of the method ``cls.attr`` (of any instance) into ``stage``."""
+        inner = getattr(cls, attr)
+        timed = self.timed(inner, stage)
+        setattr(cls, attr, lambda obj, *args, **kwargs: timed(obj, *args, **kwargs))
 
     def close_scan(self, cpu_ns: int) -> None:
         cur = self.current
@@ -106,6 +127,7 @@ def child(capture: Path, out: Path, speed: float, phase: float) -> None:
 
     from ranger_driver.assembler import AssemblySettings, ScanAssembler
     from ranger_driver.capture import CaptureReader
+    from ranger_driver.clock import Envelope
     from ranger_driver.devices.hokuyo.adapter import create
     from ranger_driver.logwriter import LogWriter
     from ranger_driver.session import ScanPipeline
@@ -121,6 +143,7 @@ def child(capture: Path, out: Path, speed: float, phase: float) -> None:
     stages.wrap(pipeline.assembler, "_timestamp", "stamp")
     stages.wrap(writer, "_scan_parts", "format")
     stages.wrap(writer, "_emit", "write")
+    stages.wrap_class(Envelope, "_close_block", "close")
     current = stages.current
     clock = time.perf_counter_ns
     cpu = time.process_time_ns
@@ -144,13 +167,36 @@ def child(capture: Path, out: Path, speed: float, phase: float) -> None:
         current["total"] += clock() - t0
         if pipeline.report.scans != scans:
             scans = pipeline.report.scans
+            current["latency"] = stages.written_ns - t0
             now = cpu()
             stages.close_scan(now - cpu_mark)
             cpu_mark = now
     writer.close()
-    got = {k: statistics.median(s[k] for s in stages.scans[1:]) / 1e3 for k in STAGES}
+    steady = stages.scans[1:]
+    got = {k: statistics.median(s[k] for s in steady) / 1e3 for k in STAGES}
     sha = hashlib.sha256(out.read_bytes()).hexdigest()
-    print(json.dumps({"us": got, "scans": scans, "sha256": sha}))
+    print(json.dumps({"us": got, "scans": scans, "sha256": sha, "tail": tail(steady)}))
+
+
+def tail(scans: list[dict[str, int]]) -> dict:
+    """The latency's p50 / p99 / max (µs), and the slowest 1 % of scans' mean µs per stage
+    (``close`` included: the block close, wherever it ran)."""
+    lat = sorted(s["latency"] for s in scans)
+    n = len(lat)
+    cut = lat[min(n - 1, int(0.99 * n))]
+    slow = [s for s in scans if s["latency"] >= cut]
+    keys = STAGES + EXTRA
+    closing = sorted(s["latency"] for s in scans if s["close"])
+    return {
+        "p50": lat[n // 2] / 1e3,
+        "close_p50": closing[len(closing) // 2] / 1e3 if closing else 0.0,
+        "p99": cut / 1e3,
+        "max": lat[-1] / 1e3,
+        "slow": {k: sum(s[k] for s in slow) / len(slow) / 1e3 for k in keys},
+        "closes": sum(1 for s in scans if s["close"]),
+        "slow_closes": sum(1 for s in slow if s["close"]),
+        "slow_n": len(slow),
+    }
 
 
 def measure(
@@ -172,6 +218,23 @@ def measure(
             cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tree
         )
     return gather_json(procs, "measurement")
+
+
+def print_tail(got: dict[str, list[dict]]) -> None:
+    """Each tree's latency p50 / p99 / max (medians over the rounds), and where the slowest
+    1 % of its scans spent their time (the round of median p99)."""
+    print("latency, chunk fed to lines written, us (median of the rounds' p50 / p99 / max;"
+          " closing: p50 of the scans that closed a clock block):")  # fmt: skip
+    keys = ("p50", "p99", "max", "close_p50")
+    for name, runs in got.items():
+        p = [statistics.median(r["tail"][k] for r in runs) for k in keys]
+        print(f"  {name:<5} p50 {p[0]:7.1f}  p99 {p[1]:7.1f}  max {p[2]:8.1f}  closing {p[3]:7.1f}")
+    print("slowest 1 % of scans (round of median p99), mean us per stage:")
+    for name, runs in got.items():
+        run = sorted(runs, key=lambda r: r["tail"]["p99"])[len(runs) // 2]["tail"]
+        cells = "  ".join(f"{k} {v:.1f}" for k, v in run["slow"].items())
+        print(f"  {name:<5} {cells}  (block closes: {run['slow_closes']} of these"
+              f" {run['slow_n']}, {run['closes']} in all)")  # fmt: skip
 
 
 def main() -> int:
@@ -205,10 +268,20 @@ def main() -> int:
         title = (f"median us per scan over {args.rounds} rounds (UTM-30LX ME + intensities, "
                  "1:2 + 1:4 lines):")  # fmt: skip
         print_medians(got, STAGES, 9, title)
+        print_tail(got)
         shas = {r["sha256"] for runs in got.values() for r in runs}
         print("logs: " + ("identical (sha256 " + next(iter(shas))[:16] + "...)"
                           if len(shas) == 1 else f"DIFFER: {sorted(shas)}"))  # fmt: skip
+        if len(shas) > 1 and len(trees) > 1:
+            print("  " + differing_lines(work / "ours.log", work / "base.log"))
         return 0 if len(shas) == 1 else 1
+
+
+def differing_lines(ours: Path, base: Path) -> str:
+    """How many lines of the two logs differ (a stamp change shows in a few scans' lines)."""
+    a, b = ours.read_bytes().splitlines(), base.read_bytes().splitlines()
+    differ = sum(x != y for x, y in zip(a, b, strict=False)) + abs(len(a) - len(b))
+    return f"{differ} of {max(len(a), len(b))} lines differ"
 
 
 if __name__ == "__main__":

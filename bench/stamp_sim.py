@@ -141,7 +141,11 @@ def load_clock(path: str) -> Callable[..., object]:
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # its dataclasses look their module up there
     spec.loader.exec_module(module)
-    return module.DeviceClock
+    clock = module.DeviceClock
+    if not hasattr(clock, "settle"):
+        # a version that closes its blocks inside update(): nothing is ever left to settle
+        clock = type("DeviceClock", (clock,), {"settle": lambda self: None})
+    return clock
 
 
 def told_on_tick(clock_class: Callable[..., object]) -> Callable[[], object]:

@@ -162,6 +162,12 @@ class AssemblerState:
     def geometry(self) -> Geometry:
         return self.settings.geometry
 
+    def settle_clock(self) -> None:
+        """The device clock's work left by the latest stamp (:meth:`DeviceClock.settle`, a
+        block close once a device second): called once the scans' lines are written."""
+        if self.clock is not None:
+            self.clock.settle()
+
 
 class ScanAssembler(AssemblerState):
     """Turns DeviceFrames into Scans, and keeps the RangerConfig that describes them.

@@ -343,6 +343,7 @@ class ScanPipeline:
             events = list(events)
         if len(events) < 2:
             self._dispatch(events)
+            self._settle_clocks()
             return
         self._held_arrivals = []
         self.writer.hold()
@@ -354,6 +355,15 @@ class ScanPipeline:
         if self.latency_probe is not None:
             for arrival in held:
                 self.latency_probe(arrival)
+        self._settle_clocks()
+
+    def _settle_clocks(self) -> None:
+        """The device clocks' block close, once the lines are out: it is off the path from
+        a reply's arrival to its lines in the log, and a replay, which calls this at the
+        same point, makes the same stamps (the state after a close does not depend on when
+        it runs before the next stamp)."""
+        self.assembler.settle_clock()
+        self.revolutions.settle_clock()
 
     def _dispatch(self, events: Iterable) -> None:
         for event in events:

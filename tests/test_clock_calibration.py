@@ -72,11 +72,12 @@ def test_path_latency_and_stamps_rest_on_the_envelope_s_own_minimum() -> None:
         host = clock.update(raw, arrival)
         env = clock.envelope
         if rel < 19.5:
-            x = clock.counter.last_x
-            carried = clock.calibration.zero(clock.rate) + clock.rate * (
-                (x + clock.current_phase) * clock.tick
-            )
+            # the stamp and its latency are of the envelope as it stood: a block close the
+            # update made due runs in settle(), after them
+            rate, x = 1.0 + env.s, clock.counter.last_x
+            carried = clock.calibration.zero(rate) + rate * ((x + clock.phase.current) * clock.tick)
             assert host - clock.path_latency == pytest.approx(carried, abs=1e-9)
+            clock.settle()
             assert clock.path_latency == env.ref + env.c - clock.calibration.zero(clock.rate)
         elif rel > 20.5:
             held = clock.path_latency if held is None else held

@@ -132,6 +132,7 @@ def reference_clock(params: ClockParams) -> DeviceClock:
     if clock.phase.line is not None:
         clock.phase.line = _RefPhaseLine(params.phase_window / params.tick)
     clock.envelope = _RefEnvelope(params, clock.phase)
+    clock.envelope.defer_close = True  # as the clock's own: the close after the stamp
     return clock
 
 

@@ -102,15 +102,18 @@ class Calibration:
         )
         return diffs[len(diffs) // 2]
 
-    def follow(self, envelope: Envelope, resets: int) -> None:
+    def follow(self, envelope: Envelope, resets: int, again: bool = False) -> None:
         """A scan went into ``envelope``: keep :attr:`path_latency` current while the latest
-        burst is young and of the envelope's segment (else the value stands)."""
+        burst is young and of the envelope's segment (else the value stands). ``again``: the
+        same scan once more, after a block close that moved the envelope (not counted twice).
+        """
         burst = self.burst
         if not burst or resets != self._burst_resets or envelope.seg != self._burst_seg:
             return  # no calibration, or the clock was renumbered since: the value stands
         if envelope.ref is None or not envelope.points:
             return
-        self._scans_since += 1
+        if not again:
+            self._scans_since += 1
         if envelope.last_t - burst[-1][0] * self.tick > self._span:
             return  # the burst is old: the envelope carries the stamps on its own
         inputs = (envelope.s, envelope.c)

@@ -49,6 +49,7 @@ class DeviceClock:
         self.counter = CounterUnwrap(params)
         self.phase = PhaseFit(params)
         self.envelope = Envelope(params, self.phase)
+        self.envelope.defer_close = True  # the fits run in settle(), after the stamp
         self.calibration = Calibration(params)
         self.latency = params.latency  # validated by the property setter
         self._resets = 0
@@ -73,6 +74,7 @@ class DeviceClock:
     @property
     def rate(self) -> float:
         """Host seconds per device second (1 - drift for a device clock running fast)."""
+        self.settle()
         return 1.0 + self.envelope.s
 
     @property
@@ -83,6 +85,7 @@ class DeviceClock:
         the latest event (:attr:`current_phase`) is included. None before the first sample of the
         current segment.
         """
+        self.settle()
         env = self.envelope
         if env.ref is None or env.points == 0:
             return None
@@ -92,6 +95,7 @@ class DeviceClock:
     def tick_phase(self) -> float:
         """Fraction of a tick added to a stamp while the sub-tick phase is not tracked:
         configured, or 0 if phase locked, else 0.5."""
+        self.settle()
         return self.phase.tick_phase
 
     @property
@@ -99,11 +103,13 @@ class DeviceClock:
         """Fraction of a tick added to the latest stamp (and by :meth:`to_host`): the tracked
         sub-tick phase of the latest event when the events fit a steady period, else
         :attr:`tick_phase`."""
+        self.settle()
         return self.phase.current
 
     @property
     def phase_tracked(self) -> bool:
         """True while the stamps fit a steady event period and their sub-tick phase is used."""
+        self.settle()
         return self.phase.tracked
 
     @property
@@ -130,6 +136,7 @@ class DeviceClock:
     @property
     def rate_known(self) -> bool:
         """True once the drift has been fitted (until then the rate is assumed to be 1)."""
+        self.settle()
         return self.envelope.rate_known
 
     @property
@@ -139,6 +146,7 @@ class DeviceClock:
         Median over the narrowest round trips of (envelope - round-trip midpoint). Assign it to
         :attr:`latency` to make estimates refer to the event itself.
         """
+        self.settle()
         if self.envelope.ref is None or self.envelope.points == 0:
             return None
         return self.calibration.envelope_latency(self.envelope)
@@ -151,7 +159,8 @@ class DeviceClock:
         delay from a device time to its arrival, measured on the very minimum the envelope
         rests on, for ``calibration_span`` device seconds after the burst; then it stands. It
         outlives a re-anchored segment; a later burst measures it afresh. :attr:`latency` is
-        not changed.
+        not changed. Read right after :meth:`update`, it is the value of that update's stamp
+        (a block close left to :meth:`settle` has not moved it yet).
         """
         return self.calibration.path_latency
 
@@ -163,6 +172,7 @@ class DeviceClock:
         The rules are :class:`CounterUnwrap`'s; a device clock reset it finds is counted in
         :attr:`resets`, and :meth:`update` re-anchors the filter.
         """
+        self.settle()
         x, _ = self._unwrap_commit(self.counter.check(raw))
         return x
 
@@ -181,6 +191,7 @@ class DeviceClock:
         Forgets the counter history and re-anchors the offset; the drift estimate is kept, since
         the oscillator is the same.
         """
+        self.settle()
         self.counter.forget()
         self._resets += 1
         self._last_reason = "device reset"
@@ -197,6 +208,7 @@ class DeviceClock:
         timestamp arrived. Raises ValueError for a non-integer or out-of-range timestamp and for a
         non-finite or implausible arrival time; never for any other input.
         """
+        self.settle()
         raw = self.counter.check(raw_device_time)
         arrival = _check_arrival(arrival)
         x, _ = self._unwrap_commit(raw)
@@ -215,6 +227,21 @@ class DeviceClock:
         self.calibration.follow(env, self._resets)
         return host
 
+    def settle(self) -> bool:
+        """Finish what the latest :meth:`update` left: the block close it made due, once a
+        ``block`` of device time (the phase line's refit, the drift fit, the intercept).
+
+        Its stamp was made with the envelope before the close (with :attr:`path_latency` of
+        the same moment); the state after the close is the same whenever it runs before the
+        next sample, so a live loop calls this once the scan's lines are written (off the
+        path from arrival to log), and a replay that never calls it makes the same stamps:
+        every method but :attr:`path_latency` runs it first. True if a close ran.
+        """
+        if not self.envelope.settle():
+            return False
+        self.calibration.follow(self.envelope, self._resets, again=True)
+        return True
+
     def to_host(self, raw_device_time: int) -> float:
         """Host time of a device timestamp with the current estimate; changes nothing.
 
@@ -225,6 +252,7 @@ class DeviceClock:
         ValueError if there is nothing to map with, or if ``raw_device_time`` would be a counter
         reset (feed it through :meth:`update`).
         """
+        self.settle()
         raw = self.counter.check(raw_device_time)
         env = self.envelope
         if self.counter.last_raw is None and env.points == 0 and not self.calibration:
@@ -250,6 +278,7 @@ class DeviceClock:
         the envelope, but a reading the envelope puts well before ``t_sent`` (the clock
         restarted behind it, :meth:`Envelope.behind`) re-anchors as :meth:`reset` does.
         """
+        self.settle()
         raw = self.counter.check(device_time)
         t_sent = _check_arrival(t_sent, "t_sent")
         t_received = _check_arrival(t_received, "t_received")
@@ -264,6 +293,7 @@ class DeviceClock:
         """A coarse reading of the device clock, taken no earlier than host time ``earliest``
         (a Hokuyo's II TIME): advances the counter, and re-anchors as :meth:`reset` does if
         the envelope puts it well before ``earliest`` (:meth:`Envelope.behind`). True if so."""
+        self.settle()
         raw = self.counter.check(device_time)
         resets = self._resets
         self._commit_reading(raw, _check_arrival(earliest, "earliest"))

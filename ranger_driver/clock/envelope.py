@@ -73,14 +73,34 @@ class Envelope:
         self._blk_n = 0  # points of the current block
         self._resid_medians: deque[float] = deque(maxlen=_RESIDUAL_MEDIANS)
         self._thr = self._step_min  # "clearly" off the envelope; follows the latency spread
+        #: leave a due block close to :meth:`settle` (a DeviceClock does: the close's fits
+        #: then run after the closing scan's stamp, not before it)
+        self.defer_close = False
+        self._close_due: float | None = None  # tau of a block close left to settle()
 
     def at(self, t: float) -> float:
         """Host time of the envelope at device seconds ``t`` (no phase, no latency)."""
         assert self.ref is not None
         return self.ref + self.c + (1.0 + self.s) * t
 
+    def settle(self) -> bool:
+        """Run a block close left due by :meth:`add` (``defer_close``); True if one ran.
+
+        The close refits the phase line and the drift, so the state after it is the same
+        whenever it runs before the next point: every other method runs it first, and
+        only :meth:`at` (the closing point's own stamp, with the line before the close)
+        reads the state without it.
+        """
+        tau = self._close_due
+        if tau is None:
+            return False
+        self._close_due = None
+        self._close_block(tau)
+        return True
+
     def begin_segment(self) -> None:
         """Forget the intercept; the next point anchors a new segment."""
+        self.settle()
         self.seg += 1
         self.points = 0
         self._fresh = 0  # points before the latest new path (new_path)
@@ -96,6 +116,7 @@ class Envelope:
         """The stream restarted (a new TM burst after scans): its path may be slower or quicker
         than before, so the minima seen so far say nothing of it. The segment, its reference
         and its drift stay; the offset window and the blocks start afresh."""
+        self.settle()
         self._taus.clear()
         self._rows.clear()
         self._pin.clear()
@@ -111,6 +132,7 @@ class Envelope:
         """One sample: stamp ``x`` (unwrapped ticks), its event at device seconds ``te``,
         arrived at ``arrival``. True if it was earlier than the envelope allows (the device
         clock jumped ahead): a new segment starts at it."""
+        self.settle()
         t = x * self.tick
         if self.ref is None:
             self.ref = arrival
@@ -166,6 +188,7 @@ class Envelope:
         restarted behind the segment (a unit powered by its USB link, replugged) and the
         counter did not show it; late arrivals alone never could (they are only latency).
         """
+        self.settle()
         if self.ref is None or not self.points or not self._pin:
             return False
         tau = self._tau + max(0.0, t - self.last_t)
@@ -202,7 +225,10 @@ class Envelope:
         if residual is not None:
             self._blk_resid.append(residual)
         if tau - self._blk_start >= self._block:
-            self._close_block(tau)
+            if self.defer_close:
+                self._close_due = tau
+            else:
+                self._close_block(tau)
 
     def _close_block(self, tau: float) -> None:
         assert self._blk_best is not None and self.ref is not None
