@@ -52,8 +52,9 @@ from childstats import gather_json
 from stagetable import print_medians, print_round
 
 STAGES = ("decode", "stamp", "assemble", "format", "write", "pipeline", "total", "cpu")
-#: per scan besides the stages: the block close (wherever it ran) and the latency
-EXTRA = ("close", "latency")
+#: per scan besides the stages: the block close (wherever it ran), the latency, and the
+#: thread's CPU time in it (what other programs' load does not add to: preemption)
+EXTRA = ("close", "latency", "latency_cpu")
 
 
 def record(work: Path, seconds: float) -> Path:
@@ -79,6 +80,7 @@ class Stages:
         self.current = dict.fromkeys(STAGES + EXTRA, 0)
         self.scans: list[dict[str, int]] = []
         self.written_ns = 0  # perf_counter_ns at the end of the latest write
+        self.written_cpu_ns = 0  # and the thread's CPU time then
 
     def wrap(self, obj: object, attr: str, stage: str) -> None:
         """Time every call of ``obj.attr`` into ``stage`` (an instance attribute shadows
@@ -100,6 +102,7 @@ class Stages:
                 current[stage] += end - t0
                 if stage == "write":
                     stages.written_ns = end
+                    stages.written_cpu_ns = time.thread_time_ns()
 
         return timed
 
@@ -161,13 +164,14 @@ def child(capture: Path, out: Path, speed: float, phase: float) -> None:
         delay = (chunk.time_ns - t_first) / speed - (clock() - start)
         if delay > 0:
             time.sleep(delay / 1e9)
-        t0 = clock()
+        t0, cpu0 = clock(), time.thread_time_ns()
         adapter.receive_data(chunk.data, t)
         pipeline.handle(adapter.next_events())
         current["total"] += clock() - t0
         if pipeline.report.scans != scans:
             scans = pipeline.report.scans
             current["latency"] = stages.written_ns - t0
+            current["latency_cpu"] = stages.written_cpu_ns - cpu0
             now = cpu()
             stages.close_scan(now - cpu_mark)
             cpu_mark = now
@@ -182,16 +186,22 @@ def tail(scans: list[dict[str, int]]) -> dict:
     """The latency's p50 / p99 / max (µs), and the slowest 1 % of scans' mean µs per stage
     (``close`` included: the block close, wherever it ran)."""
     lat = sorted(s["latency"] for s in scans)
+    cpu = sorted(s["latency_cpu"] for s in scans)
     n = len(lat)
     cut = lat[min(n - 1, int(0.99 * n))]
     slow = [s for s in scans if s["latency"] >= cut]
     keys = STAGES + EXTRA
     closing = sorted(s["latency"] for s in scans if s["close"])
+    closing_cpu = sorted(s["latency_cpu"] for s in scans if s["close"])
     return {
         "p50": lat[n // 2] / 1e3,
         "close_p50": closing[len(closing) // 2] / 1e3 if closing else 0.0,
         "p99": cut / 1e3,
         "max": lat[-1] / 1e3,
+        "cpu_p50": cpu[n // 2] / 1e3,
+        "cpu_p99": cpu[min(n - 1, int(0.99 * n))] / 1e3,
+        "cpu_max": cpu[-1] / 1e3,
+        "cpu_close_p50": closing_cpu[len(closing_cpu) // 2] / 1e3 if closing_cpu else 0.0,
         "slow": {k: sum(s[k] for s in slow) / len(slow) / 1e3 for k in keys},
         "closes": sum(1 for s in scans if s["close"]),
         "slow_closes": sum(1 for s in slow if s["close"]),
@@ -224,11 +234,14 @@ def print_tail(got: dict[str, list[dict]]) -> None:
     """Each tree's latency p50 / p99 / max (medians over the rounds), and where the slowest
     1 % of its scans spent their time (the round of median p99)."""
     print("latency, chunk fed to lines written, us (median of the rounds' p50 / p99 / max;"
-          " closing: p50 of the scans that closed a clock block):")  # fmt: skip
-    keys = ("p50", "p99", "max", "close_p50")
-    for name, runs in got.items():
-        p = [statistics.median(r["tail"][k] for r in runs) for k in keys]
-        print(f"  {name:<5} p50 {p[0]:7.1f}  p99 {p[1]:7.1f}  max {p[2]:8.1f}  closing {p[3]:7.1f}")
+          " closing: p50 of the scans that closed a clock block; cpu: the thread's CPU"
+          " time in it, which preemption does not add to):")  # fmt: skip
+    for what, pre in (("wall", ""), ("cpu ", "cpu_")):
+        keys = [pre + k for k in ("p50", "p99", "max", "close_p50")]
+        for name, runs in got.items():
+            p = [statistics.median(r["tail"][k] for r in runs) for k in keys]
+            print(f"  {name:<5} {what} p50 {p[0]:7.1f}  p99 {p[1]:7.1f}  max {p[2]:8.1f}"
+                  f"  closing {p[3]:7.1f}")  # fmt: skip
     print("slowest 1 % of scans (round of median p99), mean us per stage:")
     for name, runs in got.items():
         run = sorted(runs, key=lambda r: r["tail"]["p99"])[len(runs) // 2]["tail"]
