@@ -251,6 +251,7 @@ def _clock_with(
             clock.envelope = Envelope(clock.params, clock.phase)
         if envelope_class is not None:
             clock.envelope = envelope_class(clock.params, clock.phase)
+        clock.envelope.defer_close = True  # as the clock's own: the close after the stamp
         return clock
 
     return make
@@ -291,6 +292,7 @@ def replay(stream: Stream, factory: Callable[..., DeviceClock]) -> list[tuple[fl
             clock.update(call[1], call[2])
             if marks and call[2] - T0 >= marks[0]:
                 marks.pop(0)
+                clock.settle()  # the state after the scan, its block close included
                 out.append(_measure(clock, stream.s_true))
         elif kind == "add_calibration":
             clock.add_calibration(*call[1], **call[2])
