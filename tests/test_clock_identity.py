@@ -24,6 +24,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from helpers.clock_streams import clock_report
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -221,18 +222,7 @@ def outputs(clock: DeviceClock, ops: list[tuple]) -> list:
             clock.add_calibration(op[1], op[2], op[3])
         else:
             clock.reset()
-        got.append(
-            (
-                clock.offset,
-                clock.rate,
-                clock.current_phase,
-                clock.phase_tracked,
-                clock.path_latency,
-                clock.calibrated_latency,
-                clock.resets,
-                clock.reanchors,
-            )
-        )
+        got.append(clock_report(clock))
     return got
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import pytest
-from helpers.clock_streams import simulate, tm_burst
+from helpers.clock_streams import clock_report, simulate, tm_burst
 from helpers.passive import Link
 
 from ranger_driver.assembler import ScanAssembler
@@ -22,18 +22,6 @@ from ranger_driver.session import NullWriter, ScanPipeline, run_replay
 
 #: answers that wait for a 2 ms firmware loop (as in test_clock_calibration)
 SLOW = (0.002, 0.004)
-
-
-def _report(clock: DeviceClock) -> tuple:
-    return (
-        clock.offset,
-        clock.rate,
-        clock.current_phase,
-        clock.phase_tracked,
-        clock.path_latency,
-        clock.calibrated_latency,
-        clock.rate_known,
-    )
 
 
 def _eager() -> DeviceClock:
@@ -66,7 +54,7 @@ def test_a_settled_clock_is_the_eager_clock_and_only_closing_stamps_differ(burst
         else:
             assert got == want, f"scan {i} at {rel:.3f} s"
         assert not deferred.settle()  # nothing left: a second call does nothing
-        assert _report(deferred) == _report(eager)
+        assert clock_report(deferred) == clock_report(eager)
     # one close a block (1 device second), each after the scan that crossed its end
     assert len(closes) == 11
     assert all(
@@ -98,7 +86,7 @@ def test_the_close_waits_for_settle_and_every_other_call_runs_it_first() -> None
             assert len(clock.envelope._blocks) == blocks + 1
             due += 1
     assert due == 7
-    assert _report(clock) == _report(never)
+    assert clock_report(clock) == clock_report(never)
 
 
 def _recording(seconds: float) -> list[SimpleNamespace]:

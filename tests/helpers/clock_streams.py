@@ -3,7 +3,8 @@
 A device whose millisecond counter runs ``ppm`` fast, scans whose step 0 happens at known host
 times, arrivals delayed by a random latency, optionally a host clock step or a device reset
 (:func:`simulate`), fed through a :class:`DeviceClock` and the session's host-step mapping
-(:func:`feed`); TM1 bursts bounded by their round trips (:func:`tm_burst`).
+(:func:`feed`); TM1 bursts bounded by their round trips (:func:`tm_burst`); what a clock
+reports (:func:`clock_report`).
 """
 
 from __future__ import annotations
@@ -62,6 +63,20 @@ def simulate(
     # the truth is in wall time: the step applies to events after it
     truth = T0 + rel + lo + (np.where(rel >= step_at, step, 0.0) if step_at is not None else 0.0)
     return Run(rel=rel, raw=raw, arrival=arrival, truth=truth, wall_step=wall_step)
+
+
+def clock_report(clock: DeviceClock) -> tuple:
+    """Every figure the clock reports besides its stamps, for comparing two clocks."""
+    return (
+        clock.offset,
+        clock.rate,
+        clock.current_phase,
+        clock.phase_tracked,
+        clock.path_latency,
+        clock.calibrated_latency,
+        clock.resets,
+        clock.reanchors,
+    )
 
 
 def feed(clock: DeviceClock, run: Run) -> np.ndarray:
