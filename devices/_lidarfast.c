@@ -1,5 +1,5 @@
-/* _lidarfast: the compiled kernels of the RPLIDAR capsule and YDLIDAR packet decodes
- * (rplidar/protocol.py, ydlidar/protocol.py), optional.
+/* _lidarfast: the compiled kernels of the RPLIDAR capsule, YDLIDAR packet and LDROBOT
+ * packet decodes (rplidar/protocol.py, ydlidar/protocol.py, ldlidar.py), optional.
  *
  * RPLIDAR: ``capsule_check`` finds the capsules that pass their sync nibbles and XOR
  * checksum; ``capsules`` decodes a run of legacy express or ultra capsules: the per-sample
@@ -9,7 +9,8 @@
  * ``ydlidar_decode`` checks them and lays out the samples of the good ones before the first
  * bad one (start = (FSA >> 1) / 64, step = ((LSA >> 1) / 64 - start) mod 360 /
  * (max(LSN, 2) - 1), angle j = step * j + start, plus the triangulation table's entry of
- * the sample word, then modulo 360).
+ * the sample word, then modulo 360). LDROBOT: ``ldlidar_check`` (CRC-8) and
+ * ``ldlidar_decode`` (angles, distances, intensities, the LD08's correction tables).
  *
  * The pure paths' two dozen numpy calls a read each cost more than their work on a live
  * read's few packets when the caches are cold. The arithmetic is theirs, operation for
@@ -450,6 +451,115 @@ done:
     return Py_BuildValue("(Nnn)", starts, pos, samples);
 }
 
+/* --- LDROBOT ------------------------------------------------------------------------ */
+
+#define LD_SIZE 47
+#define LD_POINTS 12
+
+static uint8_t crc_table[256]; /* CRC-8, polynomial 0x4D, MSB first (ldlidar.CRC_TABLE) */
+
+static void
+make_crc_table(void)
+{
+    for (int i = 0; i < 256; i++) {
+        unsigned c = (unsigned)i;
+        for (int b = 0; b < 8; b++)
+            c = (c & 0x80) ? ((c << 1) ^ 0x4D) & 0xFF : (c << 1) & 0xFF;
+        crc_table[i] = (uint8_t)c;
+    }
+}
+
+/* ldlidar_check(data) -> bytes: per whole 47-byte packet of ``data``, 1 when the CRC-8 of
+ * its first 46 bytes is its last byte, else 0. */
+static PyObject *
+ldlidar_check(PyObject *self, PyObject *args)
+{
+    Py_buffer data;
+    if (!PyArg_ParseTuple(args, "y*", &data))
+        return NULL;
+    Py_ssize_t n = data.len / LD_SIZE;
+    PyObject *out = PyBytes_FromStringAndSize(NULL, n);
+    if (out != NULL) {
+        uint8_t *o = (uint8_t *)PyBytes_AS_STRING(out);
+        const uint8_t *d = (const uint8_t *)data.buf;
+        for (Py_ssize_t r = 0; r < n; r++) {
+            const uint8_t *p = d + r * LD_SIZE;
+            unsigned c = 0;
+            for (int i = 0; i < LD_SIZE - 1; i++)
+                c = crc_table[c ^ p[i]];
+            o[r] = c == p[LD_SIZE - 1];
+        }
+    }
+    PyBuffer_Release(&data);
+    return out;
+}
+
+/* ldlidar_decode(rows, angles, values, quality, steps, shift, range) -> (speeds, stamp)
+ *
+ * ``rows``: k checked data packets (k x 47 bytes). Fills 12 k ``angles`` (float64, point i
+ * at (step * i + start) / 100 degrees, step = (end - start) mod 36000 / 11), ``values`` and
+ * ``quality`` (int64 distance and intensity), the k ``steps``; with the LD08's tables
+ * ``shift`` (float64) and ``range`` (int64, 65536 each; or both None) the angle less
+ * shift[d] and the value range[d]. Returns the sum of the speed fields and the first
+ * packet's timestamp. */
+static PyObject *
+ldlidar_decode(PyObject *self, PyObject *args)
+{
+    PyObject *objs[6];
+    Py_buffer rows, views[6];
+    static const char formats[] = {'d', 'q', 'q', 'd', 'd', 'q'};
+    static const char *names[] = {"angles", "values", "quality", "steps", "shift", "range"};
+    if (!PyArg_ParseTuple(args, "y*OOOOOO", &rows, &objs[0], &objs[1], &objs[2], &objs[3],
+                          &objs[4], &objs[5]))
+        return NULL;
+    PyObject *result = NULL;
+    int got = 0, tables = objs[4] != Py_None;
+    for (; got < (tables ? 6 : 4); got++)
+        if (!get8(objs[got], &views[got], formats[got], got < 4, names[got]))
+            goto done;
+    if (!tables && objs[5] != Py_None) {
+        PyErr_SetString(PyExc_TypeError, "shift and range: both tables or both None");
+        goto done;
+    }
+    Py_ssize_t k = rows.len / LD_SIZE;
+    if (rows.len != k * LD_SIZE || k == 0 || views[0].len / 8 < k * LD_POINTS ||
+        views[1].len / 8 < k * LD_POINTS || views[2].len / 8 < k * LD_POINTS ||
+        views[3].len / 8 < k || (tables && (views[4].len != 65536 * 8 || views[5].len != 65536 * 8))) {
+        PyErr_SetString(PyExc_ValueError, "rows, outputs and tables disagree");
+        goto done;
+    }
+    const uint8_t *rb = (const uint8_t *)rows.buf;
+    double *angles = (double *)views[0].buf, *steps = (double *)views[3].buf;
+    int64_t *values = (int64_t *)views[1].buf, *quality = (int64_t *)views[2].buf;
+    const double *shift = tables ? (const double *)views[4].buf : NULL;
+    const int64_t *range = tables ? (const int64_t *)views[5].buf : NULL;
+    long long speeds = 0;
+    for (Py_ssize_t r = 0; r < k; r++) {
+        const uint8_t *p = rb + r * LD_SIZE;
+        unsigned start = p[4] | (p[5] << 8), end = p[42] | (p[43] << 8);
+        speeds += p[2] | (p[3] << 8);
+        double step = np_remainder((double)end - (double)start, 36000.0);
+        step /= (double)(LD_POINTS - 1);
+        steps[r] = step;
+        for (int i = 0; i < LD_POINTS; i++) {
+            const uint8_t *pt = p + 6 + 3 * i;
+            unsigned d = pt[0] | (pt[1] << 8);
+            volatile double product = step * (double)i; /* rounded on its own */
+            double a = (product + (double)start) / 100.0;
+            Py_ssize_t at = r * LD_POINTS + i;
+            angles[at] = shift != NULL ? a - shift[d] : a;
+            values[at] = range != NULL ? range[d] : (int64_t)d;
+            quality[at] = pt[2];
+        }
+    }
+    result = Py_BuildValue("(Li)", speeds, rb[44] | (rb[45] << 8));
+done:
+    PyBuffer_Release(&rows);
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(&views[i]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"capsule_check", capsule_check, METH_VARARGS, "capsule_check(data, size) -> good"},
     {"capsules", capsules, METH_VARARGS,
@@ -460,6 +570,9 @@ static PyMethodDef methods[] = {
     {"ydlidar_decode", ydlidar_decode, METH_VARARGS,
      "ydlidar_decode(data, starts, width, table, angles, values, intensity) -> "
      "(good, cts, lsns)"},
+    {"ldlidar_check", ldlidar_check, METH_VARARGS, "ldlidar_check(data) -> bytes"},
+    {"ldlidar_decode", ldlidar_decode, METH_VARARGS,
+     "ldlidar_decode(rows, angles, values, quality, steps, shift, range) -> (speeds, stamp)"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -471,5 +584,6 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC
 PyInit__lidarfast(void)
 {
+    make_crc_table();
     return PyModule_Create(&module);
 }

@@ -28,6 +28,7 @@ import struct
 
 import numpy as np
 
+from ranger_driver.devices import accel
 from ranger_driver.devices.events import DeviceInfo, DeviceWarning
 from ranger_driver.devices.spinning import (
     Decoded,
@@ -163,9 +164,15 @@ def encode_info(speed: int, product: int, sn: int, hw: int, fw: int) -> bytes:
     return body + bytes([crc8(body)])
 
 
+#: the compiled check and decode (``devices/_lidarfast.c``), or None: the numpy paths
+_native = accel.load("ranger_driver.devices._lidarfast")
+
+
 def check_rows(rows: np.ndarray) -> np.ndarray:
     """Whether each row (k x 47 bytes) carries its CRC: the XOR of every byte's position
-    table entry, the CRC byte's own included, is 0."""
+    table entry, the CRC byte's own included, is 0 (the compiled kernel: the CRC itself)."""
+    if _native is not None and rows.flags.c_contiguous:
+        return np.frombuffer(_native.ldlidar_check(rows), np.bool_)
     return np.bitwise_xor.reduce(_FLAT[rows + _BASE], axis=1) == 0
 
 
@@ -211,6 +218,26 @@ _STEPS = np.arange(POINTS, dtype=np.float64)
 
 def decode_rows(rows: np.ndarray) -> Decoded:
     """Data packets (k x 47 bytes, checked) -> their 12 k samples in order."""
+    if _native is not None and rows.flags.c_contiguous:
+        return _decode_native(rows, None, None)
+    return _decode_numpy(rows)
+
+
+def _decode_native(rows: np.ndarray, shift: np.ndarray | None, range_mm: np.ndarray | None):
+    """``decode_rows`` by the compiled kernel, in one call: the same arrays to the bit
+    (``shift``/``range_mm``: the LD08's correction tables applied, or None)."""
+    k = rows.shape[0]
+    angles, steps = np.empty(k * POINTS), np.empty(k)
+    values, quality = np.empty(k * POINTS, np.int64), np.empty(k * POINTS, np.int64)
+    assert _native is not None
+    speed, stamp = _native.ldlidar_decode(rows, angles, values, quality, steps, shift, range_mm)
+    mean_speed = speed / k
+    period = float(steps.sum()) / k / 100.0 / mean_speed if speed > 0 else 0.0
+    return Decoded(angles, values, quality, None, period, mean_speed / 360.0, stamp)
+
+
+def _decode_numpy(rows: np.ndarray) -> Decoded:
+    """``decode_rows`` in numpy (the pure path)."""
     k = rows.shape[0]
     packets = rows.view(PACKET)[:, 0]
     start = packets["start"]
@@ -284,8 +311,12 @@ class LdLidarAdapter(SpinningAdapter):
     clock_modulus = CLOCK_MODULUS
 
     def decode(self, rows: np.ndarray) -> Decoded:
+        ld08 = self.model.name == "LD08"
+        if _native is not None and rows.flags.c_contiguous:
+            tables = (_LD08_APPLIED_SHIFT, _LD08_APPLIED_RANGE) if ld08 else (None, None)
+            return _decode_native(rows, *tables)
         d = decode_rows(rows)
-        if self.model.name == "LD08":
+        if ld08:
             angles, values = ld08_correct(d.angles, d.values)
             return Decoded(angles, values, *d[2:])
         return d

@@ -7,6 +7,7 @@ was not built (no C compiler); the pure path is selected by setting the decoder 
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from contextlib import contextmanager
 
@@ -15,6 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ranger_driver.devices import ldlidar
 from ranger_driver.devices.rplidar import protocol as rp
 from ranger_driver.devices.ydlidar import protocol as yp
 
@@ -42,8 +44,8 @@ def path_of(module, native):
 def item_key(item) -> tuple:
     """An item as plain values, arrays as (dtype, bytes): equal only when bit for bit."""
     out = [type(item).__name__]
-    for name in item.__slots__:
-        value = getattr(item, name)
+    for f in dataclasses.fields(item):
+        value = getattr(item, f.name)
         if isinstance(value, np.ndarray):
             value = (value.dtype.str, value.shape, value.tobytes())
         out.append(value)
@@ -67,7 +69,7 @@ def damaged(draw, buf: bytearray) -> bytes:
 
 @st.composite
 def ydlidar_streams(draw):
-    """(bytes, sample width, tof): packets of random LSNs and angles (zero packets, time
+    """((sample width, tof), bytes): packets of random LSNs and angles (zero packets, time
     packets among them), some bytes changed, garbage put in."""
     width, tof = draw(st.sampled_from([2, 3])), draw(st.booleans())
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
@@ -85,7 +87,7 @@ def ydlidar_streams(draw):
         inten = rng.integers(0, 256, k) if width == 3 else None
         buf += yp.encode_packet(a, b, rng.integers(0, 65536, k), zero=zero,
                                 frequency=float(rng.uniform(0, 12)), intensity=inten)  # fmt: skip
-    return damaged(draw, buf), width, tof
+    return (width, tof), damaged(draw, buf)
 
 
 def held_items(dec, chunks: list[bytes]) -> list[tuple]:
@@ -100,7 +102,8 @@ def held_items(dec, chunks: list[bytes]) -> list[tuple]:
     return out
 
 
-def ydlidar_items(chunks: list[bytes], width: int, tof: bool, native) -> list[tuple]:
+def ydlidar_items(chunks: list[bytes], mode: tuple[int, bool], native) -> list[tuple]:
+    width, tof = mode
     with path_of(yp, native):
         return held_items(yp.PacketDecoder(sample_bytes=width, tof=tof), chunks)
 
@@ -111,20 +114,13 @@ def cut(data: bytes, cuts: list[int]) -> list[bytes]:
 
 
 @PROPS
-@given(stream=ydlidar_streams(), cuts=st.lists(st.integers(0, 10**5), max_size=8))
-def test_ydlidar_kernel_gives_the_numpy_path_items(stream, cuts):
-    native = kernel("ranger_driver.devices._lidarfast")
-    data, width, tof = stream
-    chunks = cut(data, cuts)
-    assert ydlidar_items(chunks, width, tof, native) == ydlidar_items(chunks, width, tof, None)
-
-
-@PROPS
 @given(data=st.binary(max_size=600), width=st.sampled_from([2, 3]), tof=st.booleans())
 def test_ydlidar_kernel_on_garbage_gives_the_numpy_path_items(data, width, tof):
     native = kernel("ranger_driver.devices._lidarfast")
     stream = yp.HEADER + data  # at least one header to frame from
-    assert ydlidar_items([stream], width, tof, native) == ydlidar_items([stream], width, tof, None)
+    assert ydlidar_items([stream], (width, tof), native) == ydlidar_items(
+        [stream], (width, tof), None
+    )
 
 
 def test_ydlidar_kernel_refuses_offsets_outside_its_buffers():
@@ -182,18 +178,10 @@ def capsule_streams(draw):
     return kind, damaged(draw, buf)
 
 
-def rplidar_items(chunks: list[bytes], native) -> list[tuple]:
+def rplidar_items(chunks: list[bytes], kind: int, native) -> list[tuple]:
+    """(``kind`` is in the stream's descriptor already.)"""
     with path_of(rp, native):
         return held_items(rp.ReplyDecoder(), chunks)
-
-
-@PROPS
-@given(stream=capsule_streams(), cuts=st.lists(st.integers(0, 10**5), max_size=8))
-def test_rplidar_kernel_gives_the_numpy_path_items(stream, cuts):
-    native = kernel("ranger_driver.devices._lidarfast")
-    _, data = stream
-    chunks = cut(data, cuts)
-    assert rplidar_items(chunks, native) == rplidar_items(chunks, None)
 
 
 @PROPS
@@ -201,7 +189,7 @@ def test_rplidar_kernel_gives_the_numpy_path_items(stream, cuts):
 def test_rplidar_kernel_on_garbage_gives_the_numpy_path_items(data, kind):
     native = kernel("ranger_driver.devices._lidarfast")
     stream = rp.encode_descriptor(rp.STREAM_SIZES[kind], kind, streaming=True) + data
-    assert rplidar_items([stream], native) == rplidar_items([stream], None)
+    assert rplidar_items([stream], kind, native) == rplidar_items([stream], kind, None)
 
 
 def test_rplidar_kernel_refuses_buffers_that_disagree():
@@ -226,3 +214,74 @@ def test_rplidar_kernel_refuses_buffers_that_disagree():
     assert native.capsule_check(b"", 84) == 0
     with pytest.raises(ValueError):
         native.capsule_check(b"abc", 0)
+
+
+# --- LDROBOT ----------------------------------------------------------------------------------
+
+
+@st.composite
+def ldlidar_streams(draw):
+    """(model, bytes): data packets whose angles go round (now and then any angles), a
+    health packet among them, some bytes changed, garbage put in."""
+    model = draw(st.sampled_from(["LD06", "LD08", "STL-27L"]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    buf = bytearray()
+    start = int(rng.integers(0, 36000))
+    for _ in range(draw(st.integers(1, 60))):
+        if rng.random() < 0.03:
+            buf += ldlidar.encode_health(int(rng.integers(0, 4)))
+        end = (start + 880) % 36000 if rng.random() < 0.9 else int(rng.integers(0, 36000))
+        buf += ldlidar.encode_packet(
+            int(rng.integers(0, 5000)), start, end, rng.integers(0, 65536, 12).tolist(),
+            rng.integers(0, 256, 12).tolist(), int(rng.integers(0, 30000)),
+        )  # fmt: skip
+        start = (end + 80) % 36000
+    return model, damaged(draw, buf)
+
+
+def ldlidar_events(chunks: list[bytes], model: str, native) -> list[tuple]:
+    """The events of a passive adapter fed ``chunks`` 10 ms apart, then flushed."""
+    with path_of(ldlidar, native):
+        adapter = ldlidar.create({"model": model, "intensities": True}, passive=True)
+        adapter.start(0.0)
+        for k, c in enumerate(chunks):
+            adapter.receive_data(c, 0.01 * (k + 1))
+        adapter.flush(0.01 * (len(chunks) + 1))
+        return [item_key(e) for e in adapter.next_events()]
+
+
+def test_ldlidar_kernel_refuses_buffers_that_disagree():
+    native = kernel("ranger_driver.devices._lidarfast")
+    rows = np.frombuffer(ldlidar.encode_packet(100, 0, 880, [5] * 12, [1] * 12, 7), np.uint8)
+    assert native.ldlidar_check(rows) == b"\1" and native.ldlidar_check(rows[:46]) == b""
+    out = np.empty(12), np.empty(12, np.int64), np.empty(12, np.int64), np.empty(1)
+    assert native.ldlidar_decode(rows, *out, None, None) == (100, 7)
+    with pytest.raises(ValueError):  # not whole packets
+        native.ldlidar_decode(rows[:46], *out, None, None)
+    with pytest.raises(ValueError):  # outputs too short
+        native.ldlidar_decode(rows, np.empty(11), *out[1:], None, None)
+    with pytest.raises(TypeError):  # one table without the other
+        native.ldlidar_decode(rows, *out, None, np.zeros(65536, np.int64))
+    with pytest.raises(ValueError):  # tables of the wrong size
+        native.ldlidar_decode(rows, *out, np.zeros(10), np.zeros(10, np.int64))
+
+
+# --- all three --------------------------------------------------------------------------------
+
+#: family -> (its streams: (setting, bytes), what its decoder or adapter makes of chunks)
+FAMILIES = {
+    "ydlidar": (ydlidar_streams, ydlidar_items),
+    "rplidar": (capsule_streams, rplidar_items),
+    "ldlidar": (ldlidar_streams, ldlidar_events),
+}
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+@PROPS
+@given(data=st.data(), cuts=st.lists(st.integers(0, 10**5), max_size=8))
+def test_kernel_gives_what_the_numpy_path_gives(family, data, cuts):
+    native = kernel("ranger_driver.devices._lidarfast")
+    streams, run = FAMILIES[family]
+    setting, stream = data.draw(streams())
+    chunks = cut(stream, cuts)
+    assert run(chunks, setting, native) == run(chunks, setting, None)
