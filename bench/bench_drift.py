@@ -18,10 +18,18 @@ minima, ``ranger_driver/clock/drift.py``); ``prior200``, the same with the drift
 +-200 ppm crystal prior; ``hull-blocks``, the lower hull of the block minima (the clock before
 issue 25); ``hull-all``, the lower hull of every point of the segment; ``pairs-*``, the median
 with other pools or pair distances; ``phase40/60/120``, the clock with another phase window.
+Issue 25's fourth round tried, on soft floors: ``klow3``, a block's level the mean of its
+3 lowest points, not its least; ``lower-half``, the median slope again over the pools below
+the median's line only; ``qreg25``, the 25 % quantile line of the pool minima; ``pools6``, six
+pools spanning the window in device time, not pools of 40 points; ``block0.5``, ``block2``:
+blocks of 0.5 or 2 device seconds.
 And oracles, which show what the data leave unknown: ``oracle-floor`` (the hull of every point
 with the fake's own layered floor taken off each), ``oracle-phase`` (every stamp given its
-true sub-tick phase), ``oracle-both``. ``--old-clock NAME=CLOCK`` adds another version of the
-clock (a clock/ folder or clock.py) as estimator NAME.
+true sub-tick phase), ``oracle-both``; and the clock's own estimator told the same truths
+(``clock-floor``: every arrival less its layered floor's excess; ``clock-phase``;
+``clock-both``), which bound what any choice among block minima can gain.
+``--old-clock NAME=CLOCK`` adds another version of the clock (a clock/ folder or clock.py)
+as estimator NAME.
 
     python bench/bench_drift.py [--seeds 3] [--seconds 125] [--estimators a,b]
         [--old-clock NAME=CLOCK]...
@@ -241,6 +249,108 @@ def _pairs_variant(name: str, pool: int, far: float) -> type[Envelope]:
     return type(name, (Envelope,), {"_fit_drift": fit})
 
 
+class _FloorFree(Envelope):
+    """The clock's envelope fed every arrival less its layered floor's excess (``excess``:
+    stamp -> s): the clock's own estimator on a hard floor, in the same run."""
+
+    excess: dict[int, float] = {}
+
+    def add(self, x: int, te: float, arrival: float, key: tuple | None) -> bool:
+        return super().add(x, te, arrival - self.excess.get(x, 0.0), key)
+
+
+class _Fitted(Envelope):
+    """An envelope whose drift is :meth:`_slope` of the current segment's pooled, unraised
+    block minima once there are 8 of them (the clock's fit before that)."""
+
+    def _fit_drift(self) -> bool:
+        pools = drift_module._unraised(
+            drift_module.pooled_minima(self._blocks, self.seg, self.s), self.s
+        )
+        s = self._slope(pools) if len(pools) >= drift_module._PAIR_MIN_BLOCKS else None
+        if s is None or not np.isfinite(s):
+            return super()._fit_drift()
+        self.s = min(self._s_max, max(-self._s_max, float(s)))
+        self.rate_known = True
+        return True
+
+    def _slope(self, pools: list[tuple[float, float]]) -> float | None:
+        raise NotImplementedError
+
+
+class _LowerHalf(_Fitted):
+    def _slope(self, pools):
+        s = drift_module._pair_slope(pools)
+        if s is None:
+            return None
+        r = np.array([y - s * t for t, y in pools])
+        low = [p for p, ri in zip(pools, r, strict=True) if ri <= np.median(r)]
+        return drift_module._pair_slope(low) if len(low) >= 4 else s
+
+
+class _QuantileLine(_Fitted):
+    """The line through two pool minima a quarter of the span apart that minimises the 25 %
+    quantile loss over all of them."""
+
+    def _slope(self, pools):
+        arr = np.array(pools)
+        t, y = arr[:, 0], arr[:, 1]
+        i, j = np.triu_indices(len(t), 1)
+        far = t[j] - t[i] > 0.25 * (t[-1] - t[0])
+        i, j = i[far], j[far]
+        b = (y[j] - y[i]) / (t[j] - t[i])
+        r = y[None, :] - (y[i] - b * t[i])[:, None] - b[:, None] * t[None, :]
+        loss = np.where(r >= 0.0, 0.25 * r, -0.75 * r).sum(axis=1)
+        return float(b[np.argmin(loss)]) if len(b) else None
+
+
+class _TimePools(Envelope):
+    """The median slope of six pools spanning the segment's blocks in device time."""
+
+    def _fit_drift(self) -> bool:
+        blocks = [b for b in self._blocks if b[1] == self.seg]
+        if len(blocks) >= 8 and blocks[-1][2] - blocks[0][2] >= 4.0:
+            t0, width = blocks[0][2], (blocks[-1][2] - blocks[0][2]) / 6
+            best: dict[int, tuple[float, float, float]] = {}
+            for b in blocks:
+                k, v = min(5, int((b[2] - t0) / width)), b[3] - self.s * b[2]
+                if k not in best or v < best[k][0]:
+                    best[k] = (v, b[2], b[3])
+            s = drift_module._pair_slope([best[k][1:] for k in sorted(best)])
+            if s is not None:
+                self.s = min(self._s_max, max(-self._s_max, s))
+                self.rate_known = True
+                return True
+        return super()._fit_drift()
+
+
+class _LowestMean(Envelope):
+    """A block's level the mean of its 3 lowest points (at its least point's time)."""
+
+    def __init__(self, params, phase) -> None:
+        self._low: list[float] = []
+        super().__init__(params, phase)
+
+    def _add_point(self, tau, t, arrival, residual, key) -> None:
+        self._low.append(arrival - self.ref - t - self.s * t)
+        super()._add_point(tau, t, arrival, residual, key)
+
+    def _close_block(self, tau) -> None:
+        assert self._blk_best is not None
+        least, t, arrival, key = self._blk_best
+        level = sum(sorted(self._low)[:3]) / min(3, len(self._low))
+        self._blk_best, self._low = (level, t, arrival + level - least, key), []
+        super()._close_block(tau)
+
+    def begin_segment(self) -> None:
+        self._low = []
+        super().begin_segment()
+
+    def new_path(self) -> None:
+        self._low = []
+        super().new_path()
+
+
 def _clock_with(
     envelope_class: type[Envelope] | None, phase: dict[int, float] | None = None, **params
 ) -> Callable[..., DeviceClock]:
@@ -262,22 +372,32 @@ def _oracle(excess: dict[int, float]) -> type[Envelope]:
 
 
 #: name -> (envelope class or None for the clock as it is, clock parameters, oracle of the
-#: floor, oracle of the phase)
+#: floor (None; "points": the hull of every point less its floor; "arrivals": the envelope
+#: given every arrival less its floor), oracle of the phase)
 ESTIMATORS: dict[str, tuple] = {
-    "clock": (None, {}, False, False),
-    "prior200": (None, {"expected_rate_ppm_max": 200.0}, False, False),
-    "hull-blocks": (_BlockHullEnvelope, {}, False, False),
-    "phase60": (None, {"phase_window": 60.0}, False, False),
-    "hull-phase60": (_PointsEnvelope, {"phase_window": 60.0}, False, False),
-    "phase40": (None, {"phase_window": 40.0}, False, False),
-    "phase120": (None, {"phase_window": 120.0}, False, False),
-    "pairs-half": (_pairs_variant("_Half", 40, 0.5), {}, False, False),
-    "pairs-pool80": (_pairs_variant("_Pool80", 80, 0.25), {}, False, False),
-    "pairs-pool20": (_pairs_variant("_Pool20", 20, 0.25), {}, False, False),
-    "hull-all": (_PointsEnvelope, {}, False, False),
-    "oracle-floor": (None, {}, True, False),
-    "oracle-phase": (_PointsEnvelope, {}, False, True),
-    "oracle-both": (None, {}, True, True),
+    "clock": (None, {}, None, False),
+    "prior200": (None, {"expected_rate_ppm_max": 200.0}, None, False),
+    "hull-blocks": (_BlockHullEnvelope, {}, None, False),
+    "phase60": (None, {"phase_window": 60.0}, None, False),
+    "hull-phase60": (_PointsEnvelope, {"phase_window": 60.0}, None, False),
+    "phase40": (None, {"phase_window": 40.0}, None, False),
+    "phase120": (None, {"phase_window": 120.0}, None, False),
+    "pairs-half": (_pairs_variant("_Half", 40, 0.5), {}, None, False),
+    "pairs-pool80": (_pairs_variant("_Pool80", 80, 0.25), {}, None, False),
+    "pairs-pool20": (_pairs_variant("_Pool20", 20, 0.25), {}, None, False),
+    "hull-all": (_PointsEnvelope, {}, None, False),
+    "klow3": (_LowestMean, {}, None, False),
+    "lower-half": (_LowerHalf, {}, None, False),
+    "qreg25": (_QuantileLine, {}, None, False),
+    "pools6": (_TimePools, {}, None, False),
+    "block0.5": (None, {"block": 0.5}, None, False),
+    "block2": (None, {"block": 2.0}, None, False),
+    "oracle-floor": (None, {}, "points", False),
+    "oracle-phase": (_PointsEnvelope, {}, None, True),
+    "oracle-both": (None, {}, "points", True),
+    "clock-floor": (None, {}, "arrivals", False),
+    "clock-phase": (None, {}, None, True),
+    "clock-both": (None, {}, "arrivals", True),
 }
 
 
@@ -344,8 +464,10 @@ def main() -> None:
                         results.setdefault((name, floor), []).append(got)
                         continue
                     cls, params, floor_known, phase_known = ESTIMATORS[name]
-                    if floor_known:
+                    if floor_known == "points":
                         cls = _oracle(stream.floor_excess)
+                    elif floor_known == "arrivals":
+                        cls = type("_Told", (_FloorFree,), {"excess": stream.floor_excess})
                     phase = stream.phase if phase_known else None
                     got = replay(stream, _clock_with(cls, phase, **params))
                     results.setdefault((name, floor), []).append(got)
@@ -359,6 +481,9 @@ def main() -> None:
         cells = []
         for i in range(len(CHECKPOINTS)):
             at = [r[i] for r in runs if len(r) > i]
+            if not at:  # a run shorter than the checkpoint (--seconds)
+                cells.append("-")
+                continue
             ppm = np.array([a[0] for a in at])
             lever = np.array([a[1] for a in at])
             cells.append(
