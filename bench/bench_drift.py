@@ -22,7 +22,8 @@ Issue 25's fourth round tried, on soft floors: ``klow3``, a block's level the me
 3 lowest points, not its least; ``lower-half``, the median slope again over the pools below
 the median's line only; ``qreg25``, the 25 % quantile line of the pool minima; ``pools6``, six
 pools spanning the window in device time, not pools of 40 points; ``block0.5``, ``block2``:
-blocks of 0.5 or 2 device seconds.
+blocks of 0.5 or 2 device seconds; ``hull-if-hard``, the lower hull of the pools where
+the floor looks hard, the median elsewhere.
 And oracles, which show what the data leave unknown: ``oracle-floor`` (the hull of every point
 with the fake's own layered floor taken off each), ``oracle-phase`` (every stamp given its
 true sub-tick phase), ``oracle-both``; and the clock's own estimator told the same truths
@@ -324,6 +325,31 @@ class _TimePools(Envelope):
         return super()._fit_drift()
 
 
+class _HullIfHard(Envelope):
+    """The clock's median slope, or the lower hull of its pools where the floor looks hard:
+    after 30 s, each eighth of the baseline has a pool minimum within 0.2 ms of the hull."""
+
+    def _fit_drift(self) -> bool:
+        if not super()._fit_drift():
+            return False
+        pools = drift_module._unraised(
+            drift_module.pooled_minima(self._blocks, self.seg, self.s), self.s
+        )
+        if len(pools) < drift_module._PAIR_MIN_BLOCKS or pools[-1][0] - pools[0][0] < 30.0:
+            return True
+        hull = drift_module._support_slope(pools)
+        if hull is None:
+            return True
+        t0, width = pools[0][0], (pools[-1][0] - pools[0][0]) / 8
+        lows = [np.inf] * 8
+        for t, y in pools:
+            k = min(7, int((t - t0) / width))
+            lows[k] = min(lows[k], y - hull * t)
+        if max(lows) - min(lows) <= 0.0002:
+            self.s = min(self._s_max, max(-self._s_max, hull))
+        return True
+
+
 class _LowestMean(Envelope):
     """A block's level the mean of its 3 lowest points (at its least point's time)."""
 
@@ -392,6 +418,7 @@ ESTIMATORS: dict[str, tuple] = {
     "pools6": (_TimePools, {}, None, False),
     "block0.5": (None, {"block": 0.5}, None, False),
     "block2": (None, {"block": 2.0}, None, False),
+    "hull-if-hard": (_HullIfHard, {}, None, False),
     "oracle-floor": (None, {}, "points", False),
     "oracle-phase": (_PointsEnvelope, {}, None, True),
     "oracle-both": (None, {}, "points", True),
