@@ -1,5 +1,6 @@
 /* _lidarfast: the compiled kernels of the RPLIDAR capsule, YDLIDAR packet and LDROBOT
- * packet decodes (rplidar/protocol.py, ydlidar/protocol.py, ldlidar.py), optional.
+ * packet decodes and the FA packets' checks (rplidar/protocol.py, ydlidar/protocol.py,
+ * ldlidar.py, lds01.py, xv11.py), optional.
  *
  * RPLIDAR: ``capsule_check`` finds the capsules that pass their sync nibbles and XOR
  * checksum; ``capsules`` decodes a run of legacy express or ultra capsules: the per-sample
@@ -11,6 +12,7 @@
  * (max(LSN, 2) - 1), angle j = step * j + start, plus the triangulation table's entry of
  * the sample word, then modulo 360). LDROBOT: ``ldlidar_check`` (CRC-8) and
  * ``ldlidar_decode`` (angles, distances, intensities, the LD08's correction tables).
+ * LDS-01 and XV-11: ``fa_check`` (the sum-8 and fold rules per packet).
  *
  * The pure paths' two dozen numpy calls a read each cost more than their work on a live
  * read's few packets when the caches are cold. The arithmetic is theirs, operation for
@@ -560,6 +562,59 @@ done:
     return result;
 }
 
+/* --- LDS-01 and XV-11 (FA packets) --------------------------------------------------- */
+
+/* The XV-11 fold of the first ``n`` little-endian words at ``p``: c = (c << 1) + w word by
+ * word, then ((c & 0x7FFF) + (c >> 15)) & 0x7FFF (spinning.fold_checksum). */
+static unsigned
+fold(const uint8_t *p, int n)
+{
+    uint64_t c = 0;
+    for (int i = 0; i < n; i++)
+        c = (c << 1) + (uint64_t)(p[2 * i] | (p[2 * i + 1] << 8));
+    return (unsigned)(((c & 0x7FFF) + (c >> 15)) & 0x7FFF);
+}
+
+/* fa_check(data, size) -> bytes: per whole packet of ``data`` (22 bytes: XV-11, 42:
+ * LDS-01), the rules it passes as bits: 1 the LDS-01's sum-8 (0xFF - the sum of bytes 0..39
+ * in byte 40 or 41), 2 the fold of the words before the last (in the last). */
+static PyObject *
+fa_check(PyObject *self, PyObject *args)
+{
+    Py_buffer data;
+    Py_ssize_t size;
+    if (!PyArg_ParseTuple(args, "y*n", &data, &size))
+        return NULL;
+    if (size != 22 && size != 42) {
+        PyBuffer_Release(&data);
+        PyErr_SetString(PyExc_ValueError, "size must be 22 (XV-11) or 42 (LDS-01)");
+        return NULL;
+    }
+    Py_ssize_t n = data.len / size;
+    int words = (int)(size / 2) - 1;
+    PyObject *out = PyBytes_FromStringAndSize(NULL, n);
+    if (out != NULL) {
+        uint8_t *o = (uint8_t *)PyBytes_AS_STRING(out);
+        const uint8_t *d = (const uint8_t *)data.buf;
+        for (Py_ssize_t r = 0; r < n; r++) {
+            const uint8_t *p = d + r * size;
+            unsigned flags = 0;
+            if (size == 42) {
+                unsigned sum = 0;
+                for (int i = 0; i < 40; i++)
+                    sum += p[i];
+                if (((sum + p[40]) & 0xFF) == 0xFF || ((sum + p[41]) & 0xFF) == 0xFF)
+                    flags |= 1;
+            }
+            if (fold(p, words) == (unsigned)(p[size - 2] | (p[size - 1] << 8)))
+                flags |= 2;
+            o[r] = (uint8_t)flags;
+        }
+    }
+    PyBuffer_Release(&data);
+    return out;
+}
+
 static PyMethodDef methods[] = {
     {"capsule_check", capsule_check, METH_VARARGS, "capsule_check(data, size) -> good"},
     {"capsules", capsules, METH_VARARGS,
@@ -573,6 +628,7 @@ static PyMethodDef methods[] = {
     {"ldlidar_check", ldlidar_check, METH_VARARGS, "ldlidar_check(data) -> bytes"},
     {"ldlidar_decode", ldlidar_decode, METH_VARARGS,
      "ldlidar_decode(rows, angles, values, quality, steps, shift, range) -> (speeds, stamp)"},
+    {"fa_check", fa_check, METH_VARARGS, "fa_check(data, size) -> bytes"},
     {NULL, NULL, 0, NULL},
 };
 

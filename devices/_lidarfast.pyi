@@ -31,3 +31,15 @@ def ydlidar_decode(
     intensity: Buffer | None,
     /,
 ) -> tuple[int, bytes, bytes]: ...
+def ldlidar_check(data: Buffer, /) -> bytes: ...
+def ldlidar_decode(
+    rows: Buffer,
+    angles: Buffer,
+    values: Buffer,
+    quality: Buffer,
+    steps: Buffer,
+    shift: Buffer | None,
+    range: Buffer | None,
+    /,
+) -> tuple[int, int]: ...
+def fa_check(data: Buffer, size: int, /) -> bytes: ...

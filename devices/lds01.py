@@ -29,6 +29,7 @@ from collections import Counter
 
 import numpy as np
 
+from ranger_driver.devices import accel
 from ranger_driver.devices.events import DeviceInfo, DeviceWarning
 from ranger_driver.devices.spinning import (
     Decoded,
@@ -103,6 +104,33 @@ def encode_packet(index: int, rpm10: int, intensities, ranges, rule: str = "sum-
     return bytes(body) + fold(body).to_bytes(2, "little")
 
 
+#: the compiled check (``devices/_lidarfast.c``), or None: numpy's
+_native = accel.load("ranger_driver.devices._lidarfast")
+#: translate tables of the kernel's rule bits (1 sum-8, 2 fold) to 0/1: either, each
+_EITHER_BIT = bytes(int(b & 3 != 0) for b in range(256))
+_RULE_BITS = {
+    "sum-8": bytes(b & 1 for b in range(256)),
+    "fold": bytes((b >> 1) & 1 for b in range(256)),
+}
+
+
+def rule_counts(rows: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+    """Whether each row (k x 42 bytes) passes one of the rules, and per rule how many of the
+    rows before the first that passes none pass it."""
+    if _native is not None and rows.flags.c_contiguous:
+        flags = _native.fa_check(rows, SIZE)
+        either = flags.translate(_EITHER_BIT)
+        good = either.find(0)
+        head = flags if good < 0 else flags[:good]
+        counts = {rule: head.translate(bits).count(1) for rule, bits in _RULE_BITS.items()}
+        return np.frombuffer(either, np.bool_), counts
+    masks = rule_masks(rows)
+    ok = masks["sum-8"] | masks["fold"]
+    good = ok.tobytes().find(b"\0")
+    counts = {r: int(np.count_nonzero(m[:good] if good >= 0 else m)) for r, m in masks.items()}
+    return ok, counts
+
+
 def rule_masks(rows: np.ndarray) -> dict[str, np.ndarray]:
     """Per rule of ``RULES``, whether each row (k x 42 bytes) passes it."""
     words = rows.view("<u2")
@@ -112,8 +140,7 @@ def rule_masks(rows: np.ndarray) -> dict[str, np.ndarray]:
 
 def check_rows(rows: np.ndarray) -> np.ndarray:
     """Whether each row (k x 42 bytes) passes one of the rules."""
-    masks = rule_masks(rows)
-    return masks["sum-8"] | masks["fold"]
+    return rule_counts(rows)[0]
 
 
 def sum8_rows(rows: np.ndarray) -> np.ndarray:
@@ -170,8 +197,7 @@ class Lds01Adapter(SpinningAdapter):
     def _check(self, rows: np.ndarray) -> np.ndarray:
         if not self.checked:
             return np.ones(rows.shape[0], dtype=bool)
-        masks = rule_masks(rows)
-        ok = masks["sum-8"] | masks["fold"]
+        ok, counts = rule_counts(rows)
         if self.packets == 0 and not ok[0] and not ok.any():
             self._failures += rows.shape[0] if ok.size else 0
             if self._failures >= UNCHECKED_AFTER:
@@ -184,9 +210,7 @@ class Lds01Adapter(SpinningAdapter):
                 )
         # the framer takes the rows up to the first that fails: count their rules here, once
         # (decode would check them again), and name a new rule when they are decoded
-        good = ok.tobytes().find(b"\0")
-        for rule, mask in masks.items():
-            n = int(np.count_nonzero(mask[:good] if good >= 0 else mask))
+        for rule, n in counts.items():
             if n and not self.rules[rule]:
                 self._new_rules.append(rule)
             self.rules[rule] += n

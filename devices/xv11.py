@@ -26,6 +26,7 @@ import re
 
 import numpy as np
 
+from ranger_driver.devices import accel
 from ranger_driver.devices.events import DeviceInfo, DeviceWarning
 from ranger_driver.devices.spinning import (
     Decoded,
@@ -90,8 +91,16 @@ _DISTANCE = _WORD & 0x3FFF
 _VALID = ((_WORD & (INVALID << 8)) == 0) & (_DISTANCE > 0)
 
 
+#: the compiled check (``devices/_lidarfast.c``), or None: numpy's
+_native = accel.load("ranger_driver.devices._lidarfast")
+#: translate table of the kernel's rule bits: the fold's (bit 1) as 0/1
+_FOLD_BIT = bytes((b >> 1) & 1 for b in range(256))
+
+
 def check_rows(rows: np.ndarray) -> np.ndarray:
     """Whether each row (k x 22 bytes) carries its own fold checksum."""
+    if _native is not None and rows.flags.c_contiguous:
+        return np.frombuffer(_native.fa_check(rows, SIZE).translate(_FOLD_BIT), np.bool_)
     words = rows.view("<u2")
     return fold_checksum(words, 10) == words[:, 10]
 

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ranger_driver.devices import ldlidar
+from ranger_driver.devices import ldlidar, lds01, xv11
 from ranger_driver.devices.rplidar import protocol as rp
 from ranger_driver.devices.ydlidar import protocol as yp
 
@@ -239,15 +239,50 @@ def ldlidar_streams(draw):
     return model, damaged(draw, buf)
 
 
-def ldlidar_events(chunks: list[bytes], model: str, native) -> list[tuple]:
-    """The events of a passive adapter fed ``chunks`` 10 ms apart, then flushed."""
-    with path_of(ldlidar, native):
-        adapter = ldlidar.create({"model": model, "intensities": True}, passive=True)
+def adapter_events(module, chunks: list[bytes], settings: dict, native) -> list[tuple]:
+    """The events of a passive streaming adapter fed ``chunks`` 10 ms apart, then flushed."""
+    with path_of(module, native):
+        adapter = module.create({**settings, "intensities": True}, passive=True)
         adapter.start(0.0)
         for k, c in enumerate(chunks):
             adapter.receive_data(c, 0.01 * (k + 1))
         adapter.flush(0.01 * (len(chunks) + 1))
         return [item_key(e) for e in adapter.next_events()]
+
+
+def ldlidar_events(chunks: list[bytes], model: str, native) -> list[tuple]:
+    return adapter_events(ldlidar, chunks, {"model": model}, native)
+
+
+@st.composite
+def fa_streams(draw):
+    """(module, bytes): LDS-01 or XV-11 packets of a turn in order (now and then one
+    missing), each LDS-01 packet checked by either rule (now and then in one check byte
+    only), some bytes changed, garbage put in."""
+    module = draw(st.sampled_from([lds01, xv11]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    buf = bytearray()
+    index = int(rng.integers(0, module.PACKETS))
+    for _ in range(draw(st.integers(1, 80))):
+        index = (index + (1 if rng.random() < 0.95 else 2)) % module.PACKETS
+        if module is lds01:
+            rule = "sum-8" if rng.random() < 0.6 else "fold"
+            packet = bytearray(lds01.encode_packet(index, int(rng.integers(0, 4000)),
+                                                   rng.integers(0, 65536, 6).tolist(),
+                                                   rng.integers(0, 4000, 6).tolist(), rule))  # fmt: skip
+            if rule == "sum-8" and rng.random() < 0.2:
+                packet[40 + int(rng.integers(0, 2))] ^= int(rng.integers(1, 256))
+        else:
+            readings = [xv11.encode_reading(int(rng.integers(0, 1 << 14)),
+                                            int(rng.integers(0, 65536)), bool(rng.random() < 0.1))
+                        for _ in range(4)]  # fmt: skip
+            packet = bytearray(xv11.encode_packet(index, int(rng.integers(0, 1 << 16)), readings))
+        buf += packet
+    return module, damaged(draw, buf)
+
+
+def fa_events(chunks: list[bytes], module, native) -> list[tuple]:
+    return adapter_events(module, chunks, {}, native)
 
 
 def test_ldlidar_kernel_refuses_buffers_that_disagree():
@@ -266,13 +301,15 @@ def test_ldlidar_kernel_refuses_buffers_that_disagree():
         native.ldlidar_decode(rows, *out, np.zeros(10), np.zeros(10, np.int64))
 
 
-# --- all three --------------------------------------------------------------------------------
+# --- every family --------------------------------------------------------------------------------
 
-#: family -> (its streams: (setting, bytes), what its decoder or adapter makes of chunks)
+#: family -> (its streams: (setting, bytes), what its decoder or adapter makes of chunks;
+#: the kernel is the same module for all)
 FAMILIES = {
     "ydlidar": (ydlidar_streams, ydlidar_items),
     "rplidar": (capsule_streams, rplidar_items),
     "ldlidar": (ldlidar_streams, ldlidar_events),
+    "lds01 and xv11": (fa_streams, fa_events),
 }
 
 
@@ -281,7 +318,7 @@ FAMILIES = {
 @given(data=st.data(), cuts=st.lists(st.integers(0, 10**5), max_size=8))
 def test_kernel_gives_what_the_numpy_path_gives(family, data, cuts):
     native = kernel("ranger_driver.devices._lidarfast")
-    streams, run = FAMILIES[family]
+    streams, run = FAMILIES[family]  # (each family's module holds its own ``_native``)
     setting, stream = data.draw(streams())
     chunks = cut(stream, cuts)
     assert run(chunks, setting, native) == run(chunks, setting, None)
