@@ -20,8 +20,10 @@ issue 25); ``hull-all``, the lower hull of every point of the segment; ``pairs-*
 with other pools or pair distances; ``phase40/60/120``, the clock with another phase window.
 Issue 25's fourth round tried, on soft floors: ``klow3``, a block's level the mean of its
 3 lowest points, not its least; ``lower-half``, the median slope again over the pools below
-the median's line only; ``qreg25``, the 25 % quantile line of the pool minima; ``pools6``, six
-pools spanning the window in device time, not pools of 40 points; ``block0.5``, ``block2``:
+the median's line only; ``floor-weighted``, the median slope with each pool weighted by its
+height above the running floor (the least of its neighbours); ``qreg25``, the 25 % quantile
+line of the pool minima; ``pools6``, six pools spanning the window in device time, not
+pools of 40 points; ``block0.5``, ``block2``:
 blocks of 0.5 or 2 device seconds; ``hull-if-hard``, the lower hull of the pools where
 the floor looks hard, the median elsewhere.
 And oracles, which show what the data leave unknown: ``oracle-floor`` (the hull of every point
@@ -289,6 +291,27 @@ class _LowerHalf(_Fitted):
         return drift_module._pair_slope(low) if len(low) >= 4 else s
 
 
+class _FloorWeighted(_Fitted):
+    """The median slope weighted: each pair by exp(-h/0.5 ms) of both pools, h a pool's
+    height above the lowest of its neighbours within 3 pools (above the running floor)."""
+
+    def _slope(self, pools):
+        s = drift_module._pair_slope(pools)
+        if s is None:
+            return None
+        arr = np.array(pools)
+        t, y = arr[:, 0], arr[:, 1]
+        v = y - s * t
+        floor = np.array([v[max(0, k - 3) : k + 4].min() for k in range(len(v))])
+        w = np.exp(-(v - floor) / 0.0005)
+        i, j = np.triu_indices(len(t), 1)
+        far = t[j] - t[i] >= 0.25 * (t[-1] - t[0])
+        slopes = (y[j][far] - y[i][far]) / (t[j][far] - t[i][far])
+        order = np.argsort(slopes)
+        weight = np.cumsum((w[i] * w[j])[far][order])
+        return float(slopes[order][np.searchsorted(weight, weight[-1] / 2)])
+
+
 class _QuantileLine(_Fitted):
     """The line through two pool minima a quarter of the span apart that minimises the 25 %
     quantile loss over all of them."""
@@ -415,6 +438,7 @@ ESTIMATORS: dict[str, tuple] = {
     "klow3": (_LowestMean, {}, None, False),
     "lower-half": (_LowerHalf, {}, None, False),
     "qreg25": (_QuantileLine, {}, None, False),
+    "floor-weighted": (_FloorWeighted, {}, None, False),
     "pools6": (_TimePools, {}, None, False),
     "block0.5": (None, {"block": 0.5}, None, False),
     "block2": (None, {"block": 2.0}, None, False),
