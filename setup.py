@@ -15,9 +15,4 @@ ACCELERATORS = [
     ("ranger_driver.devices._lidarfast", "devices/_lidarfast.c"),
 ]
 
-setup(
-    ext_modules=[
-        Extension(name, [source], optional=True, extra_compile_args=["-O2"])
-        for name, source in ACCELERATORS
-    ]
-)
+setup(ext_modules=[Extension(name, [source], optional=True) for name, source in ACCELERATORS])
