@@ -54,7 +54,7 @@ from stagetable import print_medians, print_round
 STAGES = ("decode", "stamp", "assemble", "format", "write", "pipeline", "total", "cpu")
 #: per scan besides the stages: the block close (wherever it ran), the latency, and the
 #: thread's CPU time in it (what other programs' load does not add to: preemption)
-EXTRA = ("close", "latency", "latency_cpu")
+EXTRA = ("close", "sync", "latency", "latency_cpu")
 
 
 def record(work: Path, seconds: float) -> Path:
@@ -133,6 +133,7 @@ def child(capture: Path, out: Path, speed: float, phase: float) -> None:
     from ranger_driver.clock import Envelope
     from ranger_driver.devices.hokuyo.adapter import create
     from ranger_driver.logwriter import LogWriter
+    from ranger_driver.safeoutput import PeriodicSync
     from ranger_driver.session import ScanPipeline
 
     chunks = [c for c in CaptureReader(str(capture)) if c.direction in "rw"]
@@ -147,6 +148,7 @@ def child(capture: Path, out: Path, speed: float, phase: float) -> None:
     stages.wrap(writer, "_scan_parts", "format")
     stages.wrap(writer, "_emit", "write")
     stages.wrap_class(Envelope, "_close_block", "close")
+    stages.wrap_class(PeriodicSync, "start", "sync")  # the once-a-second fsync's hand-off
     current = stages.current
     clock = time.perf_counter_ns
     cpu = time.process_time_ns
@@ -205,6 +207,13 @@ def tail(scans: list[dict[str, int]]) -> dict:
         "slow": {k: sum(s[k] for s in slow) / len(slow) / 1e3 for k in keys},
         "closes": sum(1 for s in scans if s["close"]),
         "slow_closes": sum(1 for s in slow if s["close"]),
+        "slow_syncs": sum(1 for s in slow if s["sync"]),
+        # the slowest 1 % by CPU time: what preemption did not choose
+        "cpu_slow": [
+            [s["latency_cpu"] / 1e3, bool(s["close"]), bool(s["sync"])]
+            for s in sorted(scans, key=lambda s: s["latency_cpu"])[-len(slow) :]
+        ],
+        "syncs": sum(1 for s in scans if s["sync"]),
         "slow_n": len(slow),
     }
 
@@ -247,7 +256,11 @@ def print_tail(got: dict[str, list[dict]]) -> None:
         run = sorted(runs, key=lambda r: r["tail"]["p99"])[len(runs) // 2]["tail"]
         cells = "  ".join(f"{k} {v:.1f}" for k, v in run["slow"].items())
         print(f"  {name:<5} {cells}  (block closes: {run['slow_closes']} of these"
-              f" {run['slow_n']}, {run['closes']} in all)")  # fmt: skip
+              f" {run['slow_n']}, {run['closes']} in all; fsync hand-offs:"
+              f" {run['slow_syncs']}, {run['syncs']} in all)")  # fmt: skip
+        cells = ", ".join(f"{us:.0f}{' close' if c else ''}{' sync' if y else ''}"
+                          for us, c, y in run["cpu_slow"])  # fmt: skip
+        print(f"        slowest by CPU (us): {cells}")
 
 
 def main() -> int:
