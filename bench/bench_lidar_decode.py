@@ -24,8 +24,14 @@ path); the logging process's CPU in steady state (from schedstat, see logproc.py
 second of data (the run is real time: ms of CPU per s of log). Target: each lidar <= half
 the UTM-30LX's.
 
+Part 3 (``--paced N``, instead of parts 1 and 2): N live reads of each stream, one at a
+time, each after ``--gap`` s asleep (the caches go cold, as between a live session's
+reads): the thread CPU of a read, and apart the reads held (nothing out) and those that
+decoded. Compare the compiled kernels with the pure paths by running it again with
+``RANGER_DRIVER_PURE=1`` in the same minutes.
+
     python bench/bench_lidar_decode.py [--seconds 8] [--rounds 5] [--duration 20] [--no-live]
-        [--only TEXT]
+        [--only TEXT] [--paced N [--gap 0.025]]
 """
 
 from __future__ import annotations
@@ -389,6 +395,76 @@ def decode_part(
     return results
 
 
+# --- cold reads ------------------------------------------------------------------------------
+
+PACED_WARM = 40  # reads decoded back to back first (imports, tables, the decoder's state)
+
+
+def read_steps(name: str) -> Callable[[bytes], int]:
+    """A live read's work for stream ``name``, one read a call (what the live ratio times):
+    a command lidar's decoder holding the read or decoding it, a streaming family's adapter
+    taking it; returns how many items or events it gave (0: held, or nothing whole yet)."""
+    for case, _, _, packet, tof in CASES:
+        if case == name:
+            dec = rp.ReplyDecoder() if packet is not None else yp.PacketDecoder(tof=bool(tof))
+            return lambda c: 0 if len(c) < HOLD_BELOW and dec.hold(c) is not None else len(
+                dec.feed(c))  # fmt: skip
+    module, settings = STREAMING_ADAPTERS[name]
+    adapter = module.create(settings, passive=True)
+    adapter.start(0.0)
+    adapter.next_events()
+    clock = [0.0]
+
+    def step(c: bytes) -> int:
+        clock[0] += CHUNK_S
+        adapter.receive_data(c, clock[0])
+        return len(adapter.next_events())
+
+    return step
+
+
+#: the streaming families' adapter modules and settings, by stream name
+STREAMING_ADAPTERS = {
+    "LDROBOT STL-27L": (ldlidar, {"model": "STL-27L"}),
+    "LDROBOT LD06": (ldlidar, {"model": "LD06"}),
+    "LDROBOT LD08": (ldlidar, {"model": "LD08"}),
+    "ROBOTIS LDS-01": (lds01, {}),
+    "Neato XV-11": (xv11, {}),
+}
+
+
+def paced_part(seconds: float, live_chunk: float, reads: int, gap: float, only: str) -> None:
+    """Each stream's live reads one at a time with ``gap`` s of sleep before each (caches
+    go cold, as they do between a live session's reads): the thread CPU of each read."""
+    print(
+        f"cold reads: thread CPU per {live_chunk * 1e3:.0f} ms read, {gap * 1e3:.0f} ms asleep"
+        f" before each ({reads} reads after {PACED_WARM} back to back; median of the reads"
+        f" that gave nothing (held) and of those that gave samples)"
+    )
+    print(f"  {'stream':<24} {'us/read':>8} {'held':>12} {'decoding':>14}")
+    makers = {name: (make, request) for name, make, request, *_ in [*CASES, *STREAMING]}
+    for name, (make, request) in makers.items():
+        if only.lower() not in name.lower():
+            continue
+        data = b"".join(stream(make(), request, seconds))
+        live = blocks(data, max(1, int(len(data) / seconds * live_chunk)))
+        step = read_steps(name)
+        for c in live[:PACED_WARM]:
+            step(c)
+        held, decoding = [], []
+        for c in live[PACED_WARM : PACED_WARM + reads]:
+            time.sleep(gap)  # the caches go cold
+            t0 = time.thread_time_ns()
+            gave = step(c)
+            (decoding if gave else held).append((time.thread_time_ns() - t0) / 1e3)
+        mean = (sum(held) + sum(decoding)) / max(1, len(held) + len(decoding))
+        parts = [
+            f"{len(v):>3} x {statistics.median(v) if v else 0:>6.1f}" for v in (held, decoding)
+        ]
+        print(f"  {name:<24} {mean:>8.1f} {parts[0]:>12} {parts[1]:>14}")
+    print(f"  (load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+
+
 # --- live CPU -------------------------------------------------------------------------------
 
 
@@ -473,7 +549,18 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds per stream")
     ap.add_argument("--no-live", action="store_true", help="decode throughput only")
     ap.add_argument("--only", default="", help="only the streams whose name holds this text")
+    ap.add_argument(
+        "--paced",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead: N reads of each stream paced --gap apart (cold caches)",
+    )
+    ap.add_argument("--gap", type=float, default=0.025, help="seconds asleep before a paced read")
     args = ap.parse_args()
+    if args.paced:
+        paced_part(args.seconds, args.live_chunk, args.paced, args.gap, args.only)
+        return 0
     decode_part(args.seconds, args.live_chunk, args.rounds, args.only)
     if not args.no_live:
         live_part(args.duration, args.only)
