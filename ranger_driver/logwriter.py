@@ -380,6 +380,8 @@ class LogWriter:
         # identity, not equality: Pose(-0.0) == Pose(0.0) but they print differently.
         self._tail: tuple[object, object, bytes] = (None, None, fmt.format_stamped_tail(None, None))
         self._header_rest: dict[tuple[int, ...], bytes] = {}
+        # a scan's four data line headers after the time (1:1, 1:3, 1:2, 1:4), per index
+        self._data_rests: tuple[bytes, ...] | None = None
         self._header_rests = {index: self._header_rest}  # per index (see use_index)
         self._held: list[Lines] | None = None  # see hold(): the groups of lines emitted
         self._held_lines = 0
@@ -416,6 +418,7 @@ class LogWriter:
                 raise ValueError(f"index must be an integer 0..{fmt.MAX_INDEX}, got {index!r}")
             self.index = index
             self._header_rest = self._header_rests.setdefault(index, {})
+            self._data_rests = None
 
     # -- output -------------------------------------------------------------------------
 
@@ -654,6 +657,14 @@ class LogWriter:
             intens = count + fmt.format_values_small(scan.intensities)
         return self._lines(stamp, b"", ranges, intens, records, stamped_tail)
 
+    def _make_data_rests(self) -> tuple[bytes, ...]:
+        """The data lines' headers after the time, for ``_lines`` (kept: a scan's lines are
+        written many times a second, and each lookup is a call more per scan)."""
+        rest, data = self._header_after_time, fmt.TYPE_DATA
+        subtypes = (fmt.DATA_RANGE, fmt.DATA_INTNS, fmt.DATA_RANGESTAMPED, fmt.DATA_INTNSSTAMPED)
+        self._data_rests = tuple(rest(data, subtype) for subtype in subtypes)
+        return self._data_rests
+
     def _lines(
         self,
         stamp: bytes,
@@ -666,18 +677,16 @@ class LogWriter:
         """A scan's lines from its formatted time, count and values (``intens`` None: no
         1:3/1:4 lines; ``stamped_tail`` None: no 1:2/1:4 lines), as pieces, and how many
         lines they make."""
-        rest = self._header_after_time
-        data = fmt.TYPE_DATA
+        rests = self._data_rests or self._make_data_rests()
         parts: list[bytes] = []
         if records != "stamped":
-            parts += (stamp, rest(data, fmt.DATA_RANGE), count, ranges, b"\n")
+            parts += (stamp, rests[0], count, ranges, b"\n")
             if intens is not None:
-                parts += (stamp, rest(data, fmt.DATA_INTNS), count, intens, b"\n")
+                parts += (stamp, rests[1], count, intens, b"\n")
         if stamped_tail is not None:
-            parts += (stamp, rest(data, fmt.DATA_RANGESTAMPED), count, ranges, stamped_tail, b"\n")
+            parts += (stamp, rests[2], count, ranges, stamped_tail, b"\n")
             if intens is not None:
-                parts += (stamp, rest(data, fmt.DATA_INTNSSTAMPED), count, intens, stamped_tail)
-                parts.append(b"\n")
+                parts += (stamp, rests[3], count, intens, stamped_tail, b"\n")
         lines = (1 + (intens is not None)) * (2 if records == "both" else 1)
         return parts, lines
 

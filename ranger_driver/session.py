@@ -329,8 +329,8 @@ class ScanPipeline:
 
     def accepts(self, frame: DeviceFrame | Revolution) -> bool:
         """The logging rule for a frame (or a revolution: anything with an ``arrival``)."""
-        if self.done:
-            return False
+        if self.max_scans is not None and self.report.scans >= self.max_scans:
+            return False  # (``done``, inline: asked of every frame)
         if self.deadline is not None and frame.arrival >= self.deadline:
             return False
         return self.stop_time is None or frame.arrival < self.stop_time
@@ -456,7 +456,9 @@ class ScanPipeline:
             self.latency_probe(frame.arrival)
         rep = self.report
         if rep.last_time is not None:
-            rep.longest_gap = max(rep.longest_gap, scan.timestamp - rep.last_time)
+            gap = scan.timestamp - rep.last_time
+            if gap > rep.longest_gap:
+                rep.longest_gap = gap
         else:
             rep.first_time = scan.timestamp
         rep.last_time = scan.timestamp

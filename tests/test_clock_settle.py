@@ -80,9 +80,9 @@ def test_the_close_waits_for_settle_and_every_other_call_runs_it_first() -> None
         stamp = clock.update(raw, arrival)
         assert stamp == never.update(raw, arrival)  # never settled but by its next update
         assert len(clock.envelope._blocks) == blocks  # update() closes nothing itself
-        if clock.envelope._close_due is not None:
+        if clock.envelope.close_due is not None:
             READERS[due % len(READERS)](clock, raw)  # each reader runs the close first
-            assert clock.envelope._close_due is None
+            assert clock.envelope.close_due is None
             assert len(clock.envelope._blocks) == blocks + 1
             due += 1
     assert due == 7

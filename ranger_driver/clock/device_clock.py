@@ -237,8 +237,9 @@ class DeviceClock:
         path from arrival to log), and a replay that never calls it makes the same stamps:
         every method but :attr:`path_latency` runs it first. True if a close ran.
         """
-        if not self.envelope.settle():
-            return False
+        envelope = self.envelope
+        if envelope.close_due is None or not envelope.settle():
+            return False  # (the check first: most scans have nothing due, a call less each)
         self.calibration.follow(self.envelope, self._resets, again=True)
         return True
 

@@ -76,7 +76,9 @@ class Envelope:
         #: leave a due block close to :meth:`settle` (a DeviceClock does: the close's fits
         #: then run after the closing scan's stamp, not before it)
         self.defer_close = False
-        self._close_due: float | None = None  # tau of a block close left to settle()
+        #: tau of a block close left to :meth:`settle` (None: none due; read it to skip the
+        #: call, as a live loop settles after every scan)
+        self.close_due: float | None = None
 
     def at(self, t: float) -> float:
         """Host time of the envelope at device seconds ``t`` (no phase, no latency)."""
@@ -91,10 +93,10 @@ class Envelope:
         only :meth:`at` (the closing point's own stamp, with the line before the close)
         reads the state without it.
         """
-        tau = self._close_due
+        tau = self.close_due
         if tau is None:
             return False
-        self._close_due = None
+        self.close_due = None
         self._close_block(tau)
         return True
 
@@ -132,7 +134,8 @@ class Envelope:
         """One sample: stamp ``x`` (unwrapped ticks), its event at device seconds ``te``,
         arrived at ``arrival``. True if it was earlier than the envelope allows (the device
         clock jumped ahead): a new segment starts at it."""
-        self.settle()
+        if self.close_due is not None:
+            self.settle()
         t = x * self.tick
         if self.ref is None:
             self.ref = arrival
@@ -226,7 +229,7 @@ class Envelope:
             self._blk_resid.append(residual)
         if tau - self._blk_start >= self._block:
             if self.defer_close:
-                self._close_due = tau
+                self.close_due = tau
             else:
                 self._close_block(tau)
 
