@@ -3,9 +3,9 @@
  * ldlidar.py, lds01.py, xv11.py), optional.
  *
  * RPLIDAR: ``capsule_check`` finds the capsules that pass their sync nibbles and XOR
- * checksum; ``capsules`` decodes a run of legacy express or ultra capsules: the per-sample
- * angle offsets and distances (the ultra cabins' variable-bit scale and predictions), the
- * interpolated angles, the wrap of the rows that may leave [0, 360) and the revolution
+ * checksum; ``capsules`` decodes a run of capsules of any type: the per-sample angle
+ * offsets and distances (the ultra cabins' variable-bit scale and predictions, the
+ * ultra-dense samples' scales and qualities), the interpolated angles, the wrap of the rows that may leave [0, 360) and the revolution
  * starts. YDLIDAR: ``ydlidar_walk`` frames the AA 55 packets back to back from a header;
  * ``ydlidar_decode`` checks them and lays out the samples of the good ones before the first
  * bad one (start = (FSA >> 1) / 64, step = ((LSA >> 1) / 64 - start) mod 360 /
@@ -31,6 +31,8 @@
 
 #define ANS_CAPSULE 0x82
 #define ANS_ULTRA 0x84
+#define ANS_DENSE 0x85
+#define ANS_ULTRA_DENSE 0x86
 #define MARGIN 1e-6 /* rplidar.protocol.wrap_rows' */
 #define HEADER_SIZE 10 /* a YDLIDAR scan packet's */
 #define MAX_LSN 80     /* ydlidar.protocol.MAX_LSN */
@@ -144,7 +146,7 @@ predicted(int32_t base, int32_t p, int32_t s)
     return d > 0 ? d : 0;
 }
 
-/* capsules(kind, rows, nexts, omega, delta, low, high, last, offsets, angles, dist)
+/* capsules(kind, rows, nexts, omega, delta, low, high, last, offsets, angles, dist[, quality])
  *   -> (starts, last)
  *
  * ``rows``, ``nexts``: n capsules and their successors (uint8, n x size, C-contiguous);
@@ -152,25 +154,28 @@ predicted(int32_t base, int32_t p, int32_t s)
  * ``low``, ``high``: the least and greatest per-sample offset (protocol._OFFSETS);
  * ``last``: the angle the previous run ended at; ``offsets``: the ultra optical offset
  * table (float64, protocol._ULTRA_OFFSET). Fills ``angles`` (float64) and ``dist`` (int64)
- * with n x k samples; returns the revolution starts (sample indices where the interpolated
+ * with n x k samples (and ``quality``, int64, the ultra-dense capsules' qualities, when
+ * given); returns the revolution starts (sample indices where the interpolated
  * angle falls back by more than half a turn) and the last interpolated angle. */
 static PyObject *
 capsules(PyObject *self, PyObject *args)
 {
     int kind;
     double low, high, last;
-    PyObject *omega_obj, *delta_obj, *table_obj, *angles_obj, *dist_obj;
+    PyObject *omega_obj, *delta_obj, *table_obj, *angles_obj, *dist_obj, *quality_obj = Py_None;
     Py_buffer rows, nexts, omega = {0}, delta = {0}, table = {0}, angles = {0}, dist = {0};
-    if (!PyArg_ParseTuple(args, "iy*y*OOdddOOO", &kind, &rows, &nexts, &omega_obj, &delta_obj,
-                          &low, &high, &last, &table_obj, &angles_obj, &dist_obj))
+    Py_buffer qual = {0};
+    if (!PyArg_ParseTuple(args, "iy*y*OOdddOOO|O", &kind, &rows, &nexts, &omega_obj, &delta_obj,
+                          &low, &high, &last, &table_obj, &angles_obj, &dist_obj, &quality_obj))
         return NULL;
     PyObject *result = NULL, *starts = NULL;
-    int got = 0; /* buffers acquired: omega, delta, table, angles, dist */
+    int got = 0; /* buffers acquired: omega, delta, table, angles, dist, quality */
     if (!get8(omega_obj, &omega, 'd', 0, "omega") || (got++, 0) ||
         !get8(delta_obj, &delta, 'd', 0, "delta") || (got++, 0) ||
         !get8(table_obj, &table, 'd', 0, "offsets") || (got++, 0) ||
         !get8(angles_obj, &angles, 'd', 1, "angles") || (got++, 0) ||
-        !get8(dist_obj, &dist, 'q', 1, "dist") || (got++, 0))
+        !get8(dist_obj, &dist, 'q', 1, "dist") || (got++, 0) ||
+        (quality_obj != Py_None && (!get8(quality_obj, &qual, 'q', 1, "quality") || (got++, 0))))
         goto done;
     Py_ssize_t size, k;
     if (kind == ANS_CAPSULE) {
@@ -181,13 +186,22 @@ capsules(PyObject *self, PyObject *args)
         size = 132;
         k = 96;
     }
+    else if (kind == ANS_DENSE) {
+        size = 84;
+        k = 40;
+    }
+    else if (kind == ANS_ULTRA_DENSE) {
+        size = 170;
+        k = 64;
+    }
     else {
-        PyErr_SetString(PyExc_ValueError, "kind must be the express or the ultra capsule");
+        PyErr_SetString(PyExc_ValueError, "kind must be a capsule type");
         goto done;
     }
     Py_ssize_t n = omega.len / 8;
     if (rows.len != n * size || nexts.len != n * size || delta.len / 8 != n ||
-        angles.len / 8 < n * k || dist.len / 8 < n * k) {
+        angles.len / 8 < n * k || dist.len / 8 < n * k ||
+        (got == 6 && (kind != ANS_ULTRA_DENSE || qual.len / 8 < n * k))) {
         PyErr_SetString(PyExc_ValueError, "rows, nexts, omega, delta and the outputs disagree");
         goto done;
     }
@@ -197,6 +211,7 @@ capsules(PyObject *self, PyObject *args)
     Py_ssize_t offs = table.len / 8;
     double *out_a = (double *)angles.buf;
     int64_t *out_d = (int64_t *)dist.buf;
+    int64_t *out_q = got == 6 ? (int64_t *)qual.buf : NULL;
     starts = PyList_New(0);
     if (starts == NULL)
         goto done;
@@ -216,6 +231,28 @@ capsules(PyObject *self, PyObject *args)
                     unsigned lo = s == 0 ? cab[4] & 0xF : cab[4] >> 4;
                     dd[2 * c + s] = w >> 2;
                     a[2 * c + s] = (double)(((w & 3) << 4) | lo) * 0.125; /* the offset */
+                }
+            }
+        }
+        else if (kind == ANS_DENSE) {
+            for (int j = 0; j < 40; j++) {
+                dd[j] = r[4 + 2 * j] | (r[5 + 2 * j] << 8);
+                a[j] = 0.0; /* no offsets */
+            }
+        }
+        else if (kind == ANS_ULTRA_DENSE) {
+            static const int64_t mask[] = {0x3FF, 0x7FF, 0xFFF, 0x1FFF}, step[] = {2, 3, 4, 5};
+            static const int64_t base[] = {0, 2046, 8187, 24567};
+            for (int c = 0; c < 32; c++) {
+                const uint8_t *cab = r + 10 + 5 * c;
+                int64_t w[2] = {cab[0] | (cab[1] << 8) | ((int64_t)(cab[4] & 0xF) << 16),
+                                cab[2] | (cab[3] << 8) | ((int64_t)(cab[4] >> 4) << 16)};
+                for (int t = 0; t < 2; t++) {
+                    int sc = (int)(w[t] & 3);
+                    dd[2 * c + t] = ((w[t] >> 2) & mask[sc]) * step[sc] + base[sc];
+                    if (out_q != NULL)
+                        out_q[i * k + 2 * c + t] = (w[t] >> (12 + sc)) << sc;
+                    a[2 * c + t] = 0.0;
                 }
             }
         }
@@ -266,7 +303,7 @@ done:
     Py_XDECREF(starts);
     PyBuffer_Release(&rows);
     PyBuffer_Release(&nexts);
-    Py_buffer *views[] = {&omega, &delta, &table, &angles, &dist};
+    Py_buffer *views[] = {&omega, &delta, &table, &angles, &dist, &qual};
     for (int i = 0; i < got; i++)
         PyBuffer_Release(views[i]);
     return result;

@@ -16,6 +16,7 @@ def capsules(
     offsets: Buffer,
     angles: Buffer,
     dist: Buffer,
+    quality: Buffer | None = None,
     /,
 ) -> tuple[list[int], float]: ...
 def ydlidar_walk(

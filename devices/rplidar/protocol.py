@@ -1078,16 +1078,17 @@ class ReplyDecoder:
             cur, nxt, delta, omega = cur[keep], nxt[keep], delta[keep], omega[:-1][keep]
         self._prev_delta = float(delta[-1])
         omega = omega[: cur.shape[0]]
-        if _native is not None and kind in (ANS_CAPSULE, ANS_ULTRA):
+        if _native is not None:
             n = cur.size // self._size * CAPSULE_SAMPLES[kind]
             angles, dist = np.empty(n), np.empty(n, np.int64)
-            low, high = _OFFSETS[kind]
+            quality = np.empty(n, np.int64) if self.quality and kind == ANS_ULTRA_DENSE else None
+            low, high = _OFFSETS.get(kind, (0.0, 0.0))
             found, self._last_angle = _native.capsules(
                 kind, cur, nxt, omega, delta, low, high, self._last_angle, _ULTRA_OFFSET,
-                angles, dist,
+                angles, dist, quality,
             )  # fmt: skip
             starts = np.array(found, dtype=np.intp) if found else _NO_STARTS
-            out.append(Samples(angles, dist, None, starts))
+            out.append(Samples(angles, dist, quality, starts))
             return
         nxt_first = nxt[:, 4:8]
         # delta is in [0, 360) already: these are the interpolated angles _decode_capsules

@@ -155,7 +155,7 @@ CAPSULE_KINDS = [rp.ANS_CAPSULE, rp.ANS_ULTRA, rp.ANS_DENSE, rp.ANS_ULTRA_DENSE]
 
 @st.composite
 def capsule_streams(draw):
-    """(kind, bytes): the descriptor, then capsules of random cabin bytes (every distance
+    """((kind, whether qualities are asked for), bytes): the descriptor, then capsules of random cabin bytes (every distance
     code and prediction, the reserved ones too) whose start angles go round by a degree or
     so (past 360, now and then a jump or a new-scan flag), some bytes changed, garbage put
     in."""
@@ -175,13 +175,13 @@ def capsule_streams(draw):
         angle = (
             angle + float(rng.uniform(0.5, 2.0) if rng.random() < 0.95 else rng.uniform(0, 360))
         ) % 360.0
-    return kind, damaged(draw, buf)
+    return (kind, draw(st.booleans())), damaged(draw, buf)
 
 
-def rplidar_items(chunks: list[bytes], kind: int, native) -> list[tuple]:
-    """(``kind`` is in the stream's descriptor already.)"""
+def rplidar_items(chunks: list[bytes], mode: tuple[int, bool], native) -> list[tuple]:
+    """(The kind is in the stream's descriptor already.)"""
     with path_of(rp, native):
-        return held_items(rp.ReplyDecoder(), chunks)
+        return held_items(rp.ReplyDecoder(quality=mode[1]), chunks)
 
 
 @PROPS
@@ -189,7 +189,26 @@ def rplidar_items(chunks: list[bytes], kind: int, native) -> list[tuple]:
 def test_rplidar_kernel_on_garbage_gives_the_numpy_path_items(data, kind):
     native = kernel("ranger_driver.devices._lidarfast")
     stream = rp.encode_descriptor(rp.STREAM_SIZES[kind], kind, streaming=True) + data
-    assert rplidar_items([stream], kind, native) == rplidar_items([stream], kind, None)
+    assert rplidar_items([stream], (kind, True), native) == rplidar_items(
+        [stream], (kind, True), None
+    )
+
+
+@pytest.mark.parametrize("kind", CAPSULE_KINDS)
+def test_rplidar_kernel_on_a_clean_run_with_qualities(kind):
+    """A run of good capsules (random cabins), qualities asked for: every sample is decoded
+    (the property's damage leaves few such runs of the ultra-dense kind)."""
+    native = kernel("ranger_driver.devices._lidarfast")
+    rng = np.random.default_rng(kind)
+    size = rp.STREAM_SIZES[kind]
+    prefix = 6 if kind == rp.ANS_ULTRA_DENSE else 0
+    buf = bytearray(rp.encode_descriptor(size, kind, streaming=True))
+    for j in range(30):
+        body = rng.integers(0, 256, size - 4 - prefix, dtype=np.uint8).tobytes()
+        buf += rp._capsule_header(body, round((350.0 + 1.3 * j) % 360 * 64), False, bytes(prefix))
+    got = rplidar_items([bytes(buf)], (kind, True), native)
+    assert sum(item[0] == "Samples" for item in got) == 1
+    assert got == rplidar_items([bytes(buf)], (kind, True), None)
 
 
 def test_rplidar_kernel_refuses_buffers_that_disagree():
@@ -207,10 +226,13 @@ def test_rplidar_kernel_refuses_buffers_that_disagree():
         native.capsules(ultra, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, angles[:100],
                         dist)  # fmt: skip
     with pytest.raises(ValueError):  # not a kind it decodes
-        native.capsules(rp.ANS_DENSE, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, angles,
+        native.capsules(rp.ANS_NODE, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, angles,
                         dist)  # fmt: skip
     with pytest.raises(TypeError):
         native.capsules(ultra, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, dist, angles)
+    with pytest.raises(ValueError):  # qualities are the ultra-dense capsules' only
+        native.capsules(ultra, rows, rows, omega, delta, 0.0, 0.0, 0.0, table, angles, dist,
+                        np.empty(192, np.int64))  # fmt: skip
     assert native.capsule_check(b"", 84) == 0
     with pytest.raises(ValueError):
         native.capsule_check(b"abc", 0)
