@@ -2,7 +2,7 @@
  * packet decodes and the FA packets' checks (rplidar/protocol.py, ydlidar/protocol.py,
  * ldlidar.py, lds01.py, xv11.py), optional.
  *
- * RPLIDAR: ``capsule_check`` finds the capsules that pass their sync nibbles and XOR
+ * RPLIDAR: ``nodes`` decodes standard 5-byte nodes; ``capsule_check`` finds the capsules that pass their sync nibbles and XOR
  * checksum; ``capsules`` decodes a run of capsules of any type: the per-sample angle
  * offsets and distances (the ultra cabins' variable-bit scale and predictions, the
  * ultra-dense samples' scales and qualities), the interpolated angles, the wrap of the rows that may leave [0, 360) and the revolution
@@ -74,6 +74,49 @@ np_remainder(double a, double b)
 }
 
 /* --- RPLIDAR ------------------------------------------------------------------------ */
+
+/* nodes(data, n, angles, values, quality) -> None: the first ``n`` (checked) standard
+ * 5-byte nodes of ``data``: angles (float64, (word >> 1) / 64 degrees), distances (int64,
+ * the raw quarter-mm word) and, unless ``quality`` is None, the quality (int64, flags >> 2). */
+static PyObject *
+nodes(PyObject *self, PyObject *args)
+{
+    Py_buffer data, views[3];
+    Py_ssize_t n;
+    PyObject *objs[3];
+    static const char formats[] = {'d', 'q', 'q'};
+    static const char *names[] = {"angles", "values", "quality"};
+    if (!PyArg_ParseTuple(args, "y*nOOO", &data, &n, &objs[0], &objs[1], &objs[2]))
+        return NULL;
+    PyObject *result = NULL;
+    int got = 0, want = objs[2] == Py_None ? 2 : 3;
+    for (; got < want; got++)
+        if (!get8(objs[got], &views[got], formats[got], 1, names[got]))
+            goto done;
+    if (n < 0 || 5 * n > data.len || views[0].len / 8 < n || views[1].len / 8 < n ||
+        (want == 3 && views[2].len / 8 < n)) {
+        PyErr_SetString(PyExc_ValueError, "n, the data and the outputs disagree");
+        goto done;
+    }
+    const uint8_t *d = (const uint8_t *)data.buf;
+    double *angles = (double *)views[0].buf;
+    int64_t *values = (int64_t *)views[1].buf;
+    int64_t *quality = want == 3 ? (int64_t *)views[2].buf : NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const uint8_t *p = d + 5 * i;
+        angles[i] = (double)((unsigned)(p[1] | (p[2] << 8)) >> 1) / 64.0;
+        values[i] = p[3] | (p[4] << 8);
+        if (quality != NULL)
+            quality[i] = p[0] >> 2;
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&data);
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(&views[i]);
+    return result;
+}
 
 /* capsule_check(data, size) -> good: how many of the whole capsules at the start of ``data`` pass
  * (sync nibbles 0xA and 0x5, the XOR of bytes 2.. against the split checksum) before the
@@ -653,6 +696,7 @@ fa_check(PyObject *self, PyObject *args)
 }
 
 static PyMethodDef methods[] = {
+    {"nodes", nodes, METH_VARARGS, "nodes(data, n, angles, values, quality) -> None"},
     {"capsule_check", capsule_check, METH_VARARGS, "capsule_check(data, size) -> good"},
     {"capsules", capsules, METH_VARARGS,
      "capsules(kind, rows, nexts, omega, delta, low, high, last, offsets, angles, dist) -> "

@@ -3,6 +3,9 @@ and ``ydlidar.protocol``."""
 
 from typing_extensions import Buffer
 
+def nodes(
+    data: Buffer, n: int, angles: Buffer, values: Buffer, quality: Buffer | None, /
+) -> None: ...
 def capsule_check(data: Buffer, size: int, /) -> int: ...
 def capsules(
     kind: int,

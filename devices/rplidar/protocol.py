@@ -415,7 +415,6 @@ def _decode_node_bytes(data: bytes, n: int, quality: bool = True) -> Samples:
     """The first ``n`` (checked) nodes of ``data`` as a record view: a handful of numpy calls
     whatever ``n``, the start flags found on the bytes; the quality only when asked (the
     decoder's ``quality``: intensities were asked for)."""
-    nodes = np.frombuffer(data, _NODE, n)
     marks = data[0 : 5 * n : 5].translate(_NODE_CHECK_OK)  # 1 at a revolution's first node
     at = marks.find(b"\1")
     if at < 0:
@@ -426,6 +425,12 @@ def _decode_node_bytes(data: bytes, n: int, quality: bool = True) -> Samples:
             found.append(at)
             at = marks.find(b"\1", at + 1)
         starts = np.array(found, dtype=np.intp)
+    if _native is not None:  # one call, no 64k-entry angle table touched
+        angles, values = np.empty(n), np.empty(n, np.int64)
+        q = np.empty(n, np.int64) if quality else None
+        _native.nodes(data, n, angles, values, q)
+        return Samples(angles=angles, values=values, quality=q, starts=starts)
+    nodes = np.frombuffer(data, _NODE, n)
     return Samples(
         angles=_NODE_ANGLES.take(nodes["angle"]),
         values=nodes["distance"].astype(np.int64),

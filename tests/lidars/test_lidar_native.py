@@ -178,6 +178,18 @@ def capsule_streams(draw):
     return (kind, draw(st.booleans())), damaged(draw, buf)
 
 
+@st.composite
+def node_streams(draw):
+    """((ANS_NODE, whether qualities are asked for), bytes): the descriptor, then standard
+    nodes (a turn's start flagged now and then), some bytes changed, garbage put in."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n = draw(st.integers(1, 300))
+    body = rp.encode_nodes(rng.uniform(0, 360, n), rng.integers(0, 65536, n),
+                           rng.integers(0, 64, n), rng.random(n) < 0.05)  # fmt: skip
+    head = rp.encode_descriptor(rp.STREAM_SIZES[rp.ANS_NODE], rp.ANS_NODE, streaming=True)
+    return (rp.ANS_NODE, draw(st.booleans())), damaged(draw, bytearray(head + body))
+
+
 def rplidar_items(chunks: list[bytes], mode: tuple[int, bool], native) -> list[tuple]:
     """(The kind is in the stream's descriptor already.)"""
     with path_of(rp, native):
@@ -330,6 +342,7 @@ def test_ldlidar_kernel_refuses_buffers_that_disagree():
 FAMILIES = {
     "ydlidar": (ydlidar_streams, ydlidar_items),
     "rplidar": (capsule_streams, rplidar_items),
+    "rplidar nodes": (node_streams, rplidar_items),
     "ldlidar": (ldlidar_streams, ldlidar_events),
     "lds01 and xv11": (fa_streams, fa_events),
 }
