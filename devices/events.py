@@ -48,7 +48,7 @@ class SensorSpec:
     clock_tick: float = 0.001
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)  # not frozen: frozen __init__ costs ~1.5 us more a frame
 class DeviceFrame:
     """One measurement as the device sent it.
 
@@ -66,6 +66,7 @@ class DeviceFrame:
     step gave fewer; row 0 is ``values``), and ``echo_intensities`` theirs when the device
     sent them (whether or not intensities were asked for: ``strongest`` needs them); None
     for a single-echo scan. The assembler selects or splits them (``--echo``).
+    Nothing changes a frame once it is emitted (it is not frozen only for its cost).
     """
 
     values: np.ndarray

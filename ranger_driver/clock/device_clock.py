@@ -223,7 +223,9 @@ class DeviceClock:
         if env.add(x, te, arrival, key):
             self._last_reason = "device clock ahead"
             self._reanchors += 1
-        host = env.at((x + self.phase.current) * self.tick) - self._latency
+        # (the phase's ``current``, that observe just set, without its call)
+        current = self.phase.tick_phase if psi is None else psi
+        host = env.at((x + current) * self.tick) - self._latency
         self.calibration.follow(env, self._resets)
         return host
 
