@@ -46,6 +46,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from childstats import gather_json
@@ -124,22 +125,31 @@ class Stages:
             cur[key] = 0
 
 
-def child(capture: Path, out: Path, speed: float, phase: float) -> None:
-    """One measured feed of ``capture`` (run in the tree under test); prints JSON."""
-    import gc
-
+def scan_path(capture: Path, out: Path) -> tuple[list, Any, Any, Any]:
+    """The chunks of ``capture`` (both directions) and the objects a replay of it feeds
+    (in the tree under test): the passive Hokuyo adapter, the pipeline (assembler and a
+    writer of ``--records stamped`` lines to ``out``, ``--fsync 1``) and its writer."""
     from ranger_driver.assembler import AssemblySettings, ScanAssembler
     from ranger_driver.capture import CaptureReader
-    from ranger_driver.clock import Envelope
     from ranger_driver.devices.hokuyo.adapter import create
     from ranger_driver.logwriter import LogWriter
-    from ranger_driver.safeoutput import PeriodicSync
     from ranger_driver.session import ScanPipeline
 
     chunks = [c for c in CaptureReader(str(capture)) if c.direction in "rw"]
     writer = LogWriter(str(out), fsync_interval=1.0)
     adapter = create({"intensities": True}, passive=True)
     pipeline = ScanPipeline(ScanAssembler(AssemblySettings()), writer, records="stamped")
+    return chunks, adapter, pipeline, writer
+
+
+def child(capture: Path, out: Path, speed: float, phase: float) -> None:
+    """One measured feed of ``capture`` (run in the tree under test); prints JSON."""
+    import gc
+
+    from ranger_driver.clock import Envelope
+    from ranger_driver.safeoutput import PeriodicSync
+
+    chunks, adapter, pipeline, writer = scan_path(capture, out)
     stages = Stages()
     stages.wrap(adapter, "receive_data", "decode")
     stages.wrap(adapter, "next_events", "decode")

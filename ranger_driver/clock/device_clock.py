@@ -208,7 +208,8 @@ class DeviceClock:
         timestamp arrived. Raises ValueError for a non-integer or out-of-range timestamp and for a
         non-finite or implausible arrival time; never for any other input.
         """
-        self.settle()
+        if self.envelope.close_due is not None:  # (a live loop has settled: a call less)
+            self.settle()
         raw = self.counter.check(raw_device_time)
         arrival = _check_arrival(arrival)
         x, _ = self._unwrap_commit(raw)
