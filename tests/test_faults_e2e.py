@@ -27,6 +27,7 @@ from helpers import (
     run_summary,
     start_cli,
     stop_process,
+    unplug_while_logging,
     wait_for,
 )
 
@@ -70,26 +71,7 @@ def _unplug_cycles(tmp_path: Path, cycles: int, outage: float) -> None:
             "-o", str(out), "--capture", str(cap), workdir=tmp_path,
         )  # fmt: skip
         try:
-            for cycle in range(cycles + 1):
-                seen = count_scans(out)
-                wait_for(
-                    lambda seen=seen: count_scans(out) >= seen + 3 or proc.poll() is not None,
-                    20,
-                    f"scans after reconnect {cycle}",
-                )
-                assert proc.poll() is None, err.read_text()
-                if cycle == cycles:
-                    break
-                host.disconnect(outage)
-                wait_for(
-                    lambda c=cycle: (
-                        err.read_text().count("reconnected to") > c or proc.poll() is not None
-                    ),
-                    20,
-                    f"reconnect {cycle + 1}",
-                )
-            proc.send_signal(signal.SIGINT)
-            assert proc.wait(timeout=15) == 0, err.read_text()
+            unplug_while_logging(host, proc, err, out, cycles, outage)
         finally:
             stop_process(proc)
     finally:

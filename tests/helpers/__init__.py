@@ -7,6 +7,7 @@
   fake's counters, ``rows()`` of its truth file, ``kill()``); the ``fakes``
   fixture is a ``FakeProcesses`` that stops them all after the test.
 - ``wait_for(condition, timeout, what)``: poll with a deadline.
+- ``unplug_while_logging`` (``unplug``): unplug an in-process fake under a running ``log``.
 - ``IdleAdapter`` (``adapters``): a device adapter that does nothing, for base-class tests.
 - ``with_peak_memory(call)`` (``memory``): a call's result and its peak traced memory.
 - ``feed_passive(adapter, chunks)`` (``passive``): a recording through a passive adapter.
@@ -56,6 +57,7 @@ from .passive import feed_passive
 from .pieces import fed_in_pieces
 from .real_data import REAL_DATA_ENV, real_data, real_data_dir
 from .scene import fit_turns, match_scene
+from .unplug import unplug_while_logging
 from .waiting import wait_for
 
 __all__ = [
@@ -95,6 +97,7 @@ __all__ = [
     "stamped_ranges",
     "start_cli",
     "stop_process",
+    "unplug_while_logging",
     "wait_for",
     "with_peak_memory",
 ]

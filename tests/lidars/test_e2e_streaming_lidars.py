@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import tty
 from pathlib import Path
 
@@ -19,7 +18,6 @@ import pytest
 from helpers import (
     check_valid,
     config_records,
-    count_scans,
     intensities_records,
     log_from,
     ranges_records,
@@ -28,7 +26,7 @@ from helpers import (
     run_ok,
     start_cli,
     stop_process,
-    wait_for,
+    unplug_while_logging,
 )
 
 from ranger_driver.devices import ldlidar, lds01, xv11
@@ -346,26 +344,7 @@ def test_unplug_and_replug_keeps_logging(tmp_path):
             "-o", str(out), "--quiet", workdir=tmp_path,
         )  # fmt: skip
         try:
-            for cycle in range(3):
-                seen = count_scans(out)
-                wait_for(
-                    lambda seen=seen: count_scans(out) >= seen + 3 or proc.poll() is not None,
-                    30,
-                    f"scans after reconnect {cycle}",
-                )
-                assert proc.poll() is None, err.read_text()
-                if cycle == 2:
-                    break
-                host.disconnect(0.5)
-                wait_for(
-                    lambda c=cycle: (
-                        err.read_text().count("reconnected to") > c or proc.poll() is not None
-                    ),
-                    30,
-                    f"reconnect {cycle + 1}",
-                )
-            proc.send_signal(signal.SIGINT)
-            assert proc.wait(timeout=15) == 0, err.read_text()
+            unplug_while_logging(host, proc, err, out, cycles=2, outage=0.5, timeout=30)
         finally:
             stop_process(proc)
     finally:
