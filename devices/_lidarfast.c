@@ -12,7 +12,8 @@
  * (max(LSN, 2) - 1), angle j = step * j + start, plus the triangulation table's entry of
  * the sample word, then modulo 360). LDROBOT: ``ldlidar_check`` (CRC-8) and
  * ``ldlidar_decode`` (angles, distances, intensities, the LD08's correction tables).
- * LDS-01 and XV-11: ``fa_check`` (the sum-8 and fold rules per packet).
+ * LDS-01 and XV-11: ``fa_check`` (the sum-8 and fold rules per packet). The revolution
+ * assembler: ``wraps`` (where a batch's angles pass 0).
  *
  * The pure paths' two dozen numpy calls a read each cost more than their work on a live
  * read's few packets when the caches are cold. The arithmetic is theirs, operation for
@@ -695,6 +696,84 @@ fa_check(PyObject *self, PyObject *args)
     return out;
 }
 
+/* numpy's float64 ``np.mod(a, b)`` for b > 0: fmod, moved into [0, b), a zero made +0. */
+static double
+py_mod(double a, double b)
+{
+    double m = fmod(a, b);
+    if (m != 0.0) {
+        if (m < 0.0)
+            m += b;
+    }
+    else
+        m = 0.0;
+    return m;
+}
+
+/* numpy's ``np.maximum``: NaN in either wins. */
+static double
+np_max(double a, double b)
+{
+    return (a >= b || isnan(a)) ? a : b;
+}
+
+/* wraps(angles, first, lead, backward) -> (starts, lead): the revolution assembler's
+ * ``_wraps`` (ranger_driver/revolution.py) over one batch's angles (float64, in [0, 360)):
+ * steps modulo 360 from ``first`` (a step back up to ``backward`` taken as one), their
+ * running sum, the furthest position reached (not below ``first + lead``), and the samples
+ * where it enters a new turn. Operation for operation numpy's, in order, so ``lead`` and the
+ * starts are those of the numpy path to the bit. */
+static PyObject *
+wraps(PyObject *self, PyObject *args)
+{
+    PyObject *angles_obj;
+    double first, lead, backward;
+    Py_buffer a;
+    if (!PyArg_ParseTuple(args, "Oddd", &angles_obj, &first, &lead, &backward))
+        return NULL;
+    if (!get8(angles_obj, &a, 'd', 0, "angles"))
+        return NULL;
+    const double *ang = (const double *)a.buf;
+    Py_ssize_t n = a.len / 8;
+    PyObject *starts = PyList_New(0);
+    if (starts == NULL || n == 0) {
+        PyBuffer_Release(&a);
+        return starts == NULL ? NULL : Py_BuildValue("(Nd)", starts, lead);
+    }
+    double ahead = first + lead;
+    volatile double q = ahead / 360.0;
+    double before = floor(q);
+    double prev = first, sum = 0.0, furthest = 0.0, position = 0.0, turns_prev = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double step = py_mod(ang[i] - prev, 360.0);
+        if (step > 360.0 - backward)
+            step -= 360.0;
+        prev = ang[i];
+        sum = i ? sum + step : step;
+        position = sum + first;
+        double m = np_max(position, ahead);
+        furthest = i ? np_max(furthest, m) : m;
+        volatile double t = furthest / 360.0;
+        double turns = floor(t);
+        int passed = i ? turns > turns_prev : turns > before;
+        turns_prev = turns;
+        if (passed) {
+            PyObject *k = PyLong_FromSsize_t(i);
+            if (k == NULL || PyList_Append(starts, k) < 0) {
+                Py_XDECREF(k);
+                Py_DECREF(starts);
+                PyBuffer_Release(&a);
+                return NULL;
+            }
+            Py_DECREF(k);
+        }
+    }
+    PyBuffer_Release(&a);
+    if (turns_prev <= before) /* the numpy path returns no start then */
+        PyList_SetSlice(starts, 0, PyList_GET_SIZE(starts), NULL);
+    return Py_BuildValue("(Nd)", starts, furthest - position);
+}
+
 static PyMethodDef methods[] = {
     {"nodes", nodes, METH_VARARGS, "nodes(data, n, angles, values, quality) -> None"},
     {"capsule_check", capsule_check, METH_VARARGS, "capsule_check(data, size) -> good"},
@@ -710,6 +789,7 @@ static PyMethodDef methods[] = {
     {"ldlidar_decode", ldlidar_decode, METH_VARARGS,
      "ldlidar_decode(rows, angles, values, quality, steps, shift, range) -> (speeds, stamp)"},
     {"fa_check", fa_check, METH_VARARGS, "fa_check(data, size) -> bytes"},
+    {"wraps", wraps, METH_VARARGS, "wraps(angles, first, lead, backward) -> (starts, lead)"},
     {NULL, NULL, 0, NULL},
 };
 

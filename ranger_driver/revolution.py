@@ -42,6 +42,7 @@ from ranger_driver.assembler import (
     metres_divisor,
 )
 from ranger_driver.clock import DeviceClock
+from ranger_driver.devices import accel
 from ranger_driver.devices.events import SampleBatch, SensorSpec
 from ranger_driver.model import RangerConfig, Scan
 
@@ -55,6 +56,10 @@ BACKWARD = 10.0
 GAP_FACTOR = 4.0
 #: width of the counter fed to the device clock once a non-power-of-two counter is unwrapped
 _UNWRAPPED_BITS = 48
+#: the compiled wrap scan (``devices/_lidarfast.c``), or None: the numpy path. Each numpy
+#: call on a read's few hundred angles costs 15-45 us with the caches cold, as they are
+#: between live reads, and the numpy path makes about fifteen a read
+_native = accel.load("ranger_driver.devices._lidarfast")
 
 
 def even_count(samples: float) -> int:
@@ -223,6 +228,10 @@ class RevolutionAssembler(AssemblerState):
         counts again (distance-dependent angle corrections, the LD08's, scatter the samples
         around 0 back and forth)."""
         last = self._last_angle
+        if _native is not None:
+            first = float(angles[0]) if last is None else last
+            starts, self._lead = _native.wraps(angles, first, self._lead, BACKWARD)
+            return starts
         prev = np.empty(angles.size)
         prev[0] = angles[0] if last is None else last
         prev[1:] = angles[:-1]

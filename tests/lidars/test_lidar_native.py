@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import math
 from contextlib import contextmanager
 
 import numpy as np
@@ -16,6 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ranger_driver import revolution
 from ranger_driver.devices import ldlidar, lds01, xv11
 from ranger_driver.devices.rplidar import protocol as rp
 from ranger_driver.devices.ydlidar import protocol as yp
@@ -333,6 +335,45 @@ def test_ldlidar_kernel_refuses_buffers_that_disagree():
         native.ldlidar_decode(rows, *out, None, np.zeros(65536, np.int64))
     with pytest.raises(ValueError):  # tables of the wrong size
         native.ldlidar_decode(rows, *out, np.zeros(10), np.zeros(10, np.int64))
+
+
+# --- the revolution assembler's wrap scan ----------------------------------------------------
+
+#: an angle as the assembler holds it (modulo 360; NaN from a non-finite one)
+ANGLES = st.one_of(
+    st.floats(0.0, 360.0, exclude_max=True), st.sampled_from([0.0, 359.999999, math.nan])
+)
+
+
+def wrap_scan(batches: list[list[float]], native) -> list[tuple]:
+    """Each batch's revolution starts and the furthest lead after it, bit for bit, from one
+    assembler fed the batches in turn (``native`` None: the numpy path)."""
+    assembler, out = revolution.RevolutionAssembler(), []
+    with path_of(revolution, native):
+        for batch in batches:
+            angles = np.array(batch, dtype=np.float64)
+            starts = assembler._wraps(angles)
+            assembler._last_angle = float(angles[-1])  # as ``add`` keeps it
+            out.append((starts, np.float64(assembler._lead).tobytes()))
+    return out
+
+
+@PROPS
+@given(batches=st.lists(st.lists(ANGLES, min_size=1, max_size=40), min_size=1, max_size=8))
+def test_wrap_kernel_gives_the_numpy_path_starts_and_lead(batches):
+    native = kernel("ranger_driver.devices._lidarfast")
+    assert wrap_scan(batches, native) == wrap_scan(batches, None)
+
+
+@PROPS
+@given(start=st.floats(0.0, 360.0, exclude_max=True), step=st.floats(0.05, 40.0),
+       jitter=st.lists(st.floats(-9.0, 9.0), min_size=1, max_size=300))  # fmt: skip
+def test_wrap_kernel_on_a_turning_head(start, step, jitter):
+    """A head turning forward with angle noise (several turns), cut into reads."""
+    native = kernel("ranger_driver.devices._lidarfast")
+    angles = np.mod(start + step * np.arange(len(jitter)) + np.array(jitter), 360.0).tolist()
+    batches = [angles[i : i + 37] for i in range(0, len(angles), 37)]
+    assert wrap_scan(batches, native) == wrap_scan(batches, None)
 
 
 # --- every family --------------------------------------------------------------------------------
