@@ -28,17 +28,22 @@ Part 3 (``--paced N``, instead of parts 1 and 2): N live reads of each stream, o
 time, each after ``--gap`` s asleep (the caches go cold, as between a live session's
 reads): the thread CPU of a read, and apart the reads held (nothing out) and those that
 decoded. Compare the compiled kernels with the pure paths by running it again with
-``RANGER_DRIVER_PURE=1`` in the same minutes.
+``RANGER_DRIVER_PURE=1`` in the same minutes. With ``--revolution``: the revolution
+assembler's share instead (the streaming families; each read's batches made by the adapter
+first, untimed): a read's thread CPU in ``add`` and ``assemble``, cold, and the Python calls
+it makes (cProfile, load-independent; numpy's ufuncs are not counted).
 
     python bench/bench_lidar_decode.py [--seconds 8] [--rounds 5] [--duration 20] [--no-live]
-        [--only TEXT] [--paced N [--gap 0.025]]
+        [--only TEXT] [--paced N [--gap 0.025] [--revolution]]
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import math
 import os
+import pstats
 import shutil
 import statistics
 import subprocess
@@ -53,7 +58,7 @@ from logproc import CLI, run_log, stop, wait_for
 
 from ranger_driver.devices import ldlidar, lds01, xv11
 from ranger_driver.devices.command_lidar import HOLD_BELOW
-from ranger_driver.devices.events import SampleBatch
+from ranger_driver.devices.events import SampleBatch, SensorSpec
 from ranger_driver.devices.rplidar import protocol as rp
 from ranger_driver.devices.ydlidar import protocol as yp
 from ranger_driver.fakes.ldlidar import make_device as ldlidar_fake
@@ -61,6 +66,7 @@ from ranger_driver.fakes.lds01 import make_device as lds01_fake
 from ranger_driver.fakes.rplidar import RplidarFake
 from ranger_driver.fakes.xv11 import make_device as xv11_fake
 from ranger_driver.fakes.ydlidar import YdlidarFake
+from ranger_driver.revolution import RevolutionAssembler
 
 CHUNK_S = 0.01
 
@@ -465,6 +471,64 @@ def paced_part(seconds: float, live_chunk: float, reads: int, gap: float, only: 
     print(f"  (load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
 
 
+def revolution_step(assembler: RevolutionAssembler, events: list) -> int:
+    """The revolution assembler's work on one read's events: the revolutions it assembled."""
+    done = 0
+    for e in events:
+        if type(e) is SampleBatch:
+            for rev in assembler.add(e):
+                assembler.assemble(rev)
+                done += 1
+        elif isinstance(e, SensorSpec):
+            assembler.set_spec(e)
+    return done
+
+
+def paced_revolution(seconds: float, live_chunk: float, reads: int, gap: float, only: str) -> None:
+    """The revolution assembler's share of each streaming family's live reads, cold."""
+    print(
+        f"revolution assembler, cold: thread CPU per {live_chunk * 1e3:.0f} ms read of"
+        f" add + assemble, {gap * 1e3:.0f} ms asleep before each; Python calls a read"
+    )
+    print(f"  {'stream':<24} {'us/read':>8} {'adding':>12} {'turn-ending':>14} {'calls':>7}")
+    makers = {name: (make, request) for name, make, request, *_ in STREAMING}
+    for name, (make, request) in makers.items():
+        if only.lower() not in name.lower():
+            continue
+        data = b"".join(stream(make(), request, seconds))
+        module, settings = STREAMING_ADAPTERS[name]
+        adapter = module.create(settings, passive=True)
+        adapter.start(0.0)
+        per_read, t = [adapter.next_events()], 0.0
+        for c in blocks(data, max(1, int(len(data) / seconds * live_chunk))):
+            t += CHUNK_S
+            adapter.receive_data(c, t)
+            per_read.append(adapter.next_events())
+        timed = [e for e in per_read[PACED_WARM:] if any(type(b) is SampleBatch for b in e)]
+        timed = timed[:reads]
+        counting = RevolutionAssembler()
+        for events in per_read[:PACED_WARM]:
+            revolution_step(counting, events)
+        profile = cProfile.Profile()
+        profile.runcall(lambda a, rs: [revolution_step(a, e) for e in rs], counting, timed)
+        calls = pstats.Stats(profile).total_calls / max(1, len(timed)) - 1  # less the lambda
+        assembler = RevolutionAssembler()
+        for events in per_read[:PACED_WARM]:
+            revolution_step(assembler, events)
+        adding, ending = [], []
+        for events in timed:
+            time.sleep(gap)  # the caches go cold
+            t0 = time.thread_time_ns()
+            done = revolution_step(assembler, events)
+            (ending if done else adding).append((time.thread_time_ns() - t0) / 1e3)
+        mean = statistics.mean(adding + ending) if adding or ending else 0.0
+        parts = [
+            f"{len(v):>3} x {statistics.median(v) if v else 0:>6.1f}" for v in (adding, ending)
+        ]
+        print(f"  {name:<24} {mean:>8.1f} {parts[0]:>12} {parts[1]:>14} {calls:>7.1f}")
+    print(f"  (load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+
+
 # --- live CPU -------------------------------------------------------------------------------
 
 
@@ -557,7 +621,13 @@ def main() -> int:
         help="instead: N reads of each stream paced --gap apart (cold caches)",
     )
     ap.add_argument("--gap", type=float, default=0.025, help="seconds asleep before a paced read")
+    ap.add_argument(
+        "--revolution", action="store_true", help="with --paced: the revolution assembler's share"
+    )
     args = ap.parse_args()
+    if args.paced and args.revolution:
+        paced_revolution(args.seconds, args.live_chunk, args.paced, args.gap, args.only)
+        return 0
     if args.paced:
         paced_part(args.seconds, args.live_chunk, args.paced, args.gap, args.only)
         return 0
