@@ -13,7 +13,7 @@
  * the sample word, then modulo 360). LDROBOT: ``ldlidar_check`` (CRC-8) and
  * ``ldlidar_decode`` (angles, distances, intensities, the LD08's correction tables).
  * LDS-01 and XV-11: ``fa_check`` (the sum-8 and fold rules per packet). The revolution
- * assembler: ``wraps`` (where a batch's angles pass 0).
+ * assembler: ``wraps`` (where a batch's angles pass 0) and ``bin_nearest`` (a turn's bins).
  *
  * The pure paths' two dozen numpy calls a read each cost more than their work on a live
  * read's few packets when the caches are cold. The arithmetic is theirs, operation for
@@ -774,6 +774,99 @@ wraps(PyObject *self, PyObject *args)
     return Py_BuildValue("(Nd)", starts, furthest - position);
 }
 
+/* bin_nearest(angles, values, keep, quality, zero_offset, sign, res, raw, filled, counts):
+ * the revolution assembler's binning (``RevolutionAssembler.assemble``) in one pass: each
+ * kept sample's bin, ``rint((zero_offset + sign * deg2rad(angle) + pi) / res) mod bins``
+ * (numpy's operations in order), and per bin the nearest value (the first of equal ones,
+ * as the stable sort takes it) into ``raw``, 1 into ``filled`` and its quality into
+ * ``counts`` (None: no quality). Outputs are ``bins`` long, zeroed by the caller. */
+static PyObject *
+bin_nearest(PyObject *self, PyObject *args)
+{
+    PyObject *objs[4], *raw_obj, *filled_obj, *counts_obj;
+    double zero_offset, sign, res;
+    if (!PyArg_ParseTuple(args, "OOOOdddOOO", &objs[0], &objs[1], &objs[2], &objs[3],
+                          &zero_offset, &sign, &res, &raw_obj, &filled_obj, &counts_obj))
+        return NULL;
+    Py_buffer ang, val, keep, qual, raw, cnt, fil;
+    int q = objs[3] != Py_None;
+    if (q != (counts_obj != Py_None)) {
+        PyErr_SetString(PyExc_TypeError, "quality and counts go together");
+        return NULL;
+    }
+    if (!get8(objs[0], &ang, 'd', 0, "angles"))
+        return NULL;
+    if (!get8(objs[1], &val, 'q', 0, "values"))
+        goto e0;
+    if (!get8(objs[2], &keep, 'q', 0, "keep"))
+        goto e1;
+    if (q && !get8(objs[3], &qual, 'q', 0, "quality"))
+        goto e2;
+    if (!get8(raw_obj, &raw, 'q', 1, "raw"))
+        goto e3;
+    if (q && !get8(counts_obj, &cnt, 'q', 1, "counts"))
+        goto e4;
+    if (PyObject_GetBuffer(filled_obj, &fil, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+        goto e5;
+    Py_ssize_t n = ang.len / 8, bins = raw.len / 8, kept = keep.len / 8;
+    if (val.len / 8 != n || (q && qual.len / 8 != n) || fil.len != bins ||
+        (q && cnt.len / 8 != bins) || bins <= 0) {
+        PyErr_SetString(PyExc_ValueError, "bin_nearest: buffers of disagreeing lengths");
+        goto e6;
+    }
+    const double *a = (const double *)ang.buf;
+    const int64_t *v = (const int64_t *)val.buf, *k = (const int64_t *)keep.buf;
+    int64_t *r = (int64_t *)raw.buf;
+    char *f = (char *)fil.buf;
+    for (Py_ssize_t j = 0; j < kept; j++) {
+        int64_t i = k[j];
+        if (i < 0 || i >= n) {
+            PyErr_SetString(PyExc_ValueError, "bin_nearest: an index outside the samples");
+            goto e6;
+        }
+        volatile double rad = a[i] * (M_PI / 180.0);
+        volatile double turned = sign * rad;
+        volatile double phi = zero_offset + turned;
+        volatile double x = (phi + M_PI) / res;
+        int64_t b = (int64_t)rint(x) % (int64_t)bins;
+        if (b < 0)
+            b += bins;
+        if (!f[b] || v[i] < r[b]) {
+            f[b] = 1;
+            r[b] = v[i];
+            if (q)
+                ((int64_t *)cnt.buf)[b] = ((const int64_t *)qual.buf)[i];
+        }
+    }
+    PyBuffer_Release(&fil);
+    if (q) {
+        PyBuffer_Release(&cnt);
+        PyBuffer_Release(&qual);
+    }
+    PyBuffer_Release(&raw);
+    PyBuffer_Release(&keep);
+    PyBuffer_Release(&val);
+    PyBuffer_Release(&ang);
+    Py_RETURN_NONE;
+e6:
+    PyBuffer_Release(&fil);
+e5:
+    if (q)
+        PyBuffer_Release(&cnt);
+e4:
+    PyBuffer_Release(&raw);
+e3:
+    if (q)
+        PyBuffer_Release(&qual);
+e2:
+    PyBuffer_Release(&keep);
+e1:
+    PyBuffer_Release(&val);
+e0:
+    PyBuffer_Release(&ang);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"nodes", nodes, METH_VARARGS, "nodes(data, n, angles, values, quality) -> None"},
     {"capsule_check", capsule_check, METH_VARARGS, "capsule_check(data, size) -> good"},
@@ -790,6 +883,8 @@ static PyMethodDef methods[] = {
      "ldlidar_decode(rows, angles, values, quality, steps, shift, range) -> (speeds, stamp)"},
     {"fa_check", fa_check, METH_VARARGS, "fa_check(data, size) -> bytes"},
     {"wraps", wraps, METH_VARARGS, "wraps(angles, first, lead, backward) -> (starts, lead)"},
+    {"bin_nearest", bin_nearest, METH_VARARGS,
+     "bin_nearest(angles, values, keep, quality, zero_offset, sign, res, raw, filled, counts)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -50,3 +50,16 @@ def fa_check(data: Buffer, size: int, /) -> bytes: ...
 def wraps(
     angles: Buffer, first: float, lead: float, backward: float, /
 ) -> tuple[list[int], float]: ...
+def bin_nearest(
+    angles: Buffer,
+    values: Buffer,
+    keep: Buffer,
+    quality: Buffer | None,
+    zero_offset: float,
+    sign: float,
+    res: float,
+    raw: Buffer,
+    filled: Buffer,
+    counts: Buffer | None,
+    /,
+) -> None: ...

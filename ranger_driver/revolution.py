@@ -56,7 +56,7 @@ BACKWARD = 10.0
 GAP_FACTOR = 4.0
 #: width of the counter fed to the device clock once a non-power-of-two counter is unwrapped
 _UNWRAPPED_BITS = 48
-#: the compiled wrap scan (``devices/_lidarfast.c``), or None: the numpy path. Each numpy
+#: the compiled wrap scan and binning (``devices/_lidarfast.c``), or None: the numpy paths. Each numpy
 #: call on a read's few hundred angles costs 15-45 us with the caches cold, as they are
 #: between live reads, and the numpy path makes about fifteen a read
 _native = accel.load("ranger_driver.devices._lidarfast")
@@ -432,8 +432,41 @@ class RevolutionAssembler(AssemblerState):
         self._update_config(rev.rate)
         if gap:
             self.incomplete += 1
-        n = self.bins
         keep = np.flatnonzero(rev.valid)
+        if _native is not None:
+            raw, filled, counts = self._nearest_native(rev, keep)
+        else:
+            raw, filled, counts = self._nearest(rev, keep)
+        mm, ranges = self._ranges(raw, filled)
+        intens = counts.astype(np.float64) if counts is not None else None
+        exact = None if mm is None and counts is None else (mm, counts)
+        stamp = self.wall(rev.stamp)
+        scan = Scan._from_owned(stamp, ranges, intens, rev.device_time, self._seq, exact)
+        self._seq += 1
+        return scan
+
+    def _nearest_native(
+        self, rev: Revolution, keep: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """:meth:`_nearest` in one compiled pass (the same bins and winners to the bit)."""
+        assert _native is not None
+        n, s = self.bins, self.settings
+        raw = np.zeros(n, dtype=np.int64)
+        filled = np.zeros(n, dtype=bool)
+        counts = None if rev.quality is None else np.zeros(n, dtype=np.int64)
+        sign = 1.0 if s.invert else -1.0
+        _native.bin_nearest(
+            rev.angles, rev.values, keep, rev.quality, s.zero_offset, sign,
+            2.0 * math.pi / n, raw, filled, counts,
+        )  # fmt: skip
+        return raw, filled, counts
+
+    def _nearest(
+        self, rev: Revolution, keep: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Per bin the nearest of the kept samples' values (whole units), whether the bin got
+        one, and that sample's quality (None without qualities)."""
+        n = self.bins
         bins = self.bin_index(rev.angles[keep])
         vals = rev.values[keep]
         # nearest return per bin: sort by (bin, value), take each bin's first
@@ -450,13 +483,7 @@ class RevolutionAssembler(AssemblerState):
         if rev.quality is not None:
             counts = np.zeros(n, dtype=np.int64)
             counts[bins[win]] = rev.quality[keep][win]
-        mm, ranges = self._ranges(raw, filled)
-        intens = counts.astype(np.float64) if counts is not None else None
-        exact = None if mm is None and counts is None else (mm, counts)
-        stamp = self.wall(rev.stamp)
-        scan = Scan._from_owned(stamp, ranges, intens, rev.device_time, self._seq, exact)
-        self._seq += 1
-        return scan
+        return raw, filled, counts
 
     def _ranges(self, raw: np.ndarray, filled: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
         """(whole millimetres or None, metres) with the invalid policy applied to empty bins."""

@@ -376,6 +376,36 @@ def test_wrap_kernel_on_a_turning_head(start, step, jitter):
     assert wrap_scan(batches, native) == wrap_scan(batches, None)
 
 
+@PROPS
+@given(
+    data=st.data(), bins=st.integers(2, 720), quality=st.booleans(), invert=st.booleans(),
+    zero_offset=st.floats(-7.0, 7.0), size=st.integers(0, 300),
+)  # fmt: skip
+def test_binning_kernel_gives_the_numpy_path_bins(data, bins, quality, invert, zero_offset, size):
+    """A turn's bins: the nearest kept value per bin (ties to the first), its quality."""
+    native = kernel("ranger_driver.devices._lidarfast")
+    angles = np.array(data.draw(st.lists(ANGLES.filter(math.isfinite), min_size=size,
+                                         max_size=size)), dtype=np.float64)  # fmt: skip
+    values = np.array(data.draw(st.lists(st.integers(0, 40), min_size=size, max_size=size)),
+                      dtype=np.int64)  # fmt: skip
+    valid = values % 7 != 3
+    rev = revolution.Revolution(
+        angles, values, values * 3 + 1 if quality else None, valid, 0.0, 0.0, None, 10.0
+    )
+    assembler = revolution.RevolutionAssembler(
+        revolution.AssemblySettings(invert=invert, zero_offset=zero_offset)
+    )
+    assembler.bins = bins
+    keep = np.flatnonzero(valid)
+    with path_of(revolution, native):
+        fast = assembler._nearest_native(rev, keep)
+    with path_of(revolution, None):
+        plain = assembler._nearest(rev, keep)
+    assert [None if a is None else (a.dtype.str, a.tobytes()) for a in fast] == [
+        None if a is None else (a.dtype.str, a.tobytes()) for a in plain
+    ]
+
+
 # --- every family --------------------------------------------------------------------------------
 
 #: family -> (its streams: (setting, bytes), what its decoder or adapter makes of chunks;
