@@ -15,7 +15,8 @@ from types import ModuleType
 #: the environment variable that selects the pure-Python path at import
 PURE_ENV = "RANGER_DRIVER_PURE"
 
-#: accelerator module -> "native", "pure (RANGER_DRIVER_PURE)" or "pure (not built)"
+#: accelerator module -> "native", "pure (RANGER_DRIVER_PURE)", "pure (not built)" or
+#: "pure (stale build ...)"
 STATE: dict[str, str] = {}
 
 
@@ -23,8 +24,10 @@ def pure_requested() -> bool:
     return os.environ.get(PURE_ENV, "") not in ("", "0")
 
 
-def load(name: str) -> ModuleType | None:
-    """The compiled module ``name`` (absolute), or None when it is not to be used."""
+def load(name: str, *needs: str) -> ModuleType | None:
+    """The compiled module ``name`` (absolute), or None when it is not to be used: not
+    built, the pure path asked for, or a stale build that lacks one of the functions
+    ``needs`` (an editable install whose C file changed since it was built)."""
     if pure_requested():
         STATE[name] = f"pure ({PURE_ENV})"
         return None
@@ -33,5 +36,12 @@ def load(name: str) -> ModuleType | None:
     except ImportError:
         STATE[name] = "pure (not built)"
         return None
-    STATE[name] = "native"
+    missing = [attr for attr in needs if not hasattr(module, attr)]
+    if missing:
+        STATE[name] = (
+            f"pure (stale build without {', '.join(missing)}: pip install -e . rebuilds it)"
+        )
+        return None
+    if not STATE.get(name, "").startswith("pure (stale"):  # another caller found it stale
+        STATE[name] = "native"
     return module

@@ -165,7 +165,7 @@ def encode_info(speed: int, product: int, sn: int, hw: int, fw: int) -> bytes:
 
 
 #: the compiled check and decode (``devices/_lidarfast.c``), or None: the numpy paths
-_native = accel.load("ranger_driver.devices._lidarfast")
+_native = accel.load("ranger_driver.devices._lidarfast", "ldlidar_check", "ldlidar_decode")
 
 
 def check_rows(rows: np.ndarray) -> np.ndarray:

@@ -105,7 +105,7 @@ def encode_packet(index: int, rpm10: int, intensities, ranges, rule: str = "sum-
 
 
 #: the compiled check (``devices/_lidarfast.c``), or None: numpy's
-_native = accel.load("ranger_driver.devices._lidarfast")
+_native = accel.load("ranger_driver.devices._lidarfast", "fa_check")
 #: translate tables of the kernel's rule bits (1 sum-8, 2 fold) to 0/1: either, each
 _EITHER_BIT = bytes(int(b & 3 != 0) for b in range(256))
 _RULE_BITS = {

@@ -92,7 +92,7 @@ _VALID = ((_WORD & (INVALID << 8)) == 0) & (_DISTANCE > 0)
 
 
 #: the compiled check (``devices/_lidarfast.c``), or None: numpy's
-_native = accel.load("ranger_driver.devices._lidarfast")
+_native = accel.load("ranger_driver.devices._lidarfast", "fa_check")
 #: translate table of the kernel's rule bits: the fold's (bit 1) as 0/1
 _FOLD_BIT = bytes((b >> 1) & 1 for b in range(256))
 

@@ -29,7 +29,7 @@ import numpy as np
 from ranger_driver.devices.accel import load
 from ranger_driver.model import Geometry, RangerConfig
 
-_native = load("ranger_driver._logfast")
+_native = load("ranger_driver._logfast", "format_table")
 
 INTERFACE: Final = "ranger"
 

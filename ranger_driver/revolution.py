@@ -59,7 +59,7 @@ _UNWRAPPED_BITS = 48
 #: the compiled wrap scan and binning (``devices/_lidarfast.c``), or None: the numpy paths. Each numpy
 #: call on a read's few hundred angles costs 15-45 us with the caches cold, as they are
 #: between live reads, and the numpy path makes about fifteen a read
-_native = accel.load("ranger_driver.devices._lidarfast")
+_native = accel.load("ranger_driver.devices._lidarfast", "wraps", "bin_nearest")
 
 
 def even_count(samples: float) -> int:

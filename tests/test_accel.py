@@ -1,5 +1,5 @@
 """``devices.accel``: RANGER_DRIVER_PURE selects the pure path (anything but empty or ``0``),
-a kernel that is not built gives None, and STATE says which is in use. In-process: ``load``
+a kernel that is not built (or a stale build that lacks a function) gives None, and STATE says which is in use. In-process: ``load``
 reads the variable when it is called, i.e. when the module that asks imports."""
 
 from __future__ import annotations
@@ -43,3 +43,16 @@ def test_a_kernel_that_is_not_there_is_the_pure_path(monkeypatch):
     name = "ranger_driver.devices._no_such_kernel"
     assert accel.load(name) is None
     assert accel.STATE[name] == "pure (not built)"
+
+
+def test_a_stale_build_without_a_needed_function_is_the_pure_path(monkeypatch):
+    """An editable install whose C file gained a function since it was built: the module
+    imports but lacks it, and the caller gets the pure path, not an AttributeError later."""
+    monkeypatch.delenv(accel.PURE_ENV, raising=False)
+    name = "json"  # any importable module stands in for the old build
+    assert accel.load(name, "dumps") is importlib.import_module(name)
+    assert accel.STATE[name] == "native"
+    assert accel.load(name, "dumps", "no_such_function") is None
+    assert accel.STATE[name].startswith("pure (stale build without no_such_function")
+    assert accel.load(name, "dumps") is not None  # another caller's needs are there ...
+    assert accel.STATE[name].startswith("pure (stale")  # ... but the build is still stale

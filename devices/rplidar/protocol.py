@@ -395,7 +395,7 @@ _NODE = np.dtype([("flags", "u1"), ("angle", "<u2"), ("distance", "<u2")])
 _NODE_QUALITY = np.arange(256, dtype=np.int64) >> 2
 _NODE_ANGLES = (np.arange(1 << 16) >> 1) / 64.0  # degrees of an angle word (check bit 0)
 #: the compiled capsule kernels (``devices/_lidarfast.c``), or None: the numpy path
-_native = accel.load("ranger_driver.devices._lidarfast")
+_native = accel.load("ranger_driver.devices._lidarfast", "capsule_check", "capsules", "nodes")
 _NO_STARTS = np.zeros(0, dtype=np.intp)
 _NO_STARTS.flags.writeable = False
 

@@ -131,7 +131,7 @@ _RUN_LOOKAHEAD = 64
 _EVEN = bytes(1 - (b & 1) for b in range(256))
 _ODD = bytes(b & 1 for b in range(256))
 #: the compiled decode kernels (``devices/_lidarfast.c``), or None: the numpy path (``_samples``)
-_native = accel.load("ranger_driver.devices._lidarfast")
+_native = accel.load("ranger_driver.devices._lidarfast", "ydlidar_decode", "ydlidar_walk")
 _RECORD3 = np.dtype([("intensity", "u1"), ("word", "<u2")])
 _POSITIONS = np.arange(256, dtype=np.float64)  # a sample's index in its packet
 

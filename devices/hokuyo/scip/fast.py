@@ -32,7 +32,7 @@ _F32_ZERO = np.float32(ZERO)
 # checksum character for every possible sum of a line's 64 digits (0..64*63)
 _CHECKSUM_OF_SUM = ((np.arange(DATA_LINE * 63 + 1) & 0x3F) + 0x30).astype(np.uint8)
 _LFS = [b"\n" * i for i in range(MAX_BLOCK // _LINE + 2)]
-_native = load(__package__ + "._scipfast")
+_native = load(__package__ + "._scipfast", "scan", "decode", "decode_run")
 
 
 #: replies decoded together at most (bounds the temporaries of a replay's multi-MB feed)
