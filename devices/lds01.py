@@ -25,6 +25,7 @@ fold with ``--checksum``.
 
 from __future__ import annotations
 
+import functools
 from collections import Counter
 
 import numpy as np
@@ -118,17 +119,24 @@ def rule_counts(rows: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
     """Whether each row (k x 42 bytes) passes one of the rules, and per rule how many of the
     rows before the first that passes none pass it."""
     if _native is not None and rows.flags.c_contiguous:
-        flags = _native.fa_check(rows, SIZE)
-        either = flags.translate(_EITHER_BIT)
-        good = either.find(0)
-        head = flags if good < 0 else flags[:good]
-        counts = {rule: head.translate(bits).count(1) for rule, bits in _RULE_BITS.items()}
-        return np.frombuffer(either, np.bool_), counts
+        return _flag_counts(_native.fa_check(rows, SIZE))
     masks = rule_masks(rows)
     ok = masks["sum-8"] | masks["fold"]
     good = ok.tobytes().find(b"\0")
     counts = {r: int(np.count_nonzero(m[:good] if good >= 0 else m)) for r, m in masks.items()}
     return ok, counts
+
+
+@functools.lru_cache(maxsize=64)
+def _flag_counts(flags: bytes) -> tuple[np.ndarray, dict[str, int]]:
+    """``rule_counts`` of the kernel's rule bits per row. A unit's turns give the same few
+    flag strings (every row passing the same rules), so they are worked out once each: the
+    array is read-only and the dict is not to be changed."""
+    either = flags.translate(_EITHER_BIT)
+    good = either.find(0)
+    head = flags if good < 0 else flags[:good]
+    counts = {rule: head.translate(bits).count(1) for rule, bits in _RULE_BITS.items()}
+    return np.frombuffer(either, np.bool_), counts
 
 
 def rule_masks(rows: np.ndarray) -> dict[str, np.ndarray]:

@@ -566,20 +566,47 @@ class SpinningAdapter(Adapter):
             reads.append((now, k, rows, fed_now))  # this read's own
         decoded = self.decode(run.rows)
         per = decoded.values.size // rows
-        angles, values, quality, valid, _, _, device_time = decoded
+        angles, values, samples_quality, valid, period, rate, device_time = decoded
+        # the batches carry no quality unless intensities were asked for: no slices of it
+        quality = samples_quality if self.intensities else None
+        scale = self.speed_scale
+        timings: list[tuple[float, float]] | None = None
+        speeds: list[int] | None = None
         if len(reads) > 1:
-            timings = self.timings(run.rows, [(p, q) for _, p, q, _ in reads])
-        else:
-            timings = [decoded[4:6]]
-        for (t, p, q, fed), (period, rate) in zip(reads, timings, strict=True):
+            if scale:  # the speed words in one go (as ``timings``), summed per read below
+                speeds = run.rows.view("<u2")[:, 1].tolist()
+            else:
+                timings = self.timings(run.rows, [(p, q) for _, p, q, _ in reads])
+        # the batches' fixed cost is paid once per held read: one loop, no tuples between
+        emit, packets = self._events.append, self.packets
+        for i, (t, p, q, fed) in enumerate(reads):
+            if speeds is not None:
+                period, rate = turn_timing(sum(speeds[p:q]), q - p, scale)
+            elif timings is not None:
+                period, rate = timings[i]
             a, b = p * per, q * per
-            part = Decoded(
-                angles[a:b], values[a:b], quality[a:b], None if valid is None else valid[a:b],
-                period, rate, device_time if p == 0 else None,
-            )  # fmt: skip
             end = start + q * size
-            delay = (size + fed - end) * byte_time + (b - a - 1) * period
-            self._emit_decoded(part, q - p, end, t, delay)
+            if self._state == "opening":
+                self.packets = packets
+                self._announce(period, rate)
+            emit(
+                SampleBatch(
+                    angles[a:b],
+                    values[a:b],
+                    None if quality is None else quality[a:b],
+                    None if valid is None else valid[a:b],
+                    t,
+                    device_time if p == 0 else None,
+                    (size + fed - end) * byte_time + (b - a - 1) * period,
+                    False,
+                    period,
+                    rate or None,
+                    end - (q - p) * size == self._run_end,
+                )
+            )
+            self._run_end = end
+            packets += q - p
+        self.packets = packets
         return True
 
     def _emit_batch(self, run: Run, now: float, fed: int, byte_time: float) -> None:
@@ -590,21 +617,25 @@ class SpinningAdapter(Adapter):
         ) * decoded.period
         self._emit_decoded(decoded, run.rows.shape[0], run.end, now, delay)
 
+    def _announce(self, period: float, rate: float) -> None:
+        """The first good packets: the stream is on, at the rate they give."""
+        self._state = "streaming"
+        self._emit(
+            DeviceInfo(
+                {"turn rate": f"{rate:.2f} Hz", "sample rate": f"{1 / period:.0f}/s"}
+                if period > 0
+                else {"turn rate": "motor not turning"},
+                kind="stream",
+            )
+        )
+
     def _emit_decoded(
         self, decoded: Decoded, rows: int, end: int, now: float, delay: float
     ) -> None:
         angles, values, quality, valid, period, rate, device_time = decoded
         self.packets += rows
         if self._state == "opening":
-            self._state = "streaming"
-            self._emit(
-                DeviceInfo(
-                    {"turn rate": f"{rate:.2f} Hz", "sample rate": f"{1 / period:.0f}/s"}
-                    if period > 0
-                    else {"turn rate": "motor not turning"},
-                    kind="stream",
-                )
-            )
+            self._announce(period, rate)
         # every byte since the last batch was a data packet: nothing lost (the assembler
         # needs no gap test, which the LD08's distance-dependent angles would fool)
         contiguous = end - rows * self.framer.size == self._run_end

@@ -114,15 +114,16 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     """Packets (k x 22 bytes) -> their 4 k samples (invalid ones flagged).
 
     The row is 11 little-endian words: index, speed, 4 x (distance word, strength),
-    checksum; the distance words go through tables (distance, validity)."""
+    checksum; the distance words give the distance (a mask) and the validity (a table)."""
     words = rows.view("<u2")
-    dist_words = words[:, 2:10:2]
+    # one conversion to an index array: ``take`` would convert the u16 words for each table
+    dist_words = words[:, 2:10:2].astype(np.intp).reshape(-1)
     period, rate = timing_rows(rows)
     return Decoded(
         degrees(rows, _ANGLES),
-        _DISTANCE.take(dist_words).reshape(-1),
+        dist_words & 0x3FFF,
         words[:, 3:10:2].astype(np.int64).reshape(-1),
-        _VALID.take(dist_words).reshape(-1),
+        _VALID.take(dist_words),
         period,
         rate,
         None,
