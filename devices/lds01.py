@@ -165,7 +165,7 @@ def timing_rows(rows: np.ndarray) -> tuple[float, float]:
     return turn_timing(sum(rows.view("<u2")[:, 1].tolist()), rows.shape[0], 10.0)
 
 
-def decode_rows(rows: np.ndarray) -> Decoded:
+def decode_rows(rows: np.ndarray, timing: bool = True) -> Decoded:
     """Packets (k x 42 bytes) -> their 6 k samples.
 
     Every field is a little-endian u16 at an even offset, so the row is 21 words: the
@@ -173,7 +173,7 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     intensities and ranges are strided views of it."""
     words = rows.view("<u2")
     readings = words[:, 2:20].astype(np.int64).reshape(-1)
-    period, rate = timing_rows(rows)
+    period, rate = timing_rows(rows) if timing else (0.0, 0.0)
     return Decoded(degrees(rows, _ANGLES), readings[1::3], readings[0::3], None, period, rate, None)
 
 
@@ -219,16 +219,24 @@ class Lds01Adapter(SpinningAdapter):
         # the framer takes the rows up to the first that fails: count their rules here, once
         # (decode would check them again), and name a new rule when they are decoded
         for rule, n in counts.items():
-            if n and not self.rules[rule]:
-                self._new_rules.append(rule)
-            self.rules[rule] += n
+            if n:
+                if not self.rules[rule]:
+                    self._new_rules.append(rule)
+                self.rules[rule] += n
         return ok
 
     def decode(self, rows: np.ndarray) -> Decoded:
+        self._name_new_rules()
+        return decode_rows(rows)
+
+    def samples(self, rows: np.ndarray) -> Decoded:
+        self._name_new_rules()
+        return decode_rows(rows, timing=False)
+
+    def _name_new_rules(self) -> None:
         for rule in self._new_rules:
             self._emit(DeviceInfo({"check bytes": RULES[rule]}, kind="stream"))
         self._new_rules.clear()
-        return decode_rows(rows)
 
 
 settings_from, create, default_baud = module_functions(Lds01Adapter)

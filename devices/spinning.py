@@ -422,6 +422,11 @@ class SpinningAdapter(Adapter):
         """Good packets (k x size bytes) -> their samples."""
         raise NotImplementedError
 
+    def samples(self, rows: np.ndarray) -> Decoded:
+        """``decode`` for a caller that takes the timing from :meth:`timings`: a family may
+        leave the period and rate out (0.0) to save their work."""
+        return self.decode(rows)
+
     def timings(self, rows: np.ndarray, parts: list[tuple[int, int]]) -> list[tuple[float, float]]:
         """(seconds per sample, turns per second) of the packets ``rows[p:q]`` for each
         ``(p, q)`` of ``parts``, as ``decode`` gives them: from the speed words in one go
@@ -564,15 +569,16 @@ class SpinningAdapter(Adapter):
             return False
         if k < rows:
             reads.append((now, k, rows, fed_now))  # this read's own
-        decoded = self.decode(run.rows)
+        scale = self.speed_scale
+        split = len(reads) > 1
+        decoded = self.samples(run.rows) if split and scale else self.decode(run.rows)
         per = decoded.values.size // rows
         angles, values, samples_quality, valid, period, rate, device_time = decoded
         # the batches carry no quality unless intensities were asked for: no slices of it
         quality = samples_quality if self.intensities else None
-        scale = self.speed_scale
         timings: list[tuple[float, float]] | None = None
         speeds: list[int] | None = None
-        if len(reads) > 1:
+        if split:
             if scale:  # the speed words in one go (as ``timings``), summed per read below
                 speeds = run.rows.view("<u2")[:, 1].tolist()
             else:

@@ -110,7 +110,7 @@ def timing_rows(rows: np.ndarray) -> tuple[float, float]:
     return turn_timing(sum(rows.view("<u2")[:, 1].tolist()), rows.shape[0], 64.0)
 
 
-def decode_rows(rows: np.ndarray) -> Decoded:
+def decode_rows(rows: np.ndarray, timing: bool = True) -> Decoded:
     """Packets (k x 22 bytes) -> their 4 k samples (invalid ones flagged).
 
     The row is 11 little-endian words: index, speed, 4 x (distance word, strength),
@@ -118,7 +118,7 @@ def decode_rows(rows: np.ndarray) -> Decoded:
     words = rows.view("<u2")
     # one conversion to an index array: ``take`` would convert the u16 words for each table
     dist_words = words[:, 2:10:2].astype(np.intp).reshape(-1)
-    period, rate = timing_rows(rows)
+    period, rate = timing_rows(rows) if timing else (0.0, 0.0)
     return Decoded(
         degrees(rows, _ANGLES),
         dist_words & 0x3FFF,
@@ -186,6 +186,9 @@ class Xv11Adapter(SpinningAdapter):
 
     def decode(self, rows: np.ndarray) -> Decoded:
         return decode_rows(rows)
+
+    def samples(self, rows: np.ndarray) -> Decoded:
+        return decode_rows(rows, timing=False)
 
 
 settings_from, create, default_baud = module_functions(Xv11Adapter)
