@@ -264,8 +264,7 @@ class ScanAssembler(AssemblerState):
             if latency is None:
                 latency = clock.path_latency
             return t - (latency or 0.0)
-        spec = self.spec
-        assert spec is not None  # (``_known_spec`` inline: a call less per scan)
+        spec = self._known_spec()
         t = clock.update(frame.device_time, frame.arrival)
         latency = self.settings.latency
         if latency is None:
@@ -497,9 +496,7 @@ class ScanAssembler(AssemblerState):
         policy = self.settings.invalid
         if policy == "raw":
             return values
-        spec = self.spec
-        assert spec is not None  # (``_known_spec`` inline: a call less per scan)
-        valid = raw >= spec.min_value
+        valid = raw >= self._known_spec().min_value
         if policy == "zero":
             return np.where(valid, values, 0)
         if policy == "max":

@@ -329,8 +329,8 @@ class ScanPipeline:
 
     def accepts(self, frame: DeviceFrame | Revolution) -> bool:
         """The logging rule for a frame (or a revolution: anything with an ``arrival``)."""
-        if self.max_scans is not None and self.report.scans >= self.max_scans:
-            return False  # (``done``, inline: asked of every frame)
+        if self.done:
+            return False
         if self.deadline is not None and frame.arrival >= self.deadline:
             return False
         return self.stop_time is None or frame.arrival < self.stop_time

@@ -208,8 +208,7 @@ class DeviceClock:
         timestamp arrived. Raises ValueError for a non-integer or out-of-range timestamp and for a
         non-finite or implausible arrival time; never for any other input.
         """
-        if self.envelope.close_due is not None:  # (a live loop has settled: a call less)
-            self.settle()
+        self.settle()  # (nothing to do once a live loop has settled)
         raw = self.counter.check(raw_device_time)
         arrival = _check_arrival(arrival)
         x, _ = self._unwrap_commit(raw)
@@ -224,9 +223,7 @@ class DeviceClock:
         if env.add(x, te, arrival, key):
             self._last_reason = "device clock ahead"
             self._reanchors += 1
-        # (the phase's ``current``, that observe just set, without its call)
-        current = self.phase.tick_phase if psi is None else psi
-        host = env.at((x + current) * self.tick) - self._latency
+        host = env.at((x + self.phase.current) * self.tick) - self._latency
         self.calibration.follow(env, self._resets)
         return host
 
